@@ -1,0 +1,367 @@
+"""BVH motion files: read (`.bvh`, `.bvh.gz`), forward kinematics, write.
+
+Semantics (as in Blender's and most DCC importers):
+- Each joint's local translation is its OFFSET, except that position channels, on any joint,
+  replace the OFFSET component of their axis for that frame. The Bandai files carry 6 channels on
+  every joint; their root and hips positions come from channels, not OFFSETs.
+- The rotation channels of a joint, in the order listed, are intrinsic Euler angles in degrees:
+  `Zrotation Xrotation Yrotation` is `Rz @ Rx @ Ry`, i.e. scipy's `from_euler("ZXY", ...)`.
+- Global: `p[j] = p[parent] + G[parent] @ t[j]`, `G[j] = G[parent] @ R[j]`, in file units.
+
+Why not a PyPI package (checked: pybvh 0.9.0, bvhio 1.5.4, bvh 0.3, bvhtoolbox 0.1.3): pybvh
+refuses position channels on non-root joints (every Bandai file) and pulls in matplotlib; bvhio
+opens plain paths only (no gzip), raises SyntaxError rather than a ValueError, builds per-frame
+joint objects (slow for 390k frames) and needs pyglm and spatial-transform; bvh 0.3 is a string
+tokenizer with no kinematics; bvhtoolbox builds on it and adds transforms3d. None warns on a
+frame-count mismatch with a stated fallback. A ~300-line parser with a vectorised motion block is
+smaller than the glue any of them would need.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import warnings
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+_AXES = "XYZ"
+_CHANNELS = {f"{a}{kind}" for a in _AXES for kind in ("position", "rotation")}
+_FIX = "fix the file, or re-export it from your DCC tool"
+
+
+class BvhError(ValueError):
+    """A malformed BVH file; the message names the source, the line and what to do."""
+
+
+@dataclass(frozen=True, eq=False)
+class Bvh:
+    """A parsed BVH file. Joints are in file (depth-first) order; lengths in file units.
+
+    names (J,), parents (J,) with -1 for the root, offsets (J, 3), channels[j] the channel names of
+    joint j, values (F, C) with C = total number of channels, columns in joint then channel order.
+    end_sites maps a joint index to the OFFSET of its End Site (3,).
+    """
+
+    names: tuple[str, ...]
+    parents: tuple[int, ...]
+    offsets: np.ndarray
+    channels: tuple[tuple[str, ...], ...]
+    frame_time: float
+    values: np.ndarray
+    end_sites: dict[int, np.ndarray]
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.values.shape[0])
+
+    @property
+    def fps(self) -> float:
+        return 1.0 / self.frame_time
+
+    def _columns(self) -> list[int]:
+        starts = np.cumsum([0] + [len(c) for c in self.channels])
+        return [int(s) for s in starts[:-1]]
+
+    def local_translations(self) -> np.ndarray:
+        """(F, J, 3): each joint's translation from its parent, offsets overridden by channels."""
+        t = np.broadcast_to(self.offsets, (self.num_frames,) + self.offsets.shape).copy()
+        for j, (start, chans) in enumerate(zip(self._columns(), self.channels)):
+            for k, ch in enumerate(chans):
+                if ch.endswith("position"):
+                    t[:, j, _AXES.index(ch[0])] = self.values[:, start + k]
+        return t
+
+    def local_rotations(self) -> np.ndarray:
+        """(F, J, 3, 3) local rotation matrices; identity for joints without rotation channels."""
+        rot = np.broadcast_to(np.eye(3), (self.num_frames, len(self.names), 3, 3)).copy()
+        groups: dict[str, list[tuple[int, list[int]]]] = {}
+        for j, (start, chans) in enumerate(zip(self._columns(), self.channels)):
+            cols = [start + k for k, ch in enumerate(chans) if ch.endswith("rotation")]
+            if cols:
+                order = "".join(chans[k - start][0] for k in cols)
+                groups.setdefault(order, []).append((j, cols))
+        # One scipy call per distinct order: (F * joints_in_group, n_axes) angles at once.
+        for order, members in groups.items():
+            joints = [j for j, _ in members]
+            angles = np.stack([self.values[:, cols] for _, cols in members], axis=1)
+            mats = Rotation.from_euler(order, angles.reshape(-1, len(order)), degrees=True).as_matrix()
+            rot[:, joints] = mats.reshape(self.num_frames, len(joints), 3, 3)
+        return rot
+
+    def global_transforms(self) -> tuple[np.ndarray, np.ndarray]:
+        """Global positions (F, J, 3) in file units and global rotations (F, J, 3, 3)."""
+        t, r = self.local_translations(), self.local_rotations()
+        pos, glob = np.empty_like(t), np.empty_like(r)
+        for j, p in enumerate(self.parents):
+            if p < 0:
+                pos[:, j], glob[:, j] = t[:, j], r[:, j]
+            else:
+                pos[:, j] = pos[:, p] + np.einsum("fik,fk->fi", glob[:, p], t[:, j])
+                glob[:, j] = glob[:, p] @ r[:, j]
+        return pos, glob
+
+    def global_positions(self) -> np.ndarray:
+        """(F, J, 3) joint positions in file units."""
+        return self.global_transforms()[0]
+
+
+class _Tokens:
+    """The HIERARCHY section as a stream of (token, line number)."""
+
+    def __init__(self, lines: Sequence[str], first_line: int, source: str) -> None:
+        self.items = [(tok, first_line + i) for i, line in enumerate(lines) for tok in line.split()]
+        self.pos, self.source = 0, source
+        self.last_line = first_line + max(len(lines) - 1, 0)
+
+    def error(self, problem: str, line: int | None = None) -> BvhError:
+        return BvhError(f"{self.source}:{line or self.line}: {problem}; {_FIX}")
+
+    @property
+    def line(self) -> int:
+        return self.items[self.pos][1] if self.pos < len(self.items) else self.last_line
+
+    def next(self, what: str) -> str:
+        if self.pos >= len(self.items):
+            raise self.error(f"the hierarchy ends early, expected {what} before MOTION")
+        tok = self.items[self.pos][0]
+        self.pos += 1
+        return tok
+
+    def expect(self, word: str) -> None:
+        line, tok = self.line, self.next(repr(word))
+        if tok != word:
+            raise self.error(f"expected {word!r}, found {tok!r}", line)
+
+    def numbers(self, n: int, what: str) -> list[float]:
+        out = []
+        for _ in range(n):
+            line, tok = self.line, self.next(f"{n} numbers for {what}")
+            try:
+                out.append(float(tok))
+            except ValueError:
+                raise self.error(f"{what} needs {n} numbers, found {tok!r}", line) from None
+        return out
+
+
+def _parse_joint(tk: _Tokens, parent: int, out: dict) -> None:
+    """Parse `name { OFFSET ... CHANNELS ... children }` after the ROOT/JOINT keyword."""
+    name = tk.next("a joint name")
+    tk.expect("{")
+    index = len(out["names"])
+    tk.expect("OFFSET")
+    offset = tk.numbers(3, f"the OFFSET of {name!r}")
+    chans: tuple[str, ...] = ()
+    if tk.pos < len(tk.items) and tk.items[tk.pos][0] == "CHANNELS":
+        tk.next("CHANNELS")
+        line, count = tk.line, tk.next("a channel count")
+        if not count.isdigit():
+            raise tk.error(f"CHANNELS of {name!r} needs a count, found {count!r}", line)
+        chans = tuple(tk.next(f"{count} channel names") for _ in range(int(count)))
+        bad = [c for c in chans if c not in _CHANNELS]
+        if bad:
+            raise tk.error(f"unknown channel {bad[0]!r} on {name!r} (expected e.g. Xposition, Zrotation)", line)
+    out["names"].append(name)
+    out["parents"].append(parent)
+    out["offsets"].append(offset)
+    out["channels"].append(chans)
+    while True:
+        line, tok = tk.line, tk.next(f"JOINT, End Site or '}}' closing {name!r}")
+        if tok == "}":
+            return
+        if tok == "JOINT":
+            _parse_joint(tk, index, out)
+        elif tok == "End":
+            line, tok = tk.line, tk.next("'Site'")
+            if tok.lower() != "site":
+                raise tk.error(f"expected 'End Site', found 'End {tok}'", line)
+            tk.expect("{")
+            tk.expect("OFFSET")
+            out["end_sites"][index] = np.array(tk.numbers(3, f"the End Site OFFSET of {name!r}"))
+            tk.expect("}")
+        else:
+            raise tk.error(f"unexpected {tok!r} inside joint {name!r} (a missing '}}'?)", line)
+
+
+def _find_line(lines: Sequence[str], word: str, start: int, source: str) -> int:
+    for i in range(start, len(lines)):
+        if lines[i].strip().upper().startswith(word):
+            return i
+    raise BvhError(f"{source}:{len(lines)}: no {word} section found; a BVH file needs "
+                   f"HIERARCHY, then MOTION with Frames: and Frame Time:; {_FIX}")
+
+
+def _header_value(line: str, key: str, lineno: int, source: str) -> float:
+    head, _, value = line.partition(":")
+    if " ".join(head.split()).lower() != key.lower() or not value.strip():
+        raise BvhError(f"{source}:{lineno}: expected '{key}: <number>', found {line.strip()!r}; {_FIX}")
+    try:
+        return float(value)
+    except ValueError:
+        raise BvhError(f"{source}:{lineno}: {key} must be a number, found {value.strip()!r}; {_FIX}") from None
+
+
+def _locate_bad_row(rows: Sequence[str], first_line: int, width: int, source: str) -> BvhError:
+    """The slow path, only after the fast parse failed: find the first bad row and say why."""
+    for i, row in enumerate(rows):
+        toks = row.split()
+        if not toks:
+            continue
+        if len(toks) != width:
+            return BvhError(f"{source}:{first_line + i}: motion row has {len(toks)} values, the hierarchy "
+                            f"declares {width} channels; the file is truncated or its CHANNELS are wrong")
+        for tok in toks:
+            try:
+                float(tok)
+            except ValueError:
+                return BvhError(f"{source}:{first_line + i}: non-numeric value {tok!r} in the motion data; {_FIX}")
+    return BvhError(f"{source}:{first_line}: the motion data could not be read as numbers; {_FIX}")
+
+
+def _next_line(lines: Sequence[str], start: int) -> int:
+    """Index of the first non-blank line at or after `start` (len(lines) if none)."""
+    while start < len(lines) and not lines[start].strip():
+        start += 1
+    return start
+
+
+def _parse_motion(lines: Sequence[str], motion: int, width: int, source: str) -> tuple[float, np.ndarray]:
+    """Frames:, Frame Time: and the (F, width) value rows that follow the MOTION line."""
+    i_frames = _next_line(lines, motion + 1)
+    i_time = _next_line(lines, i_frames + 1)
+    frames = _header_value(lines[i_frames] if i_frames < len(lines) else "", "Frames", i_frames + 1, source)
+    frame_time = _header_value(lines[i_time] if i_time < len(lines) else "", "Frame Time", i_time + 1, source)
+    if not np.isfinite(frame_time) or frame_time <= 0:
+        raise BvhError(f"{source}:{i_time + 1}: Frame Time must be a positive number of seconds, "
+                       f"found {frame_time}; {_FIX}")
+    rows = lines[i_time + 1:]
+    first = i_time + 2
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # loadtxt warns on empty input; we raise below instead
+            values = np.loadtxt(io.StringIO("\n".join(rows)), dtype=np.float64, ndmin=2, comments=None)
+    except ValueError:
+        raise _locate_bad_row(rows, first, width, source) from None
+    if values.shape[0] == 0:
+        raise BvhError(f"{source}:{first}: the file has no motion rows (zero frames); export at least one frame")
+    if values.shape[1] != width:
+        raise _locate_bad_row(rows, first, width, source)
+    if not np.isfinite(values).all():
+        bad = int(np.argwhere(~np.isfinite(values))[0, 0])
+        rownum = [i for i, r in enumerate(rows) if r.strip()][bad]
+        raise BvhError(f"{source}:{first + rownum}: non-finite value (nan/inf) in the motion data; {_FIX}")
+    if frames != values.shape[0]:
+        warnings.warn(f"{source}:{i_frames + 1}: 'Frames: {frames:g}' but {values.shape[0]} motion rows "
+                      f"follow; using the {values.shape[0]} rows present", stacklevel=3)
+    return frame_time, values
+
+
+def parse_bvh(text: str, source: str = "<string>") -> Bvh:
+    """Parse BVH text. Raises BvhError (a ValueError) naming `source`, the line and the problem."""
+    lines = text.splitlines()
+    top = _find_line(lines, "HIERARCHY", 0, source)
+    motion = _find_line(lines, "MOTION", top + 1, source)
+    tk = _Tokens(lines[top + 1:motion], top + 2, source)
+    out: dict = {"names": [], "parents": [], "offsets": [], "channels": [], "end_sites": {}}
+    tk.expect("ROOT")
+    _parse_joint(tk, -1, out)
+    if tk.pos < len(tk.items):
+        tok, line = tk.items[tk.pos]
+        problem = "a second ROOT (only one skeleton per file is supported)" if tok == "ROOT" else \
+            f"unexpected {tok!r} after the root joint closed (an extra '}}'?)"
+        raise tk.error(problem, line)
+    width = sum(len(c) for c in out["channels"])
+    frame_time, values = _parse_motion(lines, motion, width, source)
+    return Bvh(tuple(out["names"]), tuple(out["parents"]), np.array(out["offsets"], dtype=np.float64),
+               tuple(out["channels"]), float(frame_time), values, out["end_sites"])
+
+
+def read_bvh(path: str | Path) -> Bvh:
+    """Read a `.bvh` or gzip-compressed `.bvh.gz` file (see `parse_bvh`)."""
+    path = Path(path)
+    try:
+        if path.suffix == ".gz":
+            with gzip.open(path, "rt") as f:
+                text = f.read()
+        else:
+            text = path.read_text()
+    except (EOFError, zlib.error, gzip.BadGzipFile, UnicodeDecodeError) as e:
+        raise BvhError(f"{path}:1: cannot read the file as {'gzip-compressed ' if path.suffix == '.gz' else ''}"
+                       f"text ({e}); check that it is a complete, uncorrupted BVH file") from e
+    return parse_bvh(text, str(path))
+
+
+def _euler_degrees(rotations: np.ndarray, order: str) -> np.ndarray:
+    """(F, J, 3, 3) → (F, J, 3) intrinsic Euler angles in degrees, in `order`."""
+    flat = rotations.reshape(-1, 3, 3)
+    with warnings.catch_warnings():
+        # At gimbal lock scipy picks one of the equivalent angle sets; the matrix is still exact.
+        warnings.simplefilter("ignore", UserWarning)
+        angles = Rotation.from_matrix(flat).as_euler(order, degrees=True)
+    return angles.reshape(rotations.shape[:-2] + (3,))
+
+
+def write_bvh(path: str | Path, names: Sequence[str], parents: Sequence[int], offsets: np.ndarray,
+              root_positions: np.ndarray, rotations: np.ndarray, frame_time: float, order: str = "ZYX",
+              unit: str = "m") -> None:
+    """Write a BVH file (gzip-compressed if `path` ends in .gz).
+
+    names (J,), parents (J,) with parents[j] < j and -1 for the root only, offsets (J, 3) in metres,
+    root_positions (F, 3) in metres, rotations (F, J, 3, 3) local, frame_time in seconds; `order` is
+    the intrinsic Euler order written on every joint. `unit="m"` writes metres, which Blender's BVH
+    importer (scale 1.0 by default) brings in at true size; `unit="cm"` writes centimetres for
+    tools that expect them (Maya, MotionBuilder). The root gets 6 channels, other joints 3; every
+    leaf gets an End Site a quarter of its own bone's length beyond it, so viewers draw a bone.
+    """
+    offsets, root_positions = np.asarray(offsets, np.float64), np.asarray(root_positions, np.float64)
+    rotations = np.asarray(rotations, np.float64)
+    J, F = len(names), root_positions.shape[0]
+    if len(parents) != J or offsets.shape != (J, 3) or rotations.shape != (F, J, 3, 3):
+        raise ValueError(f"write_bvh needs names (J,), parents (J,), offsets (J, 3), rotations (F, J, 3, 3), "
+                         f"root_positions (F, 3); got J={J}, {len(parents)} parents, offsets {offsets.shape}, "
+                         f"rotations {rotations.shape}, root_positions {root_positions.shape}")
+    if sorted(order.upper()) != list(_AXES) or order != order.upper():
+        raise ValueError(f"order must be an uppercase permutation of XYZ such as 'ZYX', got {order!r}")
+    if unit not in ("m", "cm"):
+        raise ValueError(f"unit must be 'm' or 'cm', got {unit!r}")
+    if parents[0] != -1 or any(not -1 < p < j for j, p in enumerate(parents) if j > 0):
+        raise ValueError("parents must list the root first (-1) and every parent before its children")
+    scale = 100.0 if unit == "cm" else 1.0
+    kids = [[c for c in range(J) if parents[c] == j] for j in range(J)]
+    dfs: list[int] = []
+    lines = ["HIERARCHY"]
+    rot_channels = " ".join(f"{a}rotation" for a in order)
+
+    def emit(j: int, depth: int) -> None:
+        pad = "  " * depth
+        dfs.append(j)
+        head = f"ROOT {names[j]}" if j == 0 else f"JOINT {names[j]}"
+        chans = f"CHANNELS 6 Xposition Yposition Zposition {rot_channels}" if j == 0 else f"CHANNELS 3 {rot_channels}"
+        lines.extend([pad + head, pad + "{", f"{pad}  OFFSET {_fmt(offsets[j] * scale)}", f"{pad}  {chans}"])
+        for c in kids[j]:
+            emit(c, depth + 1)
+        if not kids[j]:
+            tip = offsets[j] * 0.25 * scale
+            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {_fmt(tip)}", f"{pad}  }}"])
+        lines.append(pad + "}")
+
+    emit(0, 0)
+    angles = _euler_degrees(rotations[:, dfs], order)  # (F, J, 3), joints in file order
+    values = np.concatenate([root_positions * scale, angles.reshape(F, -1)], axis=1)
+    lines += ["MOTION", f"Frames: {F}", f"Frame Time: {frame_time:.8f}"]
+    body = "\n".join(lines) + "\n"
+    buf = io.StringIO()
+    np.savetxt(buf, values, fmt="%.6f")
+    path = Path(path)
+    opener = gzip.open if path.suffix == ".gz" else open
+    with opener(path, "wt") as f:
+        f.write(body + buf.getvalue())
+
+
+def _fmt(v: np.ndarray) -> str:
+    return " ".join(f"{x:.6f}" for x in v)

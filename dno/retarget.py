@@ -1,0 +1,216 @@
+"""From a BVH skeleton to the 22 HumanML3D joints, in metres, 20 fps, canonical placement.
+
+The pipeline (`load_motion` runs all of it, `retarget` all but reading):
+1. global joint positions of the source skeleton (dno.bvh), in file units;
+2. a joint map: each of the 22 t2m joints is one source joint or a weighted point between several
+   (e.g. Bandai's spine3 is the midpoint of Chest and Neck), applied as one (22, J) matrix;
+3. units to metres: detected from the skeleton's size (metres, centimetres, millimetres, inches or
+   the CMU/cgspeed unit of 0.0254/0.45 m) unless `scale=` is given;
+4. resampling to 20 fps by linear interpolation of positions;
+5. optionally, the canonical skeleton (`dno.skeleton.to_canonical` with assets/skeleton.json);
+6. `canonicalize`: floor at y = 0, first-frame root at the xz origin, first frame facing +Z.
+The source must be Y-up, as the Bandai and CMU/cgspeed files are.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from dno.bvh import Bvh, read_bvh
+from dno.skeleton import FPS, JOINT_NAMES, Skeleton, to_canonical
+
+# A t2m joint is a source joint name, or a weighted point ((name, weight), ...) with weights summing to 1.
+JointSpec = str | tuple[tuple[str, float], ...]
+JointMap = Mapping[str, JointSpec]
+
+
+def _sided(left: str, right: str, table: Mapping[str, str]) -> dict[str, JointSpec]:
+    """Expand {t2m suffix: source pattern with {s}} for both sides."""
+    out: dict[str, JointSpec] = {}
+    for part, pattern in table.items():
+        out[f"left_{part}"] = pattern.format(s=left)
+        out[f"right_{part}"] = pattern.format(s=right)
+    return out
+
+
+BANDAI_MAP: dict[str, JointSpec] = {
+    "pelvis": "Hips", "spine1": "Spine", "spine2": "Chest", "spine3": (("Chest", 0.5), ("Neck", 0.5)),
+    "neck": "Neck", "head": "Head",
+    **_sided("L", "R", {"hip": "UpperLeg_{s}", "knee": "LowerLeg_{s}", "ankle": "Foot_{s}", "foot": "Toes_{s}",
+                        "collar": "Shoulder_{s}", "shoulder": "UpperArm_{s}", "elbow": "LowerArm_{s}",
+                        "wrist": "Hand_{s}"}),
+}
+# CMU / cgspeed: LeftShoulder sits on Spine1 (zero OFFSET) and Neck on Spine1 too, so the collars
+# are put halfway out to the shoulder and spine3 a quarter of the way from Spine1 up to Neck1.
+# After `to_canonical` only bone directions matter, so these placements are not critical.
+CMU_MAP: dict[str, JointSpec] = {
+    "pelvis": "Hips", "spine1": "Spine", "spine2": "Spine1", "spine3": (("Spine1", 0.75), ("Neck1", 0.25)),
+    "neck": "Neck1", "head": "Head",
+    **_sided("Left", "Right", {"hip": "{s}UpLeg", "knee": "{s}Leg", "ankle": "{s}Foot", "foot": "{s}ToeBase",
+                               "shoulder": "{s}Arm", "elbow": "{s}ForeArm", "wrist": "{s}Hand"}),
+    "left_collar": (("LeftShoulder", 0.5), ("LeftArm", 0.5)),
+    "right_collar": (("RightShoulder", 0.5), ("RightArm", 0.5)),
+}
+# Files this project writes (dno.bvh.write_bvh with dno.skeleton.JOINT_NAMES).
+T2M_MAP: dict[str, JointSpec] = {name: name for name in JOINT_NAMES}
+MAPS: dict[str, dict[str, JointSpec]] = {"bandai": BANDAI_MAP, "cmu": CMU_MAP, "t2m": T2M_MAP}
+
+# Metres per file unit, tried in this order when detecting.
+UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
+# Spine chain (pelvis → head joint) plus one leg (hip → ankle) of an adult, in metres.
+_TYPICAL_CHAIN_M = 1.3
+_SPINE = (0, 3, 6, 9, 12, 15)
+_LEGS = ((1, 4, 7), (2, 5, 8))
+FACE_JOINTS = (1, 2, 16, 17)  # left hip, right hip, left shoulder, right shoulder
+
+
+def _key(name: str) -> str:
+    """Joint names compare case-insensitively and without a namespace prefix ("mixamorig:Hips")."""
+    return name.rsplit(":", 1)[-1].lower()
+
+
+def _sources(spec: JointSpec) -> tuple[tuple[str, float], ...]:
+    return ((spec, 1.0),) if isinstance(spec, str) else tuple(spec)
+
+
+def _missing(names: Sequence[str], joint_map: JointMap) -> list[str]:
+    """Source joints that `joint_map` uses and `names` lacks."""
+    have = {_key(n) for n in names}
+    need = {src for spec in joint_map.values() for src, _ in _sources(spec)}
+    return sorted(s for s in need if _key(s) not in have)
+
+
+def detect_skeleton(names: Sequence[str]) -> str:
+    """The name of the first built-in map (`MAPS`) whose source joints all appear in `names`."""
+    for map_name, joint_map in MAPS.items():
+        if not _missing(names, joint_map):
+            return map_name
+    known = "; ".join(f"{m} (missing {', '.join(_missing(names, jm)[:6])})" for m, jm in MAPS.items())
+    raise ValueError(f"the BVH joints ({', '.join(names[:10])}{', ...' if len(names) > 10 else ''}) match no "
+                     f"built-in skeleton map: {known}. Pass joint_map={{t2m joint name: source joint name "
+                     f"or ((name, weight), ...)}} for all 22 names in dno.skeleton.JOINT_NAMES")
+
+
+def map_matrix(names: Sequence[str], joint_map: JointMap) -> np.ndarray:
+    """(22, J) weights: t2m joints = W @ source joints. Raises ValueError naming what is missing."""
+    absent = sorted(set(JOINT_NAMES) - set(joint_map))
+    if absent:
+        raise ValueError(f"joint_map lacks the t2m joints {absent}; map all 22 names in dno.skeleton.JOINT_NAMES")
+    index = {_key(n): j for j, n in enumerate(names)}
+    missing = _missing(names, joint_map)
+    if missing:
+        raise ValueError(f"joint_map refers to {missing}, which the BVH does not have (it has {list(names)})")
+    w = np.zeros((len(JOINT_NAMES), len(names)))
+    for t, name in enumerate(JOINT_NAMES):
+        for src, weight in _sources(joint_map[name]):
+            w[t, index[_key(src)]] += weight
+    if not np.allclose(w.sum(1), 1.0):
+        bad = [JOINT_NAMES[t] for t in np.flatnonzero(~np.isclose(w.sum(1), 1.0))]
+        raise ValueError(f"the weights of {bad} in joint_map do not sum to 1")
+    return w
+
+
+def chain_length(joints: np.ndarray) -> float:
+    """Median over frames of spine (pelvis → head) plus mean leg (hip → ankle) length, joints (F, 22, 3)."""
+    def path(idx: Sequence[int]) -> np.ndarray:
+        return np.linalg.norm(np.diff(joints[:, list(idx)], axis=1), axis=-1).sum(1)
+
+    return float(np.median(path(_SPINE) + 0.5 * (path(_LEGS[0]) + path(_LEGS[1]))))
+
+
+def detect_scale(joints: np.ndarray) -> tuple[float, str]:
+    """(metres per unit, unit name) for t2m joints (F, 22, 3) in file units, from the body's size."""
+    length = chain_length(joints)
+    if not np.isfinite(length) or length <= 0:
+        raise ValueError("cannot infer units from a degenerate skeleton (zero-length bones); pass scale=")
+    unit = min(UNITS, key=lambda u: abs(np.log(length * UNITS[u] / _TYPICAL_CHAIN_M)))
+    metres = length * UNITS[unit]
+    if not 0.5 < metres < 3.0:
+        raise ValueError(f"cannot infer units: spine + leg measure {length:.3g} file units, which is no plausible "
+                         f"body in {', '.join(UNITS)}; pass scale= (metres per file unit)")
+    return UNITS[unit], unit
+
+
+def resample(joints: np.ndarray, src_fps: float, fps: float = FPS) -> np.ndarray:
+    """Linear resampling of joints (F, ..., 3) from src_fps to fps, over the same time span."""
+    # Frame Time is often printed rounded (0.0333333): snap to the nearest integer rate.
+    if abs(src_fps - round(src_fps)) < 1e-3 * src_fps:
+        src_fps = float(round(src_fps))
+    n = int(np.floor((joints.shape[0] - 1) * fps / src_fps + 1e-6)) + 1
+    t = np.arange(n) * (src_fps / fps)  # positions in source frames
+    i0 = np.minimum(np.floor(t).astype(int), joints.shape[0] - 1)
+    i1 = np.minimum(i0 + 1, joints.shape[0] - 1)
+    w = (t - i0).reshape((-1,) + (1,) * (joints.ndim - 1))
+    return joints[i0] * (1 - w) + joints[i1] * w
+
+
+def facing_rotation(joints: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation about +Y taking the facing of one pose (22, 3) onto +Z (HumanML3D's definition).
+
+    across = (r_hip - l_hip) + (r_shoulder - l_shoulder); forward = normalize(cross(+Y, across)).
+    """
+    l_hip, r_hip, l_sdr, r_sdr = (joints[i] for i in FACE_JOINTS)
+    across = (r_hip - l_hip) + (r_sdr - l_sdr)
+    forward = np.cross(np.array([0.0, 1.0, 0.0]), across)
+    if np.hypot(forward[0], forward[2]) < 1e-8:
+        raise ValueError("cannot find the facing direction: hips and shoulders are vertically aligned in frame 0")
+    heading = np.arctan2(forward[0], forward[2])
+    c, s = np.cos(-heading), np.sin(-heading)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def canonicalize(joints: np.ndarray) -> np.ndarray:
+    """Joints (F, 22, 3) → (F, 22, 3): floor at y = 0 (min over all joints and frames), frame-0 pelvis
+    at the xz origin, frame 0 facing +Z (so the character's left is +X). Same dtype as the input."""
+    if joints.ndim != 3 or joints.shape[1:] != (len(JOINT_NAMES), 3):
+        raise ValueError(f"canonicalize expects joints (F, 22, 3), got {joints.shape}")
+    out = joints.astype(np.float64)
+    out[..., 1] -= out[..., 1].min()
+    out[..., [0, 2]] -= out[0, 0, [0, 2]]
+    out = out @ facing_rotation(out[0]).T
+    return out.astype(joints.dtype)
+
+
+def _canonical_offsets(offsets: np.ndarray | None) -> np.ndarray:
+    if offsets is not None:
+        return np.asarray(offsets, dtype=np.float64)
+    try:
+        return Skeleton.load().offsets
+    except FileNotFoundError as e:
+        raise FileNotFoundError(f"{e}; or pass canonical=False to keep the source bone lengths") from e
+
+
+def retarget(bvh: Bvh, map_name: str | None = None, *, joint_map: JointMap | None = None,
+             scale: float | None = None, fps: float = FPS, canonical: bool = True,
+             offsets: np.ndarray | None = None) -> np.ndarray:
+    """A parsed BVH → t2m joints (F', 22, 3) float32, metres, `fps`, canonical placement.
+
+    map_name: a key of MAPS, or None to detect it (`detect_skeleton`); joint_map overrides both.
+    scale: metres per file unit, or None to detect (`detect_scale`). canonical: retarget onto the
+    canonical bone lengths (`offsets` (22, 3), default assets/skeleton.json) with IK + FK.
+    """
+    if joint_map is None:
+        map_name = map_name or detect_skeleton(bvh.names)
+        if map_name not in MAPS:
+            raise ValueError(f"unknown skeleton map {map_name!r}; known: {sorted(MAPS)}, or pass joint_map=")
+        joint_map = MAPS[map_name]
+    joints = np.einsum("tj,fjc->ftc", map_matrix(bvh.names, joint_map), bvh.global_positions())
+    joints = joints * (scale if scale is not None else detect_scale(joints)[0])
+    joints = resample(joints, bvh.fps, fps)
+    if canonical:
+        joints = to_canonical(joints, _canonical_offsets(offsets))
+    return canonicalize(joints).astype(np.float32)
+
+
+def load_motion(path: str | Path, skeleton: str | None = None, scale: float | None = None, *,
+                joint_map: JointMap | None = None, canonical: bool = True,
+                offsets: np.ndarray | None = None) -> np.ndarray:
+    """Read a .bvh / .bvh.gz and run the full pipeline: joints (F, 22, 3) float32, metres, 20 fps.
+
+    skeleton: a map name in MAPS ("bandai", "cmu", "t2m") or None to detect; see `retarget`.
+    """
+    return retarget(read_bvh(path), skeleton, joint_map=joint_map, scale=scale, canonical=canonical,
+                    offsets=offsets)
