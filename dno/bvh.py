@@ -71,7 +71,7 @@ class Bvh:
     def local_translations(self) -> np.ndarray:
         """(F, J, 3): each joint's translation from its parent, offsets overridden by channels."""
         t = np.broadcast_to(self.offsets, (self.num_frames,) + self.offsets.shape).copy()
-        for j, (start, chans) in enumerate(zip(self._columns(), self.channels)):
+        for j, (start, chans) in enumerate(zip(self._columns(), self.channels, strict=True)):
             for k, ch in enumerate(chans):
                 if ch.endswith("position"):
                     t[:, j, _AXES.index(ch[0])] = self.values[:, start + k]
@@ -81,7 +81,7 @@ class Bvh:
         """(F, J, 3, 3) local rotation matrices; identity for joints without rotation channels."""
         rot = np.broadcast_to(np.eye(3), (self.num_frames, len(self.names), 3, 3)).copy()
         groups: dict[str, list[tuple[int, list[int]]]] = {}
-        for j, (start, chans) in enumerate(zip(self._columns(), self.channels)):
+        for j, (start, chans) in enumerate(zip(self._columns(), self.channels, strict=True)):
             cols = [start + k for k, ch in enumerate(chans) if ch.endswith("rotation")]
             if cols:
                 order = "".join(chans[k - start][0] for k in cols)
@@ -117,18 +117,18 @@ class _Tokens:
     def __init__(self, lines: Sequence[str], first_line: int, source: str) -> None:
         self.items = [(tok, first_line + i) for i, line in enumerate(lines) for tok in line.split()]
         self.pos, self.source = 0, source
-        self.last_line = first_line + max(len(lines) - 1, 0)
+        self.end_line = first_line + len(lines)  # the MOTION line
 
     def error(self, problem: str, line: int | None = None) -> BvhError:
         return BvhError(f"{self.source}:{line or self.line}: {problem}; {_FIX}")
 
     @property
     def line(self) -> int:
-        return self.items[self.pos][1] if self.pos < len(self.items) else self.last_line
+        return self.items[self.pos][1] if self.pos < len(self.items) else self.end_line
 
     def next(self, what: str) -> str:
         if self.pos >= len(self.items):
-            raise self.error(f"the hierarchy ends early, expected {what} before MOTION")
+            raise self.error(f"MOTION reached (or the file ended) while expecting {what}")
         tok = self.items[self.pos][0]
         self.pos += 1
         return tok
