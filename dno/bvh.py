@@ -306,61 +306,75 @@ def _euler_degrees(rotations: np.ndarray, order: str) -> np.ndarray:
     return angles.reshape(rotations.shape[:-2] + (3,))
 
 
+def _check_write_args(J: int, parents: Sequence[int], offsets: np.ndarray, root_positions: np.ndarray,
+                      rotations: np.ndarray, frame_time: float, order: str, unit: str) -> None:
+    F = root_positions.shape[0]
+    if len(parents) != J or offsets.shape != (J, 3) or root_positions.shape != (F, 3) \
+            or rotations.shape != (F, J, 3, 3):
+        raise ValueError(f"write_bvh needs names (J,), parents (J,), offsets (J, 3), rotations (F, J, 3, 3), "
+                         f"root_positions (F, 3); got J={J}, {len(parents)} parents, offsets {offsets.shape}, "
+                         f"rotations {rotations.shape}, root_positions {root_positions.shape}")
+    if sorted(order) != list(_AXES):
+        raise ValueError(f"order must be an uppercase permutation of XYZ such as 'ZYX', got {order!r}")
+    if unit not in ("m", "cm"):
+        raise ValueError(f"unit must be 'm' or 'cm', got {unit!r}")
+    if not frame_time > 0:
+        raise ValueError(f"frame_time must be a positive number of seconds, got {frame_time}")
+    if parents[0] != -1 or any(not -1 < p < j for j, p in enumerate(parents) if j > 0):
+        raise ValueError("parents must list the root first (-1) and every parent before its children")
+
+
+def _hierarchy_lines(names: Sequence[str], parents: Sequence[int], offsets: np.ndarray,
+                     order: str) -> tuple[list[str], list[int]]:
+    """The HIERARCHY section's lines and the depth-first joint order in which it lists joints."""
+    kids = [[c for c in range(len(names)) if parents[c] == j] for j in range(len(names))]
+    rot = " ".join(f"{a}rotation" for a in order)
+    lines, dfs = ["HIERARCHY"], []
+    stack: list[tuple[int, int] | str] = [(0, 0)]
+    while stack:  # iterative depth-first walk; a str on the stack is a closing line
+        item = stack.pop()
+        if isinstance(item, str):
+            lines.append(item)
+            continue
+        j, depth = item
+        pad = "  " * depth
+        dfs.append(j)
+        head, chans = (f"ROOT {names[j]}", f"CHANNELS 6 Xposition Yposition Zposition {rot}") if j == 0 \
+            else (f"JOINT {names[j]}", f"CHANNELS 3 {rot}")
+        lines += [pad + head, pad + "{", f"{pad}  OFFSET {_fmt(offsets[j])}", f"{pad}  {chans}"]
+        if not kids[j]:  # an End Site a quarter bone beyond the leaf, so viewers draw its bone
+            lines += [f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {_fmt(offsets[j] * 0.25)}", f"{pad}  }}"]
+        stack.append(pad + "}")
+        stack += [(c, depth + 1) for c in reversed(kids[j])]
+    return lines, dfs
+
+
 def write_bvh(path: str | Path, names: Sequence[str], parents: Sequence[int], offsets: np.ndarray,
               root_positions: np.ndarray, rotations: np.ndarray, frame_time: float, order: str = "ZYX",
               unit: str = "m") -> None:
-    """Write a BVH file (gzip-compressed if `path` ends in .gz).
+    """Write a BVH file (gzip-compressed if `path` ends in .gz); `read_bvh` reads it back exactly.
 
     names (J,), parents (J,) with parents[j] < j and -1 for the root only, offsets (J, 3) in metres,
     root_positions (F, 3) in metres, rotations (F, J, 3, 3) local, frame_time in seconds; `order` is
     the intrinsic Euler order written on every joint. `unit="m"` writes metres, which Blender's BVH
     importer (scale 1.0 by default) brings in at true size; `unit="cm"` writes centimetres for
-    tools that expect them (Maya, MotionBuilder). The root gets 6 channels, other joints 3; every
-    leaf gets an End Site a quarter of its own bone's length beyond it, so viewers draw a bone.
+    tools that expect them (Maya, MotionBuilder). The root gets 6 channels, the others 3. The file
+    lists joints depth-first, which can differ from the order given (t2m's does).
     """
     offsets, root_positions = np.asarray(offsets, np.float64), np.asarray(root_positions, np.float64)
     rotations = np.asarray(rotations, np.float64)
-    J, F = len(names), root_positions.shape[0]
-    if len(parents) != J or offsets.shape != (J, 3) or rotations.shape != (F, J, 3, 3):
-        raise ValueError(f"write_bvh needs names (J,), parents (J,), offsets (J, 3), rotations (F, J, 3, 3), "
-                         f"root_positions (F, 3); got J={J}, {len(parents)} parents, offsets {offsets.shape}, "
-                         f"rotations {rotations.shape}, root_positions {root_positions.shape}")
-    if sorted(order.upper()) != list(_AXES) or order != order.upper():
-        raise ValueError(f"order must be an uppercase permutation of XYZ such as 'ZYX', got {order!r}")
-    if unit not in ("m", "cm"):
-        raise ValueError(f"unit must be 'm' or 'cm', got {unit!r}")
-    if parents[0] != -1 or any(not -1 < p < j for j, p in enumerate(parents) if j > 0):
-        raise ValueError("parents must list the root first (-1) and every parent before its children")
+    _check_write_args(len(names), parents, offsets, root_positions, rotations, frame_time, order, unit)
     scale = 100.0 if unit == "cm" else 1.0
-    kids = [[c for c in range(J) if parents[c] == j] for j in range(J)]
-    dfs: list[int] = []
-    lines = ["HIERARCHY"]
-    rot_channels = " ".join(f"{a}rotation" for a in order)
-
-    def emit(j: int, depth: int) -> None:
-        pad = "  " * depth
-        dfs.append(j)
-        head = f"ROOT {names[j]}" if j == 0 else f"JOINT {names[j]}"
-        chans = f"CHANNELS 6 Xposition Yposition Zposition {rot_channels}" if j == 0 else f"CHANNELS 3 {rot_channels}"
-        lines.extend([pad + head, pad + "{", f"{pad}  OFFSET {_fmt(offsets[j] * scale)}", f"{pad}  {chans}"])
-        for c in kids[j]:
-            emit(c, depth + 1)
-        if not kids[j]:
-            tip = offsets[j] * 0.25 * scale
-            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {_fmt(tip)}", f"{pad}  }}"])
-        lines.append(pad + "}")
-
-    emit(0, 0)
+    lines, dfs = _hierarchy_lines(names, parents, offsets * scale, order)
     angles = _euler_degrees(rotations[:, dfs], order)  # (F, J, 3), joints in file order
-    values = np.concatenate([root_positions * scale, angles.reshape(F, -1)], axis=1)
-    lines += ["MOTION", f"Frames: {F}", f"Frame Time: {frame_time:.8f}"]
-    body = "\n".join(lines) + "\n"
+    values = np.concatenate([root_positions * scale, angles.reshape(len(angles), -1)], axis=1)
+    lines += ["MOTION", f"Frames: {len(values)}", f"Frame Time: {frame_time:.8f}"]
     buf = io.StringIO()
     np.savetxt(buf, values, fmt="%.6f")
     path = Path(path)
     opener = gzip.open if path.suffix == ".gz" else open
     with opener(path, "wt") as f:
-        f.write(body + buf.getvalue())
+        f.write("\n".join(lines) + "\n" + buf.getvalue())
 
 
 def _fmt(v: np.ndarray) -> str:
