@@ -1,0 +1,245 @@
+"""Benchmark of the motion prior against real motion.
+
+    python -m bench.prior --data DIR --n 256 --json OUT [--ckpt assets/prior.pt] [--seeds 3]
+                          [--ddim-steps K] [--frames 120] [--stride 10]
+
+Real windows come from DIR through the project's own BVH pipeline (`dno.data.windows_from_files`,
+cached under cache/), on `dno.data.split_files`' train / validation split. Rows:
+- samples: N prior samples per seed. FID_k / FID_g against the validation windows; nn_dist is the
+  median distance of each sample to its nearest training window (mirrored copies included,
+  since training mirrors). With --seeds > 1 the figures are means over seeds, with their std and
+  per-seed values beside them.
+- real: the validation windows. FIDs against the training windows; nn_dist of validation windows
+  to the training windows, i.e. what unseen real motion scores (samples should not be nearer).
+- floor: FID between the two halves of the validation windows, split by take (real vs real).
+fwd_bwd_ms_120 is the median time of one denoiser forward + backward (to the input; the prior's
+parameters are frozen, as in DNO) at 120 frames, batch 1, 2 threads, after warm-up.
+FIDs grow as sets shrink, so the JSON also records every set's size.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dno import metrics
+from dno.skeleton import MIRROR_PERM
+
+ROOT = Path(__file__).resolve().parent.parent
+CACHE_DIR = ROOT / "cache"
+KEYS = ("fid_k", "fid_g", "foot_skating", "jitter", "bone_len_std_cm", "nn_dist")
+UNITS = {"fid_k": "", "fid_g": "", "foot_skating": "ratio of transitions", "jitter": "m/s^3",
+         "bone_len_std_cm": "cm", "nn_dist": "m (mean per-joint distance, root-relative, facing +Z)"}
+Sampler = Callable[[int, int], np.ndarray]  # (n, seed) -> joints (n, F, 22, 3)
+
+
+@dataclass(frozen=True)
+class RealSet:
+    """Real windows (N, F, 22, 3): training, and validation cut into two halves by take."""
+
+    train: np.ndarray
+    val_a: np.ndarray
+    val_b: np.ndarray
+
+    @property
+    def val(self) -> np.ndarray:
+        return np.concatenate([self.val_a, self.val_b])
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Features of the real sets, computed once: what every sample set is compared with."""
+
+    val_k: np.ndarray  # (M, 66) kinetic features of the validation windows
+    val_g: np.ndarray  # (M, G) geometric features
+    nn_train: np.ndarray  # (T, F, 22, 3) training windows and their mirror images
+
+    @staticmethod
+    def of(real: RealSet) -> Reference:
+        val = real.val
+        return Reference(metrics.kinetic_features(val), metrics.geometric_features(val),
+                         np.concatenate([real.train, mirror(real.train)]))
+
+
+def mirror(joints: np.ndarray) -> np.ndarray:
+    """Left/right mirror image (x → -x, sides swapped) of joints (..., 22, 3)."""
+    return joints[..., list(MIRROR_PERM), :] * np.array([-1.0, 1.0, 1.0], dtype=joints.dtype)
+
+
+def motion_figures(windows: np.ndarray) -> dict[str, float]:
+    """Foot skating, jitter and bone-length std of windows (N, F, 22, 3)."""
+    return {"foot_skating": metrics.foot_skating_ratio(windows), "jitter": metrics.jitter(windows),
+            "bone_len_std_cm": metrics.bone_length_std_cm(windows)}
+
+
+def sample_figures(samples: np.ndarray, ref: Reference) -> dict[str, float]:
+    """All KEYS for sample windows (N, F, 22, 3) against the reference sets."""
+    if not np.isfinite(samples).all():
+        raise FloatingPointError("the prior produced NaN/inf joints; check the checkpoint and --ddim-steps")
+    out = {"fid_k": metrics.fid(metrics.kinetic_features(samples), ref.val_k),
+           "fid_g": metrics.fid(metrics.geometric_features(samples), ref.val_g)}
+    out.update(motion_figures(samples))
+    out["nn_dist"] = float(np.median(metrics.nn_distance(samples, ref.nn_train)))
+    return out
+
+
+def real_figures(real: RealSet, ref: Reference) -> tuple[dict[str, float], dict[str, float]]:
+    """(the "real" row, the "floor" row)."""
+    val = real.val
+    row = {"fid_k": metrics.fid(ref.val_k, metrics.kinetic_features(real.train)),
+           "fid_g": metrics.fid(ref.val_g, metrics.geometric_features(real.train))}
+    row.update(motion_figures(val))
+    row["nn_dist"] = float(np.median(metrics.nn_distance(val, ref.nn_train)))
+    floor = {"fid_k": metrics.fid_k(real.val_a, real.val_b), "fid_g": metrics.fid_g(real.val_a, real.val_b)}
+    return row, floor
+
+
+def evaluate(real: RealSet, sampler: Sampler, n: int, seeds: int) -> dict:
+    """The benchmark's figures (without timing) for `seeds` sample sets of n windows each."""
+    ref = Reference.of(real)
+    per_seed = []
+    for seed in range(seeds):
+        samples = sampler(n, seed)
+        per_seed.append(sample_figures(samples, ref))
+        print(f"seed {seed}: " + ", ".join(f"{k} {v:.4g}" for k, v in per_seed[-1].items()), flush=True)
+    table = np.array([[row[k] for k in KEYS] for row in per_seed])
+    real_row, floor = real_figures(real, ref)
+    return {
+        "samples": dict(zip(KEYS, map(float, table.mean(0)), strict=True)),
+        "samples_std": dict(zip(KEYS, map(float, table.std(0)), strict=True)),
+        "samples_per_seed": per_seed,
+        "real": real_row,
+        "floor": floor,
+        "counts": {"samples_per_seed": n, "seeds": seeds, "train": len(real.train), "val": len(real.val_a) +
+                   len(real.val_b), "val_a": len(real.val_a), "val_b": len(real.val_b),
+                   "nn_reference": len(ref.nn_train)},
+        "units": UNITS,
+    }
+
+
+# --- real data, the prior, timing --------------------------------------------------------------
+
+def _cache_key(paths: list[Path], frames: int, stride: int) -> str:
+    h = hashlib.sha1(f"{frames}/{stride}".encode())
+    skeleton = ROOT / "assets" / "skeleton.json"
+    if skeleton.exists():
+        h.update(skeleton.read_bytes())
+    for p in paths:
+        h.update(f"{p.name}:{p.stat().st_size}:{p.stat().st_mtime_ns}".encode())
+    return h.hexdigest()[:16]
+
+
+def cached_windows(paths: list[Path], frames: int, stride: int, cache_dir: Path = CACHE_DIR) -> np.ndarray:
+    """`dno.data.windows_from_files`, memoised on disk (keyed by the files, skeleton and sizes)."""
+    from dno.data import windows_from_files
+
+    path = cache_dir / f"bench_windows_{_cache_key(paths, frames, stride)}.npy"
+    if path.exists():
+        return np.load(path)
+    windows = windows_from_files(paths, frames, stride)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    np.save(path, windows)
+    return windows
+
+
+def load_real(data_dir: Path, frames: int, stride: int) -> RealSet:
+    """Training and validation windows of DIR; the validation takes alternate between halves."""
+    from dno.data import split_files
+
+    paths = sorted(list(data_dir.rglob("*.bvh")) + list(data_dir.rglob("*.bvh.gz")))
+    if not paths:
+        raise FileNotFoundError(f"no .bvh or .bvh.gz files under {data_dir}; pass --data DIR")
+    split = split_files(paths)
+    val = split["val"]
+    if len(val) < 2:
+        raise ValueError(f"only {len(val)} validation takes in {data_dir}; the benchmark needs at least 2")
+    return RealSet(cached_windows(split["train"], frames, stride), cached_windows(val[0::2], frames, stride),
+                   cached_windows(val[1::2], frames, stride))
+
+
+def prior_sampler(prior, frames: int, ddim_steps: int | None, batch: int) -> Sampler:
+    """A Sampler drawing from `prior.sample` in batches; batch b of seed s uses seed 1000 s + b."""
+    from tqdm import tqdm
+
+    def sample(n: int, seed: int) -> np.ndarray:
+        sizes = [min(batch, n - lo) for lo in range(0, n, batch)]
+        parts = [prior.sample(size, frames, seed=1000 * seed + b, ddim_steps=ddim_steps)
+                 for b, size in enumerate(tqdm(sizes, desc=f"sample seed {seed}", unit="batch"))]
+        return np.concatenate(parts)
+
+    return sample
+
+
+def time_fwd_bwd(model, frames: int = 120, warmup: int = 10, iters: int = 50) -> float:
+    """Median ms of model(x (1, frames, 263), t (1,)) followed by backward to x, on 2 threads."""
+    import torch
+
+    from dno.representation import FEATURE_DIM
+
+    torch.set_num_threads(2)
+    x = torch.randn(1, frames, FEATURE_DIM, requires_grad=True)
+    t = torch.full((1,), 500, dtype=torch.long)
+    times = []
+    for i in range(warmup + iters):
+        start = time.perf_counter()
+        model(x, t).square().mean().backward()
+        if i >= warmup:
+            times.append((time.perf_counter() - start) * 1e3)
+        x.grad = None
+    return float(np.median(times))
+
+
+def print_table(result: dict) -> None:
+    rows = [("samples", result["samples"]), ("  ± seeds", result["samples_std"]), ("real", result["real"]),
+            ("floor", result["floor"])]
+    print(f"{'':10}" + "".join(f"{k:>16}" for k in KEYS))
+    for name, row in rows:
+        print(f"{name:10}" + "".join(f"{row[k]:>16.4g}" if k in row else f"{'':>16}" for k in KEYS))
+    print(f"fwd+bwd at 120 frames: {result['fwd_bwd_ms_120']:.2f} ms; sets: {result['counts']}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description="Compare prior samples with real motion windows.")
+    ap.add_argument("--data", type=Path, required=True, help="folder of .bvh / .bvh.gz takes")
+    ap.add_argument("--n", type=int, default=256, help="samples per seed")
+    ap.add_argument("--json", type=Path, required=True, help="where to write the figures")
+    ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default: assets/prior.pt)")
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--ddim-steps", type=int, default=None, help="default: the prior's own setting")
+    ap.add_argument("--frames", type=int, default=120, help="window length (frames at 20 fps)")
+    ap.add_argument("--stride", type=int, default=10, help="frames between real windows")
+    ap.add_argument("--batch", type=int, default=64, help="samples per sampling batch")
+    args = ap.parse_args(argv)
+    if args.n < 2 or args.seeds < 1:
+        ap.error("--n must be at least 2 and --seeds at least 1")
+
+    import torch
+
+    from dno.prior import load_prior
+
+    torch.set_num_threads(2)
+    prior = load_prior(args.ckpt)
+    real = load_real(args.data, args.frames, args.stride)
+    sampler = prior_sampler(prior, args.frames, args.ddim_steps, args.batch)
+    result = evaluate(real, sampler, args.n, args.seeds)
+    result["fwd_bwd_ms_120"] = time_fwd_bwd(prior.model, 120)
+    # Other jobs on the 2 cores slow the timing down; the load average says how busy they were.
+    result["config"] = {"ckpt": str(args.ckpt or "assets/prior.pt"), "frames": args.frames, "stride": args.stride,
+                        "ddim_steps": args.ddim_steps or prior.ddim_steps, "data": str(args.data),
+                        "load_avg_1min_at_timing": os.getloadavg()[0]}
+    print_table(result)
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(result, indent=1))
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()

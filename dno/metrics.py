@@ -1,0 +1,378 @@
+"""Motion quality metrics that need no trained evaluator (numpy / scipy only).
+
+Every function takes joints (N, F, 22, 3) or a single motion (F, 22, 3), in metres, Y up, 20 fps,
+on the 22-joint t2m skeleton of `dno.skeleton`.
+
+- `foot_skating_ratio`: the DNO / GMD definition (see its docstring for the joints used).
+- `jitter`: mean norm of the third finite difference × fps³ (m/s³).
+- `mpjpe_cm`, `bone_length_error_cm`, `bone_length_std_cm`.
+- `fid_k` / `fid_g`: Frechet distances between Gaussians fitted to per-window kinetic features
+  (AIST++ / Bailando, 66 dims) and geometric Müller-style relational features (`GEOMETRIC_NAMES`).
+  Both sets are normalised by the *reference* set's mean and std first, as Bailando does.
+- `nn_distance`: per-window distance to the nearest window of a reference set (copy detection).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy import linalg
+from scipy.ndimage import uniform_filter1d
+
+from dno.skeleton import FPS, MIRROR_PERM, NUM_JOINTS, PARENTS
+
+SKATE_HEIGHT = 0.05  # m: a foot below this in two consecutive frames is in contact
+SKATE_SPEED = 0.5  # m/s: contact with horizontal speed (and its 5-frame average) above this skates
+SKATE_WINDOW = 5  # frames of the moving average
+TOE_JOINTS = ((10,), (11,))  # the DNO paper's foot points: left and right foot (toe) joints
+KINETIC_WINDOW = 2  # ± frames of the velocity / acceleration smoothing (AIST++ uses 2)
+
+
+def as_batch(joints: np.ndarray, name: str = "joints") -> np.ndarray:
+    """(F, 22, 3) or (N, F, 22, 3) → (N, F, 22, 3) float64; raises ValueError on other shapes."""
+    a = np.asarray(joints, dtype=np.float64)
+    if a.ndim == 3:
+        a = a[None]
+    if a.ndim != 4 or a.shape[2:] != (NUM_JOINTS, 3):
+        raise ValueError(f"{name} must be (N, F, {NUM_JOINTS}, 3) or (F, {NUM_JOINTS}, 3) in metres, "
+                         f"got shape {np.shape(joints)}")
+    return a
+
+
+# --- foot skating, jitter, errors -------------------------------------------------------------
+
+def foot_skating_frames(joints: np.ndarray, feet: tuple[tuple[int, ...], ...] = TOE_JOINTS,
+                        fps: float = FPS) -> np.ndarray:
+    """Skating flags (N, F - 1) of the transitions t → t + 1 of joints (N, F, 22, 3).
+
+    A foot point skates at t when its height (above y = 0, the floor) is below 5 cm at t and t + 1,
+    its horizontal speed over t → t + 1 exceeds 0.5 m/s, and so does that speed's centred 5-frame
+    moving average (zero-padded at the ends, as the DNO / GMD evaluation does). `feet` groups the
+    points per side; a transition skates when any point of either foot does. The default uses the
+    toe ("foot") joints 10 and 11 only, as the DNO paper's code does; the ankles (7, 8) sit about
+    8 cm up when the foot is flat, so `((7, 10), (8, 11))` changes the figure little.
+    """
+    x = as_batch(joints)
+    points = [j for side in feet for j in side]
+    p = x[:, :, points]  # (N, F, P, 3)
+    speed = np.linalg.norm(np.diff(p[..., [0, 2]], axis=1), axis=-1) * fps  # (N, F-1, P)
+    average = uniform_filter1d(speed, size=SKATE_WINDOW, axis=1, mode="constant")
+    low = p[..., 1] < SKATE_HEIGHT
+    contact = low[:, :-1] & low[:, 1:]
+    skating = contact & (speed > SKATE_SPEED) & (average > SKATE_SPEED)  # (N, F-1, P)
+    return skating.any(axis=-1)
+
+
+def foot_skating_ratio(joints: np.ndarray, feet: tuple[tuple[int, ...], ...] = TOE_JOINTS) -> float:
+    """Fraction of transitions, over all motions of (N, F, 22, 3), in which either foot skates."""
+    return float(foot_skating_frames(joints, feet).mean())
+
+
+def jitter(joints: np.ndarray, fps: float = FPS) -> float:
+    """Mean over motions, frames and joints of |third finite difference| × fps³ (m/s³).
+
+    joints (N, F, 22, 3) with F >= 4.
+    """
+    x = as_batch(joints)
+    if x.shape[1] < 4:
+        raise ValueError(f"jitter needs at least 4 frames, got {x.shape[1]}")
+    return float(np.linalg.norm(np.diff(x, n=3, axis=1), axis=-1).mean() * fps**3)
+
+
+def mpjpe_cm(pred: np.ndarray, target: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Mean per-joint position error (cm) of pred vs target, both (N, F, 22, 3) or (F, 22, 3).
+
+    mask: optional boolean (F, 22) or (N, F, 22) of the joints to count (e.g. the observed ones).
+    """
+    p, t = as_batch(pred, "pred"), as_batch(target, "target")
+    if p.shape != t.shape:
+        raise ValueError(f"pred {p.shape} and target {t.shape} must have the same shape")
+    err = np.linalg.norm(p - t, axis=-1)  # (N, F, 22)
+    if mask is None:
+        return float(err.mean() * 100.0)
+    m = np.broadcast_to(np.asarray(mask, dtype=bool), err.shape)
+    if not m.any():
+        raise ValueError("mask selects no joint; pass mask=None to use all joints")
+    return float(err[m].mean() * 100.0)
+
+
+def bone_lengths(joints: np.ndarray) -> np.ndarray:
+    """Bone lengths (N, F, 21) in metres: |joint j - parent(j)| for j = 1..21."""
+    x = as_batch(joints)
+    return np.linalg.norm(x[:, :, 1:] - x[:, :, list(PARENTS[1:])], axis=-1)
+
+
+def bone_length_error_cm(joints: np.ndarray, reference: np.ndarray) -> float:
+    """Mean |bone length - reference length| (cm) over motions, frames and the 21 bones.
+
+    reference: joints of the same shape as `joints`, or rest lengths (21,) in metres (bone of
+    joint j at index j - 1), e.g. `Skeleton.bone_lengths[1:]`.
+    """
+    lengths = bone_lengths(joints)
+    ref = np.asarray(reference, dtype=np.float64)
+    if ref.shape != (NUM_JOINTS - 1,):
+        ref = bone_lengths(ref)
+        if ref.shape != lengths.shape:
+            raise ValueError(f"reference must be (21,) lengths or joints like `joints`, got {np.shape(reference)}")
+    return float(np.abs(lengths - ref).mean() * 100.0)
+
+
+def bone_length_std_cm(joints: np.ndarray) -> float:
+    """Std over frames of each bone's length (cm), averaged over the 21 bones and the N motions."""
+    return float(bone_lengths(joints).std(axis=1).mean() * 100.0)
+
+
+# --- kinetic features (AIST++ / Bailando FID_k) -----------------------------------------------
+
+def _window_mean(a: np.ndarray, half: int) -> np.ndarray:
+    """Centred moving average along axis 1 over ±half samples, truncated at the ends."""
+    c = np.cumsum(np.pad(a, [(0, 0), (1, 0)] + [(0, 0)] * (a.ndim - 2)), axis=1)
+    n = a.shape[1]
+    lo = np.clip(np.arange(n) - half, 0, n)
+    hi = np.clip(np.arange(n) + half + 1, 0, n)
+    shape = (1, n) + (1,) * (a.ndim - 2)
+    return (c[:, hi] - c[:, lo]) / (hi - lo).reshape(shape)
+
+
+def kinetic_features(joints: np.ndarray, fps: float = FPS) -> np.ndarray:
+    """Per-window kinetic features (N, 66) of joints (N, F, 22, 3), F >= 3.
+
+    For each joint j (in order) three values: mean horizontal kinetic energy 0.5 |v_xz|²,
+    mean vertical kinetic energy 0.5 v_y² (per unit mass, J/kg) and mean energy expenditure |a|
+    (m/s²), where v and a are finite differences smoothed over ±2 samples as in AIST++.
+    """
+    x = as_batch(joints)
+    if x.shape[1] < 3:
+        raise ValueError(f"kinetic features need at least 3 frames, got {x.shape[1]}")
+    v = _window_mean(np.diff(x, axis=1) * fps, KINETIC_WINDOW)  # (N, F-1, 22, 3)
+    a = _window_mean(np.diff(x, n=2, axis=1) * fps**2, KINETIC_WINDOW)  # (N, F-2, 22, 3)
+    horizontal = 0.5 * (v[..., 0] ** 2 + v[..., 2] ** 2).mean(axis=1)  # (N, 22)
+    vertical = 0.5 * (v[..., 1] ** 2).mean(axis=1)
+    expenditure = np.linalg.norm(a, axis=-1).mean(axis=1)
+    return np.stack([horizontal, vertical, expenditure], axis=-1).reshape(len(x), -1)
+
+
+# --- geometric features (Müller-style relations, Bailando FID_g) ------------------------------
+
+@dataclass(frozen=True)
+class Relation:
+    """One boolean relation between joints, evaluated per frame.
+
+    kind: "plane" p's signed distance from the plane (a, b, c), normal (b - a) × (c - a);
+    "along" (p - c)·unit(b - a); "height" / "low" p's height above the frame's lowest joint
+    above / below the threshold; "angle" the angle of (b - a) and (d - c) in (lo, hi) degrees;
+    "vertical" the angle of (b - a) and +Y in (lo, hi); "speed" |v_p|; "move" p's velocity
+    relative to a along unit(b - a); "nmove" p's velocity relative to a along the plane normal
+    of (a, b, c). Lengths are in units of the window's body measures (`unit`: humerus "hl",
+    shoulder width "sw", hip width "hw"), speeds in those units per second.
+    """
+
+    name: str
+    kind: str
+    joints: tuple[int, ...]
+    threshold: float
+    unit: str = "hl"
+    upper: float = 180.0
+
+
+# Thresholds follow Müller et al. / Bailando where their dance-oriented values suit everyday motion;
+# the leg, torso and height ones are set so that each relation holds in some (~3-30 %) of the
+# frames of real Bandai locomotion and gestures, since a relation that never holds measures nothing.
+_LEFT_RELATIONS = (  # each also yields its mirror image on the right side
+    Relation("left hand moves forward", "nmove", (12, 2, 1, 20), 1.8),
+    Relation("left hand above neck", "along", (9, 12, 12, 20), 0.2),
+    Relation("left hand moves up", "move", (3, 9, 20), 1.8),
+    Relation("left elbow bent", "angle", (18, 16, 18, 20), 0.0, "deg", 110.0),
+    Relation("left hand moves away from pelvis", "move", (0, 20, 20), 1.4),
+    Relation("left hand fast", "speed", (20,), 2.5),
+    Relation("left hand low", "low", (20,), 3.0),
+    Relation("left upper arm raised", "angle", (12, 0, 16, 18), 25.0, "deg"),
+    Relation("left foot in front", "plane", (0, 2, 11, 7), 0.38),
+    Relation("left foot off floor", "height", (10,), 0.15),
+    Relation("left foot raised high", "height", (7,), 0.6),
+    Relation("left knee bent", "angle", (4, 1, 4, 7), 0.0, "deg", 130.0),
+    Relation("left foot fast", "speed", (7,), 2.5),
+    Relation("left thigh raised", "angle", (12, 0, 1, 4), 25.0, "deg"),
+)
+_CENTRAL_RELATIONS = (
+    Relation("hands far apart", "along", (16, 17, 20, 21), 2.0, "sw"),
+    Relation("hands move apart", "move", (20, 21, 21), 1.4),
+    Relation("feet far apart", "along", (1, 2, 7, 8), 2.1, "hw"),
+    Relation("pelvis ahead of feet and neck", "plane", (8, 7, 12, 0), 0.2),
+    Relation("torso leaning", "vertical", (0, 12), 10.0, "deg"),
+    Relation("pelvis fast", "speed", (0,), 2.3),
+    Relation("crouching", "low", (0,), 3.3),
+)
+
+
+def _mirror(r: Relation) -> Relation:
+    """The relation on the other side: joints swapped left/right; planes keep their orientation."""
+    j = tuple(MIRROR_PERM[i] for i in r.joints)
+    if r.kind in ("plane", "nmove"):
+        j = (j[0], j[2], j[1]) + j[3:]
+    return replace(r, name=r.name.replace("left", "right"), joints=j)
+
+
+RELATIONS: tuple[Relation, ...] = tuple(
+    x for r in _LEFT_RELATIONS for x in (r, _mirror(r))) + _CENTRAL_RELATIONS
+GEOMETRIC_NAMES: tuple[str, ...] = tuple(r.name for r in RELATIONS)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+
+
+def _angle_deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arccos(np.clip((_unit(u) * _unit(v)).sum(-1), -1.0, 1.0)))
+
+
+def _evaluate(r: Relation, cur: np.ndarray, prev: np.ndarray, scale: float | np.ndarray, fps: float) -> np.ndarray:
+    """Flags (N, T) of relation r on frames cur (N, T, 22, 3) with predecessors prev."""
+    p = [cur[:, :, j] for j in r.joints]
+    thr = r.threshold * scale
+    if r.kind in ("angle", "vertical"):
+        u = p[1] - p[0]
+        v = p[3] - p[2] if r.kind == "angle" else np.array([0.0, 1.0, 0.0])
+        angle = _angle_deg(u, v)
+        return (angle > r.threshold) & (angle < r.upper)
+    if r.kind in ("height", "low"):
+        h = p[0][..., 1] - cur[..., 1].min(axis=-1)
+        return h > thr if r.kind == "height" else h < thr
+    if r.kind == "plane":
+        return ((p[3] - p[0]) * _unit(np.cross(p[1] - p[0], p[2] - p[0]))).sum(-1) > thr
+    if r.kind == "along":
+        return ((p[3] - p[2]) * _unit(p[1] - p[0])).sum(-1) > thr
+    if r.kind == "speed":
+        return np.linalg.norm(p[0] - prev[:, :, r.joints[0]], axis=-1) * fps > thr
+    if r.kind not in ("move", "nmove"):
+        raise ValueError(f"unknown relation kind '{r.kind}'")
+    a, mover = r.joints[0], r.joints[-1]
+    v = ((cur[:, :, mover] - cur[:, :, a]) - (prev[:, :, mover] - prev[:, :, a])) * fps
+    direction = p[1] - p[0] if r.kind == "move" else np.cross(p[1] - p[0], p[2] - p[0])
+    return (v * _unit(direction)).sum(-1) > thr
+
+
+def body_measures(joints: np.ndarray) -> dict[str, np.ndarray]:
+    """Median humerus length, shoulder width and hip width (N, 1) in metres of windows (N, F, 22, 3)."""
+    x = as_batch(joints)
+
+    def med(i: int, j: int) -> np.ndarray:
+        return np.median(np.linalg.norm(x[:, :, i] - x[:, :, j], axis=-1), axis=1)[:, None]
+
+    return {"hl": np.maximum((med(16, 18) + med(17, 19)) / 2, 1e-3), "sw": np.maximum(med(16, 17), 1e-3),
+            "hw": np.maximum(med(1, 2), 1e-3), "deg": np.ones((len(x), 1))}
+
+
+def geometric_features(joints: np.ndarray, fps: float = FPS) -> np.ndarray:
+    """Per-window geometric features (N, len(RELATIONS)) of joints (N, F, 22, 3), F >= 2: the
+    fraction of frames 1..F-1 in which each relation of `RELATIONS` holds (values in [0, 1])."""
+    x = as_batch(joints)
+    if x.shape[1] < 2:
+        raise ValueError(f"geometric features need at least 2 frames, got {x.shape[1]}")
+    cur, prev = x[:, 1:], x[:, :-1]
+    scale = body_measures(x)
+    return np.stack([_evaluate(r, cur, prev, scale[r.unit], fps).mean(axis=1) for r in RELATIONS], axis=-1)
+
+
+# --- Frechet distance -------------------------------------------------------------------------
+
+def frechet_from_stats(mu1: np.ndarray, sigma1: np.ndarray, mu2: np.ndarray, sigma2: np.ndarray,
+                       eps: float = 1e-6) -> float:
+    """Frechet distance |mu1 - mu2|² + tr(S1 + S2 - 2 (S1 S2)^½) of two Gaussians (D,), (D, D).
+
+    eps is added to both diagonals so that rank-deficient covariances (fewer windows than
+    dimensions, constant features) keep a finite square root; tiny imaginary parts of the
+    matrix square root (round-off) are dropped, large ones raise a warning.
+    """
+    mu1, mu2 = np.atleast_1d(mu1).astype(np.float64), np.atleast_1d(mu2).astype(np.float64)
+    s1, s2 = np.atleast_2d(sigma1).astype(np.float64), np.atleast_2d(sigma2).astype(np.float64)
+    if not (mu1.shape == mu2.shape and s1.shape == s2.shape == mu1.shape * 2):
+        raise ValueError(f"mismatched Gaussians: means {mu1.shape}, {mu2.shape}; covariances {s1.shape}, {s2.shape}")
+    offset = np.eye(len(mu1)) * eps
+    s1, s2 = s1 + offset, s2 + offset
+    covmean = linalg.sqrtm(s1 @ s2)
+    if not np.isfinite(covmean).all():
+        raise FloatingPointError("the covariance product has no finite square root; check the features for NaN/inf")
+    if np.iscomplexobj(covmean):
+        imag = np.abs(covmean.imag).max()
+        if imag > 1e-3 * max(1.0, np.abs(covmean.real).max()):
+            warnings.warn(f"sqrtm of the covariance product has imaginary part {imag:.3g}; using the real part",
+                          RuntimeWarning, stacklevel=2)
+        covmean = covmean.real
+    diff = mu1 - mu2
+    return float(max(diff @ diff + np.trace(s1) + np.trace(s2) - 2.0 * np.trace(covmean), 0.0))
+
+
+def frechet_distance(a: np.ndarray, b: np.ndarray, eps: float = 1e-6) -> float:
+    """Frechet distance between Gaussians fitted to feature sets a (N, D) and b (M, D), N, M >= 2."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1] or min(len(a), len(b)) < 2:
+        raise ValueError(f"features must be (N>=2, D) and (M>=2, D), got {a.shape} and {b.shape}")
+    return frechet_from_stats(a.mean(0), np.cov(a, rowvar=False), b.mean(0), np.cov(b, rowvar=False), eps)
+
+
+def normalise_by(reference: np.ndarray, *features: np.ndarray) -> list[np.ndarray]:
+    """Standardise feature sets (N_i, D) by the reference set's mean and std (M, D), as Bailando
+    does; dimensions that are constant in the reference (std < 1e-8) are centred but not scaled."""
+    ref = np.asarray(reference, dtype=np.float64)
+    mean, std = ref.mean(0), ref.std(0)
+    std = np.where(std < 1e-8, 1.0, std)
+    return [(np.asarray(f, dtype=np.float64) - mean) / std for f in (ref, *features)]
+
+
+def fid(samples: np.ndarray, reference: np.ndarray) -> float:
+    """FID of sample features (N, D) against reference features (M, D), both normalised by the
+    reference's statistics."""
+    ref, smp = normalise_by(reference, samples)
+    return frechet_distance(smp, ref)
+
+
+def fid_k(samples: np.ndarray, reference: np.ndarray) -> float:
+    """FID on kinetic features of sample windows (N, F, 22, 3) against reference windows (M, F', 22, 3)."""
+    return fid(kinetic_features(samples), kinetic_features(reference))
+
+
+def fid_g(samples: np.ndarray, reference: np.ndarray) -> float:
+    """FID on geometric features of sample windows (N, F, 22, 3) against reference windows (M, F', 22, 3)."""
+    return fid(geometric_features(samples), geometric_features(reference))
+
+
+# --- nearest-neighbour distance ---------------------------------------------------------------
+
+def canonical_windows(joints: np.ndarray) -> np.ndarray:
+    """Windows (N, F, 22, 3) turned about Y so frame 0 faces +Z, with every frame's pelvis moved
+    to x = z = 0 (heights kept): the root-relative, facing-canonical pose sequence."""
+    x = as_batch(joints)
+    across = (x[:, 0, 2] - x[:, 0, 1]) + (x[:, 0, 17] - x[:, 0, 16])  # right minus left, (N, 3)
+    yaw = np.arctan2(across[:, 2], -across[:, 0])  # heading of forward = up × across
+    c, s = np.cos(-yaw)[:, None, None], np.sin(-yaw)[:, None, None]
+    rel = x - x[:, :, :1] * np.array([1.0, 0.0, 1.0])
+    return np.stack([c * rel[..., 0] + s * rel[..., 2], rel[..., 1], -s * rel[..., 0] + c * rel[..., 2]], -1)
+
+
+def nn_distance(samples: np.ndarray, reference: np.ndarray, candidates: int = 32,
+                chunk: int = 256) -> np.ndarray:
+    """Distance (N,) in metres from each sample window to its nearest reference window.
+
+    samples (N, F, 22, 3) and reference (M, F, 22, 3), the same F. The distance is the mean
+    per-joint, per-frame Euclidean distance after `canonical_windows`. The `candidates` nearest
+    references by flattened L2 distance (one matrix product) are searched exactly; the result is
+    exact whenever the true nearest window is among them.
+    """
+    a = canonical_windows(samples).astype(np.float32)
+    b = canonical_windows(reference).astype(np.float32)
+    if a.shape[1] != b.shape[1]:
+        raise ValueError(f"samples have {a.shape[1]} frames, reference {b.shape[1]}; cut both to one length")
+    fa, fb = a.reshape(len(a), -1), b.reshape(len(b), -1)
+    nb = (fb * fb).sum(1)
+    k = min(candidates, len(b))
+    out = np.empty(len(a))
+    for lo in range(0, len(a), chunk):
+        part = fa[lo : lo + chunk]
+        d2 = nb[None] - 2.0 * part @ fb.T  # |a|² is constant per row, so it does not change the order
+        idx = np.argpartition(d2, k - 1, axis=1)[:, :k]  # (n, k)
+        exact = np.linalg.norm(a[lo : lo + chunk, None] - b[idx], axis=-1).mean(axis=(2, 3))  # (n, k)
+        out[lo : lo + chunk] = exact.min(axis=1)
+    return out
