@@ -1,0 +1,21 @@
+"""A tiny randomly initialised prior for DNO tests: no trained weights needed, fast on CPU."""
+
+from __future__ import annotations
+
+import torch
+
+from dno.model import Denoiser, ModelConfig
+from dno.prior import Prior, feature_stats
+from dno.representation import joints_to_features
+from tests import synth
+
+TINY = ModelConfig(width=32, layers=1, heads=2, ff=64, dropout=0.0, max_frames=64)
+
+
+def tiny_prior(seed: int = 0) -> Prior:
+    """A Denoiser(TINY) with seeded random weights and feature statistics of synthetic motions."""
+    torch.manual_seed(seed)
+    model = Denoiser(TINY).eval().requires_grad_(False)
+    feats = [joints_to_features(synth.motion(60, s), synth.offsets()) for s in range(3)]
+    mean, std = feature_stats(feats)
+    return Prior(model, torch.as_tensor(mean), torch.as_tensor(std), synth.offsets(), [], [], ddim_steps=2)
