@@ -1,0 +1,212 @@
+"""The paper's tasks as builders of (criterion, initial latent, DNO settings), plus motion → latent.
+
+Every builder returns a `Task`; `solve(prior, task)` runs it. Joints are (B, F, 22, 3) metres in
+the prior's canonical placement (frame 0's pelvis at the xz origin facing +Z, as
+`dno.representation.features_to_joints` decodes every latent), e.g. `dno.data.windows_from_files`.
+Defaults follow the paper (Karunratanakul et al. 2024, sec. 4-5 and appendix B): lr 0.05, 50
+warm-up steps, cosine decay, λ_decorr 1e3; ~300 steps for edits, 500 for refinement-like tasks,
+1000 for blending.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+import torch
+
+from dno.criteria import ContentPreservation, Criterion, JointTarget, KeyframePose, Obstacles, RootPath
+from dno.diffusion import ddim_invert, ddim_timesteps
+from dno.optimize import DNO, DNOConfig, DNOResult, StepInfo
+from dno.representation import FEATURE_DIM, heading, joints_to_features
+from dno.skeleton import NUM_JOINTS
+
+JOINT_SETS: dict[int, tuple[int, ...]] = {
+    6: (0, 10, 11, 15, 20, 21),  # pelvis, feet, head, wrists
+    8: (0, 10, 11, 15, 16, 17, 20, 21),  # + shoulders
+    10: (0, 4, 5, 10, 11, 15, 16, 17, 20, 21),  # + knees
+}
+
+
+@dataclass(frozen=True)
+class Task:
+    """One DNO problem. observed: (B, F, 22) bool of the joints the task constrains (for evaluation)."""
+
+    name: str
+    criterion: Criterion
+    z_init: torch.Tensor  # (B, F, 263)
+    cfg: DNOConfig
+    z_start: torch.Tensor | None = None
+    stop: Criterion | None = None
+    observed: np.ndarray | None = None
+
+
+def solve(prior, task: Task, callback: Callable[[StepInfo], bool | None] | None = None) -> DNOResult:
+    """Run a task's DNO to the end of its schedule (or its tolerance)."""
+    return DNO(prior, task.criterion, task.z_init, task.cfg, z_start=task.z_start, stop=task.stop).run(callback)
+
+
+def random_latent(batch: int, frames: int, seed: int = 0) -> torch.Tensor:
+    """Seeded standard normal z (batch, frames, 263)."""
+    return torch.randn(batch, frames, FEATURE_DIM, generator=torch.Generator().manual_seed(seed))
+
+
+def _joints(a: np.ndarray, name: str) -> np.ndarray:
+    a = np.asarray(a, np.float32)
+    if a.ndim == 3:
+        a = a[None]
+    if a.ndim != 4 or a.shape[2:] != (NUM_JOINTS, 3):
+        raise ValueError(f"{name} must be (B, F, {NUM_JOINTS}, 3) or (F, {NUM_JOINTS}, 3) metres, got {a.shape}")
+    return a
+
+
+def dense_target(joints: np.ndarray, observed: np.ndarray) -> JointTarget:
+    """A JointTarget on the observed (B, F, 22) joints of joints (B, F, 22, 3) (all axes)."""
+    mask = np.repeat(observed[..., None], 3, axis=-1).astype(np.float32)
+    return JointTarget(joints * mask, mask)
+
+
+# --- editing from a current latent ----------------------------------------------------------
+
+def edit(prior, z: torch.Tensor, target: Criterion, edited_frames: list[int], free_joints: tuple[int, ...] = (),
+         lambda_cont: float = 1e-3, content_weight: float = 1.0, ramp: int = 10, steps: int = 300,
+         ddim_steps: int = 10, **cfg) -> Task:
+    """Trajectory or joint/pose editing of the motion decoded from z (B, F, 263).
+
+    The criterion is `target` (a JointTarget, RootPath, ...) plus content preservation of the
+    current motion away from `edited_frames` (root path and ground-relative pose, weights ramping
+    over `ramp` frames) and λ_cont ‖z − z_start‖ (the paper's latent penalty; alone it lets a joint
+    drag slide the root, hence the explicit content term). The stop criterion is `target`.
+    """
+    with torch.no_grad():
+        reference = prior.to_joints(prior.decode(z, ddim_steps)).numpy()
+    keep = ContentPreservation.around(reference, edited_frames, ramp, free_joints, pose_weight=content_weight,
+                                      root_weight=content_weight)
+    criterion = target + keep if content_weight > 0 else target
+    config = DNOConfig(steps=steps, lambda_cont=lambda_cont, ddim_steps=ddim_steps, **cfg)
+    return Task("edit", criterion, z.detach().clone(), config, z_start=z.detach().clone(), stop=target)
+
+
+def obstacle(goal: np.ndarray, centers: np.ndarray, radii: np.ndarray, frames: int = 120, batch: int = 1,
+             seed: int = 0, steps: int = 300, ddim_steps: int = 10, margin: float = 0.1, **cfg) -> Task:
+    """Reach `goal` (2,) xz with the pelvis at the last frame while keeping the pelvis out of the
+    circles (centers (K, 2), radii (K,)); random initial latents."""
+    goal = np.asarray(goal, np.float32).reshape(1, 2)
+    criterion = RootPath(np.array([frames - 1]), goal) + Obstacles(centers, radii, margin=margin, weight=10.0)
+    config = DNOConfig(steps=steps, ddim_steps=ddim_steps, seed=seed, **cfg)
+    return Task("obstacle", criterion, random_latent(batch, frames, seed), config, stop=criterion)
+
+
+# --- tasks on observed joints ---------------------------------------------------------------
+
+def refinement(noisy: np.ndarray, seed: int = 0, steps: int = 500, ddim_steps: int = 10,
+               z_init: torch.Tensor | None = None, **cfg) -> Task:
+    """Denoise observed joints (B, F, 22, 3): dense targets on every joint and frame, random init."""
+    noisy = _joints(noisy, "noisy")
+    observed = np.ones(noisy.shape[:3], bool)
+    z0 = random_latent(len(noisy), noisy.shape[1], seed) if z_init is None else z_init
+    return Task("refinement", dense_target(noisy, observed), z0,
+                DNOConfig(steps=steps, ddim_steps=ddim_steps, seed=seed, **cfg), observed=observed)
+
+
+def completion(joints: np.ndarray, joint_set: int = 6, seed: int = 0, steps: int = 500, ddim_steps: int = 10,
+               **cfg) -> Task:
+    """Complete a motion from the paper's joint sets (6, 8 or 10 joints) observed at every frame."""
+    if joint_set not in JOINT_SETS:
+        raise ValueError(f"joint set must be one of {sorted(JOINT_SETS)}, got {joint_set}")
+    joints = _joints(joints, "joints")
+    observed = np.zeros(joints.shape[:3], bool)
+    observed[:, :, list(JOINT_SETS[joint_set])] = True
+    return Task(f"completion{joint_set}", dense_target(joints, observed), random_latent(len(joints), joints.shape[1],
+                seed), DNOConfig(steps=steps, ddim_steps=ddim_steps, seed=seed, **cfg), observed=observed)
+
+
+def inbetween(start: np.ndarray, end: np.ndarray, frames: int, hold: int = 1, seed: int = 0, steps: int = 500,
+              ddim_steps: int = 10, **cfg) -> Task:
+    """In-betweening: global poses at the first and last `hold` frames (start, end: (B, hold, 22, 3)
+    or (B, 22, 3)); the start must be in the canonical placement (pelvis xz at the origin, facing +Z)."""
+    start, end = (np.asarray(p, np.float32) for p in (start, end))
+    start, end = (p[:, None] if p.ndim == 3 else p for p in (start, end))
+    if start.shape[1] != hold or end.shape[1] != hold:
+        raise ValueError(f"start and end must hold {hold} poses each, got {start.shape} and {end.shape}")
+    frame_ids = np.r_[np.arange(hold), np.arange(frames - hold, frames)]
+    crit = KeyframePose(frame_ids, np.concatenate([start, end], axis=1))
+    observed = np.zeros((len(start), frames, NUM_JOINTS), bool)
+    observed[:, frame_ids] = True
+    return Task("inbetween", crit, random_latent(len(start), frames, seed),
+                DNOConfig(steps=steps, ddim_steps=ddim_steps, seed=seed, **cfg), stop=crit, observed=observed)
+
+
+def _turn(v: np.ndarray, phi: float) -> np.ndarray:
+    """Rotate points v (..., 3) about +Y by phi (the heading convention of dno.representation)."""
+    c, s = np.cos(phi), np.sin(phi)
+    return np.stack([v[..., 0] * c + v[..., 2] * s, v[..., 1], -v[..., 0] * s + v[..., 2] * c], axis=-1)
+
+
+def align_after(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Motion b (B, Fb, 22, 3) turned and moved so it starts where and how a (B, Fa, 22, 3) ends."""
+    ground = np.array([1.0, 0.0, 1.0])
+    out = [_turn(bi - bi[0, 0] * ground, heading(ai)[-1] - heading(bi)[0]) + ai[-1, 0] * ground
+           for ai, bi in zip(a, b, strict=True)]
+    return np.stack(out).astype(np.float32)
+
+
+def blend(a: np.ndarray, b: np.ndarray, window: int = 10, seed: int = 0, steps: int = 1000, ddim_steps: int = 10,
+          **cfg) -> tuple[Task, np.ndarray]:
+    """Blend a then b (appendix B): dense targets on both except a `window`-frame transition around the
+    seam; λ_cont 0, λ_decorr 1e3, γ 0. Returns the task and the concatenated target (B, Fa + Fb, 22, 3)."""
+    a, b = _joints(a, "a"), _joints(b, "b")
+    target = np.concatenate([a, align_after(a, b)], axis=1)
+    seam = a.shape[1]
+    observed = np.ones(target.shape[:3], bool)
+    observed[:, max(0, seam - window // 2) : seam + (window - window // 2)] = False
+    config = DNOConfig(steps=steps, ddim_steps=ddim_steps, lambda_cont=0.0, lambda_decorr=1e3, perturb=0.0,
+                       seed=seed, **cfg)
+    return Task("blend", dense_target(target, observed), random_latent(len(a), target.shape[1], seed), config,
+                observed=observed), target
+
+
+# --- motion → latent ------------------------------------------------------------------------
+
+def invert(prior, joints: np.ndarray, ddim_steps: int = 10) -> torch.Tensor:
+    """DDIM inversion of joints (B, F, 22, 3) (canonical placement) → z (B, F, 263)."""
+    joints = _joints(joints, "joints")
+    feats = np.stack([joints_to_features(j, prior.offsets) for j in joints])
+    x0 = prior.normalize(torch.as_tensor(feats))
+    with torch.no_grad():
+        return ddim_invert(prior.model, x0, ddim_timesteps(ddim_steps))
+
+
+@dataclass(frozen=True)
+class LatentFit:
+    """A latent for an imported motion: z (B, F, 263), its decoded joints, and the errors (cm, MPJPE
+    over all joints and frames) of plain inversion and after the dense DNO fit."""
+
+    z: torch.Tensor
+    joints: np.ndarray
+    inversion_cm: np.ndarray  # (B,)
+    fit_cm: np.ndarray  # (B,)
+    steps: int
+
+
+def _mpjpe_cm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(a - b, axis=-1).mean(axis=(1, 2)) * 100.0
+
+
+def fit_latent(prior, joints: np.ndarray, ddim_steps: int = 10, steps: int = 200, lr: float = 0.05,
+               warmup: int = 10, tol_cm: float = 0.0, callback=None, **cfg) -> LatentFit:
+    """Motion → latent: DDIM inversion, then DNO on dense targets of every joint from there.
+
+    Fit with the same `ddim_steps` that later edits use: a latent only decodes to the motion under
+    the chain it was fitted for. tol_cm > 0 stops once the RMS joint error is below it.
+    """
+    joints = _joints(joints, "joints")
+    z0 = invert(prior, joints, ddim_steps)
+    with torch.no_grad():
+        inv = prior.to_joints(prior.decode(z0, ddim_steps)).numpy()
+    task = refinement(joints, steps=steps, ddim_steps=ddim_steps, z_init=z0, lr=lr, warmup=warmup,
+                      tol=(tol_cm / 100.0) ** 2, **cfg)
+    task = replace(task, name="fit")
+    res = solve(prior, task, callback)
+    return LatentFit(res.z, res.joints, _mpjpe_cm(inv, joints), _mpjpe_cm(res.joints, joints), res.steps)

@@ -1,0 +1,112 @@
+"""Task builders and baselines on a tiny random prior and synthetic motions (shapes, masks, defaults)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from dno import baselines, tasks
+from dno.criteria import JointTarget
+from dno.optimize import DNOConfig
+from dno.representation import canonical_frame
+from tests import synth
+from tests.tiny import tiny_prior
+
+F = 32
+
+
+@pytest.fixture(scope="module")
+def prior():
+    torch.set_num_threads(1)
+    return tiny_prior(1)
+
+
+@pytest.fixture(scope="module")
+def clips() -> np.ndarray:
+    return np.stack([canonical_frame(synth.motion(F, s)) for s in (0, 1)]).astype(np.float32)
+
+
+def test_refinement_and_completion_masks(clips):
+    ref = tasks.refinement(clips, steps=5, ddim_steps=2)
+    assert ref.observed.all() and ref.z_init.shape == (2, F, 263) and ref.cfg.steps == 5
+    assert ref.cfg.lr == 0.05 and ref.cfg.warmup == 50 and ref.cfg.lambda_decorr == 1e3
+    comp = tasks.completion(clips, joint_set=8, steps=5)
+    assert comp.observed.sum(-1).max() == 8 and set(np.flatnonzero(comp.observed[0, 0])) == set(tasks.JOINT_SETS[8])
+    assert comp.criterion.mask[:, :, 1].sum() == 0  # the left hip is not observed
+    with pytest.raises(ValueError, match="joint set"):
+        tasks.completion(clips, joint_set=7)
+
+
+def test_inbetween_constrains_first_and_last_frames(clips):
+    task = tasks.inbetween(clips[:, 0], clips[:, -1], F, steps=5)
+    assert task.observed[:, [0, -1]].all() and not task.observed[:, 1:-1].any()
+    j = torch.as_tensor(clips)
+    assert task.criterion.loss(j, torch.zeros(2, F, 263)).max() < 1e-10
+
+
+def test_blend_aligns_the_second_motion_and_leaves_a_window(clips):
+    task, target = tasks.blend(clips[:, :20], clips[::-1, :20], window=10, steps=5)
+    assert target.shape == (2, 40, 22, 3) and task.cfg.lambda_cont == 0.0 and task.cfg.perturb == 0.0
+    assert not task.observed[:, 15:25].any() and task.observed[:, :15].all() and task.observed[:, 25:].all()
+    np.testing.assert_allclose(target[:, 20, 0, [0, 2]], clips[:, 19, 0, [0, 2]], atol=1e-5)  # b starts where a ends
+    assert tasks.blend(clips[:, :20], clips[:, :20], steps=5)[0].cfg.steps == 5
+
+
+def test_edit_preserves_content_and_stops_on_the_target(prior):
+    z = tasks.random_latent(1, F, 3)
+    with torch.no_grad():
+        j = prior.to_joints(prior.decode(z, 2)).numpy()
+    target = JointTarget.at(F, [(16, 21, tuple(j[0, 16, 21] + [0.1, 0.0, 0.0]))])
+    task = tasks.edit(prior, z, target, [16], steps=20, ddim_steps=2, warmup=0)
+    assert task.stop is target and task.cfg.lambda_cont > 0 and torch.equal(task.z_start, z)
+    first = target.loss(torch.as_tensor(j), None).item()
+    res = tasks.solve(prior, task)
+    assert res.steps == 20
+    with torch.no_grad():
+        final = target.loss(torch.as_tensor(res.joints), None).item()
+    assert final < first
+
+
+def test_obstacle_task(prior):
+    task = tasks.obstacle(np.array([0.0, 3.0]), np.array([[0.0, 1.5]]), np.array([0.5]), frames=F, batch=2, steps=3,
+                          ddim_steps=1)
+    assert task.z_init.shape == (2, F, 263)
+    assert tasks.solve(prior, task).steps == 3
+
+
+def test_fit_latent_reports_errors(prior, clips):
+    fit = tasks.fit_latent(prior, clips, ddim_steps=2, steps=15, warmup=0)
+    assert fit.z.shape == (2, F, 263) and fit.joints.shape == clips.shape and fit.steps == 15
+    assert np.all(np.isfinite(fit.inversion_cm)) and np.all(fit.fit_cm <= fit.inversion_cm + 1e-3)
+
+
+def test_loss_guided_moves_toward_the_target(prior, clips):
+    crit = tasks.dense_target(clips, np.ones(clips.shape[:3], bool))
+    z = tasks.random_latent(2, F, 0)
+    plain = prior.to_joints(baselines.loss_guided(prior, crit, z, ddim_steps=2, scale=0.0))
+    guided = prior.to_joints(baselines.loss_guided(prior, crit, z, ddim_steps=2, scale=2.0, iters=3))
+    assert (crit.loss(guided, None) < crit.loss(plain, None)).all()
+
+
+def test_sdedit_timesteps_and_output(prior, clips):
+    assert baselines.sdedit_timesteps(300, 4) == [300, 200, 100, 0]
+    with pytest.raises(ValueError, match="start step"):
+        baselines.sdedit_timesteps(1000, 4)
+    out = baselines.sdedit(prior, clips, 200, ddim_steps=2)
+    assert out.shape == (2, F, 263) and torch.isfinite(out).all()
+
+
+def test_no_prior_and_smoothing(clips):
+    rng = np.random.default_rng(0)
+    noisy = clips + rng.normal(0, 0.05, clips.shape).astype(np.float32)
+    crit = tasks.dense_target(noisy, np.ones(clips.shape[:3], bool))
+    lengths = np.linalg.norm(synth.offsets(), axis=-1)
+    fit = baselines.no_prior(crit, noisy, lengths, steps=50)
+    err = lambda a: np.linalg.norm(a - clips, axis=-1).mean()  # noqa: E731
+    assert err(fit) < err(noisy) and err(baselines.smooth(noisy, 2.0)) < err(noisy)
+
+
+def test_task_settings_are_overridable(clips):
+    task = tasks.refinement(clips, steps=7, ddim_steps=3, lr=0.2, warmup=0)
+    assert task.cfg == DNOConfig(steps=7, ddim_steps=3, lr=0.2, warmup=0)
