@@ -1,0 +1,195 @@
+"""The training set: Bandai takes → canonical joints → HumanML3D features, split, cached, windowed.
+
+`python -m dno.data --build [--data DIR]` parses every take once, derives the canonical skeleton
+from the training takes (assets/skeleton.json), and writes a cache outside git (cache/). Takes are
+kept whole in the cache; windows of 40-196 frames are cut at training time, so short takes count.
+Mirrored copies (left/right swapped) double the data.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import re
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dno.representation import SLICES, canonical_frame, joints_to_features, mirror_joints
+from dno.skeleton import Skeleton, derive_offsets, to_canonical
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_DATA = ROOT.parent / "shared" / "mocap" / "bandai"
+CACHE = ROOT / "cache" / "bandai_v1.npz"
+MIN_FRAMES, MAX_FRAMES = 40, 196
+VAL_EVERY = 8  # one take in 8 of each content goes to validation
+_NAME = re.compile(r"dataset-(\d)_(.+?)_([a-z-]+)_(\d+)\.bvh(\.gz)?$")
+
+
+def parse_name(path: Path) -> tuple[str, str, str]:
+    """(content, style, take id) from a Bandai file name, e.g. dataset-1_walk_happy_001.bvh.gz."""
+    m = _NAME.match(path.name)
+    if not m:
+        return ("unknown", "unknown", path.stem)
+    return m.group(2), m.group(3), f"{m.group(1)}_{m.group(4)}"
+
+
+def _rank(path: Path) -> str:
+    return hashlib.sha1(path.name.encode()).hexdigest()
+
+
+def split_files(paths: list[Path]) -> dict[str, list[Path]]:
+    """Deterministic split by take, stratified by content: within each content, one take in
+    VAL_EVERY (ordered by a hash of the file name) is held out for validation."""
+    by_content: dict[str, list[Path]] = defaultdict(list)
+    for p in paths:
+        by_content[parse_name(p)[0]].append(p)
+    out: dict[str, list[Path]] = {"train": [], "val": []}
+    for content in sorted(by_content):
+        ranked = sorted(by_content[content], key=_rank)
+        for i, p in enumerate(ranked):
+            out["val" if i % VAL_EVERY == VAL_EVERY // 2 else "train"].append(p)
+    return {k: sorted(v) for k, v in out.items()}
+
+
+def list_takes(data_dir: Path = DEFAULT_DATA) -> list[Path]:
+    paths = sorted(list(data_dir.glob("*.bvh.gz")) + list(data_dir.glob("*.bvh")))
+    if not paths:
+        raise FileNotFoundError(f"no .bvh or .bvh.gz files in {data_dir}; pass --data DIR")
+    return paths
+
+
+def load_raw(paths: list[Path]) -> list[np.ndarray]:
+    """Joints (F, 22, 3) of each take at 20 fps, floor at 0, facing +Z; not yet canonical."""
+    from tqdm import tqdm
+
+    from dno.retarget import load_motion
+
+    return [load_motion(p, canonical=False) for p in tqdm(paths, desc="parse BVH", unit="take")]
+
+
+def windows_from_files(paths: list[Path], frames: int, stride: int) -> np.ndarray:
+    """Real windows (N, frames, 22, 3) float32 on the canonical skeleton, each re-canonicalised
+    (frame 0 at the origin facing +Z, floor of the take at 0). Takes shorter than `frames` give none."""
+    offsets = Skeleton.load().offsets
+    out = []
+    for joints in load_raw(paths):
+        joints = to_canonical(joints, offsets)
+        for s in range(0, len(joints) - frames + 1, stride):
+            out.append(canonical_frame(joints[s : s + frames]))
+    if not out:
+        raise ValueError(f"no take in {len(paths)} files has {frames} frames")
+    return np.stack(out).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class Takes:
+    """Features of whole takes. features: list of (F_i, 263); content/style label indices (1-based)."""
+
+    features: list[np.ndarray]
+    offsets: np.ndarray  # (22, 3) the canonical skeleton the features were made on
+    content: np.ndarray
+    style: np.ndarray
+    names: list[str]
+    content_names: list[str]
+    style_names: list[str]
+
+    def lengths(self) -> np.ndarray:
+        return np.array([len(f) for f in self.features])
+
+
+def build_cache(data_dir: Path = DEFAULT_DATA, cache: Path = CACHE) -> None:
+    """Parse all takes, derive the canonical skeleton from training takes, write features."""
+    split = split_files(list_takes(data_dir))
+    paths = split["train"] + split["val"]
+    raw = load_raw(paths)
+    n_train = len(split["train"])
+    offsets = derive_offsets(np.concatenate(raw[:n_train])[::4])
+    Skeleton(offsets).save()
+    contents = sorted({parse_name(p)[0] for p in paths})
+    styles = sorted({parse_name(p)[1] for p in paths})
+    feats, meta = [], []
+    for i, (p, joints) in enumerate(zip(paths, raw, strict=True)):
+        content, style, _ = parse_name(p)
+        canon = to_canonical(joints, offsets)
+        for j in (canon, mirror_joints(canon)):
+            feats.append(joints_to_features(j, offsets))
+            meta.append((i < n_train, contents.index(content) + 1, styles.index(style) + 1, p.name))
+    write_cache(cache, feats, meta, contents, styles, offsets)
+    print(f"cached {len(meta)} sequences ({n_train} train takes, {len(paths) - n_train} val) to {cache}")
+
+
+def write_cache(cache: Path, features: list[np.ndarray], meta: list[tuple[bool, int, int, str]],
+                content_names: list[str], style_names: list[str], offsets: np.ndarray) -> None:
+    """Write takes' features (F_i, 263) with (is_train, content, style, name) per take."""
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    cols = list(zip(*meta, strict=True))
+    np.savez(cache, **{f"f{i}": f for i, f in enumerate(features)}, is_train=np.array(cols[0]),
+             content=np.array(cols[1]), style=np.array(cols[2]), names=np.array(cols[3]),
+             content_names=np.array(content_names), style_names=np.array(style_names), offsets=offsets)
+
+
+def pad_short(features: np.ndarray, min_frames: int = MIN_FRAMES) -> np.ndarray:
+    """Hold the first and last pose of a take shorter than min_frames (F, 263) so it yields
+    windows: the held frames repeat the edge pose with zero velocities (standing still)."""
+    missing = min_frames - len(features)
+    if missing <= 0:
+        return features
+    still = features[[0, -1]].copy()
+    for name in ("root_rot_vel", "root_lin_vel", "local_vel"):
+        still[:, SLICES[name]] = 0.0
+    before, after = missing // 2, missing - missing // 2
+    return np.concatenate([np.repeat(still[:1], before, 0), features, np.repeat(still[1:], after, 0)])
+
+
+def load_takes(split: str, cache: Path = CACHE) -> Takes:
+    """The cached takes of 'train' or 'val' (mirrored copies included); short takes padded."""
+    if not cache.exists():
+        raise FileNotFoundError(f"{cache} is missing; run `python -m dno.data --build` first")
+    z = np.load(cache)
+    keep = np.flatnonzero(z["is_train"] == (split == "train"))
+    offsets = z["offsets"] if "offsets" in z else Skeleton.load().offsets
+    return Takes([pad_short(z[f"f{i}"]) for i in keep], offsets, z["content"][keep], z["style"][keep],
+                 [str(n) for n in z["names"][keep]], list(map(str, z["content_names"])),
+                 list(map(str, z["style_names"])))
+
+
+class WindowSampler:
+    """Random batches of equal-length windows. A batch draws one length L in [40, 196] (capped by
+    the longest take), then windows from takes of at least L frames, weighted by their count."""
+
+    def __init__(self, takes: Takes, seed: int = 0, min_frames: int = MIN_FRAMES, max_frames: int = MAX_FRAMES):
+        self.takes = takes
+        self.lengths = takes.lengths()
+        self.rng = np.random.default_rng(seed)
+        self.min_frames = min(min_frames, int(self.lengths.max()))
+        self.max_frames = min(max_frames, int(self.lengths.max()))
+
+    def batch(self, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(features (size, L, 263), content (size,), style (size,))."""
+        length = int(self.rng.integers(self.min_frames, self.max_frames + 1))
+        weight = np.clip(self.lengths - length + 1, 0, None).astype(np.float64)
+        idx = self.rng.choice(len(weight), size=size, p=weight / weight.sum())
+        starts = [int(self.rng.integers(0, self.lengths[i] - length + 1)) for i in idx]
+        feats = np.stack([self.takes.features[i][s : s + length] for i, s in zip(idx, starts, strict=True)])
+        return feats, self.takes.content[idx], self.takes.style[idx]
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description="Build the preprocessed Bandai cache (outside git).")
+    ap.add_argument("--build", action="store_true", help="parse all takes and write the cache")
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    ap.add_argument("--cache", type=Path, default=CACHE)
+    args = ap.parse_args(argv)
+    if args.build:
+        build_cache(args.data, args.cache)
+    else:
+        takes = load_takes("train", args.cache)
+        lens = takes.lengths()
+        print(f"{len(lens)} train sequences, frames min {lens.min()} median {np.median(lens)} max {lens.max()}")
+
+
+if __name__ == "__main__":
+    main()

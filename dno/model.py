@@ -1,0 +1,81 @@
+"""The denoiser: an MDM-like transformer that predicts the clean motion x0 from x_t.
+
+Tokens: one per frame (input projection of the 263 normalised features, after a small temporal
+convolution) plus one leading token for the diffusion step and the optional content/style labels.
+Sinusoidal positional encoding, so any length up to `max_frames` works. Classifier-free dropout of
+the labels lets the same model sample unconditionally (index 0 of each label table means "none").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from dno.representation import FEATURE_DIM
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    feature_dim: int = FEATURE_DIM
+    width: int = 192
+    layers: int = 4
+    heads: int = 4
+    ff: int = 512
+    dropout: float = 0.1
+    max_frames: int = 196
+    num_content: int = 0  # label vocabulary sizes, 0 = unconditional model
+    num_style: int = 0
+    cond_drop: float = 0.1  # classifier-free dropout probability of the labels during training
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def sinusoid(positions: torch.Tensor, dim: int) -> torch.Tensor:
+    """positions (...,) float → (..., dim) sinusoidal embedding."""
+    half = dim // 2
+    freq = torch.exp(-math.log(10000.0) * torch.arange(half, device=positions.device) / half)
+    angle = positions[..., None].float() * freq
+    return torch.cat([angle.sin(), angle.cos()], dim=-1)
+
+
+class Denoiser(nn.Module):
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.width
+        self.in_conv = nn.Conv1d(cfg.feature_dim, d, kernel_size=3, padding=1)
+        self.time_mlp = nn.Sequential(nn.Linear(d, d), nn.SiLU(), nn.Linear(d, d))
+        self.content = nn.Embedding(cfg.num_content + 1, d) if cfg.num_content else None
+        self.style = nn.Embedding(cfg.num_style + 1, d) if cfg.num_style else None
+        layer = nn.TransformerEncoderLayer(d, cfg.heads, cfg.ff, cfg.dropout, activation="gelu",
+                                           batch_first=True, norm_first=True)
+        self.encoder = nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)
+        self.norm = nn.LayerNorm(d)
+        self.out_conv = nn.Conv1d(d, cfg.feature_dim, kernel_size=3, padding=1)
+        self.register_buffer("pos", sinusoid(torch.arange(cfg.max_frames + 1), d), persistent=False)
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, content: torch.Tensor | None = None,
+                style: torch.Tensor | None = None) -> torch.Tensor:
+        """x (B, F, 263) noisy normalised features, t (B,) diffusion steps → x0 estimate (B, F, 263).
+
+        content / style (B,) long label indices (0 = none); omitted means unconditional.
+        """
+        b, f, _ = x.shape
+        if f > self.cfg.max_frames:
+            raise ValueError(f"{f} frames exceed the model's max_frames={self.cfg.max_frames}")
+        cond = self.time_mlp(sinusoid(t, self.cfg.width))  # (B, d)
+        if self.content is not None and content is not None:
+            cond = cond + self.content(content)
+        if self.style is not None and style is not None:
+            cond = cond + self.style(style)
+        h = self.in_conv(x.transpose(1, 2)).transpose(1, 2)  # (B, F, d)
+        h = torch.cat([cond[:, None], h], dim=1) + self.pos[: f + 1]
+        h = self.norm(self.encoder(h))[:, 1:]  # drop the condition token
+        return self.out_conv(h.transpose(1, 2)).transpose(1, 2)
+
+    def num_params(self) -> int:
+        return sum(p.numel() for p in self.parameters())

@@ -1,0 +1,182 @@
+"""Train the motion prior: `python -m dno.train [--run-dir runs/prior] [--steps N] [--tiny]`.
+
+x0-prediction with a feature MSE plus geometric losses on the recovered joints (positions,
+velocities, accelerations, foot contact), each expressed in a unit where it matters (see
+`TrainConfig`). EMA weights, a checkpoint every `save_every` steps and resume from the run folder.
+Under `torchrun --nproc_per_node N` it trains with DistributedDataParallel over gloo.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from dno.data import CACHE, Takes, WindowSampler, load_takes
+from dno.diffusion import NUM_TRAIN_STEPS, q_sample
+from dno.model import Denoiser, ModelConfig
+from dno.prior import Prior, feature_stats
+from dno.representation import SLICES
+from dno.skeleton import FOOT_JOINTS
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    steps: int = 12000
+    batch: int = 32
+    lr: float = 4e-4
+    warmup: int = 500
+    weight_decay: float = 0.01
+    ema: float = 0.999
+    seed: int = 0
+    save_every: int = 250
+    # Geometric losses are MSEs of the recovered joints in a stated unit: a 5 cm position error,
+    # a 1 cm/frame velocity error or a 0.5 cm/frame^2 acceleration error costs as much as a
+    # one-standard-deviation feature error.
+    pos_unit: float = 0.05
+    vel_unit: float = 0.01
+    acc_unit: float = 0.005
+    w_pos: float = 1.0
+    w_vel: float = 1.0
+    w_acc: float = 1.0
+    w_foot: float = 1.0
+    max_frames: int = 196
+
+
+def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torch.Tensor, style: torch.Tensor,
+           cfg: TrainConfig, gen: torch.Generator) -> dict[str, torch.Tensor]:
+    """Loss terms for one batch x0 (B, F, 263) of normalised features."""
+    b = x0.shape[0]
+    t = torch.randint(0, NUM_TRAIN_STEPS, (b,), generator=gen)
+    noise = torch.randn(x0.shape, generator=gen)
+    drop = torch.rand(b, generator=gen) < model_cfg(model).cond_drop
+    content, style = content.masked_fill(drop, 0), style.masked_fill(drop, 0)
+    pred = model(q_sample(x0, t, noise), t, content, style)
+    out = {"feat": F.mse_loss(pred, x0)}
+    jp, jt = prior.to_joints(pred), prior.to_joints(x0)  # (B, F, 22, 3)
+    out["pos"] = cfg.w_pos * F.mse_loss(jp, jt) / cfg.pos_unit**2
+    vp, vt = jp[:, 1:] - jp[:, :-1], jt[:, 1:] - jt[:, :-1]
+    out["vel"] = cfg.w_vel * F.mse_loss(vp, vt) / cfg.vel_unit**2
+    out["acc"] = cfg.w_acc * F.mse_loss(vp[:, 1:] - vp[:, :-1], vt[:, 1:] - vt[:, :-1]) / cfg.acc_unit**2
+    contact = prior.denormalize(x0)[:, :-1, SLICES["contact"]] > 0.5  # (B, F-1, 4)
+    foot_vel = vp[:, :, list(FOOT_JOINTS)]  # (B, F-1, 4, 3)
+    out["foot"] = cfg.w_foot * (foot_vel.square().sum(-1) * contact).mean() / cfg.vel_unit**2
+    out["total"] = sum(out.values())
+    return out
+
+
+def model_cfg(model: torch.nn.Module) -> ModelConfig:
+    return (model.module if hasattr(model, "module") else model).cfg
+
+
+def _lr(step: int, cfg: TrainConfig) -> float:
+    if step < cfg.warmup:
+        return cfg.lr * (step + 1) / cfg.warmup
+    frac = (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup)
+    return cfg.lr * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * min(frac, 1.0))))
+
+
+def _save(path: Path, model, ema, opt, step: int, cfg: TrainConfig, prior: Prior, log: list, elapsed: float) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save({"model": model.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(), "step": step,
+                "elapsed": elapsed,
+                "train_config": asdict(cfg), "model_config": ema.cfg.to_dict(), "mean": prior.mean,
+                "std": prior.std, "offsets": prior.offsets, "content_names": prior.content_names,
+                "style_names": prior.style_names, "log": log}, tmp)
+    os.replace(tmp, path)  # atomic: a crash mid-save keeps the previous checkpoint
+
+
+def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress: bool = True) -> Prior:
+    """Train (or resume) in `run`; returns the EMA prior. Distributed when WORLD_SIZE > 1."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("gloo")
+    torch.manual_seed(cfg.seed)
+    mean, std = feature_stats(takes.features)
+    ema = Denoiser(mcfg)
+    prior = Prior(ema, torch.from_numpy(mean), torch.from_numpy(std), takes.offsets, takes.content_names,
+                  takes.style_names)
+    model = copy.deepcopy(ema)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    run.mkdir(parents=True, exist_ok=True)
+    ckpt, step, log, elapsed = run / "last.pt", 0, [], 0.0
+    if ckpt.exists():
+        state = torch.load(ckpt, map_location="cpu", weights_only=False)
+        model.load_state_dict(state["model"])
+        ema.load_state_dict(state["ema"])
+        opt.load_state_dict(state["opt"])
+        step, log, elapsed = state["step"], state["log"], state.get("elapsed", 0.0)
+        prior.mean, prior.std = state["mean"], state["std"]
+    ema.requires_grad_(False)
+    net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    sampler = WindowSampler(takes, seed=cfg.seed * 1000 + rank * 7919 + step)
+    gen = torch.Generator().manual_seed(cfg.seed * 1000 + rank * 7919 + step + 1)
+    bar = tqdm(total=cfg.steps, initial=step, disable=not progress or rank != 0, desc="train", unit="step")
+    t0 = time.time()
+    while step < cfg.steps:
+        feats, content, style = sampler.batch(cfg.batch)
+        x0 = prior.normalize(torch.from_numpy(feats))
+        terms = losses(net, prior, x0, torch.from_numpy(content), torch.from_numpy(style), cfg, gen)
+        for g in opt.param_groups:
+            g["lr"] = _lr(step, cfg)
+        opt.zero_grad(set_to_none=True)
+        terms["total"].backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        with torch.no_grad():
+            decay = min(cfg.ema, (step + 1) / (step + 10))
+            for pe, pm in zip(ema.parameters(), model.parameters(), strict=True):
+                pe.lerp_(pm, 1 - decay)
+        step += 1
+        log.append({"step": step, **{k: round(float(v.detach()), 5) for k, v in terms.items()}})
+        bar.update(1)
+        bar.set_postfix({k: f"{float(v.detach()):.3f}" for k, v in terms.items()})
+        if rank == 0 and (step % cfg.save_every == 0 or step == cfg.steps):
+            _save(ckpt, model, ema, opt, step, cfg, prior, log, elapsed + time.time() - t0)
+    bar.close()
+    if rank == 0:
+        prior.info = {"train_steps": step, "train_seconds": round(elapsed + time.time() - t0, 1),
+                      "train_config": asdict(cfg)}
+    return prior
+
+
+TINY = ModelConfig(width=32, layers=1, heads=2, ff=64, dropout=0.0)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description="Train the DNO Studio motion prior.")
+    ap.add_argument("--run-dir", type=Path, default=Path("runs/prior"), help="run folder (resumes from last.pt)")
+    ap.add_argument("--export", type=Path, default=None, help="write the EMA prior (fp16) here when done")
+    ap.add_argument("--cache", type=Path, default=CACHE, help="preprocessed takes (python -m dno.data --build)")
+    ap.add_argument("--tiny", action="store_true", help="a tiny model for smoke tests")
+    ap.add_argument("--unconditional", action="store_true", help="no content/style labels")
+    for f in fields(TrainConfig):
+        ap.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
+    args = ap.parse_args(argv)
+    cfg = TrainConfig(**{f.name: getattr(args, f.name) for f in fields(TrainConfig)})
+    takes = load_takes("train", args.cache)
+    labels = {} if args.unconditional else {"num_content": len(takes.content_names),
+                                             "num_style": len(takes.style_names)}
+    base = TINY if args.tiny else ModelConfig()
+    mcfg = ModelConfig(**{**base.to_dict(), **labels, "max_frames": cfg.max_frames})
+    torch.set_num_threads(max(1, (os.cpu_count() or 2) // int(os.environ.get("WORLD_SIZE", "1"))))
+    prior = train(args.run_dir, cfg, mcfg, takes)
+    if args.export and int(os.environ.get("RANK", "0")) == 0:
+        prior.save(args.export)
+        print(f"wrote {args.export}")
+    if dist.is_initialized():
+        dist.destroy_process_group()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,68 @@
+import torch
+
+from dno.diffusion import ALPHA_BAR, ddim_invert, ddim_sample, ddim_timesteps, q_sample
+from dno.model import Denoiser, ModelConfig
+
+TINY = ModelConfig(width=32, layers=1, heads=2, ff=64, dropout=0.0)
+
+
+def test_schedule_shape_and_monotone():
+    assert ALPHA_BAR.shape == (1000,)
+    assert (ALPHA_BAR[1:] < ALPHA_BAR[:-1]).all()
+    assert 0.999 < ALPHA_BAR[0] < 1.0 and ALPHA_BAR[-1] < 1e-4
+
+
+def test_ddim_timesteps_exact():
+    assert ddim_timesteps(1) == [999]
+    assert ddim_timesteps(2) == [999, 0]
+    assert ddim_timesteps(4) == [999, 666, 333, 0]
+    assert ddim_timesteps(10)[:3] == [999, 888, 777]
+    assert len(ddim_timesteps(50)) == 50 and ddim_timesteps(50)[-1] == 0
+
+
+def test_ddim_with_an_oracle_denoiser_returns_its_x0():
+    x0 = torch.randn(2, 16, 263, dtype=torch.float64)
+    z = torch.randn_like(x0)
+    out = ddim_sample(lambda x, t: x0, z, ddim_timesteps(8))
+    assert torch.equal(out, x0)
+
+
+def test_ddim_is_deterministic_and_differentiable():
+    torch.manual_seed(0)
+    model = Denoiser(TINY).eval()
+    z = torch.randn(2, 24, 263, requires_grad=True)
+    a = ddim_sample(model, z, ddim_timesteps(5))
+    b = ddim_sample(model, z, ddim_timesteps(5))
+    assert torch.equal(a, b)
+    a.square().mean().backward()
+    assert torch.isfinite(z.grad).all() and z.grad.abs().sum() > 0
+
+
+def test_inversion_of_an_oracle_is_exact():
+    # With a perfect x0 oracle, inversion finds a latent that DDIM maps back to x0 exactly.
+    x0 = torch.randn(1, 12, 263, dtype=torch.float64)
+    steps = ddim_timesteps(6)
+    z = ddim_invert(lambda x, t: x0, x0, steps)
+    assert torch.allclose(ddim_sample(lambda x, t: x0, z, steps), x0)
+    assert torch.isfinite(z).all()
+
+
+def test_inversion_round_trip_with_a_model():
+    torch.manual_seed(1)
+    model = Denoiser(TINY).eval()
+    steps = ddim_timesteps(4)
+    with torch.no_grad():
+        x0 = ddim_sample(model, torch.randn(1, 20, 263), steps)
+        z = ddim_invert(model, x0, steps)
+        back = ddim_sample(model, z, steps)
+    assert torch.isfinite(z).all()
+    assert (back - x0).abs().mean() < x0.abs().mean()
+
+
+def test_q_sample_statistics():
+    g = torch.Generator().manual_seed(0)
+    x0 = torch.ones(4000, 1, 1, dtype=torch.float64)
+    t = torch.full((4000,), 500)
+    xt = q_sample(x0, t, torch.randn(x0.shape, generator=g, dtype=torch.float64))
+    ab = ALPHA_BAR[500]
+    assert abs(xt.mean() - ab.sqrt()) < 0.05 and abs(xt.var() - (1 - ab)) < 0.05

@@ -1,0 +1,75 @@
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from dno.data import WindowSampler, load_takes, pad_short, write_cache
+from dno.model import ModelConfig
+from dno.prior import load_prior
+from dno.representation import joints_to_features
+from dno.train import TINY, TrainConfig, train
+from tests import synth
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory) -> Path:
+    """A cache of synthetic takes (no mocap needed): 8 train, 2 val, one shorter than 40 frames."""
+    path = tmp_path_factory.mktemp("cache") / "synth.npz"
+    lengths = [90, 120, 70, 30, 100, 85, 95, 110, 80, 60]
+    feats = [joints_to_features(synth.motion(n, seed=i), synth.offsets()) for i, n in enumerate(lengths)]
+    meta = [(i < 8, 1 + i % 2, 1, f"take{i}") for i in range(len(lengths))]
+    write_cache(path, feats, meta, ["walk", "wave"], ["normal"], synth.offsets())
+    return path
+
+
+def test_takes_split_and_padding(cache):
+    train_takes, val_takes = load_takes("train", cache), load_takes("val", cache)
+    assert len(train_takes.features) == 8 and len(val_takes.features) == 2
+    assert train_takes.lengths().min() == 40  # the 30-frame take is padded, not dropped
+    padded = pad_short(np.ones((30, 263), np.float32))
+    assert padded.shape == (40, 263) and padded[0, 0] == 0.0 and padded[5:35].min() == 1.0
+
+
+def test_sampler_batches_have_one_length_within_bounds(cache):
+    sampler = WindowSampler(load_takes("train", cache), seed=0)
+    for _ in range(20):
+        feats, content, style = sampler.batch(4)
+        assert feats.shape[0] == 4 and 40 <= feats.shape[1] <= 120 and feats.shape[2] == 263
+        assert set(content) <= {1, 2} and set(style) == {1}
+
+
+def test_short_training_run_loss_falls_and_resumes(cache, tmp_path):
+    torch.manual_seed(0)
+    takes = load_takes("train", cache)
+    mcfg = ModelConfig(**{**TINY.to_dict(), "num_content": 2, "num_style": 1})
+    cfg = TrainConfig(steps=150, batch=8, lr=2e-3, warmup=10, save_every=50)
+    train(tmp_path / "run", cfg, mcfg, takes, progress=False)
+    log = torch.load(tmp_path / "run" / "last.pt", weights_only=False)["log"]
+    first = np.mean([r["total"] for r in log[:20]])
+    last = np.mean([r["total"] for r in log[-20:]])
+    assert last < 0.5 * first
+    # Resume: asking for more steps continues from the checkpoint's step, not from zero.
+    prior = train(tmp_path / "run", TrainConfig(**{**cfg.__dict__, "steps": 160}), mcfg, takes, progress=False)
+    assert len(torch.load(tmp_path / "run" / "last.pt", weights_only=False)["log"]) == 160
+    prior.save(tmp_path / "p.pt")
+    loaded = load_prior(tmp_path / "p.pt")
+    a = loaded.sample(2, 40, seed=3, ddim_steps=4, content="walk")
+    b = loaded.sample(2, 40, seed=3, ddim_steps=4, content="walk")
+    assert a.shape == (2, 40, 22, 3) and np.array_equal(a, b)
+
+
+def test_torchrun_two_processes(cache, tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
+           "-m", "dno.train", "--tiny", "--cache", str(cache), "--run-dir", str(tmp_path / "ddp"), "--steps", "6",
+           "--batch", "4", "--warmup", "2", "--save-every", "3", "--export", str(tmp_path / "ddp.pt")]
+    out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, timeout=240)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert (tmp_path / "ddp.pt").exists()
+    assert torch.load(tmp_path / "ddp" / "last.pt", weights_only=False)["step"] == 6
