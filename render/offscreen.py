@@ -1,0 +1,95 @@
+"""Headless rendering: a standalone EGL context, an MSAA framebuffer, RGB read-back and PNG output."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import moderngl
+import numpy as np
+from PIL import Image
+
+from render.renderer import Renderer
+from render.scene import Scene
+
+
+class HeadlessUnavailable(RuntimeError):
+    """No OpenGL 3.3 context could be created without a display."""
+
+
+def create_headless_context() -> moderngl.Context:
+    """A standalone OpenGL 3.3+ context through EGL (no DISPLAY needed; Mesa llvmpipe is enough)."""
+    try:
+        return moderngl.create_context(standalone=True, backend="egl", require=330)
+    except Exception as exc:  # moderngl raises plain Exception subclasses that vary by backend
+        raise HeadlessUnavailable(
+            f"could not create a headless EGL OpenGL 3.3 context ({exc}); install Mesa's EGL "
+            "(e.g. apt-get install libegl1 libgl1-mesa-dri) or run with a display") from exc
+
+
+class OffscreenTarget:
+    """An offscreen colour + depth framebuffer of `size` (width, height), read back as RGB.
+
+    It has one sample per pixel: the Renderer keeps its own MSAA buffer for what needs it.
+    """
+
+    def __init__(self, ctx: moderngl.Context, size: tuple[int, int]) -> None:
+        self.ctx, self.size = ctx, (int(size[0]), int(size[1]))
+        self._colour = ctx.renderbuffer(self.size, 4)
+        self._depth = ctx.depth_renderbuffer(self.size)
+        self.framebuffer = ctx.framebuffer(color_attachments=[self._colour], depth_attachment=self._depth)
+
+    def read_rgb(self) -> np.ndarray:
+        """The framebuffer as (H, W, 3) uint8, top row first."""
+        raw = self.framebuffer.read(components=3, alignment=1)
+        return np.frombuffer(raw, dtype=np.uint8).reshape(self.size[1], self.size[0], 3)[::-1].copy()
+
+    def release(self) -> None:
+        for obj in (self.framebuffer, self._colour, self._depth):
+            obj.release()
+
+
+def save_png(path: str | Path, rgb: np.ndarray) -> Path:
+    """Write an (H, W, 3) uint8 image; parent folders are created."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.asarray(rgb, dtype=np.uint8), mode="RGB").save(path)
+    return path
+
+
+class HeadlessRenderer:
+    """Context + renderer + offscreen target in one object, for scripts, tests and benchmarks.
+
+    >>> with HeadlessRenderer((1280, 720)) as hr:
+    ...     rgb = hr.render(scene)
+    """
+
+    def __init__(self, size: tuple[int, int], samples: int = 4, ctx: moderngl.Context | None = None) -> None:
+        self._own_ctx = ctx is None
+        self.ctx = ctx if ctx is not None else create_headless_context()
+        self.renderer = Renderer(self.ctx, samples)
+        self.target = OffscreenTarget(self.ctx, size)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.target.size
+
+    def draw(self, scene: Scene) -> None:
+        """Draw without reading back (what a frame costs on screen)."""
+        self.renderer.render(scene, self.target.framebuffer, self.size)
+
+    def render(self, scene: Scene) -> np.ndarray:
+        """Draw and read back: (H, W, 3) uint8."""
+        self.draw(scene)
+        return self.target.read_rgb()
+
+    def release(self) -> None:
+        self.renderer.release()
+        self.target.release()
+        if self._own_ctx:
+            self.ctx.release()
+
+    def __enter__(self) -> HeadlessRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
