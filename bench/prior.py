@@ -11,7 +11,11 @@ cached under cache/), on `dno.data.split_files`' train / validation split. Rows:
   per-seed values beside them.
 - real: the validation windows. FIDs against the training windows; nn_dist of validation windows
   to the training windows, i.e. what unseen real motion scores (samples should not be nearer).
-- floor: FID between the two halves of the validation windows, split by take (real vs real).
+- floor: real vs real under the samples' own protocol: n training windows drawn at random (a
+  perfect copy of the training distribution, at the samples' set size) against the same
+  validation windows, averaged over the seeds. `floor_val_halves` is the FID between the two halves
+  of the validation windows (split by take): near-duplicate takes of the same actors, contents and
+  styles, a tighter figure that also reflects how alike those takes are.
 fwd_bwd_ms_120 is the median time of one denoiser forward + backward (to the input; the prior's
 parameters are frozen, as in DNO) at 120 frames, batch 1, 2 threads, after warm-up.
 FIDs grow as sets shrink, so the JSON also records every set's size.
@@ -91,15 +95,19 @@ def sample_figures(samples: np.ndarray, ref: Reference) -> dict[str, float]:
     return out
 
 
-def real_figures(real: RealSet, ref: Reference) -> tuple[dict[str, float], dict[str, float]]:
-    """(the "real" row, the "floor" row)."""
+def real_figures(real: RealSet, ref: Reference, n: int, seeds: int) -> tuple[dict, dict, dict]:
+    """(the "real" row, the "floor" row, the "floor_val_halves" row)."""
     val = real.val
-    row = {"fid_k": metrics.fid(ref.val_k, metrics.kinetic_features(real.train)),
-           "fid_g": metrics.fid(ref.val_g, metrics.geometric_features(real.train))}
+    train_k, train_g = metrics.kinetic_features(real.train), metrics.geometric_features(real.train)
+    row = {"fid_k": metrics.fid(train_k, ref.val_k), "fid_g": metrics.fid(train_g, ref.val_g)}
     row.update(motion_figures(val))
     row["nn_dist"] = float(np.median(metrics.nn_distance(val, ref.nn_train)))
-    floor = {"fid_k": metrics.fid_k(real.val_a, real.val_b), "fid_g": metrics.fid_g(real.val_a, real.val_b)}
-    return row, floor
+    draws = [np.random.default_rng(seed).choice(len(real.train), size=min(n, len(real.train)), replace=False)
+             for seed in range(seeds)]
+    floor = {"fid_k": float(np.mean([metrics.fid(train_k[d], ref.val_k) for d in draws])),
+             "fid_g": float(np.mean([metrics.fid(train_g[d], ref.val_g) for d in draws]))}
+    halves = {"fid_k": metrics.fid_k(real.val_a, real.val_b), "fid_g": metrics.fid_g(real.val_a, real.val_b)}
+    return row, floor, halves
 
 
 def evaluate(real: RealSet, sampler: Sampler, n: int, seeds: int) -> dict:
@@ -111,13 +119,14 @@ def evaluate(real: RealSet, sampler: Sampler, n: int, seeds: int) -> dict:
         per_seed.append(sample_figures(samples, ref))
         print(f"seed {seed}: " + ", ".join(f"{k} {v:.4g}" for k, v in per_seed[-1].items()), flush=True)
     table = np.array([[row[k] for k in KEYS] for row in per_seed])
-    real_row, floor = real_figures(real, ref)
+    real_row, floor, halves = real_figures(real, ref, n, seeds)
     return {
         "samples": dict(zip(KEYS, map(float, table.mean(0)), strict=True)),
         "samples_std": dict(zip(KEYS, map(float, table.std(0)), strict=True)),
         "samples_per_seed": per_seed,
         "real": real_row,
         "floor": floor,
+        "floor_val_halves": halves,
         "counts": {"samples_per_seed": n, "seeds": seeds, "train": len(real.train), "val": len(real.val_a) +
                    len(real.val_b), "val_a": len(real.val_a), "val_b": len(real.val_b),
                    "nn_reference": len(ref.nn_train)},
@@ -199,7 +208,7 @@ def time_fwd_bwd(model, frames: int = 120, warmup: int = 10, iters: int = 50) ->
 
 def print_table(result: dict) -> None:
     rows = [("samples", result["samples"]), ("  ± seeds", result["samples_std"]), ("real", result["real"]),
-            ("floor", result["floor"])]
+            ("floor", result["floor"]), ("val halves", result["floor_val_halves"])]
     print(f"{'':10}" + "".join(f"{k:>16}" for k in KEYS))
     for name, row in rows:
         print(f"{name:10}" + "".join(f"{row[k]:>16.4g}" if k in row else f"{'':>16}" for k in KEYS))

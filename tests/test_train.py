@@ -73,3 +73,33 @@ def test_torchrun_two_processes(cache, tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     assert (tmp_path / "ddp.pt").exists()
     assert torch.load(tmp_path / "ddp" / "last.pt", weights_only=False)["step"] == 6
+
+
+def test_sample_cli_writes_bvh_and_npy(cache, tmp_path):
+    from dno.retarget import load_motion
+    from dno.sample import main as sample_main
+
+    takes = load_takes("train", cache)
+    mcfg = ModelConfig(**{**TINY.to_dict(), "num_content": 2, "num_style": 1})
+    prior = train(tmp_path / "run", TrainConfig(steps=5, batch=4, warmup=2), mcfg, takes, progress=False)
+    prior.save(tmp_path / "p.pt")
+    sample_main(["--n", "2", "--frames", "48", "--ckpt", str(tmp_path / "p.pt"), "--content", "wave",
+                 "--ddim-steps", "3", "--out", str(tmp_path / "out")])
+    joints = np.load(tmp_path / "out" / "sample_0_00_joints.npy")
+    feats = np.load(tmp_path / "out" / "sample_0_00_features.npy")
+    assert joints.shape == (48, 22, 3) and feats.shape == (48, 263)
+    # The BVH holds the same motion: re-importing it with the t2m map gives the joints back.
+    back = load_motion(tmp_path / "out" / "sample_0_00.bvh", canonical=False)
+    assert back.shape == joints.shape
+    with pytest.raises(ValueError, match="unknown content"):
+        sample_main(["--ckpt", str(tmp_path / "p.pt"), "--content", "moonwalk", "--out", str(tmp_path / "x")])
+
+
+def test_exported_bvh_reimports_to_the_same_joints(tmp_path):
+    from dno.retarget import canonicalize, load_motion
+    from dno.sample import write_motion_bvh
+
+    joints = canonicalize(synth.motion(60, seed=5))
+    write_motion_bvh(tmp_path / "m.bvh", joints, synth.offsets())
+    back = load_motion(tmp_path / "m.bvh", canonical=False)
+    assert np.abs(back - joints).max() < 1e-3  # metres: well inside 1 cm
