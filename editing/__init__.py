@@ -1,0 +1,12 @@
+"""The editing session: edits become criteria, a warm-started DNO worker that streams, an undo
+history of latents, files and scripting. No GL and no GUI imports; see editing.session.Session."""
+
+from editing.autosave import Recoverable, find_recoverable
+from editing.constraints import Constraint
+from editing.core import Event, Snapshot
+from editing.history import Entry, History
+from editing.motion import EditConfig, EditError, Motion, Settings
+from editing.session import Session
+
+__all__ = ["Constraint", "EditConfig", "EditError", "Entry", "Event", "History", "Motion", "Recoverable", "Session",
+           "Settings", "Snapshot", "find_recoverable"]

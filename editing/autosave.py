@@ -1,0 +1,143 @@
+"""Autosave after every committed edit, and recovery of sessions that did not close cleanly.
+
+A session autosaves its whole history (the project format of editing.files, atomically) on a
+small thread of its own, newest request wins, so the worker never waits for the disk. The file
+lives beside the project (`.walk.dno.autosave` for `walk.dno`) or, for an untitled session, in
+`autosave_dir()`. A clean `Session.close()` deletes it; one left behind by a process that is no
+longer running is a crashed session, which `find_recoverable` lists for the app to offer.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+import time
+import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from editing.motion import EditError
+
+log = logging.getLogger(__name__)
+SUFFIX = ".autosave"
+
+
+def autosave_dir() -> Path:
+    """$DNO_STUDIO_AUTOSAVE, else ~/.local/state/dno-studio/autosave."""
+    env = os.environ.get("DNO_STUDIO_AUTOSAVE")
+    return Path(env) if env else Path.home() / ".local" / "state" / "dno-studio" / "autosave"
+
+
+def autosave_path(project: Path | None) -> Path:
+    """Where a session autosaves: beside its project, or a fresh untitled name in autosave_dir()."""
+    if project is not None:
+        return project.parent / f".{project.name}{SUFFIX}"
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return autosave_dir() / f"untitled-{stamp}-{os.getpid()}.dno{SUFFIX}"
+
+
+def _alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's live process
+    return True
+
+
+@dataclass(frozen=True)
+class Recoverable:
+    """An autosave left behind: its file, the project it belongs to (None: untitled), its history labels."""
+
+    path: Path
+    project: Path | None
+    pid: int
+    saved_at: float
+    labels: tuple[str, ...]
+
+
+def read_meta(path: Path) -> dict:
+    """The `meta` block of an autosave / project file ({} if unreadable)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            doc = json.loads(zf.read("project.json"))
+        return {**doc.get("meta", {}), "labels": [e.get("label", "") for e in doc.get("entries", [])]}
+    except (OSError, zipfile.BadZipFile, KeyError, json.JSONDecodeError, ValueError):
+        return {}
+
+
+def find_recoverable(*folders: Path) -> list[Recoverable]:
+    """Autosaves in `folders` (default: autosave_dir()) whose session process is gone, newest first."""
+    out = []
+    for folder in folders or (autosave_dir(),):
+        for path in sorted(Path(folder).glob(f"*{SUFFIX}")) + sorted(Path(folder).glob(f".*{SUFFIX}")):
+            meta = read_meta(path)
+            pid = int(meta.get("pid", -1))
+            if not meta or _alive(pid):  # a running session (this process included) still owns it
+                continue
+            project = meta.get("project")
+            out.append(Recoverable(path, Path(project) if project else None, pid, float(meta.get("saved_at", 0.0)),
+                                   tuple(meta.get("labels", ()))))
+    return sorted(set(out), key=lambda r: -r.saved_at)
+
+
+class Saver:
+    """A thread that runs the newest pending save; `flush()` waits until none is pending."""
+
+    def __init__(self, name: str = "dno-autosave"):
+        self._cv = threading.Condition()
+        self._pending: Callable[[], None] | None = None
+        self._running = False
+        self._stop = False
+        self.error: str | None = None
+        self.saves = 0
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread.start()
+
+    def request(self, save: Callable[[], None]) -> None:
+        with self._cv:
+            self._pending = save
+            self._cv.notify_all()
+
+    def flush(self, timeout: float | None = None) -> bool:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._cv:
+            while self._pending is not None or self._running:
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    return False
+                self._cv.wait(left)
+        return True
+
+    def close(self) -> None:
+        self.flush(30.0)
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        self._thread.join(5.0)
+
+    def _loop(self) -> None:
+        while True:
+            with self._cv:
+                while self._pending is None and not self._stop:
+                    self._cv.wait()
+                if self._pending is None:
+                    return
+                save, self._pending, self._running = self._pending, None, True
+            try:
+                save()
+                self.error = None
+                self.saves += 1
+            except EditError as e:
+                self.error = str(e)
+                log.error("autosave failed: %s", e)
+            finally:
+                with self._cv:
+                    self._running = False
+                    self._cv.notify_all()

@@ -1,0 +1,156 @@
+"""The torch side of the session: decoding latents, and DNO problems for edits and whole-motion tasks.
+
+An edit's problem (`edit_problem`) is the sum of the enabled constraints' criteria plus content
+preservation of the motion the edit started from — its ground-relative pose and its root path,
+released around the frames of the constraint that changed — and stops when that constraint is
+within `EditConfig.tol_cm`. The run is warm-started from the current latent, with a constant
+learning rate and no warm-up, so that the first steps already move (see `EditConfig`).
+
+Only the session's worker thread calls into this module.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from dno.criteria import ContentPreservation, Criterion
+from dno.diffusion import ddim_sample, ddim_timesteps
+from dno.optimize import DNO, DNOConfig, StepInfo
+from editing.constraints import Constraint
+from editing.motion import EditError, Motion, Settings
+
+
+def denoiser_for(prior, settings: Settings):
+    """The (x_t, t) → x0 function of the settings' labels (the plain model when unlabelled)."""
+    cond = prior.label(settings.content, settings.style)
+    return prior.denoiser(**cond, guidance=settings.guidance) if cond else prior.model
+
+
+def decode_motion(prior, z: np.ndarray, settings: Settings) -> Motion:
+    """Latent z (F, 263) → its Motion under `settings` (deterministic: the same z gives the same bits)."""
+    if z.ndim != 2 or z.shape[0] > prior.model.cfg.max_frames:
+        raise EditError(f"a latent must be (F <= {prior.model.cfg.max_frames}, 263), got {z.shape}")
+    with torch.no_grad():
+        x = ddim_sample(denoiser_for(prior, settings), torch.from_numpy(np.array(z, np.float32))[None],
+                        ddim_timesteps(settings.ddim_steps))
+        joints = prior.to_joints(x)[0].numpy()
+        features = prior.denormalize(x)[0].numpy()
+    if not (np.all(np.isfinite(joints)) and np.all(np.isfinite(features))):
+        raise EditError("the latent decodes to a non-finite motion; undo, or reload the motion")
+    return Motion(joints, features)
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One DNO run's criterion, its stop criterion and tolerance (m², RMS² of the stop's points), its
+    step budget (per target), its config, and the anchor of the λ_cont term."""
+
+    criterion: Criterion
+    stop: Criterion | None
+    tol: float
+    budget: int
+    cfg: DNOConfig
+    z_start: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Worst(Criterion):
+    """The largest of several criteria per sample: a run stops when every constraint is met."""
+
+    terms: tuple[Criterion, ...]
+
+    def loss(self, joints: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        return torch.stack([t.loss(joints, features) for t in self.terms]).amax(dim=0)
+
+
+def worst_stop(constraints: tuple[Constraint, ...], frames: int) -> Criterion | None:
+    """The stop criterion of a constraint set: the worst enabled constraint (None when none)."""
+    stops = tuple(c.stop_criterion(frames) for c in constraints if c.enabled)
+    return Worst(stops) if stops else None
+
+
+def constraint_criterion(constraints: tuple[Constraint, ...], frames: int) -> Criterion | None:
+    """The sum of the enabled constraints' criteria (None when there are none)."""
+    crits = [c.criterion(frames) for c in constraints if c.enabled]
+    total = None
+    for c in crits:
+        total = c if total is None else total + c
+    return total
+
+
+def edit_problem(settings: Settings, motion: Motion, z: np.ndarray, constraints: tuple[Constraint, ...],
+                 changed: Constraint) -> Problem:
+    """An interactive edit of `motion` (decoded from z) after `changed` joined / changed `constraints`:
+    all enabled constraints plus content preservation released around `changed`; it stops when the
+    worst enabled constraint is within tol."""
+    cfg = settings.edit
+    frames = motion.frames
+    target = constraint_criterion(constraints, frames)
+    if target is None:
+        raise EditError("there is no enabled constraint to optimise for")
+    crit = target
+    if cfg.content_weight > 0:
+        crit = crit + ContentPreservation.around(motion.joints, changed.edited_frames(motion.joints), cfg.ramp,
+                                                 pose_weight=cfg.content_weight, root_weight=cfg.content_weight)
+    dno_cfg = DNOConfig(steps=10**6, lr=cfg.lr, warmup=0, cosine=False, lambda_decorr=cfg.lambda_decorr,
+                        lambda_cont=cfg.lambda_cont, ddim_steps=settings.ddim_steps)
+    return Problem(crit, worst_stop(constraints, frames), (cfg.tol_cm / 100.0) ** 2, cfg.max_steps, dno_cfg, z)
+
+
+def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | None, seed: int) -> Problem:
+    """A whole-motion task (in-between, blend, completion, refinement) from a fresh latent: the paper's
+    cosine schedule over `task_steps`, with a short warm-up."""
+    cfg = settings.edit
+    dno_cfg = DNOConfig(steps=cfg.task_steps, lr=cfg.task_lr, warmup=min(10, cfg.task_steps // 10),
+                        lambda_decorr=1e3, ddim_steps=settings.ddim_steps, seed=seed)
+    tol = (cfg.tol_cm / 100.0) ** 2 if stop is not None else 0.0
+    return Problem(criterion, stop, tol, cfg.task_steps, dno_cfg)
+
+
+class Run:
+    """A DNO run stepped by the worker. It remembers the latent of the newest finite decoded motion
+    (what was last shown), which is what a commit stores."""
+
+    def __init__(self, prior, settings: Settings, z0: np.ndarray, problem: Problem):
+        start = None if problem.z_start is None else torch.from_numpy(np.array(problem.z_start))[None]
+        self.dno = DNO(prior, problem.criterion, torch.from_numpy(np.array(z0, np.float32))[None], problem.cfg,
+                       z_start=start, stop=problem.stop, denoiser=denoiser_for(prior, settings))
+        self.problem = problem
+        self.left = problem.budget
+        self.shown_z = np.array(z0, np.float32)
+        self.last: StepInfo | None = None
+        self.steps = 0
+
+    def step(self) -> StepInfo:
+        """One DNO step; returns what it decoded (the latent before this step's update)."""
+        z_in = self.dno.z[0].detach().numpy().copy()
+        info = self.dno.step()
+        self.steps += 1
+        self.left -= 1
+        if not info.reverted:
+            self.shown_z, self.last = z_in, info
+        return info
+
+    def retarget(self, problem: Problem) -> None:
+        """Follow a moved target (a coalesced drag update): same z and Adam state, a fresh budget."""
+        self.dno.update_criterion(problem.criterion, problem.stop)
+        self.problem = problem
+        self.left = problem.budget
+
+    @property
+    def objective(self) -> float:
+        """RMS distance (m) of the stop criterion at the newest shown step (inf before any)."""
+        if self.last is None or self.last.stop_loss is None:
+            return math.inf
+        return float(np.sqrt(max(0.0, float(self.last.stop_loss[0]))))
+
+    @property
+    def reason(self) -> str:
+        """Why the run is over ("tol" | "steps"), or "" while it should go on."""
+        if self.problem.tol > 0 and self.objective ** 2 <= self.problem.tol:
+            return "tol"
+        return "steps" if self.left <= 0 else ""

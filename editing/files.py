@@ -1,0 +1,234 @@
+"""Files of the session: motion import (BVH, HumanML3D .npy), export (BVH, .npy), the project file.
+
+Every reader turns any problem with a file into an `EditError` that names the file and says what
+to do; nothing here touches session state. Every writer writes a temporary file in the target's
+folder and renames it over the target (atomic on POSIX), so a crash never leaves half a file.
+
+Project file (.dno): a zip holding `project.json` (format, prior identity, history index, per
+entry: label, seed, settings, constraints, info) and one `z/NNNN.npy` latent (F, 263) per entry.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import tempfile
+import zipfile
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dno.representation import FEATURE_DIM, canonical_frame, features_to_joints_np
+from dno.skeleton import NUM_JOINTS
+from editing.constraints import Constraint
+from editing.history import Entry
+from editing.motion import EditError, Motion, Settings
+
+FORMAT = "dno-studio-project"
+VERSION = 1
+MOTION_SUFFIXES = (".bvh", ".bvh.gz", ".npy")
+_READ_ERRORS = (ValueError, OSError, EOFError, zlib.error, UnicodeDecodeError, IndexError, KeyError, OverflowError)
+
+
+def suffix(path: Path) -> str:
+    name = path.name.lower()
+    return ".bvh.gz" if name.endswith(".bvh.gz") else path.suffix.lower()
+
+
+# --- atomic writing -------------------------------------------------------------------------
+
+def write_atomic(path: str | Path, write: Callable[[Path], None]) -> Path:
+    """Call write(tmp) on a temporary file beside `path` (same suffix), fsync it, rename it over
+    `path`, fsync the folder. The target is either the old file or the complete new one."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise EditError(f"cannot write {path}: the folder {path.parent} does not exist; create it first")
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + suffix(path), dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as e:
+        raise EditError(f"cannot write {path}: {e}; check the folder is writable and the disk has room") from e
+    finally:
+        tmp.unlink(missing_ok=True)
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+    return path
+
+
+# --- import ---------------------------------------------------------------------------------
+
+def _check_joints(joints: np.ndarray, source: str) -> np.ndarray:
+    if not np.all(np.isfinite(joints)):
+        raise EditError(f"{source}: the motion has non-finite joint positions; fix or re-export the file")
+    span = float(np.ptp(joints[..., 1])) if joints.size else 0.0
+    if not 0.3 < span < 3.5:
+        hint = " (it looks like centimetres: divide by 100)" if 30 < span < 350 else ""
+        raise EditError(f"{source}: the joints span {span:.3g} units in height, not a human in metres{hint}")
+    return joints
+
+
+def _npy_joints(path: Path) -> np.ndarray:
+    """Joints (F, 22, 3) from a HumanML3D .npy of features (F, 263) or joints (F, 22, 3)."""
+    try:
+        a = np.load(path, allow_pickle=False)
+    except _READ_ERRORS as e:
+        raise EditError(f"{path}: not a readable .npy array ({e}); save it with numpy.save") from e
+    if not isinstance(a, np.ndarray) or a.dtype.kind not in "fiu":
+        raise EditError(f"{path}: expected a numeric array, got {getattr(a, 'dtype', type(a))}")
+    if a.ndim in (3, 4) and a.shape[0] == 1 and a.shape[-1] in (3, FEATURE_DIM):
+        a = a[0]
+    if a.ndim == 2 and a.shape[1] == FEATURE_DIM:
+        if not np.all(np.isfinite(a)):
+            raise EditError(f"{path}: the features contain non-finite values; fix the file")
+        return features_to_joints_np(a.astype(np.float32))
+    if a.ndim == 3 and a.shape[1:] == (NUM_JOINTS, 3):
+        return a.astype(np.float32)
+    raise EditError(f"{path}: a motion .npy holds HumanML3D features (F, {FEATURE_DIM}) or joints "
+                    f"(F, {NUM_JOINTS}, 3), got shape {a.shape}")
+
+
+def _bvh_joints(path: Path, offsets: np.ndarray, skeleton: str | None) -> np.ndarray:
+    from dno.retarget import load_motion
+
+    try:
+        return load_motion(path, skeleton, offsets=offsets)
+    except FileNotFoundError as e:
+        raise EditError(f"{path}: {e}") from e
+    except _READ_ERRORS as e:
+        raise EditError(f"cannot import {path}: {e}") from e
+
+
+def read_motion(path: str | Path, offsets: np.ndarray, max_frames: int, start: int = 0, frames: int | None = None,
+                skeleton: str | None = None) -> np.ndarray:
+    """A motion file → joints (F, 22, 3) float32 in the prior's placement (frame 0's pelvis over the
+    origin facing +Z), frames [start, start + frames) at 20 fps. BVH is retargeted onto `offsets`
+    (the prior's skeleton; `skeleton` picks a joint map, default detected)."""
+    path = Path(path)
+    kind = suffix(path)
+    if kind not in MOTION_SUFFIXES:
+        raise EditError(f"{path}: unknown motion format {kind!r}; import {', '.join(MOTION_SUFFIXES)}")
+    if not path.is_file():
+        raise EditError(f"{path}: no such file")
+    joints = _npy_joints(path) if kind == ".npy" else _bvh_joints(path, offsets, skeleton)
+    total = len(joints)
+    joints = joints[start : None if frames is None else start + frames]
+    if len(joints) < 2:
+        raise EditError(f"{path}: {total} frames, and [{start}, {start + (frames or total)}) leaves fewer than 2")
+    if len(joints) > max_frames:
+        raise EditError(f"{path}: {len(joints)} frames ({len(joints) / 20:.1f} s at 20 fps); the prior takes at most "
+                        f"{max_frames}; import a part with start= and frames=")
+    return canonical_frame(_check_joints(joints, str(path))).astype(np.float32)
+
+
+# --- export ---------------------------------------------------------------------------------
+
+def export_bvh(path: str | Path, motion: Motion, offsets: np.ndarray, unit: str = "m") -> Path:
+    """BVH of the 22-joint skeleton `offsets`, local rotations by IK, metres (Blender imports it at
+    true size, Y up) or centimetres."""
+    from dno.bvh import write_bvh
+    from dno.skeleton import FPS, JOINT_NAMES, PARENTS, ik
+
+    rotations = ik(motion.joints.astype(np.float64), offsets)
+    return write_atomic(path, lambda tmp: write_bvh(tmp, JOINT_NAMES, PARENTS, offsets, motion.joints[:, 0],
+                                                    rotations, 1.0 / FPS, unit=unit))
+
+
+def export_npy(path: str | Path, motion: Motion, features: bool = False) -> Path:
+    """joints (F, 22, 3) or raw HumanML3D features (F, 263) as .npy."""
+    a = motion.features if features else motion.joints
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            np.save(f, np.asarray(a, np.float32))
+
+    return write_atomic(path, write)
+
+
+# --- project --------------------------------------------------------------------------------
+
+def prior_id(prior) -> str:
+    """A fingerprint of the prior's weights and feature statistics (a latent's meaning depends on them)."""
+    h = hashlib.sha256()
+    for k, v in sorted(prior.model.state_dict().items()):
+        h.update(k.encode())
+        h.update(v.detach().float().contiguous().numpy().tobytes())
+    h.update(prior.mean.numpy().tobytes())
+    h.update(prior.std.numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class Project:
+    """A project file's contents."""
+
+    entries: list[Entry]
+    index: int
+    prior_id: str
+    meta: dict
+
+
+def _entry_record(e: Entry, name: str) -> dict:
+    return {"label": e.label, "seed": e.seed, "serial": e.serial, "z": name, "settings": e.settings.to_dict(),
+            "constraints": [c.to_json() for c in e.constraints], "info": e.info}
+
+
+def save_project(path: str | Path, entries: list[Entry], index: int, prior_fingerprint: str,
+                 meta: dict | None = None) -> Path:
+    """Write the history atomically (see the module docstring)."""
+    records = [_entry_record(e, f"z/{i:04d}.npy") for i, e in enumerate(entries)]
+    doc = {"format": FORMAT, "version": VERSION, "prior_id": prior_fingerprint, "index": index,
+           "entries": records, "meta": meta or {}}
+
+    def write(tmp: Path) -> None:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+            zf.writestr("project.json", json.dumps(doc, indent=1))
+            for r, e in zip(records, entries, strict=True):
+                buf = io.BytesIO()
+                np.save(buf, e.z)
+                zf.writestr(r["z"], buf.getvalue())
+
+    return write_atomic(path, write)
+
+
+def _entry(zf: zipfile.ZipFile, r: dict) -> Entry:
+    z = np.load(io.BytesIO(zf.read(r["z"])), allow_pickle=False)
+    if z.ndim != 2 or z.shape[1] != FEATURE_DIM or not np.all(np.isfinite(z)):
+        raise EditError(f"latent {r['z']} is not a finite (F, {FEATURE_DIM}) array")
+    return Entry(z.astype(np.float32), tuple(Constraint.from_json(c) for c in r["constraints"]),
+                 Settings.from_dict(r["settings"]), str(r["label"]), int(r["seed"]), dict(r.get("info", {})),
+                 int(r.get("serial", 0)))
+
+
+def load_project(path: str | Path) -> Project:
+    """Read a project file; an EditError says what is wrong with it."""
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            doc = json.loads(zf.read("project.json"))
+            if doc.get("format") != FORMAT:
+                raise EditError(f"{path} is not a DNO Studio project (format {doc.get('format')!r})")
+            if int(doc.get("version", 0)) > VERSION:
+                raise EditError(f"{path} was written by a newer DNO Studio (version {doc['version']}); update")
+            entries = [_entry(zf, r) for r in doc["entries"]]
+    except EditError:
+        raise
+    except (zipfile.BadZipFile, json.JSONDecodeError, TypeError, *_READ_ERRORS) as e:
+        raise EditError(f"cannot open project {path}: {e}; it is damaged or not a .dno file "
+                        f"(look for its autosave beside it)") from e
+    index = int(doc.get("index", len(entries) - 1))
+    if entries and not 0 <= index < len(entries):
+        raise EditError(f"cannot open project {path}: history index {index} outside 0..{len(entries) - 1}")
+    return Project(entries, index, str(doc.get("prior_id", "")), dict(doc.get("meta", {})))

@@ -1,0 +1,119 @@
+"""The session's plain values: `Motion` (what is shown), `EditConfig` / `Settings` (how edits run), errors.
+
+Everything here is immutable and holds numpy arrays only, so the GUI thread can read it without
+touching torch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+
+import numpy as np
+
+from dno.representation import FEATURE_DIM
+from dno.skeleton import FPS, JOINT_NAMES, NUM_JOINTS
+
+
+class EditError(ValueError):
+    """An edit, import or file operation that was refused; the session is unchanged."""
+
+
+def readonly(a: np.ndarray, dtype=np.float32) -> np.ndarray:
+    """A read-only copy of `a` as `dtype`."""
+    out = np.array(a, dtype=dtype)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Motion:
+    """A decoded motion: joints (F, 22, 3) float32 metres, Y up, 20 fps, and the raw HumanML3D
+    features (F, 263) float32 it was recovered from. Both read-only."""
+
+    joints: np.ndarray
+    features: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "joints", readonly(self.joints))
+        object.__setattr__(self, "features", readonly(self.features))
+        f = len(self.joints)
+        if self.joints.shape != (f, NUM_JOINTS, 3) or self.features.shape != (f, FEATURE_DIM):
+            raise ValueError(f"Motion needs joints (F, {NUM_JOINTS}, 3) and features (F, {FEATURE_DIM}) with the "
+                             f"same F, got {self.joints.shape} and {self.features.shape}")
+
+    @property
+    def frames(self) -> int:
+        return len(self.joints)
+
+    @property
+    def seconds(self) -> float:
+        return self.frames / FPS
+
+
+def joint_index(joint: str | int) -> int:
+    """The index of a t2m joint given by name ("right_wrist") or index; a clear error otherwise."""
+    if isinstance(joint, (int, np.integer)) and not isinstance(joint, bool):
+        if 0 <= int(joint) < NUM_JOINTS:
+            return int(joint)
+        raise EditError(f"joint index {joint} is outside 0..{NUM_JOINTS - 1}")
+    if isinstance(joint, str) and joint in JOINT_NAMES:
+        return JOINT_NAMES.index(joint)
+    raise EditError(f"unknown joint {joint!r}; use one of: {', '.join(JOINT_NAMES)}")
+
+
+@dataclass(frozen=True)
+class EditConfig:
+    """How an interactive edit's DNO run is set up (see editing.engine).
+
+    The paper's settings (300 steps, 50 warm-up steps, cosine decay, 10 DDIM steps) take minutes on
+    a CPU; these are tuned for a converged drag inside a second (measured by `python -m bench.edit`).
+    """
+
+    lr: float = 0.1  # Adam on the normalised gradient, constant: no warm-up, no decay
+    max_steps: int = 40  # per target: a coalesced target update gives the run this many steps again
+    tol_cm: float = 2.0  # stop once the edited constraint is within this (RMS over its points)
+    lambda_decorr: float = 1e3
+    lambda_cont: float = 0.0  # ‖z − z_start‖ penalty; the explicit content term below does the work
+    content_weight: float = 1.0  # ContentPreservation of pose and root path away from the edit
+    ramp: int = 10  # frames over which content preservation fades in around the edit
+    task_steps: int = 300  # whole-motion tasks (generate-by-task, in-between, blend, complete, refine)
+    task_lr: float = 0.05
+    fit_steps: int = 150  # import: DNO fit after inversion
+    fit_tol_cm: float = 1.0
+
+    def __post_init__(self):
+        if self.lr <= 0 or self.max_steps < 1 or self.tol_cm < 0 or self.task_steps < 1 or self.fit_steps < 0:
+            raise EditError(f"invalid EditConfig {self}: lr > 0, max_steps >= 1, tol_cm >= 0, task_steps >= 1 "
+                            f"and fit_steps >= 0 are required")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Decoding and edit settings of a document; part of every history entry.
+
+    ddim_steps: the DDIM chain a latent is decoded with (a latent only means its motion under the
+    chain it was made for). content / style: optional labels of the prior (classifier-free guided).
+    """
+
+    ddim_steps: int = 2
+    content: str | None = None
+    style: str | None = None
+    guidance: float = 2.0
+    edit: EditConfig = field(default_factory=EditConfig)
+
+    def __post_init__(self):
+        if not 1 <= self.ddim_steps <= 1000:
+            raise EditError(f"ddim_steps must be in 1..1000, got {self.ddim_steps}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict) -> Settings:
+        known = {f.name for f in fields(EditConfig)}
+        edit = EditConfig(**{k: v for k, v in dict(d.get("edit", {})).items() if k in known})
+        top = {f.name for f in fields(Settings)} - {"edit"}
+        return Settings(**{k: v for k, v in d.items() if k in top}, edit=edit)
+
+    def with_edit(self, **kw) -> Settings:
+        return replace(self, edit=replace(self.edit, **kw))

@@ -1,0 +1,413 @@
+"""`Session`: the document and the only thing the GUI, the console and scripts talk to.
+
+    s = Session.open("walk.bvh")                       # import: inversion + DNO fit, streamed
+    s.drag("right_wrist", frame=40, to=(0.3, 1.6, 0.2))
+    s.wait()                                           # scripts wait; the GUI polls s.snapshot()
+    s.undo()
+    s.export_bvh("out.bvh")
+
+Every method returns at once: work goes to one worker thread through a command queue and runs
+in order. Read the state with `snapshot()` (an immutable `Snapshot`, cheap, any thread) or
+`add_listener(fn)` (fn(Event) on the worker thread: keep it short). Arguments are checked on the
+caller's thread where they can be (an `EditError` is raised then and nothing is queued); what can
+only be checked when a command runs is reported by an "error" event, in `snapshot().error`, and
+raised by the next `wait()`. A refused command leaves the session unchanged.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from editing import constraints as cons
+from editing import files, ops
+from editing.autosave import Saver, autosave_path
+from editing.core import Core, Event, Snapshot
+from editing.history import DEFAULT_LIMIT_BYTES, History, latent_array
+from editing.motion import EditError, Motion, Settings, joint_index
+from editing.worker import Command, Gate, Worker
+
+log = logging.getLogger(__name__)
+Listener = Callable[[Event], None]
+
+
+class Session:
+    """An editing session on one prior. prior: a `dno.prior.Prior` or a path (default assets/prior.pt).
+
+    autosave: True (beside the project, or in editing.autosave.autosave_dir() while untitled), a
+    path, or False. threads: torch threads of the worker (None: torch's default). gate: a test hook
+    (editing.worker.Gate) that makes the worker's progress step-by-step controllable.
+    """
+
+    def __init__(self, prior=None, *, settings: Settings | None = None, autosave: bool | str | Path = True,
+                 history_bytes: int = DEFAULT_LIMIT_BYTES, threads: int | None = None, gate: Gate | None = None):
+        from dno.prior import Prior, load_prior
+
+        self.prior = prior if isinstance(prior, Prior) else load_prior(prior)
+        self.settings = settings or Settings()
+        self.project: Path | None = None
+        self._snap = Snapshot()
+        self._lock = threading.Lock()
+        self._listeners: list[Listener] = []
+        self._errors: list[EditError] = []
+        self._obstacles = itertools.count(1)
+        self._prior_id: str | None = None
+        self._autosave_fixed = Path(autosave) if isinstance(autosave, (str, Path)) else None
+        self._autosave_on = bool(autosave)
+        self.autosave_file: Path | None = None
+        self._recovered: Path | None = None
+        self._saver = Saver() if self._autosave_on else None
+        self.history = History(history_bytes)
+        self._core = Core(self.prior, self.history, self._publish, lambda: self._worker.epoch, self._autosave)
+        self._worker = Worker(self._core.step, self._core.has_run, self._core.blocks, self._core.drop_run,
+                              self._on_error, gate, threads)
+        self.gate = gate
+
+    # --- opening ------------------------------------------------------------------------------
+
+    @classmethod
+    def open(cls, path: str | Path, prior=None, *, allow_other_prior: bool = False, **kw) -> Session:
+        """A session on a project (.dno) or an imported motion (.bvh, .bvh.gz, .npy). Returns at once."""
+        s = cls(prior, **kw)
+        path = Path(path)
+        if files.suffix(path) == ".dno":
+            s.open_project(path, allow_other_prior)
+        else:
+            s.import_motion(path)
+        return s
+
+    @classmethod
+    def recover(cls, autosave: str | Path, prior=None, **kw) -> Session:
+        """A session on the history of an autosave a crashed session left (editing.find_recoverable)."""
+        from editing.autosave import read_meta
+
+        s = cls(prior, **kw)
+        meta = read_meta(Path(autosave))
+        project = Path(meta["project"]) if meta.get("project") else None
+        s._recovered = Path(autosave)
+        s._submit("io", "recover", lambda e: s._load_project(Path(autosave), False, project))
+        return s
+
+    def open_project(self, path: str | Path, allow_other_prior: bool = False) -> None:
+        """Replace this session's history with a project file's (queued)."""
+        path = Path(path)
+        self._submit("io", f"open {path.name}", lambda e: self._load_project(path, allow_other_prior, path))
+
+    def _load_project(self, path: Path, allow_other_prior: bool, project: Path | None) -> None:
+        proj = files.load_project(path)
+        if proj.prior_id and proj.prior_id != self.prior_id and not allow_other_prior:
+            raise EditError(f"{path} was made with prior {proj.prior_id}, this session runs prior {self.prior_id}: "
+                            f"its latents would decode to other motions; open it with that prior, or pass "
+                            f"allow_other_prior=True to decode them with this one")
+        self._core.settle()
+        old, self.project = self.project, project  # set first: the autosave after the restore goes beside it
+        try:
+            self._core.replace_history(proj.entries, proj.index)
+        except EditError:
+            self.project = old
+            raise
+        numbers = [int(c.id.split(":")[1]) for e in proj.entries for c in e.constraints if c.kind == "obstacle"]
+        self._obstacles = itertools.count(max(numbers, default=0) + 1)
+
+    @property
+    def prior_id(self) -> str:
+        if self._prior_id is None:
+            self._prior_id = files.prior_id(self.prior)
+        return self._prior_id
+
+    # --- reading the state --------------------------------------------------------------------
+
+    def snapshot(self) -> Snapshot:
+        """The newest published state (immutable; never blocks on torch)."""
+        with self._lock:
+            return self._snap
+
+    @property
+    def motion(self) -> Motion | None:
+        """The committed current motion."""
+        return self.snapshot().motion
+
+    @property
+    def shown(self) -> Motion | None:
+        """What to draw now: the streamed preview during a run, else the committed motion."""
+        return self.snapshot().shown
+
+    @property
+    def busy(self) -> bool:
+        return not self._worker.idle()
+
+    def add_listener(self, fn: Listener) -> Callable[[], None]:
+        """Call fn(Event) on the worker thread after every step, commit, undo/redo, cancel and error;
+        returns a function that removes it."""
+        with self._lock:
+            self._listeners.append(fn)
+
+        def remove() -> None:
+            with self._lock:
+                if fn in self._listeners:
+                    self._listeners.remove(fn)
+
+        return remove
+
+    # --- constraint edits ---------------------------------------------------------------------
+
+    def drag(self, joint: str | int, frame: int, to: Sequence[float], hold: tuple[int, int] | None = None) -> str:
+        """Move `joint` at `frame` to `to` (x, y, z) metres, over the frames of `hold` = (first, last) if
+        given. Dragging the same joint at the same frame again follows the new target in the running
+        optimisation. Returns the constraint id."""
+        j = joint_index(joint)
+        frames = self._frames_now()
+        cons.check_frame(frame, frames)
+        if hold is not None:
+            cons.check_frame(hold[0], frames, "hold start")
+            cons.check_frame(hold[1], frames, "hold end")
+        c = cons.drag(j, frame, tuple(float(v) for v in to), hold)
+        self._edit(c.id, f"drag {c.label.split(' ', 1)[1]}", lambda m: c, True)
+        return c.id
+
+    def pin(self, joint: str | int, frames: int | tuple[int, int]) -> str:
+        """Keep `joint` where it is now over a frame or (first, last) range during later edits."""
+        j = joint_index(joint)
+        first, last = (frames, frames) if isinstance(frames, (int, np.integer)) else frames
+        for f in (first, last):
+            cons.check_frame(f, self._frames_now())
+        if last < first:
+            raise EditError(f"pin range ({first}, {last}) ends before it starts")
+        cid = f"pin:{cons.JOINT_NAMES[j]}@{first}-{last}"
+        self._edit(cid, f"pin {cons.JOINT_NAMES[j]}", lambda m: cons.pin(j, (first, last), m.joints), False)
+        return cid
+
+    def set_root_path(self, frames: Sequence[int], points: Sequence[Sequence[float]]) -> str:
+        """The pelvis at ground points (x, z), one per frame (replaces the previous root path)."""
+        for f in frames:
+            cons.check_frame(f, self._frames_now())
+        c = cons.root_path(list(frames), [tuple(p) for p in points])
+        self._edit(c.id, "root path", lambda m: c, True)
+        return c.id
+
+    def add_obstacle(self, center: Sequence[float], radius: float) -> str:
+        """A circle on the ground (center (x, z), radius m) the pelvis keeps out of. Returns its id."""
+        c = cons.obstacle(next(self._obstacles), tuple(center), radius)
+        self._edit(c.id, "add obstacle", lambda m: c, True)
+        return c.id
+
+    def move_obstacle(self, cid: str, center: Sequence[float], radius: float | None = None) -> None:
+        if radius is None:
+            known = {c.id: c for c in self.snapshot().constraints}
+            if cid not in known:
+                raise EditError(f"no obstacle {cid!r}; pass radius= or use an id from add_obstacle")
+            radius = known[cid].get("radius")
+        c = cons.obstacle(int(cid.split(":")[1]), tuple(center), radius)
+        self._edit(c.id, "move obstacle", lambda m: c, True)
+
+    def set_keyframe(self, frame: int, pose: np.ndarray | None = None) -> str:
+        """The whole pose (22, 3) at `frame`; without a pose, lock the pose it has now."""
+        cons.check_frame(frame, self._frames_now())
+        if pose is None:
+            cid = f"key@{frame}"
+            self._edit(cid, f"keyframe {frame}", lambda m: cons.keyframe(frame, m.joints[frame]), False)
+            return cid
+        c = cons.keyframe(frame, np.asarray(pose))
+        self._edit(c.id, f"keyframe {frame}", lambda m: c, True)
+        return c.id
+
+    def remove_constraint(self, cid: str) -> None:
+        self._submit("commit", f"remove {cid}", lambda e: ops.remove(self._core, e, cid))
+
+    def toggle_constraint(self, cid: str, enabled: bool | None = None) -> None:
+        """Flip (or set) a constraint; turning one on optimises for it."""
+        edit = self.settings.edit
+        self._submit("edit", f"toggle {cid}", lambda e: ops.set_enabled(self._core, e, cid, enabled, edit), key=cid)
+
+    def _edit(self, key: str, label: str, factory: ops.Factory, run: bool) -> None:
+        edit = self.settings.edit
+        self._submit("edit", label, lambda e: ops.upsert(self._core, e, key, label, factory, edit, run), key=key)
+
+    # --- whole-motion tasks -------------------------------------------------------------------
+
+    def generate(self, seed: int = 0, frames: int = 120, content: str | None = None, style: str | None = None) -> None:
+        """A new motion sampled from the prior (optionally labelled)."""
+        settings = replace(self.settings, content=content, style=style)
+        self._submit("task", "generate", lambda e: ops.generate(self._core, e, seed, frames, settings))
+
+    def inbetween(self, start: np.ndarray | None = None, end: np.ndarray | None = None, frames: int | None = None,
+                  seed: int = 0) -> None:
+        """A new motion from pose `start` (22, 3) to pose `end` over `frames` (defaults: the current motion's)."""
+        edit = self.settings.edit
+        self._submit("task", "in-between", lambda e: ops.inbetween(self._core, e, start, end, frames, seed, edit))
+
+    def blend(self, other: str | Path | np.ndarray, window: int = 10, seed: int = 0) -> None:
+        """The current motion followed by `other` (a motion file or joints (F, 22, 3)), blended over `window` frames."""
+        edit = self.settings.edit
+
+        def run(epoch: int) -> None:
+            joints = self._read(other) if isinstance(other, (str, Path)) else np.asarray(other, np.float32)
+            ops.blend(self._core, epoch, joints, window, seed, edit)
+
+        self._submit("task", "blend", run)
+
+    def complete(self, joints: Sequence[str | int], seed: int = 0) -> None:
+        """A new motion that keeps only `joints` of the current one (every frame) and fills in the rest."""
+        idx = tuple(sorted({joint_index(j) for j in joints}))
+        edit = self.settings.edit
+        self._submit("task", "complete", lambda e: ops.complete(self._core, e, idx, seed, edit))
+
+    def refine(self, seed: int = 0) -> None:
+        """Clean up a noisy motion (e.g. a jittery import) through the prior."""
+        edit = self.settings.edit
+        self._submit("task", "refine", lambda e: ops.refine(self._core, e, seed, edit))
+
+    def import_motion(self, path: str | Path, start: int = 0, frames: int | None = None,
+                      skeleton: str | None = None) -> None:
+        """Import frames [start, start + frames) of a .bvh / .bvh.gz / .npy file as a new history entry."""
+        path, settings = Path(path), self.settings
+        self._submit("import", f"import {path.name}", lambda e: ops.import_joints(
+            self._core, e, self._read(path, start, frames, skeleton), f"import {path.name}", settings))
+
+    def load_latent(self, z, label: str = "latent", settings: Settings | None = None) -> None:
+        """Make latent z (F, 263) the current motion (a new entry)."""
+        z, settings = latent_array(z), settings or self.settings
+
+        def run(epoch: int) -> None:
+            self._core.settle()
+            self._core.commit(z, (), settings, label)
+
+        self._submit("task", label, run)
+
+    def _read(self, path, start: int = 0, frames: int | None = None, skeleton: str | None = None) -> np.ndarray:
+        return files.read_motion(path, self.prior.offsets, self.prior.model.cfg.max_frames, start, frames, skeleton)
+
+    # --- history, control ---------------------------------------------------------------------
+
+    def undo(self) -> None:
+        self._submit("undo", "undo", lambda e: ops.undo(self._core, e))
+
+    def redo(self) -> None:
+        self._submit("redo", "redo", lambda e: ops.redo(self._core, e))
+
+    def cancel(self) -> int:
+        """Abandon the running optimisation and every queued command; the state stays as committed.
+        Returns the number of queued commands dropped."""
+        return self._worker.cancel()
+
+    def configure(self, **edit) -> None:
+        """Change EditConfig fields (lr, max_steps, tol_cm, ...) for commands issued from now on."""
+        self.settings = self.settings.with_edit(**edit)
+
+    def wait(self, timeout: float | None = None) -> None:
+        """Block until every queued command has run and the autosave is written; raise the first
+        EditError of those commands (TimeoutError if not idle within `timeout` s)."""
+        if not self._worker.wait(timeout):
+            raise TimeoutError(f"the session is still busy after {timeout} s; call wait() again or cancel()")
+        if self._saver is not None:
+            self._saver.flush(timeout)
+        with self._lock:
+            errors, self._errors = self._errors, []
+        if errors:
+            more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+            raise EditError(f"{errors[0]}{more}") from errors[0]
+
+    # --- files --------------------------------------------------------------------------------
+
+    def save(self, path: str | Path | None = None) -> None:
+        """Write the project file (atomically), after the commands queued before this call."""
+        target = Path(path) if path is not None else self.project
+        if target is None:
+            raise EditError("the session has no project file yet; pass save(path)")
+        if files.suffix(target) != ".dno":
+            target = target.with_name(target.name + ".dno")
+
+        def run(epoch: int) -> None:
+            self._core.settle()
+            files.save_project(target, list(self.history.entries), self.history.index, self.prior_id, self._meta())
+            self.project = target
+
+        self._submit("io", f"save {target.name}", run)
+
+    def export_bvh(self, path: str | Path, unit: str = "m") -> None:
+        """Write the current motion as BVH of the 22-joint skeleton (after the queued commands)."""
+        self._submit("io", "export bvh", lambda e: files.export_bvh(path, self._current(), self.prior.offsets, unit))
+
+    def export_npy(self, path: str | Path, features: bool = False) -> None:
+        """Write the current motion's joints (F, 22, 3), or raw features (F, 263), as .npy."""
+        self._submit("io", "export npy", lambda e: files.export_npy(path, self._current(), features))
+
+    def _current(self) -> Motion:
+        self._core.settle()
+        self._core.current  # noqa: B018 — raises a clear error when there is no motion
+        return self._core.motion
+
+    def close(self, keep_autosave: bool = False) -> None:
+        """Stop the worker (cancelling what runs) and remove the autosave: a clean close."""
+        self._worker.close()
+        if self._saver is not None:
+            self._saver.close()
+        if not keep_autosave:
+            for p in (self.autosave_file, self._recovered):
+                if p is not None:
+                    p.unlink(missing_ok=True)
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- plumbing -----------------------------------------------------------------------------
+
+    def _frames_now(self) -> int | None:
+        """The motion length to check frames against now (None while queued work may change it)."""
+        snap = self.snapshot()
+        return snap.motion.frames if snap.motion is not None and self._worker.idle() else None
+
+    def _submit(self, kind: str, label: str, execute: Callable[[int], None], key: str | None = None) -> None:
+        self._worker.submit(Command(kind, label, execute, key))
+
+    def _publish(self, event: Event) -> None:
+        with self._lock:
+            self._snap = event.snapshot
+            listeners = list(self._listeners)
+        for fn in listeners:
+            try:
+                fn(event)
+            except Exception:  # noqa: BLE001 — a listener's bug must not stop the worker
+                log.exception("session listener %r failed on a %s event", fn, event.kind)
+
+    def _on_error(self, cmd: Command | None, e: Exception) -> None:
+        what = cmd.label if cmd is not None else "the running optimisation"
+        err = e if isinstance(e, EditError) else EditError(f"internal error in {what}: {type(e).__name__}: {e}")
+        if self._core.active is not None and cmd is None:
+            self._core.active = None  # a run that raised is abandoned, not committed
+        with self._lock:
+            self._errors.append(err)
+        self._core.fail(str(err))
+
+    def _meta(self) -> dict:
+        return {"pid": os.getpid(), "project": str(self.project) if self.project else None, "saved_at": time.time()}
+
+    def _autosave(self) -> None:
+        """After a commit / undo / redo (worker thread): queue a save of the whole history."""
+        if self._saver is None:
+            return
+        stale = None
+        if self.autosave_file is None or (self._autosave_fixed is None and self.project is not None
+                                          and self.autosave_file != autosave_path(self.project)):
+            stale, self.autosave_file = self.autosave_file, self._autosave_fixed or autosave_path(self.project)
+            self.autosave_file.parent.mkdir(parents=True, exist_ok=True)
+        entries, index, target = list(self.history.entries), self.history.index, self.autosave_file
+        meta, pid = self._meta(), self.prior_id
+
+        def save() -> None:
+            files.save_project(target, entries, index, pid, meta)
+            if stale is not None:  # the untitled autosave, now that the project has its own
+                stale.unlink(missing_ok=True)
+
+        self._saver.request(save)
