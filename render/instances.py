@@ -1,7 +1,7 @@
 """Scene pieces -> per-instance float32 arrays for the renderer's instanced draws (pure numpy).
 
 Mesh instances (MESH_FLOATS per row): a xyz, b xyz, radius at a, radius at b, colour rgba.
-Disc instances (DISC_FLOATS): centre xyz, world radius, colour rgba, style (0 handle, 1 target ring);
+Disc instances (DISC_FLOATS): centre xyz, radius in pixels, colour rgba, style (0 handle, 1 target ring);
 a disc's centre pixel shows exactly its colour.
 Shadow instances (SHADOW_FLOATS): a xz, b xz, height at a, height at b, radius, strength.
 Line instances (LINE_FLOATS): p0 xyz, p1 xyz, colour at p0, colour at p1, width px, arc length
@@ -66,21 +66,21 @@ def layers_instances(layers: Iterable[PoseLayer], parents: Sequence[int], figure
     return np.concatenate(rows) if rows else np.zeros((0, MESH_FLOATS), np.float32)
 
 
-def handle_instances(joints: np.ndarray, states: np.ndarray, radius: float, palette: Palette) -> np.ndarray:
+def handle_instances(joints: np.ndarray, states: np.ndarray, radius_px: float, palette: Palette) -> np.ndarray:
     """One handle disc per joint; hovered and selected handles are drawn a little larger."""
     j = np.asarray(joints, dtype=np.float64)
     s = np.asarray(states, dtype=np.int64)
     colours = np.array([palette.handle(HandleState(x)) for x in s]).reshape(-1, 4)
     scale = np.where((s == HandleState.HOVERED) | (s == HandleState.SELECTED), 1.3, 1.0)
-    return _disc_rows(j, radius * scale, colours, 0.0)
+    return _disc_rows(j, radius_px * scale, colours, 0.0)
 
 
-def target_instances(targets: Sequence[TargetMarker], radius: float, palette: Palette) -> np.ndarray:
+def target_instances(targets: Sequence[TargetMarker], radius_px: float, palette: Palette) -> np.ndarray:
     """A ring marker at every target."""
     if not targets:
         return np.zeros((0, DISC_FLOATS), np.float32)
     p = np.array([t.position for t in targets], dtype=np.float64)
-    return _disc_rows(p, np.full(len(p), radius), np.asarray(palette.target), 1.0)
+    return _disc_rows(p, np.full(len(p), radius_px), np.asarray(palette.target), 1.0)
 
 
 def obstacle_instances(obstacles: Sequence[Obstacle], colour: RGBA) -> np.ndarray:
@@ -111,7 +111,7 @@ def shadow_instances(joints: np.ndarray, parents: Sequence[int], figure: Figure,
     rows[:-1, 6] = figure.bone_radii[child].max(axis=1)
     rows[:-1, 7] = strength
     root = j[0]
-    rows[-1] = (root[0], root[2], root[0], root[2], 0.0, 0.0, 0.3, 0.3 * strength)
+    rows[-1] = (root[0], root[2], root[0], root[2], 0.0, 0.0, 0.28, 0.5 * strength)
     return rows
 
 

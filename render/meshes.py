@@ -22,9 +22,12 @@ def _unit(v: np.ndarray) -> np.ndarray:
 Mesh = tuple[np.ndarray, np.ndarray]  # vertices (V, 7) float32, triangle indices (T, 3) int32
 
 
-def capsule_mesh(segments: int = 20, rings: int = 14) -> Mesh:
-    """A unit-radius capsule split at its middle, indexed (shared vertices keep the vertex count low)."""
-    mesh = trimesh.creation.capsule(height=1.0, radius=1.0, count=[segments, rings])
+def capsule_mesh(around: int = 16, rings: int = 8) -> Mesh:
+    """A unit-radius capsule split at its middle, indexed (shared vertices keep the vertex count low).
+
+    around: vertices per latitude ring; rings: trimesh's latitude count (about rings / 2 per cap).
+    """
+    mesh = trimesh.creation.capsule(height=1.0, radius=1.0, count=[rings, around])
     v = np.asarray(mesh.vertices, dtype=np.float64)
     end = (v[:, 2] > 0.0).astype(np.float64)
     offset = v - np.stack([np.zeros_like(end), np.zeros_like(end), end - 0.5], axis=-1)

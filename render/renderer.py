@@ -7,10 +7,11 @@ A software rasteriser (Mesa llvmpipe) pays for every pixel of shading and every 
 pixel, so work goes only where it shows:
   1. backdrop: sky, ground, grid and fog at one sample per pixel (the grid is smoothed
      analytically), cached while the camera stands still; then soft contact shadows on top;
-  2. foreground: body and obstacles into an MSAA buffer, scissored to their screen rectangle,
+  2. ghost and onion skins: translucent, soft-edged, one sample per pixel; they are drawn
+     behind the character, so they never veil the pose being edited;
+  3. foreground: body and obstacles into an MSAA buffer, scissored to their screen rectangle,
      then resolved over the backdrop, handing on the opaque depth;
-  3. lines (paths, target lines) and discs (handles, targets), analytically anti-aliased;
-  4. ghost and onion skins: translucent, soft-edged, one sample per pixel.
+  4. lines (paths, target lines) and discs (handles, targets), analytically anti-aliased.
 The target framebuffer needs a depth buffer and must not itself be multisampled (a window's
 default framebuffer qualifies when it is created without MSAA).
 """
@@ -63,7 +64,7 @@ class _GL:
         both = {"colour": self.mesh_prog, "depth": self.depth_prog}
         # Triangle setup dominates on llvmpipe, so meshes are coarse and shaded with analytic normals;
         # only the big spheres (head, hands) need a finer outline.
-        tessellation = {"bones": (12, 8), "balls": (24, 16), "ghost": (8, 4), "onion": (8, 4)}
+        tessellation = {"bones": (16, 8), "balls": (24, 10), "ghost": (10, 6), "onion": (10, 6)}
         self.meshes = {name: InstancedMesh(ctx, both, meshes.capsule_mesh(*seg), _MESH_IN, _MESH_INST)
                        for name, seg in tessellation.items()}
         self.meshes["obstacles"] = InstancedMesh(ctx, both, meshes.cylinder_mesh(), _MESH_IN, _MESH_INST)
@@ -141,20 +142,28 @@ class Renderer:
         self._set_frame_uniforms(scene, size)
         ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
         self._draw_backdrop(scene, framebuffer, size)
+        if self._draw_layers(scene, framebuffer):
+            self._use(framebuffer, colour=False)  # layers only hide each other: forget their depth
+            framebuffer.clear(depth=1.0)
+            self._use(framebuffer)
         rect = self._draw_foreground(scene, size)
         self._use(framebuffer, size)
         if rect is not None:
             self._composite(rect, size)
         self._draw_lines(scene, framebuffer)
         self._draw_handles(scene, framebuffer)
-        self._draw_layers(scene, framebuffer)
         ctx.depth_func = "<"
         ctx.disable(moderngl.BLEND | moderngl.CULL_FACE | moderngl.DEPTH_TEST)
 
-    def _use(self, framebuffer: moderngl.Framebuffer, size: tuple[int, int]) -> None:
+    @staticmethod
+    def _use(framebuffer: moderngl.Framebuffer, size: tuple[int, int] | None = None, colour: bool = True,
+             depth: bool = True) -> None:
+        """Bind with the given write masks; moderngl applies a framebuffer's masks (and its viewport
+        and scissor) only when it is bound."""
+        if size is not None:
+            framebuffer.viewport = (0, 0, *size)
+        framebuffer.color_mask, framebuffer.depth_mask = (colour, colour, colour, colour), depth
         framebuffer.use()
-        self.ctx.viewport = (0, 0, *size)
-        framebuffer.color_mask, framebuffer.depth_mask = (True, True, True, True), True
 
     # ---- per-frame state ------------------------------------------------------------------
 
@@ -187,7 +196,6 @@ class Renderer:
         _set(b, "u_show_ground", int(scene.show_ground))
         for prog in (gl.line_prog, gl.disc_prog):
             _set(prog, "u_viewport", (float(size[0]), float(size[1])))
-        _set(gl.disc_prog, "u_focal_px", float(vp[1, 1]) * 0.5 * size[1])
         _set(gl.disc_prog, "u_pull", HANDLE_PULL_M)
         _set(gl.shadow_prog, "u_spread", inst.SHADOW_SPREAD)
         _set(gl.shadow_prog, "u_max_height", inst.SHADOW_MAX_HEIGHT)
@@ -212,10 +220,9 @@ class Renderer:
             gl.backdrop.render(moderngl.TRIANGLES)
             self._backdrop.key = key
         ctx.copy_framebuffer(framebuffer, cache)
-        self._use(framebuffer, size)
-        framebuffer.color_mask = (False, False, False, False)
+        self._use(framebuffer, size, colour=False)
         framebuffer.clear(depth=1.0)
-        framebuffer.color_mask = (True, True, True, True)
+        self._use(framebuffer)
         if not (scene.show_ground and scene.show_shadows):
             return
         figure = scene.resolved_figure
@@ -228,7 +235,7 @@ class Renderer:
             gl.shadows.draw()
             ctx.disable(moderngl.BLEND)
 
-    # ---- 2. foreground ------------------------------------------------------------------------
+    # ---- 3. foreground ------------------------------------------------------------------------
 
     def _upload_foreground(self, scene: Scene) -> np.ndarray:
         """Write the MSAA meshes' instances; returns the points (N, 3) whose screen rectangle they cover."""
@@ -252,9 +259,8 @@ class Renderer:
             return None
         ctx, fg = self.ctx, self._foreground(size)
         fbo = fg.framebuffer
-        fbo.use()
-        ctx.viewport = (0, 0, *size)
-        ctx.scissor = rect
+        fbo.scissor = rect
+        self._use(fbo, size)
         fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=rect)
         ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         ctx.depth_func = "<"
@@ -263,43 +269,48 @@ class Renderer:
         self.gl.meshes["balls"].draw()
         self._mesh_uniforms(analytic=False)
         self.gl.meshes["obstacles"].draw()
-        ctx.scissor = None
+        fbo.scissor = None
         ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         return rect
 
-    # ---- 3. handles ---------------------------------------------------------------------------
+    # ---- 4. handles ---------------------------------------------------------------------------
 
     def _draw_handles(self, scene: Scene, framebuffer: moderngl.Framebuffer) -> None:
         """Faded where something else hides them, then at full strength where they are in front."""
         gl, ctx, pal = self.gl, self.ctx, scene.palette
-        rows = [inst.target_instances(scene.targets, 0.9 * scene.handle_radius, pal)]
+        rows = [inst.target_instances(scene.targets, 1.4 * scene.handle_px, pal)]
         if scene.handle_states is not None:
-            rows.append(inst.handle_instances(scene.pose, scene.handle_states, scene.handle_radius, pal))
+            rows.append(inst.handle_instances(scene.pose, scene.handle_states, scene.handle_px, pal))
         if not gl.discs.upload(np.concatenate(rows)):
             return
         ctx.enable(moderngl.BLEND | moderngl.DEPTH_TEST)
         ctx.blend_func = _PREMULTIPLIED_OVER
-        framebuffer.depth_mask = False
+        self._use(framebuffer, depth=False)
         ctx.depth_func = ">"
         _set(gl.disc_prog, "u_alpha_scale", OCCLUDED_ALPHA)
         gl.discs.draw()
-        framebuffer.depth_mask = True
+        self._use(framebuffer)
         ctx.depth_func = "<"
         _set(gl.disc_prog, "u_alpha_scale", 1.0)
         gl.discs.draw()
         ctx.disable(moderngl.BLEND | moderngl.DEPTH_TEST)
 
-    # ---- 4. translucent layers ----------------------------------------------------------------
+    # ---- 2. translucent layers ----------------------------------------------------------------
 
-    def _draw_layers(self, scene: Scene, framebuffer: moderngl.Framebuffer) -> None:
+    def _draw_layers(self, scene: Scene, framebuffer: moderngl.Framebuffer) -> bool:
+        """Ghost, then onion skins; returns whether anything was drawn."""
         gl, figure = self.gl, scene.resolved_figure
         ghost = [scene.ghost] if scene.ghost is not None else []
-        gl.meshes["ghost"].upload(inst.layers_instances(ghost, scene.parents, figure))
-        gl.meshes["onion"].upload(inst.layers_instances(scene.onion_skins, scene.parents, figure))
+        drawn = gl.meshes["ghost"].upload(inst.layers_instances(ghost, scene.parents, figure))
+        drawn += gl.meshes["onion"].upload(inst.layers_instances(scene.onion_skins, scene.parents, figure))
+        if not drawn:
+            return False
         self.ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
         self.ctx.blend_func = _PREMULTIPLIED_OVER
         self._draw_layer("ghost", framebuffer)
         self._draw_layer("onion", framebuffer)
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
+        return True
 
     def _draw_layer(self, name: str, framebuffer: moderngl.Framebuffer) -> None:
         """A translucent layer: depth first, then colour where that depth won, so overlapping
@@ -308,16 +319,16 @@ class Renderer:
         if not layer.count:
             return
         self._mesh_uniforms(fresnel=1.2)
-        framebuffer.color_mask, framebuffer.depth_mask = (False, False, False, False), True
+        self._use(framebuffer, colour=False)
         ctx.depth_func = "<"
         layer.draw("depth")
-        framebuffer.color_mask, framebuffer.depth_mask = (True, True, True, True), False
+        self._use(framebuffer, depth=False)
         ctx.depth_func = "<="
         layer.draw("colour")
-        framebuffer.depth_mask = True
+        self._use(framebuffer)
         ctx.depth_func = "<"
 
-    # ---- 2b. composite, 3. lines -------------------------------------------------------------
+    # ---- 3b. composite, 4. lines -------------------------------------------------------------
 
     def _composite(self, rect: tuple[int, int, int, int], size: tuple[int, int]) -> None:
         gl, ctx, fg = self.gl, self.ctx, self._fg
@@ -345,7 +356,7 @@ class Renderer:
         ctx.enable(moderngl.BLEND | moderngl.DEPTH_TEST)
         ctx.depth_func = "<"
         ctx.blend_func = _PREMULTIPLIED_OVER
-        framebuffer.depth_mask = False
+        self._use(framebuffer, depth=False)
         self.gl.lines.draw()
-        framebuffer.depth_mask = True
+        self._use(framebuffer)
         ctx.disable(moderngl.BLEND | moderngl.DEPTH_TEST)

@@ -39,7 +39,7 @@ class Palette:
     handle_selected: RGBA = hex_rgba("#ff7a1a")
     handle_pinned: RGBA = hex_rgba("#e5334b")
     target: RGBA = hex_rgba("#33d17a")
-    ghost: RGBA = hex_rgba("#7db4ff", 0.35)
+    ghost: RGBA = hex_rgba("#dfe8f5", 0.3)
     onion_past: RGBA = hex_rgba("#6aa3ff", 0.5)
     onion_future: RGBA = hex_rgba("#ffa05c", 0.5)
     root_path: RGBA = hex_rgba("#f4f6fa", 0.9)
@@ -119,8 +119,8 @@ class Scene:
     """Everything one frame shows. All arrays are world-space metres; J = len(parents).
 
     handle_states (J,) of HandleState values draws a handle on every joint of `pose` (None: no
-    handles). Handles and targets keep their colour when they are inside the body and are shown
-    dimmed when something else is in front of them.
+    handles), a disc of radius handle_px pixels. Handles and targets keep their colour when they
+    are inside the body and are shown faded when something else is in front of them.
     """
 
     parents: tuple[int, ...]
@@ -130,7 +130,7 @@ class Scene:
     ghost: PoseLayer | None = None
     onion_skins: tuple[PoseLayer, ...] = ()
     handle_states: np.ndarray | None = None
-    handle_radius: float = 0.032
+    handle_px: float = 6.5
     targets: tuple[TargetMarker, ...] = ()
     polylines: tuple[Polyline, ...] = ()
     obstacles: tuple[Obstacle, ...] = ()

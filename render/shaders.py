@@ -97,10 +97,9 @@ uniform mat4 u_view_proj;
 uniform vec3 u_eye;
 uniform vec2 u_viewport;
 uniform float u_pull;
-uniform float u_focal_px;  // projection[1][1] * height / 2: pixels per metre at unit depth
 in vec2 in_corner;
 in vec3 i_centre;
-in float i_radius;
+in float i_radius;  // pixels: handles keep their size at any zoom
 in vec4 i_colour;
 in float i_style;
 out vec2 v_px;
@@ -113,7 +112,7 @@ void main() {
     vec4 pulled = u_view_proj * vec4(i_centre + normalize(u_eye - i_centre) * u_pull, 1.0);
     if (c.w < 1e-3 || pulled.w < 1e-3) { gl_Position = vec4(2.0, 2.0, 2.0, 1.0); return; }
     vec2 centre = (c.xy / c.w * 0.5 + 0.5) * u_viewport;
-    float r = max(i_radius * u_focal_px / c.w, 2.5);
+    float r = i_radius;
     vec2 px = centre + (in_corner * 2.0 - 1.0) * (r + 1.5);
     v_px = px;
     v_centre_px = centre;

@@ -36,7 +36,7 @@ OFFSETS = np.array([
     [0.25, 0.0, 0.0], [-0.25, 0.0, 0.0],
 ])
 STANDING_HEIGHT = 0.93
-FIGURE = mannequin(sk.JOINT_NAMES)
+FIGURE = mannequin(sk.JOINT_NAMES, sk.PARENTS)
 FPS = sk.FPS
 
 
@@ -79,8 +79,8 @@ def walk(frames: int = 60, speed: float = 1.3, turn: float = 0.35, arm_swing: fl
     rot[:, 5] = _rx(0.35 + 0.45 * np.maximum(0.0, np.sin(w + 1.9 + math.pi)))
     rot[:, 7] = _rx(-0.25 + 0.2 * np.sin(w))
     rot[:, 8] = _rx(-0.25 - 0.2 * np.sin(w))
-    rot[:, 16] = _rz(np.full(frames, -1.25)) @ _ry(arm_swing * np.sin(w))  # arms down, swing opposite legs
-    rot[:, 17] = _rz(np.full(frames, 1.25)) @ _ry(arm_swing * np.sin(w))
+    rot[:, 16] = _rz(np.full(frames, -1.38)) @ _ry(arm_swing * np.sin(w))  # arms down, swing opposite legs
+    rot[:, 17] = _rz(np.full(frames, 1.38)) @ _ry(arm_swing * np.sin(w))
     rot[:, 18] = _ry(np.full(frames, -0.35))  # elbows slightly bent forward
     rot[:, 19] = _ry(np.full(frames, 0.35))
     rot[:, 12] = _rx(np.full(frames, -0.08))
@@ -95,26 +95,47 @@ def walk(frames: int = 60, speed: float = 1.3, turn: float = 0.35, arm_swing: fl
 
 
 def front_camera(height: float = 0.9, distance: float = 3.2) -> Camera:
+    """Straight in front of the character at the origin, level: joints project predictably."""
     return Camera(target=(0.0, height, 0.0), yaw=0.0, pitch=0.0, distance=distance)
 
 
+def _states() -> np.ndarray:
+    states = np.full(sk.NUM_JOINTS, int(HandleState.NORMAL))
+    states[19] = HandleState.HOVERED   # right elbow
+    states[21] = HandleState.SELECTED  # right wrist
+    states[11] = HandleState.PINNED    # right foot
+    states[0] = HandleState.PINNED     # pelvis
+    return states
+
+
+def _around(pose: np.ndarray, yaw_deg: float, pitch_deg: float, distance: float, height: float = 0.8) -> Camera:
+    return Camera(target=(float(pose[0, 0]), height, float(pose[0, 2])), yaw=math.radians(yaw_deg),
+                  pitch=math.radians(pitch_deg), distance=distance)
+
+
+def _detour() -> np.ndarray:
+    """A drawn target path (N, 2) on the ground: from frame 24's root, swinging right, then ahead."""
+    s = np.linspace(0.0, 1.0, 32)
+    return np.stack([0.34 - 0.9 * np.sin(np.pi * s) * 0.6 + 0.1 * s, 1.58 + 2.0 * s], axis=-1)
+
+
+OBSTACLE = Obstacle((1.7, 2.35), 0.25, 1.0)
+
+
 def t_pose_scene() -> Scene:
-    pose = t_pose()
     states = np.zeros(sk.NUM_JOINTS, dtype=np.int64)
     return Scene(sk.PARENTS, camera=Camera(target=(0.0, 0.9, 0.0), yaw=math.radians(25), pitch=math.radians(12),
                                            distance=3.4),
-                 pose=pose, figure=FIGURE, handle_states=states)
+                 pose=t_pose(), figure=FIGURE, handle_states=states)
 
 
 def walk_scene(frame: int = 30, onion: int = 6) -> Scene:
     """A walking frame with the ghost of a stiffer walk, onion skins and the root trajectory."""
     motion = walk()
     ghost = walk(arm_swing=0.1, turn=0.0)
-    offsets = tuple(o for o in (-6, -4, -2, 2, 4, 6)[:onion])
+    offsets = (-6, -4, -2, 2, 4, 6)[:onion]
     pose = motion[frame]
-    cam = Camera(target=(float(pose[0, 0]), 0.85, float(pose[0, 2])), yaw=math.radians(60),
-                 pitch=math.radians(14), distance=4.2)
-    return Scene(sk.PARENTS, camera=cam, pose=pose, figure=FIGURE,
+    return Scene(sk.PARENTS, camera=_around(pose, -62, 14, 4.4), pose=pose, figure=FIGURE,
                  ghost=PoseLayer(ghost[frame], Palette().ghost),
                  onion_skins=onion_skins(motion, frame, offsets),
                  polylines=(root_trajectory(motion),))
@@ -125,27 +146,22 @@ def handles_scene() -> Scene:
     motion = walk()
     frame = 24
     pose = motion[frame]
-    states = np.full(sk.NUM_JOINTS, int(HandleState.NORMAL))
-    states[21] = HandleState.HOVERED   # right wrist
-    states[20] = HandleState.SELECTED  # left wrist
-    states[10] = HandleState.PINNED    # left foot
-    states[0] = HandleState.PINNED
-    target = pose[20] + np.array([0.1, 0.35, 0.25])
-    path = np.stack([np.linspace(0.4, 1.6, 24), 0.6 * np.sin(np.linspace(0, 3, 24)) + 1.2], axis=-1)
-    cam = Camera(target=(float(pose[0, 0]) + 0.3, 0.8, float(pose[0, 2]) + 0.3), yaw=math.radians(35),
-                 pitch=math.radians(22), distance=4.5)
-    return Scene(sk.PARENTS, camera=cam, pose=pose, figure=FIGURE, handle_states=states,
-                 targets=(TargetMarker(20, target),),
-                 polylines=(root_trajectory(motion), target_path(path),
-                            motion_path(motion, 20, range(frame - 12, frame + 13), frame)),
-                 obstacles=(Obstacle((1.3, 2.4), 0.3, 1.1),))
+    target = pose[21] + np.array([-0.1, 0.45, 0.2])
+    return Scene(sk.PARENTS, camera=_around(pose, -38, 18, 3.6, height=0.85), pose=pose, figure=FIGURE,
+                 handle_states=_states(), targets=(TargetMarker(21, target),),
+                 polylines=(root_trajectory(motion), target_path(_detour()),
+                            motion_path(motion, 21, range(frame - 12, frame + 13), frame)),
+                 obstacles=(OBSTACLE,))
 
 
 def full_scene(frame: int = 30) -> Scene:
     """The benchmark scene: character with handles, ghost, 6 onion skins, paths, a target, an obstacle."""
+    motion = walk()
     base = walk_scene(frame)
-    extra = handles_scene()
-    return Scene(sk.PARENTS, camera=base.camera, pose=base.pose, figure=FIGURE, ghost=base.ghost,
-                 onion_skins=base.onion_skins, handle_states=extra.handle_states,
-                 targets=(TargetMarker(20, base.pose[20] + np.array([0.1, 0.3, 0.2])),),
-                 polylines=extra.polylines, obstacles=extra.obstacles)
+    pose = base.pose
+    return Scene(sk.PARENTS, camera=base.camera, pose=pose, figure=FIGURE, ghost=base.ghost,
+                 onion_skins=base.onion_skins, handle_states=_states(),
+                 targets=(TargetMarker(21, pose[21] + np.array([-0.1, 0.45, 0.2])),),
+                 polylines=(root_trajectory(motion), target_path(_detour()),
+                            motion_path(motion, 21, range(frame - 12, frame + 13), frame)),
+                 obstacles=(OBSTACLE,))

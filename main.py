@@ -1,0 +1,151 @@
+"""DNO Studio entry point: a thin dispatcher.
+
+    python main.py --headless --open FILE [--frame N] [--size 1280x720] --screenshot OUT.png
+    python main.py --headless --open FILE --frames A:B [--size WxH] --video OUT.mp4
+    python main.py [sampling options]          (no editor window yet: samples from the prior)
+
+FILE is a BVH (.bvh / .bvh.gz), a joints .npy (F, 22, 3) or (22, 3), or a features .npy (F, 263).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'1280x720' -> (1280, 720)."""
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 1280x720, got {text!r}") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise argparse.ArgumentTypeError(f"size {w}x{h} is outside 16..8192 pixels per side")
+    return w, h
+
+
+def parse_frames(text: str) -> tuple[int | None, int | None]:
+    """'A:B' -> (A, B), a half-open frame range; either end may be empty ('10:', ':40')."""
+    try:
+        a, b = text.split(":")
+        return (int(a) if a else None, int(b) if b else None)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"frames must look like A:B (e.g. 0:120), got {text!r}") from None
+
+
+def load_joints(path: Path) -> np.ndarray:
+    """Joints (F, 22, 3) float32 from a .bvh / .bvh.gz or a joints / features .npy."""
+    name = path.name.lower()
+    if not path.exists():
+        raise SystemExit(f"error: {path} does not exist")
+    if name.endswith((".bvh", ".bvh.gz")):
+        try:
+            from dno.retarget import load_motion
+        except ImportError as exc:
+            raise SystemExit(f"error: reading BVH needs dno.retarget, which could not be imported ({exc})") from exc
+        return np.asarray(load_motion(path), dtype=np.float32)
+    if not name.endswith(".npy"):
+        raise SystemExit(f"error: {path} is neither .bvh, .bvh.gz nor .npy")
+    data = np.load(path)
+    if data.ndim == 2 and data.shape == (22, 3):
+        data = data[None]
+    if data.ndim == 3 and data.shape[1:] == (22, 3):
+        return data.astype(np.float32)
+    if data.ndim == 2 and data.shape[1] == 263:
+        try:
+            from dno.representation import features_to_joints_np
+        except ImportError as exc:
+            raise SystemExit(f"error: reading features needs dno.representation ({exc})") from exc
+        return features_to_joints_np(data)
+    raise SystemExit(f"error: {path} holds an array of shape {data.shape}; expected joints (F, 22, 3), "
+                     "one pose (22, 3) or features (F, 263)")
+
+
+def _frame_range(spec: tuple[int | None, int | None], count: int) -> range:
+    a, b = spec
+    r = range(count)[slice(a, b)]
+    if len(r) == 0:
+        raise SystemExit(f"error: frames {a}:{b} select nothing from a motion of {count} frames")
+    return r
+
+
+def headless(args: argparse.Namespace) -> int:
+    """Render a screenshot and/or a playback video of a motion file without a display."""
+    from dno import skeleton as sk
+    from render import HeadlessRenderer, HeadlessUnavailable, mannequin, save_png
+    from render.playback import PlaybackStyle, facing_yaw, motion_scene, portrait_camera
+
+    if args.open is None:
+        raise SystemExit("error: --headless needs --open FILE")
+    if args.screenshot is None and args.video is None:
+        raise SystemExit("error: --headless needs --screenshot OUT.png and/or --video OUT.mp4")
+    joints = load_joints(args.open)
+    frame = args.frame if args.frame >= 0 else len(joints) + args.frame
+    if not 0 <= frame < len(joints):
+        raise SystemExit(f"error: --frame {args.frame} is outside the motion's {len(joints)} frames")
+    figure = mannequin(sk.JOINT_NAMES, sk.PARENTS)
+    offsets = tuple(o for k in range(1, args.onion + 1) for o in (-3 * k, 3 * k))
+    style = PlaybackStyle(onion=tuple(sorted(offsets)))
+    try:
+        hr = HeadlessRenderer(args.size)
+    except HeadlessUnavailable as exc:
+        raise SystemExit(f"error: {exc}") from exc
+    with hr:
+        if args.screenshot is not None:
+            pose = joints[frame]
+            camera = portrait_camera(pose, facing_yaw(pose, 1, 2))
+            out = save_png(args.screenshot, hr.render(motion_scene(joints, frame, sk.PARENTS, figure, camera, style)))
+            print(f"wrote {out} (frame {frame} of {len(joints)}, {args.size[0]}x{args.size[1]})")
+        if args.video is not None:
+            write_video(hr, joints, _frame_range(args.frames, len(joints)), figure, style, args.video, sk.FPS)
+    return 0
+
+
+def write_video(hr, joints: np.ndarray, frames: range, figure, style, path: Path, fps: int) -> None:
+    """Encode the played frames as H.264 MP4 with imageio's ffmpeg."""
+    import imageio.v2 as imageio
+
+    from dno import skeleton as sk
+    from render.playback import facing_yaw, playback_scenes, portrait_camera
+
+    first = joints[frames[0]]
+    camera = portrait_camera(first, facing_yaw(first, 1, 2), turn_deg=60.0, margin=2.2)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with imageio.get_writer(path, fps=fps, codec="libx264", quality=8, macro_block_size=8) as writer:
+        for scene in playback_scenes(joints, frames, sk.PARENTS, figure, camera, style):
+            writer.append_data(hr.render(scene))
+    print(f"wrote {path} ({len(frames)} frames at {fps} fps)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description="DNO Studio", epilog="Without --headless (and until the editor "
+                                     "window exists) the remaining options go to `python -m dno.sample`.")
+    parser.add_argument("--headless", action="store_true", help="render without a window (EGL)")
+    parser.add_argument("--open", type=Path, help="a motion: .bvh, .bvh.gz, joints .npy or features .npy")
+    parser.add_argument("--frame", type=int, default=0, help="frame for --screenshot (negative counts from the end)")
+    parser.add_argument("--frames", type=parse_frames, default=(None, None), help="A:B frame range for --video")
+    parser.add_argument("--size", type=parse_size, default=(1280, 720), help="WIDTHxHEIGHT (default 1280x720)")
+    parser.add_argument("--onion", type=int, default=0, help="onion skins on each side, 3 frames apart")
+    parser.add_argument("--screenshot", type=Path, help="write one frame as PNG")
+    parser.add_argument("--video", type=Path, help="write the frame range as MP4")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args, rest = build_parser().parse_known_args(argv)
+    if args.headless:
+        if rest:
+            raise SystemExit(f"error: unknown options for --headless: {' '.join(rest)}")
+        return headless(args)
+    from dno.sample import main as sample_main  # the editor window will take this branch over
+
+    sample_main(rest)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
