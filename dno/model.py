@@ -62,16 +62,18 @@ class Denoiser(nn.Module):
                 style: torch.Tensor | None = None) -> torch.Tensor:
         """x (B, F, 263) noisy normalised features, t (B,) diffusion steps → x0 estimate (B, F, 263).
 
-        content / style (B,) long label indices (0 = none); omitted means unconditional.
+        content / style (B,) long label indices; omitted (or 0) means unconditional, the token
+        that classifier-free dropout trained.
         """
         b, f, _ = x.shape
         if f > self.cfg.max_frames:
             raise ValueError(f"{f} frames exceed the model's max_frames={self.cfg.max_frames}")
         cond = self.time_mlp(sinusoid(t, self.cfg.width))  # (B, d)
-        if self.content is not None and content is not None:
-            cond = cond + self.content(content)
-        if self.style is not None and style is not None:
-            cond = cond + self.style(style)
+        none = torch.zeros(b, dtype=torch.long, device=x.device)  # label 0: the dropped-label token
+        if self.content is not None:
+            cond = cond + self.content(none if content is None else content)
+        if self.style is not None:
+            cond = cond + self.style(none if style is None else style)
         h = self.in_conv(x.transpose(1, 2)).transpose(1, 2)  # (B, F, d)
         h = torch.cat([cond[:, None], h], dim=1) + self.pos[: f + 1]
         h = self.norm(self.encoder(h))[:, 1:]  # drop the condition token
