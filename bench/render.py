@@ -32,7 +32,7 @@ def run(size: tuple[int, int] = (1280, 720), samples: int = 4, frames: int = 120
     scenes = [full_scene(frame=f) for f in range(8, 52)]
     draw_ms: list[float] = []
     read_ms: list[float] = []
-    with HeadlessRenderer(size, samples=samples) as hr:
+    with HeadlessRenderer(size, samples=samples) as hr, hr.ctx:
         for i in range(warmup + frames):
             scene = scenes[i % len(scenes)]
             t0 = time.perf_counter()

@@ -10,7 +10,6 @@ a == b, a cylinder from the cylinder mesh. Triangles are wound counter-clockwise
 from __future__ import annotations
 
 import numpy as np
-import trimesh
 
 VERTEX_FLOATS = 7
 
@@ -27,6 +26,8 @@ def capsule_mesh(around: int = 16, rings: int = 8) -> Mesh:
 
     around: vertices per latitude ring; rings: trimesh's latitude count (about rings / 2 per cap).
     """
+    import trimesh  # only when GL objects are built: `import render` stays light for picking-only users
+
     mesh = trimesh.creation.capsule(height=1.0, radius=1.0, count=[rings, around])
     v = np.asarray(mesh.vertices, dtype=np.float64)
     end = (v[:, 2] > 0.0).astype(np.float64)
@@ -37,6 +38,8 @@ def capsule_mesh(around: int = 16, rings: int = 8) -> Mesh:
 
 def cylinder_mesh(sections: int = 40) -> Mesh:
     """A unit-radius cylinder from end 0 to end 1 with flat caps (vertices split at the rims)."""
+    import trimesh
+
     mesh = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=sections)
     corners = mesh.vertices[mesh.faces].reshape(-1, 3)
     face_n = np.repeat(mesh.face_normals, 3, axis=0)

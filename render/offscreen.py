@@ -52,7 +52,7 @@ def save_png(path: str | Path, rgb: np.ndarray) -> Path:
     """Write an (H, W, 3) uint8 image; parent folders are created."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(np.asarray(rgb, dtype=np.uint8), mode="RGB").save(path)
+    Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8)).save(path)
     return path
 
 
@@ -75,16 +75,19 @@ class HeadlessRenderer:
 
     def draw(self, scene: Scene) -> None:
         """Draw without reading back (what a frame costs on screen)."""
-        self.renderer.render(scene, self.target.framebuffer, self.size)
+        with self.ctx:  # current for the call, even if another context was made current meanwhile
+            self.renderer.render(scene, self.target.framebuffer, self.size)
 
     def render(self, scene: Scene) -> np.ndarray:
         """Draw and read back: (H, W, 3) uint8."""
-        self.draw(scene)
-        return self.target.read_rgb()
+        with self.ctx:
+            self.renderer.render(scene, self.target.framebuffer, self.size)
+            return self.target.read_rgb()
 
     def release(self) -> None:
-        self.renderer.release()
-        self.target.release()
+        with self.ctx:
+            self.renderer.release()
+            self.target.release()
         if self._own_ctx:
             self.ctx.release()
 
