@@ -90,9 +90,9 @@ class Core:
     """Worker-side state and the operations commands perform on it."""
 
     def __init__(self, prior, history: History, publish: Callable[[Event], None], epoch: Callable[[], int],
-                 after_commit: Callable[[], None]):
+                 after_commit: Callable[[], None], report: Callable[[EditError], None]):
         self.prior, self.history = prior, history
-        self._publish, self._epoch, self._after_commit = publish, epoch, after_commit
+        self._publish, self._epoch, self._after_commit, self._report = publish, epoch, after_commit, report
         self.motion: Motion | None = None
         self.active: Active | None = None
         self.serial = 0
@@ -170,6 +170,9 @@ class Core:
     def finish(self, reason: str) -> None:
         """Commit the active run's newest shown latent as one entry."""
         a, self.active = self.active, None
+        if a.run.last is None and a.run.steps > 0:
+            raise EditError(f"{a.label}: every optimisation step gave a non-finite motion, so nothing was "
+                            f"changed; move the target closer or undo the last edits")
         info = {**a.info, "reason": reason, "steps": a.run.steps, "seconds": round(time.perf_counter() - a.started, 4)}
         if np.isfinite(a.run.objective):
             info["objective_cm"] = round(a.run.objective * 100.0, 4)
@@ -178,7 +181,10 @@ class Core:
     def settle(self) -> None:
         """Before a command other than a coalescing update: commit a running edit (superseded)."""
         if self.active is not None:
-            self.finish("superseded")
+            try:
+                self.finish("superseded")
+            except EditError as e:  # the superseded edit failed; the new command still runs
+                self._report(e)
 
     def start(self, kind: str, key: str | None, label: str, z0: np.ndarray, problem: Problem,
               constraints: tuple[Constraint, ...], settings: Settings, seed: int, epoch: int,

@@ -21,7 +21,7 @@ from editing.core import Core
 from editing.engine import Problem, constraint_criterion, edit_problem, task_problem, worst_stop
 from editing.motion import EditConfig, EditError, Motion, Settings
 
-Factory = Callable[[Motion], Constraint]  # builds the constraint from the motion it applies to
+Factory = Callable[[Motion, tuple[Constraint, ...]], Constraint]  # from the motion and constraints it applies to
 
 
 def _upsert(current: tuple[Constraint, ...], c: Constraint) -> tuple[Constraint, ...]:
@@ -29,7 +29,7 @@ def _upsert(current: tuple[Constraint, ...], c: Constraint) -> tuple[Constraint,
     return tuple(c if x.id == c.id else x for x in current) if c.id in ids else current + (c,)
 
 
-def _find(current: tuple[Constraint, ...], cid: str) -> Constraint:
+def find(current: tuple[Constraint, ...], cid: str) -> Constraint:
     for c in current:
         if c.id == cid:
             return c
@@ -54,18 +54,18 @@ def _pending(core: Core) -> tuple[Motion, tuple[Constraint, ...]]:
 
 def upsert(core: Core, epoch: int, key: str, label: str, factory: Factory, edit: EditConfig, run: bool) -> None:
     """Add or change constraint `key`; optimise for it (run) or just record it (a pin of what is there)."""
-    base, _ = _pending(core)
-    factory(base).criterion(base.frames)  # validate before anything changes
+    base, pending = _pending(core)
+    factory(base, pending).criterion(base.frames)  # validate before anything changes
     a = core.active
     if a is not None and a.kind == "edit" and a.key == key and run:
-        c = factory(a.start)
+        c = factory(a.start, a.constraints)
         constraints = _upsert(a.constraints, c)
         a.run.retarget(edit_problem(a.settings, a.start, a.start_z, constraints, c))
         a.constraints, a.label = constraints, label
         return
     core.settle()
     motion, z, current, settings = core.working()
-    c = factory(motion)  # built on the committed motion: a pin holds what is there now
+    c = factory(motion, current)  # built on the committed motion: a pin holds what is there now
     constraints = _upsert(current, c)
     if not run:
         core.commit(z, constraints, settings, label, core.current.seed, {"reason": "recorded"})
@@ -76,19 +76,19 @@ def upsert(core: Core, epoch: int, key: str, label: str, factory: Factory, edit:
 
 
 def remove(core: Core, epoch: int, cid: str) -> None:
-    _find(_pending(core)[1], cid)
+    find(_pending(core)[1], cid)
     core.settle()
     _, z, current, settings = core.working()
-    c = _find(current, cid)
+    c = find(current, cid)
     core.commit(z, tuple(x for x in current if x.id != cid), settings, f"remove {c.label}", core.current.seed)
 
 
 def set_enabled(core: Core, epoch: int, cid: str, enabled: bool | None, edit: EditConfig) -> None:
     """Toggle (enabled None) or set a constraint; turning one on optimises for it."""
-    _find(_pending(core)[1], cid)
+    find(_pending(core)[1], cid)
     core.settle()
     motion, z, current, settings = core.working()
-    c = _find(current, cid)
+    c = find(current, cid)
     on = (not c.enabled) if enabled is None else enabled
     if on == c.enabled:
         return

@@ -66,7 +66,8 @@ class Session:
         self._recovered: Path | None = None
         self._saver = Saver() if self._autosave_on else None
         self.history = History(history_bytes)
-        self._core = Core(self.prior, self.history, self._publish, lambda: self._worker.epoch, self._autosave)
+        self._core = Core(self.prior, self.history, self._publish, lambda: self._worker.epoch, self._autosave,
+                          lambda e: self._on_error(None, e))
         self._worker = Worker(self._core.step, self._core.has_run, self._core.blocks, self._core.drop_run,
                               self._on_error, gate, threads)
         self.gate = gate
@@ -170,7 +171,7 @@ class Session:
             cons.check_frame(hold[0], frames, "hold start")
             cons.check_frame(hold[1], frames, "hold end")
         c = cons.drag(j, frame, tuple(float(v) for v in to), hold)
-        self._edit(c.id, f"drag {c.label.split(' ', 1)[1]}", lambda m: c, True)
+        self._edit(c.id, f"drag {c.label.split(' ', 1)[1]}", lambda m, cs: c, True)
         return c.id
 
     def pin(self, joint: str | int, frames: int | tuple[int, int]) -> str:
@@ -182,7 +183,7 @@ class Session:
         if last < first:
             raise EditError(f"pin range ({first}, {last}) ends before it starts")
         cid = f"pin:{cons.JOINT_NAMES[j]}@{first}-{last}"
-        self._edit(cid, f"pin {cons.JOINT_NAMES[j]}", lambda m: cons.pin(j, (first, last), m.joints), False)
+        self._edit(cid, f"pin {cons.JOINT_NAMES[j]}", lambda m, cs: cons.pin(j, (first, last), m.joints), False)
         return cid
 
     def set_root_path(self, frames: Sequence[int], points: Sequence[Sequence[float]]) -> str:
@@ -190,33 +191,36 @@ class Session:
         for f in frames:
             cons.check_frame(f, self._frames_now())
         c = cons.root_path(list(frames), [tuple(p) for p in points])
-        self._edit(c.id, "root path", lambda m: c, True)
+        self._edit(c.id, "root path", lambda m, cs: c, True)
         return c.id
 
     def add_obstacle(self, center: Sequence[float], radius: float) -> str:
         """A circle on the ground (center (x, z), radius m) the pelvis keeps out of. Returns its id."""
         c = cons.obstacle(next(self._obstacles), tuple(center), radius)
-        self._edit(c.id, "add obstacle", lambda m: c, True)
+        self._edit(c.id, "add obstacle", lambda m, cs: c, True)
         return c.id
 
     def move_obstacle(self, cid: str, center: Sequence[float], radius: float | None = None) -> None:
-        if radius is None:
-            known = {c.id: c for c in self.snapshot().constraints}
-            if cid not in known:
-                raise EditError(f"no obstacle {cid!r}; pass radius= or use an id from add_obstacle")
-            radius = known[cid].get("radius")
-        c = cons.obstacle(int(cid.split(":")[1]), tuple(center), radius)
-        self._edit(c.id, "move obstacle", lambda m: c, True)
+        """Move (and optionally resize) obstacle `cid`; a stream of moves coalesces like a drag."""
+        if not cid.startswith("obstacle:") or not cid[9:].isdigit():
+            raise EditError(f"{cid!r} is not an obstacle id; use the id add_obstacle returned")
+        cons.obstacle(0, tuple(center), 1.0 if radius is None else radius)  # check the arguments now
+
+        def build(m: Motion, current: tuple[cons.Constraint, ...]) -> cons.Constraint:
+            old = ops.find(current, cid)
+            return cons.obstacle(int(cid[9:]), tuple(center), old.get("radius") if radius is None else radius)
+
+        self._edit(cid, "move obstacle", build, True)
 
     def set_keyframe(self, frame: int, pose: np.ndarray | None = None) -> str:
         """The whole pose (22, 3) at `frame`; without a pose, lock the pose it has now."""
         cons.check_frame(frame, self._frames_now())
         if pose is None:
             cid = f"key@{frame}"
-            self._edit(cid, f"keyframe {frame}", lambda m: cons.keyframe(frame, m.joints[frame]), False)
+            self._edit(cid, f"keyframe {frame}", lambda m, cs: cons.keyframe(frame, m.joints[frame]), False)
             return cid
         c = cons.keyframe(frame, np.asarray(pose))
-        self._edit(c.id, f"keyframe {frame}", lambda m: c, True)
+        self._edit(c.id, f"keyframe {frame}", lambda m, cs: c, True)
         return c.id
 
     def remove_constraint(self, cid: str) -> None:

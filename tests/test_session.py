@@ -1,0 +1,224 @@
+"""Session behaviour on a tiny random prior: streaming, coalescing, superseding, cancel, undo, errors.
+
+A `Gate` holds the worker between units of work (commands and DNO steps), so the interleavings
+below are exact rather than timed.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from editing import EditConfig, EditError, Session, Settings
+from editing.engine import decode_motion
+from editing.worker import Gate
+from tests.tiny import tiny_prior
+
+F = 16
+STEPS = 3  # run length per target in these tests (tolerance 0: runs always take all steps)
+_PRIOR = tiny_prior()
+
+
+def tiny_session(gate: Gate | None = None, **kw) -> Session:
+    """A session on the tiny prior: 2 DDIM steps, 3-step runs, no early stop, no autosave unless asked."""
+    edit = EditConfig(max_steps=STEPS, tol_cm=0.0, task_steps=STEPS, fit_steps=STEPS)
+    kw.setdefault("autosave", False)
+    return Session(_PRIOR, settings=Settings(ddim_steps=2, edit=edit), threads=1, gate=gate, **kw)
+
+
+def allow(s: Session, n: int) -> None:
+    s.gate.allow(n, s._worker.idle)
+
+
+@pytest.fixture
+def session():
+    s = tiny_session()
+    s.generate(seed=3, frames=F)
+    s.wait()
+    yield s
+    s.close()
+
+
+def test_generate_commits_one_entry_with_the_decoded_motion(session):
+    snap = session.snapshot()
+    assert snap.labels == ("generate motion (seed 3, 16 frames)",) and snap.index == 0 and not snap.busy
+    assert snap.motion.joints.shape == (F, 22, 3) and snap.preview is None
+    again = decode_motion(_PRIOR, session.history.current.z, session.history.current.settings)
+    # another torch thread count sums in another order: equal to float32 rounding, not bit for bit
+    assert np.allclose(again.joints, snap.motion.joints, atol=1e-5)
+
+
+def test_a_drag_streams_steps_to_listeners_and_commits_once(session):
+    seen, done = [], threading.Event()
+
+    def listen(e):
+        seen.append((e.kind, e.snapshot.step, e.snapshot.info is not None))
+        if e.kind == "commit":
+            done.set()
+
+    session.add_listener(listen)
+    cid = session.drag("right_wrist", frame=8, to=(0.3, 1.2, 0.2))
+    session.wait()
+    assert done.is_set() and cid == "drag:right_wrist@8"
+    kinds = [k for k, _, _ in seen]
+    assert kinds.count("commit") == 1 and kinds.count("step") == STEPS + 1  # the start, then each step
+    assert [s for k, s, i in seen if k == "step" and i] == [1, 2, 3]
+    entry = session.history.current
+    assert entry.label == "drag right_wrist @ 8" and entry.info["reason"] == "steps"
+    assert [c.id for c in entry.constraints] == [cid]
+
+
+def test_undo_restores_a_latent_whose_motion_equals_what_was_shown_at_commit(session):
+    shown = {}
+    session.add_listener(lambda e: shown.__setitem__(e.snapshot.serial, e.snapshot.motion.joints)
+                         if e.kind == "commit" else None)
+    session.drag("left_wrist", 4, (0.2, 1.0, 0.3))
+    session.set_root_path([10], [(0.1, 0.4)])
+    session.wait()
+    serials = [e.serial for e in session.history.entries]
+    session.undo()
+    session.wait()
+    assert np.array_equal(session.motion.joints, shown[serials[1]])
+    session.undo()
+    session.redo()
+    session.redo()
+    session.wait()
+    assert np.array_equal(session.motion.joints, shown[serials[2]]) and session.snapshot().index == 2
+
+
+def test_drag_updates_on_the_same_handle_coalesce_into_one_run():
+    s = tiny_session(Gate())
+    s.generate(seed=1, frames=F)
+    allow(s, 1)
+    s.drag("right_wrist", 8, (0.3, 1.2, 0.2))
+    allow(s, 2)  # the command and one step
+    s.drag("right_wrist", 8, (0.4, 1.2, 0.2))  # the mouse moved on
+    s.drag("right_wrist", 8, (0.5, 1.1, 0.2))
+    allow(s, 2 + STEPS - 1)  # both updates fold in; the budget restarts at each, so not done yet
+    assert s.snapshot().busy and len(s.history.entries) == 1
+    allow(s, 1)
+    assert len(s.history.entries) == 2 and not s.snapshot().busy
+    (c,) = s.history.current.constraints
+    assert c.get("to") == (0.5, 1.1, 0.2)
+    s.close()
+
+
+def test_a_different_edit_supersedes_the_running_one_and_both_are_kept():
+    s = tiny_session(Gate())
+    s.generate(seed=1, frames=F)
+    s.drag("right_wrist", 8, (0.3, 1.2, 0.2))
+    allow(s, 3)  # generate, start the drag, one step
+    s.drag("left_foot", 2, (0.1, 0.0, 0.1))
+    allow(s, 1)
+    assert s.history.labels()[1:] == ["drag right_wrist @ 8"] and s.history.current.info["reason"] == "superseded"
+    allow(s, 100)
+    assert s.history.labels()[1:] == ["drag right_wrist @ 8", "drag left_foot @ 2"]
+    assert [c.id for c in s.history.current.constraints] == ["drag:right_wrist@8", "drag:left_foot@2"]
+    s.close()
+
+
+def test_cancel_drops_the_running_edit_and_the_queue_leaving_the_committed_state():
+    s = tiny_session(Gate())
+    s.generate(seed=1, frames=F)
+    allow(s, 1)
+    before = s.motion.joints
+    s.drag("right_wrist", 8, (0.3, 1.2, 0.2))
+    allow(s, 2)
+    assert s.snapshot().preview is not None
+    s.undo()
+    s.drag("head", 3, (0.0, 1.7, 0.3))
+    assert s.cancel() == 2
+    allow(s, 100)
+    snap = s.snapshot()
+    assert len(s.history.entries) == 1 and snap.preview is None and not snap.busy
+    assert np.array_equal(snap.motion.joints, before) and snap.constraints == ()
+    s.close()
+
+
+def test_errors_are_clear_and_leave_the_session_unchanged(session):
+    before = session.snapshot()
+    with pytest.raises(EditError, match="unknown joint"):
+        session.drag("tail", 3, (0, 1, 0))
+    with pytest.raises(EditError, match="frame 99 is outside"):
+        session.drag("head", 99, (0, 1, 0))
+    with pytest.raises(EditError, match="finite"):
+        session.drag("head", 3, (0, np.inf, 0))
+    session.remove_constraint("drag:nothing@1")
+    with pytest.raises(EditError, match="no constraint 'drag:nothing@1'"):
+        session.wait()
+    session.import_motion("/nonexistent/walk.bvh")
+    with pytest.raises(EditError, match="no such file"):
+        session.wait()
+    session.generate(frames=500)
+    with pytest.raises(EditError, match="2..64 frames"):
+        session.wait()
+    after = session.snapshot()
+    assert after.labels == before.labels and np.array_equal(after.motion.joints, before.motion.joints)
+    assert "frames" in after.error
+
+
+def test_a_non_finite_result_is_refused(session):
+    before = session.snapshot().labels
+    session.drag("head", 3, (1e30, 0.0, 0.0))  # finite, but its squared distance overflows float32
+    with pytest.raises(EditError, match="non-finite"):
+        session.wait()
+    assert session.snapshot().labels == before and np.all(np.isfinite(session.motion.joints))
+
+
+def test_pins_keyframes_toggles_and_removal(session):
+    pin = session.pin("left_foot", (0, 5))
+    key = session.set_keyframe(9)
+    session.wait()
+    assert session.history.current.z.tobytes() == session.history.entries[0].z.tobytes()  # recorded, not run
+    session.drag("right_wrist", 8, (0.3, 1.2, 0.2))
+    session.toggle_constraint(pin)
+    session.remove_constraint(key)
+    session.wait()
+    ids = {c.id: c.enabled for c in session.history.current.constraints}
+    assert ids == {pin: False, "drag:right_wrist@8": True}
+    ob = session.add_obstacle((0.3, 0.3), 0.2)
+    session.move_obstacle(ob, (0.4, 0.3))
+    session.wait()
+    (c,) = [c for c in session.history.current.constraints if c.kind == "obstacle"]
+    assert c.get("center") == (0.4, 0.3) and c.get("radius") == 0.2
+
+
+def test_whole_motion_tasks_run_to_the_end_before_the_next_command(session):
+    session.inbetween(frames=12)
+    session.drag("head", 3, (0.0, 1.6, 0.2))  # queued behind the task, not superseding it
+    session.wait()
+    entries = session.history.entries
+    assert [e.label for e in entries[1:]] == ["in-between (12 frames)", "drag head @ 3"]
+    assert entries[1].info["reason"] == "steps" and entries[1].info["steps"] == STEPS
+    assert [c.id for c in entries[1].constraints] == ["key@0", "key@11"]
+    session.complete(["pelvis", "head"])
+    session.refine()
+    session.blend(session.motion.joints[:8], window=4)
+    session.wait()
+    assert session.motion.frames == 20 and len(session.history.entries) == 6
+
+
+def test_import_save_open_and_export(session, tmp_path):
+    session.export_bvh(tmp_path / "m.bvh")
+    session.export_npy(tmp_path / "m.npy")
+    session.export_npy(tmp_path / "f.npy", features=True)
+    session.save(tmp_path / "p")
+    session.wait()
+    assert (tmp_path / "p.dno").exists() and session.project == tmp_path / "p.dno"
+    assert np.load(tmp_path / "m.npy").shape == (F, 22, 3) and np.load(tmp_path / "f.npy").shape == (F, 263)
+    session.import_motion(tmp_path / "m.npy")
+    session.wait()
+    assert session.history.current.label == "import m.npy" and session.history.current.info["steps"] == STEPS
+    s2 = Session.open(tmp_path / "p.dno", _PRIOR, threads=1, autosave=False)
+    s2.wait()
+    assert s2.snapshot().labels == session.snapshot().labels[:1]
+    assert np.array_equal(s2.history.current.z, session.history.entries[0].z)
+    s2.close()
+    other = tiny_prior(seed=5)
+    s3 = Session.open(tmp_path / "p.dno", other, threads=1, autosave=False)
+    with pytest.raises(EditError, match="made with prior"):
+        s3.wait()
+    assert s3.snapshot().labels == ()
+    s3.close()
