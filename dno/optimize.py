@@ -249,12 +249,17 @@ class DNO:
         return self.result(reason)
 
     def result(self, reason: str = "stopped") -> DNOResult:
-        """The best z of each sample so far (B, F, D) and its decoded motion."""
+        """The best z of each sample so far (B, F, D) and its decoded motion.
+
+        After reason "tol" it is the z of the last step instead: the one that met the tolerance
+        (an earlier z with a lower total loss may not).
+        """
         if self.best_z is None:
             raise RuntimeError("no step has been taken yet; call step() or run() first")
-        return DNOResult(self.best_z.clone(), self.best_x.clone(), self.best_joints.numpy().copy(),
-                         self.best_loss.numpy().copy(), self.step_count, reason, list(self.history),
-                         self.reverted_total)
+        z, x, joints, loss = self._latest if reason == "tol" else (self.best_z, self.best_x, self.best_joints,
+                                                                   self.best_loss)
+        return DNOResult(z.clone(), x.clone(), joints.numpy().copy(), loss.numpy().copy(), self.step_count, reason,
+                         list(self.history), self.reverted_total)
 
     # --- internals ----------------------------------------------------------------------------
 
@@ -324,6 +329,7 @@ class DNO:
         crit = terms["criterion"].view(trials, b).gather(0, trial[None])[0]
         self.history.append(float(crit.mean()))
         self._shown = rows
+        self._latest = (z[rows], x[rows], joints[rows], loss)
 
     def _info(self, lr, terms, grad_norm, x, joints, bad) -> StepInfo:
         rows = self._shown

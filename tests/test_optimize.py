@@ -193,3 +193,12 @@ def test_update_criterion_keeps_z_and_resets_best(prior):
     assert torch.equal(d.z, z_now) and d.best_z is None and d.schedule_step == 0
     info = d.step()
     assert info.lr == pytest.approx(lr_at(d.cfg, 0)) and info.step == 5
+
+
+def test_tolerance_stop_returns_the_motion_that_met_it(prior):
+    z = _z(1)
+    crit = _target(prior, z)
+    d = DNO(prior, crit, z, DNOConfig(steps=200, warmup=5, ddim_steps=2, lambda_cont=1e-3, tol=0.01))
+    res = d.run()
+    assert res.reason == "tol"
+    assert crit.loss(torch.as_tensor(res.joints), None).item() <= 0.01

@@ -1,0 +1,265 @@
+"""Evaluate DNO and the baselines on the paper's tasks, on validation clips read from BVH.
+
+    python -m dno.evaluate --task {refinement,completion,inbetween,blend,edit} [--joints 6|8|10]
+        [--noise 0.05] --methods dno,lgd,sdedit,raw,smooth,noprior --data DIR --clips N --seed S
+        --json OUT [--ckpt FILE] [--ddim-steps K] [--steps N] [--lr LR] [--warmup W]
+
+Clips are `--frames`-frame windows of the validation takes of DIR (`dno.data.split_files`), through
+the project's BVH pipeline. Columns (the paper's): MPJPE (cm) on the observed joints against the
+ground truth (refinement: the clean clip; completion: the observed joints; in-betweening: the
+key poses; blending: the targets outside the transition window; edit: all joints against the
+motion before the edit), FID_k against the training windows, foot skating ratio, jitter (m/s³).
+Edit adds objective_cm (distance at the edit target) and content_cm (root-relative joint
+displacement at frames more than 20 from the edit). "real" is the ground-truth clips themselves.
+A method that does not apply to a task (e.g. SDEdit without a full input motion) is left out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from dno import baselines, metrics, tasks
+from dno.criteria import Criterion, JointTarget, RootPath
+from dno.skeleton import NUM_JOINTS, fk
+
+TASKS = ("refinement", "completion", "inbetween", "blend", "edit")
+METHODS = ("dno", "lgd", "sdedit", "raw", "smooth", "noprior")
+EDIT_MARGIN = 20  # content is measured at frames more than this far from the edit
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Inputs of one task on a batch of clips: a Task per clip batch plus what the methods need."""
+
+    task: tasks.Task
+    truth: np.ndarray  # (B, F, 22, 3) what MPJPE compares with
+    observed: np.ndarray  # (B, F, 22) bool, where MPJPE is measured
+    raw: np.ndarray | None  # the input motion (B, F, 22, 3) if the task has a whole one
+    edit: Criterion | None = None  # the edit target alone (edit task)
+    edit_frames: tuple[int, ...] = ()
+
+
+def load_clips(data: Path, frames: int, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n validation clips (n, frames, 22, 3), training windows (M, frames, 22, 3) for FID)."""
+    from bench.prior import cached_windows  # the benchmark's shared on-disk window cache
+    from dno.data import split_files
+
+    paths = sorted(list(data.rglob("*.bvh")) + list(data.rglob("*.bvh.gz")))
+    if not paths:
+        raise FileNotFoundError(f"no .bvh or .bvh.gz files under {data}; pass --data DIR")
+    split = split_files(paths)
+    val = cached_windows(split["val"], frames, 10)
+    if len(val) < n:
+        raise ValueError(f"only {len(val)} validation windows of {frames} frames in {data}; lower --clips")
+    idx = np.sort(np.random.default_rng(seed).choice(len(val), n, replace=False))
+    return val[idx], cached_windows(split["train"], frames, 10)
+
+
+def _edit_target(clip: np.ndarray, i: int, rng: np.random.Generator) -> tuple[Criterion, int]:
+    """Alternately a right-wrist drag (15 cm, random direction) and a pelvis path move (30 cm in xz)
+    at the middle frame of clip (F, 22, 3)."""
+    f = len(clip) // 2
+    if i % 2 == 0:
+        d = rng.normal(size=3)
+        return JointTarget.at(len(clip), [(f, 21, tuple(clip[f, 21] + 0.15 * d / np.linalg.norm(d)))]), f
+    a = rng.uniform(0, 2 * np.pi)
+    return RootPath(np.array([f]), clip[[f], 0][:, [0, 2]] + 0.3 * np.array([[np.cos(a), np.sin(a)]])), f
+
+
+def build(prior, name: str, clips: np.ndarray, args, offset: int) -> Problem:
+    """The Problem of task `name` for clips (B, F, 22, 3); `offset` seeds per batch."""
+    seed = args.seed * 1000 + offset
+    kw = {"ddim_steps": args.ddim_steps, "seed": seed, **args.dno}
+    b, f = clips.shape[:2]
+    if name == "refinement":
+        noisy = clips + np.random.default_rng(seed).normal(0, args.noise, clips.shape).astype(np.float32)
+        t = tasks.refinement(noisy, **kw)
+        return Problem(t, clips, t.observed, noisy)
+    if name == "completion":
+        t = tasks.completion(clips, args.joints, **kw)
+        return Problem(t, clips, t.observed, None)
+    if name == "inbetween":
+        t = tasks.inbetween(clips[:, 0], clips[:, -1], f, **kw)
+        return Problem(t, clips, t.observed, None)
+    if name == "blend":
+        half = f // 2
+        t, target = tasks.blend(clips[:, :half], np.roll(clips, 1, axis=0)[:, :half], **kw)
+        return Problem(t, target, t.observed, target)
+    fit = tasks.fit_latent(prior, clips, args.ddim_steps, steps=args.fit_steps)
+    print(f"edit: fitted latents to {b} clips, MPJPE {fit.inversion_cm.mean():.2f} cm (inversion) → "
+          f"{fit.fit_cm.mean():.2f} cm (DNO fit)", flush=True)
+    rng = np.random.default_rng(seed)
+    targets = [_edit_target(c, offset + i, rng) for i, c in enumerate(fit.joints)]
+    if b != 1:
+        raise ValueError("the edit task runs one clip per batch; use --batch 1")
+    (crit, frame), = targets
+    kw.pop("seed")
+    t = tasks.edit(prior, fit.z, crit, [frame], **kw)
+    return Problem(t, fit.joints, np.ones((b, f, NUM_JOINTS), bool), fit.joints, crit, (frame,))
+
+
+def rest_pose(offsets: np.ndarray) -> np.ndarray:
+    """Joints (22, 3) of the skeleton with identity rotations, pelvis at the origin."""
+    return fk(np.broadcast_to(np.eye(3), (NUM_JOINTS, 3, 3)), np.zeros(3), offsets)
+
+
+def initial_guess(p: Problem, offsets: np.ndarray) -> np.ndarray:
+    """A whole motion for the no-prior baseline: the input, else observed joints where known and
+    the rest pose at the pelvis (completion) or a linear blend of the key poses (in-betweening)."""
+    if p.raw is not None:
+        return p.raw.copy()
+    if p.task.name == "inbetween":
+        w = np.linspace(0, 1, p.truth.shape[1])[None, :, None, None]
+        return ((1 - w) * p.truth[:, :1] + w * p.truth[:, -1:]).astype(np.float32)
+    guess = p.truth[:, :, :1] + rest_pose(offsets)[None, None].astype(np.float32)
+    return np.where(p.observed[..., None], p.truth, guess).astype(np.float32)
+
+
+def run_method(prior, method: str, p: Problem, args) -> dict[str, np.ndarray]:
+    """Joints (B, F, 22, 3) per row name (SDEdit gives one row per start step)."""
+    crit, name = p.task.criterion, p.task.name
+    to_joints = lambda x: prior.to_joints(x).numpy()  # noqa: E731
+    if method == "dno":
+        bar = tqdm(total=p.task.cfg.steps, desc=f"dno {name}", unit="step", leave=False)
+        res = tasks.solve(prior, p.task, lambda info: bar.update(1))
+        bar.close()
+        return {"dno": res.joints}
+    if method == "lgd":
+        z = p.task.z_init
+        return {"lgd": to_joints(baselines.loss_guided(prior, crit, z, args.ddim_steps, args.lgd_scale,
+                                                       args.lgd_iters))}
+    if method == "sdedit":
+        if p.raw is None or name == "edit":
+            return {}
+        return {f"sdedit@{t}": to_joints(baselines.sdedit(prior, p.raw, t, args.ddim_steps, args.seed))
+                for t in args.sdedit_t}
+    if method == "raw":
+        return {} if p.raw is None else {"raw": p.raw}
+    if method == "smooth":
+        return {} if p.raw is None or name == "edit" else {"smooth": baselines.smooth(p.raw, args.sigma)}
+    if method == "noprior":
+        if name == "edit":
+            return {}
+        lengths = np.linalg.norm(prior.offsets, axis=-1)
+        return {"noprior": baselines.no_prior(crit, initial_guess(p, prior.offsets), lengths)}
+    raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+
+
+def edit_figures(p: Problem, joints: np.ndarray) -> dict[str, float]:
+    """objective_cm (distance at the target, on its axes) and content_cm (root-relative displacement
+    of all joints at frames more than EDIT_MARGIN from the edit), for one edited clip."""
+    j = torch.as_tensor(joints)
+    objective = float(np.sqrt(p.edit.loss(j, None).item() / p.edit.weight)) * 100.0
+    f = joints.shape[1]
+    far = np.abs(np.arange(f)[:, None] - np.array(p.edit_frames)[None]).min(1) > EDIT_MARGIN
+    rel = lambda a: a - a[:, :, :1] * np.array([1.0, 0.0, 1.0], np.float32)  # noqa: E731
+    content = np.linalg.norm(rel(joints)[:, far] - rel(p.truth)[:, far], axis=-1).mean() * 100.0
+    return {"objective_cm": objective, "content_cm": float(content)}
+
+
+def figures(rows: dict[str, list], truth: list, observed: list, reference: np.ndarray) -> dict[str, dict]:
+    """The table: per row, MPJPE on the observed joints, FID_k, foot skating, jitter (+ edit extras)."""
+    gt, mask = np.concatenate(truth), np.concatenate(observed)
+    table = {}
+    for name, parts in rows.items():
+        motion = np.concatenate([m for m, _ in parts])
+        row = {"mpjpe_cm": metrics.mpjpe_cm(motion, gt, mask), "fid_k": metrics.fid_k(motion, reference),
+               "foot_skating": metrics.foot_skating_ratio(motion), "jitter": metrics.jitter(motion)}
+        extras = [e for _, e in parts if e]
+        for key in extras[0] if extras else ():
+            row[key] = float(np.mean([e[key] for e in extras]))
+        table[name] = row
+    return table
+
+
+def print_table(task: str, table: dict[str, dict]) -> None:
+    keys = list(dict.fromkeys(k for row in table.values() for k in row))
+    print(f"\n{task}\n{'':14}" + "".join(f"{k:>14}" for k in keys))
+    for name, row in table.items():
+        print(f"{name:14}" + "".join(f"{row[k]:>14.4g}" if k in row else f"{'—':>14}" for k in keys))
+
+
+def evaluate(prior, args) -> dict:
+    """Run every method on every clip batch of the task; the result's "rows" is the table."""
+    clips, reference = load_clips(args.data, args.frames, args.clips, args.seed)
+    rows: dict[str, list] = {}
+    truth, observed, times = [], [], {}
+    batch = 1 if args.task == "edit" else args.batch
+    for lo in tqdm(range(0, len(clips), batch), desc=f"{args.task} batches", unit="batch"):
+        p = build(prior, args.task, clips[lo : lo + batch], args, lo)
+        truth.append(p.truth)
+        observed.append(p.observed)
+        for method in args.methods:
+            start = time.perf_counter()
+            for name, joints in run_method(prior, method, p, args).items():
+                rows.setdefault(name, []).append((joints, edit_figures(p, joints) if p.edit else None))
+            times[method] = times.get(method, 0.0) + time.perf_counter() - start
+    table = {"real": {"mpjpe_cm": 0.0, "fid_k": metrics.fid_k(clips, reference),
+                      "foot_skating": metrics.foot_skating_ratio(clips), "jitter": metrics.jitter(clips)}}
+    table.update(figures(rows, truth, observed, reference))
+    sd = [k for k in table if k.startswith("sdedit@")]
+    if sd:
+        table["sdedit"] = dict(min((table[k] for k in sd), key=lambda r: r["mpjpe_cm"]))
+    return {"task": args.task, "rows": table, "seconds_per_clip": {k: v / len(clips) for k, v in times.items()}}
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description="Evaluate DNO and baselines on the paper's tasks.")
+    ap.add_argument("--task", choices=TASKS, required=True)
+    ap.add_argument("--joints", type=int, default=6, choices=sorted(tasks.JOINT_SETS), help="completion joint set")
+    ap.add_argument("--noise", type=float, default=0.05, help="refinement: noise std per coordinate (m)")
+    ap.add_argument("--methods", default="dno,lgd,sdedit,raw,smooth", help=f"comma list of {','.join(METHODS)}")
+    ap.add_argument("--data", type=Path, required=True, help="folder of .bvh / .bvh.gz takes")
+    ap.add_argument("--clips", type=int, default=32)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", type=Path, required=True)
+    ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default assets/prior.pt)")
+    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--batch", type=int, default=8, help="clips per DNO batch (edit: always 1)")
+    ap.add_argument("--ddim-steps", type=int, default=None, help="default: the prior's own setting")
+    ap.add_argument("--steps", type=int, default=None, help="DNO steps (default: the task's paper default)")
+    ap.add_argument("--lr", type=float, default=None)
+    ap.add_argument("--warmup", type=int, default=None)
+    ap.add_argument("--fit-steps", type=int, default=200, help="edit: DNO steps of the motion → latent fit")
+    ap.add_argument("--lgd-scale", type=float, default=1.0, help="loss-guided diffusion: step size on x0")
+    ap.add_argument("--lgd-iters", type=int, default=5, help="loss-guided diffusion: guidance steps per DDIM step")
+    ap.add_argument("--sdedit-t", default="100,300,500,700", help="SDEdit start steps to sweep")
+    ap.add_argument("--sigma", type=float, default=2.0, help="smoothing baseline: Gaussian sigma (frames)")
+    args = ap.parse_args(argv)
+    args.methods = [m for m in args.methods.split(",") if m]
+    bad = [m for m in args.methods if m not in METHODS]
+    if bad:
+        ap.error(f"unknown methods {bad}; choose from {', '.join(METHODS)}")
+    args.sdedit_t = [int(t) for t in args.sdedit_t.split(",") if t]
+    args.dno = {k: v for k, v in (("steps", args.steps), ("lr", args.lr), ("warmup", args.warmup)) if v is not None}
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse(argv)
+    from dno.prior import load_prior
+
+    torch.set_num_threads(2)
+    prior = load_prior(args.ckpt)
+    args.ddim_steps = args.ddim_steps or prior.ddim_steps
+    result = evaluate(prior, args)
+    result["config"] = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+    result["config"]["load_avg_1min"] = os.getloadavg()[0]
+    result["counts"] = {"clips": args.clips}
+    print_table(args.task, result["rows"])
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(result, indent=1))
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
