@@ -2,8 +2,10 @@
 
 The scene is the busy case of the editor: the character with handles, the ghost of the pre-edit
 motion, 6 onion skins, root / target / motion paths, a target and an obstacle, at 1280x720 with
-4x MSAA. A frame is timed from the first GL call to `ctx.finish()`, so it is what the GPU (here:
-Mesa llvmpipe on the CPU) really spends; read-back to numpy is timed separately.
+4x MSAA, played frame by frame. A frame is timed from the first GL call to `ctx.finish()`, so it
+is what the GPU (here: Mesa llvmpipe on the CPU) really spends; read-back to numpy is timed
+separately. The headline figures keep the camera still, as the editor does unless "follow" is
+on; `follow_*` figures move the camera every frame (no cached backdrop).
 """
 
 from __future__ import annotations
@@ -14,50 +16,66 @@ import os
 import platform
 import statistics
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from render import HeadlessRenderer
-from tests.render_scenes import full_scene, walk
+from tests.render_scenes import full_scene
 
 
 def _percentile(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q))
 
 
-def run(size: tuple[int, int] = (1280, 720), samples: int = 4, frames: int = 120, warmup: int = 10) -> dict:
-    """Time `frames` renders of the full scene, moving the pose each frame as playback would."""
-    motion = walk(frames=60)
-    scenes = [full_scene(frame=f) for f in range(8, 52)]
+def _time(hr: HeadlessRenderer, scenes: list, frames: int, warmup: int) -> tuple[list[float], list[float], float]:
+    """Wall-clock draw times, read-back times (ms) and CPU ms per frame (all threads of this process)."""
     draw_ms: list[float] = []
     read_ms: list[float] = []
+    cpu = 0.0
+    for i in range(warmup + frames):
+        scene = scenes[i % len(scenes)]
+        c0, t0 = time.process_time(), time.perf_counter()
+        hr.draw(scene)
+        hr.ctx.finish()
+        t1, c1 = time.perf_counter(), time.process_time()
+        hr.target.read_rgb()
+        t2 = time.perf_counter()
+        if i >= warmup:
+            draw_ms.append((t1 - t0) * 1e3)
+            read_ms.append((t2 - t1) * 1e3)
+            cpu += (c1 - c0) * 1e3
+    return draw_ms, read_ms, cpu / frames
+
+
+def run(size: tuple[int, int] = (1280, 720), samples: int = 4, frames: int = 120, warmup: int = 10) -> dict:
+    """Time `frames` renders of the full scene, the pose moving each frame as in playback."""
+    load_before = os.getloadavg()
+    moving = [full_scene(frame=f) for f in range(8, 52)]
+    still = [replace(s, camera=moving[len(moving) // 2].camera) for s in moving]
     with HeadlessRenderer(size, samples=samples) as hr, hr.ctx:
-        for i in range(warmup + frames):
-            scene = scenes[i % len(scenes)]
-            t0 = time.perf_counter()
-            hr.draw(scene)
-            hr.ctx.finish()
-            t1 = time.perf_counter()
-            hr.target.read_rgb()
-            t2 = time.perf_counter()
-            if i >= warmup:
-                draw_ms.append((t1 - t0) * 1e3)
-                read_ms.append((t2 - t1) * 1e3)
+        draw_ms, read_ms, cpu_ms = _time(hr, still, frames, warmup)
+        follow_ms, _, follow_cpu = _time(hr, moving, frames // 2, warmup)
         renderer = hr.ctx.info.get("GL_RENDERER", "?")
         samples_used = hr.renderer.samples
-    del motion
     return {
         "median_ms": round(statistics.median(draw_ms), 3),
         "p95_ms": round(_percentile(draw_ms, 95), 3),
         "mean_ms": round(statistics.fmean(draw_ms), 3),
+        "min_ms": round(min(draw_ms), 3),
+        "cpu_ms_per_frame": round(cpu_ms, 3),
         "readback_median_ms": round(statistics.median(read_ms), 3),
+        "follow_median_ms": round(statistics.median(follow_ms), 3),
+        "follow_p95_ms": round(_percentile(follow_ms, 95), 3),
+        "follow_cpu_ms_per_frame": round(follow_cpu, 3),
         "frames": frames,
         "size": list(size),
         "msaa_samples": samples_used,
         "gl_renderer": renderer,
         "cpu_count": os.cpu_count(),
-        "load_average": [round(x, 2) for x in os.getloadavg()],
+        "load_average_before": [round(x, 2) for x in load_before],
+        "load_average_after": [round(x, 2) for x in os.getloadavg()],
         "python": platform.python_version(),
     }
 

@@ -307,23 +307,26 @@ class Renderer:
             return False
         self.ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
         self.ctx.blend_func = _PREMULTIPLIED_OVER
-        self._draw_layer("ghost", framebuffer)
-        self._draw_layer("onion", framebuffer)
+        self._draw_layer("ghost", framebuffer, prepass=True)
+        self._draw_layer("onion", framebuffer, prepass=False)
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
         return True
 
-    def _draw_layer(self, name: str, framebuffer: moderngl.Framebuffer) -> None:
-        """A translucent layer: depth first, then colour where that depth won, so overlapping
-        capsules of one pose blend once instead of piling up at the joints."""
+    def _draw_layer(self, name: str, framebuffer: moderngl.Framebuffer, prepass: bool) -> None:
+        """A translucent layer. With the depth pre-pass, colour lands only where that depth won, so
+        overlapping capsules of one pose blend once instead of piling up. Without it (the faint onion
+        skins, to halve their cost) each bone still writes depth and is drawn after its parent, so a
+        child's start cap, nested inside the parent's end, is hidden; only true overlaps blend twice."""
         layer, ctx = self.gl.meshes[name], self.ctx
         if not layer.count:
             return
         self._mesh_uniforms(fresnel=1.2)
-        self._use(framebuffer, colour=False)
         ctx.depth_func = "<"
-        layer.draw("depth")
-        self._use(framebuffer, depth=False)
-        ctx.depth_func = "<="
+        if prepass:
+            self._use(framebuffer, colour=False)
+            layer.draw("depth")
+            self._use(framebuffer, depth=False)
+            ctx.depth_func = "<="
         layer.draw("colour")
         self._use(framebuffer)
         ctx.depth_func = "<"

@@ -182,32 +182,30 @@ uniform float u_fog_far;
 uniform int u_show_ground;
 in vec3 v_world;
 out vec4 f_colour;
-float grid_line(vec2 p, vec2 w, float width_px) {
-    vec2 d = abs(fract(p - 0.5) - 0.5) / max(w, 1e-6);
-    float line = 1.0 - clamp(min(d.x, d.y) - 0.5 * width_px + 0.5, 0.0, 1.0);
-    return line * (1.0 - smoothstep(0.12, 0.45, max(w.x, w.y)));  // fade out before lines turn to moire
-}
-float axis_line(float coord, float w, float width_px) {
-    return 1.0 - clamp(abs(coord) / max(w, 1e-6) - 0.5 * width_px + 0.5, 0.0, 1.0);
+// Coverage of 1-pixel-wide lines at integer coordinates; inv_w is 1 / (metres per pixel).
+float grid_line(vec2 p, vec2 inv_w, float half_px) {
+    vec2 d = abs(fract(p - 0.5) - 0.5) * inv_w;
+    return clamp(half_px + 0.5 - min(d.x, d.y), 0.0, 1.0);
 }
 void main() {
     vec3 dir = v_world - u_eye;  // not normalised: the plane hit p = eye + t dir does not need it
     float t = min(u_eye.y / max(-dir.y, 1e-6), 1e6);
     vec2 p = u_eye.xz + dir.xz * t;
-    vec2 w = fwidth(p);  // derivatives must be taken outside branches
-    if (u_show_ground == 0 || u_eye.y <= 0.0 || dir.y >= 0.0) {
-        float up = max(dir.y, 0.0) * inversesqrt(dot(dir, dir));
-        f_colour = vec4(mix(u_horizon, u_zenith, sqrt(up)), 1.0);
-        return;
-    }
+    vec2 w = fwidth(p);
+    vec2 inv_w = 1.0 / max(w, vec2(1e-6));  // one division, reused by every line below
+    // Lines fade out before they turn to moire, where a pixel spans a good part of a metre.
+    float fade = clamp((0.45 - max(w.x, w.y)) * 3.0, 0.0, 1.0);
     vec2 q = p - u_focus;
-    float spot = 1.0 / (1.0 + dot(q, q) * 0.08);  // a soft pool of light under the subject
-    vec3 ground = u_ground * (0.8 + 0.35 * spot);
-    ground = mix(ground, u_grid, 0.5 * grid_line(p, w, 1.4));
-    ground = mix(ground, u_axis_x, 0.85 * axis_line(p.y, w.y, 2.2));
-    ground = mix(ground, u_axis_z, 0.85 * axis_line(p.x, w.x, 2.2));
-    float fog = smoothstep(u_fog_near, u_fog_far, length(p - u_eye.xz));
-    f_colour = vec4(mix(ground, u_horizon, fog), 1.0);
+    vec3 ground = u_ground * (0.8 + 0.35 / (1.0 + dot(q, q) * 0.08));  // a soft pool of light
+    ground = mix(ground, u_grid, 0.5 * fade * grid_line(p, inv_w, 0.7));
+    vec2 axis = clamp(1.6 - abs(p) * inv_w, 0.0, 1.0);  // x axis where z = 0, z axis where x = 0
+    ground = mix(ground, u_axis_x, 0.85 * axis.y);
+    ground = mix(ground, u_axis_z, 0.85 * axis.x);
+    ground = mix(ground, u_horizon, smoothstep(u_fog_near, u_fog_far, t * length(dir.xz)));
+    float up = max(dir.y, 0.0) * inversesqrt(dot(dir, dir));
+    vec3 sky = mix(u_horizon, u_zenith, sqrt(up));
+    bool hits = u_show_ground != 0 && u_eye.y > 0.0 && dir.y < 0.0;
+    f_colour = vec4(hits ? ground : sky, 1.0);
 }
 """
 
@@ -231,15 +229,14 @@ out vec4 f_colour;
 void main() {
     ivec2 p = ivec2(gl_FragCoord.xy);
     vec4 sum = vec4(0.0);
-    float depth = 1.0;
     for (int i = 0; i < u_samples; ++i) {
         sum += texelFetch(u_colour, p, i);
-        depth = min(depth, texelFetch(u_depth, p, i).r);
     }
     vec4 c = sum / float(u_samples);
     if (c.a < 0.002) discard;
     f_colour = c;
-    gl_FragDepth = c.a > 0.9 ? depth : 1.0;
+    // One depth sample is enough for what comes after (lines and handles hiding behind the body).
+    gl_FragDepth = c.a > 0.9 ? texelFetch(u_depth, p, 0).r : 1.0;
 }
 """
 
