@@ -16,6 +16,8 @@ cached under cache/), on `dno.data.split_files`' train / validation split. Rows:
   validation windows, averaged over the seeds. `floor_val_halves` is the FID between the two halves
   of the validation windows (split by take): near-duplicate takes of the same actors, contents and
   styles, a tighter figure that also reflects how alike those takes are.
+Every FID normalises features by the training windows' mean and std (one fixed scale for all rows:
+kinetic energies are heavy-tailed, and a small reference set's std would make the figures incomparable).
 fwd_bwd_ms_120 is the median time of one denoiser forward + backward (to the input; the prior's
 parameters are frozen, as in DNO) at 120 frames, batch 1, 2 threads, after warm-up.
 FIDs grow as sets shrink, so the JSON also records every set's size.
@@ -64,12 +66,15 @@ class Reference:
 
     val_k: np.ndarray  # (M, 66) kinetic features of the validation windows
     val_g: np.ndarray  # (M, G) geometric features
+    train_k: np.ndarray  # (T, 66) kinetic features of the training windows: the normalisation of every FID
+    train_g: np.ndarray  # (T, G)
     nn_train: np.ndarray  # (T, F, 22, 3) training windows and their mirror images
 
     @staticmethod
     def of(real: RealSet) -> Reference:
         val = real.val
         return Reference(metrics.kinetic_features(val), metrics.geometric_features(val),
+                         metrics.kinetic_features(real.train), metrics.geometric_features(real.train),
                          np.concatenate([real.train, mirror(real.train)]))
 
 
@@ -88,8 +93,8 @@ def sample_figures(samples: np.ndarray, ref: Reference) -> dict[str, float]:
     """All KEYS for sample windows (N, F, 22, 3) against the reference sets."""
     if not np.isfinite(samples).all():
         raise FloatingPointError("the prior produced NaN/inf joints; check the checkpoint and --ddim-steps")
-    out = {"fid_k": metrics.fid(metrics.kinetic_features(samples), ref.val_k),
-           "fid_g": metrics.fid(metrics.geometric_features(samples), ref.val_g)}
+    out = {"fid_k": metrics.fid(metrics.kinetic_features(samples), ref.val_k, ref.train_k),
+           "fid_g": metrics.fid(metrics.geometric_features(samples), ref.val_g, ref.train_g)}
     out.update(motion_figures(samples))
     out["nn_dist"] = float(np.median(metrics.nn_distance(samples, ref.nn_train)))
     return out
@@ -98,15 +103,17 @@ def sample_figures(samples: np.ndarray, ref: Reference) -> dict[str, float]:
 def real_figures(real: RealSet, ref: Reference, n: int, seeds: int) -> tuple[dict, dict, dict]:
     """(the "real" row, the "floor" row, the "floor_val_halves" row)."""
     val = real.val
-    train_k, train_g = metrics.kinetic_features(real.train), metrics.geometric_features(real.train)
-    row = {"fid_k": metrics.fid(train_k, ref.val_k), "fid_g": metrics.fid(train_g, ref.val_g)}
+    train_k, train_g = ref.train_k, ref.train_g
+    row = {"fid_k": metrics.fid(train_k, ref.val_k, train_k), "fid_g": metrics.fid(train_g, ref.val_g, train_g)}
     row.update(motion_figures(val))
     row["nn_dist"] = float(np.median(metrics.nn_distance(val, ref.nn_train)))
     draws = [np.random.default_rng(seed).choice(len(real.train), size=min(n, len(real.train)), replace=False)
              for seed in range(seeds)]
-    floor = {"fid_k": float(np.mean([metrics.fid(train_k[d], ref.val_k) for d in draws])),
-             "fid_g": float(np.mean([metrics.fid(train_g[d], ref.val_g) for d in draws]))}
-    halves = {"fid_k": metrics.fid_k(real.val_a, real.val_b), "fid_g": metrics.fid_g(real.val_a, real.val_b)}
+    floor = {"fid_k": float(np.mean([metrics.fid(train_k[d], ref.val_k, train_k) for d in draws])),
+             "fid_g": float(np.mean([metrics.fid(train_g[d], ref.val_g, train_g) for d in draws]))}
+    half_k = [metrics.kinetic_features(h) for h in (real.val_a, real.val_b)]
+    half_g = [metrics.geometric_features(h) for h in (real.val_a, real.val_b)]
+    halves = {"fid_k": metrics.fid(*half_k, train_k), "fid_g": metrics.fid(*half_g, train_g)}
     return row, floor, halves
 
 

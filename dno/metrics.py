@@ -313,19 +313,25 @@ def frechet_distance(a: np.ndarray, b: np.ndarray, eps: float = 1e-6) -> float:
     return frechet_from_stats(a.mean(0), np.cov(a, rowvar=False), b.mean(0), np.cov(b, rowvar=False), eps)
 
 
-def normalise_by(reference: np.ndarray, *features: np.ndarray) -> list[np.ndarray]:
-    """Standardise feature sets (N_i, D) by the reference set's mean and std (M, D), as Bailando
-    does; dimensions that are constant in the reference (std < 1e-8) are centred but not scaled."""
-    ref = np.asarray(reference, dtype=np.float64)
-    mean, std = ref.mean(0), ref.std(0)
+def normalise_by(reference: np.ndarray, *features: np.ndarray, stats: np.ndarray | None = None) -> list[np.ndarray]:
+    """Standardise feature sets (N_i, D) by the mean and std of `stats` (K, D), by default the
+    reference set (M, D) as Bailando does; dimensions that are constant there (std < 1e-8) are
+    centred but not scaled."""
+    base = np.asarray(reference if stats is None else stats, dtype=np.float64)
+    mean, std = base.mean(0), base.std(0)
     std = np.where(std < 1e-8, 1.0, std)
-    return [(np.asarray(f, dtype=np.float64) - mean) / std for f in (ref, *features)]
+    return [(np.asarray(f, dtype=np.float64) - mean) / std for f in (reference, *features)]
 
 
-def fid(samples: np.ndarray, reference: np.ndarray) -> float:
+def fid(samples: np.ndarray, reference: np.ndarray, stats: np.ndarray | None = None) -> float:
     """FID of sample features (N, D) against reference features (M, D), both normalised by the
-    reference's statistics."""
-    ref, smp = normalise_by(reference, samples)
+    statistics of `stats` (K, D) — by default the reference's own.
+
+    Kinetic energies are heavy-tailed: normalising by a small reference set's std inflates
+    distances of any set that holds rarer, faster windows. Benchmarks that compare several sets
+    with one reference pass one fixed, large `stats` set so every figure is in the same units.
+    """
+    ref, smp = normalise_by(reference, samples, stats=stats)
     return frechet_distance(smp, ref)
 
 
