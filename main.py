@@ -114,7 +114,7 @@ def write_video(hr, joints: np.ndarray, frames: range, figure, style, path: Path
     first = joints[frames[0]]
     camera = portrait_camera(first, facing_yaw(first, 1, 2), turn_deg=60.0, margin=2.2)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with imageio.get_writer(path, fps=fps, codec="libx264", quality=8, macro_block_size=8) as writer:
+    with imageio.get_writer(path, fps=fps, codec="libx264", quality=8, macro_block_size=2) as writer:
         for scene in playback_scenes(joints, frames, sk.PARENTS, figure, camera, style):
             writer.append_data(hr.render(scene))
     print(f"wrote {path} ({len(frames)} frames at {fps} fps)")

@@ -178,10 +178,10 @@ class Renderer:
         m = gl.mesh_prog
         _set(m, "u_key_dir", tuple(key))
         _set(m, "u_fill_dir", tuple(fill))
-        _set(m, "u_key_colour", (1.05, 0.98, 0.9))
-        _set(m, "u_fill_colour", (0.22, 0.27, 0.36))
-        _set(m, "u_sky_ambient", (0.2, 0.23, 0.29))
-        _set(m, "u_ground_ambient", (0.09, 0.08, 0.075))
+        _set(m, "u_key_colour", (1.25, 1.12, 0.98))      # warm key from the viewer's upper left
+        _set(m, "u_fill_colour", (0.2, 0.26, 0.38))      # cool fill from the right
+        _set(m, "u_sky_ambient", (0.16, 0.19, 0.25))     # hemisphere ambient: sky above ...
+        _set(m, "u_ground_ambient", (0.07, 0.06, 0.055))  # ... floor bounce below
         b = gl.backdrop_prog
         _set(b, "u_inv_view_proj", np.linalg.inv(vp).T.copy())
         _set(b, "u_eye", eye)
