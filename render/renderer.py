@@ -52,6 +52,7 @@ class _GL:
 
         self.mesh_prog = program(shaders.MESH_VS, shaders.MESH_FS)
         self.depth_prog = program(shaders.MESH_VS, shaders.DEPTH_FS)
+        self.layer_prog = program(shaders.MESH_VS, shaders.LAYER_FS)
         self.backdrop_prog = program(shaders.BACKDROP_VS, shaders.BACKDROP_FS)
         self.composite_prog = program(shaders.COMPOSITE_VS, shaders.COMPOSITE_FS)
         self.shadow_prog = program(shaders.SHADOW_VS, shaders.SHADOW_FS)
@@ -64,8 +65,10 @@ class _GL:
         both = {"colour": self.mesh_prog, "depth": self.depth_prog}
         # Triangle setup dominates on llvmpipe, so meshes are coarse and shaded with analytic normals;
         # only the big spheres (head, hands) need a finer outline.
-        tessellation = {"bones": (16, 8), "balls": (24, 10), "ghost": (10, 6), "onion": (10, 6)}
-        self.meshes = {name: InstancedMesh(ctx, both, meshes.capsule_mesh(*seg), _MESH_IN, _MESH_INST)
+        tessellation = {"bones": (16, 8), "balls": (24, 10), "ghost": (10, 6), "onion": (8, 4)}
+        layered = {"colour": self.layer_prog, "depth": self.depth_prog}
+        self.meshes = {name: InstancedMesh(ctx, layered if name in ("ghost", "onion") else both,
+                                           meshes.capsule_mesh(*seg), _MESH_IN, _MESH_INST)
                        for name, seg in tessellation.items()}
         self.meshes["obstacles"] = InstancedMesh(ctx, both, meshes.cylinder_mesh(), _MESH_IN, _MESH_INST)
         self.shadows = InstancedMesh(ctx, {"colour": self.shadow_prog}, meshes.unit_quad(), _CORNER_IN, _SHADOW_INST)
@@ -76,7 +79,8 @@ class _GL:
         for m in (*self.meshes.values(), self.shadows, self.lines, self.discs):
             m.release()
         for obj in (self.backdrop, self.composite, self.triangle, self.quad, self.mesh_prog, self.depth_prog,
-                    self.backdrop_prog, self.composite_prog, self.shadow_prog, self.line_prog, self.disc_prog):
+                    self.layer_prog, self.backdrop_prog, self.composite_prog, self.shadow_prog, self.line_prog,
+                    self.disc_prog):
             obj.release()
 
 
@@ -171,10 +175,13 @@ class Renderer:
         gl, cam, pal = self.gl, scene.camera, scene.palette
         vp = cam.view_projection(size)
         eye = tuple(cam.eye)
-        for prog in (gl.mesh_prog, gl.depth_prog, gl.shadow_prog, gl.line_prog, gl.disc_prog):
+        for prog in (gl.mesh_prog, gl.depth_prog, gl.layer_prog, gl.shadow_prog, gl.line_prog, gl.disc_prog):
             _set(prog, "u_view_proj", vp.T.copy())  # GL reads matrices column by column
             _set(prog, "u_eye", eye)
         key, fill = _lights(cam)
+        _set(gl.layer_prog, "u_key_dir", tuple(key))
+        _set(gl.layer_prog, "u_key_colour", (1.25, 1.12, 0.98))
+        _set(gl.layer_prog, "u_sky_ambient", (0.16, 0.19, 0.25))
         m = gl.mesh_prog
         _set(m, "u_key_dir", tuple(key))
         _set(m, "u_fill_dir", tuple(fill))
@@ -203,6 +210,7 @@ class Renderer:
     def _mesh_uniforms(self, fresnel: float = 0.0, analytic: bool = True) -> None:
         _set(self.gl.mesh_prog, "u_analytic", int(analytic))
         _set(self.gl.mesh_prog, "u_fresnel_alpha", fresnel)
+        _set(self.gl.layer_prog, "u_fresnel_alpha", fresnel)
 
     # ---- 1. backdrop --------------------------------------------------------------------------
 

@@ -240,6 +240,29 @@ void main() {
 }
 """
 
+# Ghost and onion skins: faint, so lit more cheaply (interpolated normals, no highlight).
+LAYER_FS = """
+#version 330
+uniform vec3 u_eye;
+uniform vec3 u_key_dir;
+uniform vec3 u_key_colour;
+uniform vec3 u_sky_ambient;
+uniform float u_fresnel_alpha;
+in vec3 v_pos;
+in vec3 v_normal;
+in vec4 v_colour;
+out vec4 f_colour;
+void main() {
+    vec3 n = normalize(v_normal);
+    float facing = clamp(dot(n, normalize(u_eye - v_pos)), 0.0, 1.0);
+    float grazing = 1.0 - facing;
+    vec3 lin = v_colour.rgb * v_colour.rgb * (2.0 * u_sky_ambient + max(dot(n, u_key_dir), 0.0) * u_key_colour);
+    // Denser towards the outline, then a soft fade right at it instead of a stair-stepped edge.
+    float alpha = v_colour.a * (0.7 + u_fresnel_alpha * grazing * grazing) * clamp(facing * 5.0, 0.0, 1.0);
+    f_colour = vec4(sqrt(lin), alpha);
+}
+"""
+
 DEPTH_FS = """
 #version 330
 out vec4 f_colour;
