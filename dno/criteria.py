@@ -312,9 +312,10 @@ class ContentPreservation(Criterion):
 
     @staticmethod
     def around(reference: np.ndarray, frames: list[int], ramp: int = 10, free_joints: tuple[int, ...] = (),
-               **kw) -> ContentPreservation:
+               hold_root: bool = False, **kw) -> ContentPreservation:
         """Preserve everything except near the edited `frames`: the weight rises linearly from 0 at an
-        edited frame to 1 at `ramp` frames away; `free_joints` get weight 0 everywhere."""
+        edited frame to 1 at `ramp` frames away; `free_joints` get weight 0 everywhere.
+        hold_root: keep the pelvis path at full weight at every frame (joint edits that should not walk)."""
         ref = np.asarray(reference, np.float32)
         n = ref.shape[-3]
         dist = np.full(n, np.inf)
@@ -322,6 +323,8 @@ class ContentPreservation(Criterion):
             dist = np.minimum(dist, np.abs(np.arange(n) - f))
         w = np.clip(dist / max(ramp, 1), 0.0, 1.0)[:, None].repeat(NUM_JOINTS, 1)
         w[:, list(free_joints)] = 0.0
+        if hold_root:
+            w[:, 0] = 1.0
         return ContentPreservation(ref, w.astype(np.float32), **kw)
 
     def loss(self, joints: torch.Tensor, features: torch.Tensor) -> torch.Tensor:

@@ -45,6 +45,8 @@ class DNOConfig:
     ddim_steps: int = 10
     grad_checkpoint: bool = False  # recompute the chain in backward: less memory, ~1 more forward
     normalize_grad: bool = True
+    optimizer: str = "adam"  # "adam" (the paper's) or "sgd": heavy-ball descent along the normalised gradient
+    momentum: float = 0.9  # sgd only
     trials: int = 1  # independent starts per sample; the best is kept
     trial_mix: float = 1.0  # trial t > 0 starts at sqrt(1 − m²) z_init + m ε (1: a fresh seed)
     tol: float = 0.0  # stop once every sample's stop loss (see DNO) is ≤ tol (0: never)
@@ -58,6 +60,8 @@ class DNOConfig:
                              f"{self.ddim_steps}, {self.trials}")
         if self.lr <= 0 or self.warmup < 0:
             raise ValueError(f"lr must be > 0 and warmup >= 0, got lr={self.lr}, warmup={self.warmup}")
+        if self.optimizer not in ("adam", "sgd"):
+            raise ValueError(f"optimizer must be 'adam' or 'sgd', got {self.optimizer!r}")
 
 
 def lr_at(cfg: DNOConfig, step: int) -> float:
@@ -281,17 +285,22 @@ class DNO:
         total = crit + cfg.lambda_decorr * decorr + cfg.lambda_cont * cont
         return {"criterion": crit, "decorr": decorr, "cont": cont, "total": total}
 
-    def _adam(self, g: torch.Tensor, lr: float, finite: torch.Tensor) -> None:
-        """One Adam update of the finite rows, with per-row bias correction; then the perturbation."""
+    def _direction(self, g: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        """The update direction of the finite rows: Adam's m̂ / (√v̂ + ε), or the heavy-ball velocity."""
+        if self.cfg.optimizer == "sgd":
+            self.m = torch.where(rows, self.cfg.momentum * self.m + g, self.m)
+            return self.m
         b1, b2 = ADAM_BETAS
-        rows = finite.view(-1, 1, 1)
-        self.adam_t = self.adam_t + finite.float()
         self.m = torch.where(rows, b1 * self.m + (1 - b1) * g, self.m)
         self.v = torch.where(rows, b2 * self.v + (1 - b2) * g * g, self.v)
         t = self.adam_t.clamp_min(1).view(-1, 1, 1)
-        m_hat = self.m / (1 - b1**t)
-        v_hat = self.v / (1 - b2**t)
-        step = (lr * self.lr_scale).view(-1, 1, 1) * m_hat / (v_hat.sqrt() + ADAM_EPS)
+        return (self.m / (1 - b1**t)) / ((self.v / (1 - b2**t)).sqrt() + ADAM_EPS)
+
+    def _adam(self, g: torch.Tensor, lr: float, finite: torch.Tensor) -> None:
+        """One optimiser update of the finite rows (per-row Adam bias correction); then the perturbation."""
+        rows = finite.view(-1, 1, 1)
+        self.adam_t = self.adam_t + finite.float()
+        step = (lr * self.lr_scale).view(-1, 1, 1) * self._direction(g, rows)
         z = torch.where(rows, self.z - step, self.z)
         if self.cfg.perturb > 0:
             scale = self.cfg.perturb * lr / self.cfg.lr

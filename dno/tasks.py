@@ -70,19 +70,20 @@ def dense_target(joints: np.ndarray, observed: np.ndarray) -> JointTarget:
 # --- editing from a current latent ----------------------------------------------------------
 
 def edit(prior, z: torch.Tensor, target: Criterion, edited_frames: list[int], free_joints: tuple[int, ...] = (),
-         lambda_cont: float = 1e-3, content_weight: float = 1.0, ramp: int = 10, steps: int = 300,
-         ddim_steps: int = 10, **cfg) -> Task:
+         lambda_cont: float = 1e-3, content_weight: float = 1.0, ramp: int = 10, hold_root: bool = False,
+         steps: int = 300, ddim_steps: int = 10, **cfg) -> Task:
     """Trajectory or joint/pose editing of the motion decoded from z (B, F, 263).
 
     The criterion is `target` (a JointTarget, RootPath, ...) plus content preservation of the
     current motion away from `edited_frames` (root path and ground-relative pose, weights ramping
-    over `ramp` frames) and λ_cont ‖z − z_start‖ (the paper's latent penalty; alone it lets a joint
-    drag slide the root, hence the explicit content term). The stop criterion is `target`.
+    over `ramp` frames; hold_root keeps the whole pelvis path) and λ_cont ‖z − z_start‖ (the paper's
+    latent penalty; alone it lets a joint drag slide the root, hence the explicit content term).
+    The stop criterion is `target`.
     """
     with torch.no_grad():
         reference = prior.to_joints(prior.decode(z, ddim_steps)).numpy()
-    keep = ContentPreservation.around(reference, edited_frames, ramp, free_joints, pose_weight=content_weight,
-                                      root_weight=content_weight)
+    keep = ContentPreservation.around(reference, edited_frames, ramp, free_joints, hold_root,
+                                      pose_weight=content_weight, root_weight=content_weight)
     criterion = target + keep if content_weight > 0 else target
     config = DNOConfig(steps=steps, lambda_cont=lambda_cont, ddim_steps=ddim_steps, **cfg)
     return Task("edit", criterion, z.detach().clone(), config, z_start=z.detach().clone(), stop=target)

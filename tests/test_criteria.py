@@ -165,3 +165,8 @@ def test_losses_are_differentiable(motion):
 def test_bad_joint_shape_is_refused():
     with pytest.raises(ValueError, match="joints must be"):
         C.GroundPenetration().loss(torch.zeros(5, 22, 3), torch.zeros(5, 263))
+
+
+def test_content_preservation_can_hold_the_root_everywhere(motion):
+    c = C.ContentPreservation.around(motion, [10], ramp=4, hold_root=True)
+    assert np.all(c.weights[:, 0] == 1.0) and c.weights[10, 5] == 0.0

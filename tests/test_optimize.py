@@ -202,3 +202,13 @@ def test_tolerance_stop_returns_the_motion_that_met_it(prior):
     res = d.run()
     assert res.reason == "tol"
     assert crit.loss(torch.as_tensor(res.joints), None).item() <= 0.01
+
+
+def test_sgd_moves_z_by_lr_along_the_normalised_gradient(prior):
+    z = _z(1)
+    d = DNO(prior, _target(prior, z), z, DNOConfig(steps=10, lr=0.3, warmup=0, cosine=False, ddim_steps=1,
+                                                   lambda_decorr=0.0, optimizer="sgd", momentum=0.0))
+    d.step()
+    assert float((d.z - z).norm()) == pytest.approx(0.3, rel=1e-4)
+    with pytest.raises(ValueError, match="optimizer"):
+        DNOConfig(optimizer="lbfgs")
