@@ -55,10 +55,10 @@ def run(size: tuple[int, int] = (1280, 720), samples: int = 4, frames: int = 120
     moving = [full_scene(frame=f) for f in range(8, 52)]
     still = [replace(s, camera=moving[len(moving) // 2].camera) for s in moving]
     with HeadlessRenderer(size, samples=samples) as hr, hr.ctx:
+        renderer = str(hr.ctx.info.get("GL_RENDERER", "?"))
+        samples_used = hr.renderer.samples
         draw_ms, read_ms, cpu_ms = _time(hr, still, frames, warmup)
         follow_ms, _, follow_cpu = _time(hr, moving, frames // 2, warmup)
-        renderer = hr.ctx.info.get("GL_RENDERER", "?")
-        samples_used = hr.renderer.samples
     return {
         "median_ms": round(statistics.median(draw_ms), 3),
         "p95_ms": round(_percentile(draw_ms, 95), 3),

@@ -1,10 +1,24 @@
 """The viewport renderer: numpy scene data in, pixels out. Imports no torch and nothing from dno/.
 
-    scene = Scene(parents, camera=Camera(), pose=joints[f], handle_states=states, ...)
+Headless (EGL, no display needed):
+
+    scene = Scene(parents, camera=Camera(), pose=joints[f], figure=mannequin(names, parents),
+                  handle_states=states, ghost=PoseLayer(before[f], Palette().ghost), ...)
     with HeadlessRenderer((1280, 720)) as hr:
         save_png("shot.png", hr.render(scene))
 
-In a window, `Renderer(ctx).render(scene, ctx.detect_framebuffer())` draws the same picture.
+In a window (an OpenGL 3.3 core context with a depth buffer and no MSAA of its own; the renderer
+keeps its own multisampled buffer), once per frame with the window's context current:
+
+    renderer = Renderer(ctx)                       # GL objects are created on the first render
+    renderer.render(scene, ctx.detect_framebuffer(), (width, height))
+    ...
+    renderer.release()                             # before the context goes away
+
+A drag needs only numpy: `camera.pixel_ray(u, v, size)`, `pick_joint(camera, size, joints, u, v)`,
+`ray_camera_plane(camera, ray, joint)` and `ray_ground(ray)`; the camera's `orbit_pixels`,
+`pan_pixels`, `zoom`, `follow` and `framing` return new cameras. `render.playback` builds the
+Scenes of a played motion.
 """
 
 from render.camera import Camera, Ray
