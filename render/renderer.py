@@ -65,7 +65,7 @@ class _GL:
         both = {"colour": self.mesh_prog, "depth": self.depth_prog}
         # Triangle setup dominates on llvmpipe, so meshes are coarse and shaded with analytic normals;
         # only the big spheres (head, hands) need a finer outline.
-        tessellation = {"bones": (16, 8), "balls": (24, 10), "ghost": (10, 6), "onion": (8, 4)}
+        tessellation = {"bones": (16, 8), "balls": (24, 10), "ghost": (10, 6), "onion": (10, 6)}
         layered = {"colour": self.layer_prog, "depth": self.depth_prog}
         self.meshes = {name: InstancedMesh(ctx, layered if name in ("ghost", "onion") else both,
                                            meshes.capsule_mesh(*seg), _MESH_IN, _MESH_INST)

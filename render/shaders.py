@@ -240,7 +240,7 @@ void main() {
 }
 """
 
-# Ghost and onion skins: faint, so lit more cheaply (interpolated normals, no highlight).
+# Ghost and onion skins: faint, so lit more cheaply (no highlight, no fill).
 LAYER_FS = """
 #version 330
 uniform vec3 u_eye;
@@ -249,11 +249,14 @@ uniform vec3 u_key_colour;
 uniform vec3 u_sky_ambient;
 uniform float u_fresnel_alpha;
 in vec3 v_pos;
-in vec3 v_normal;
 in vec4 v_colour;
+flat in vec3 v_a;
+flat in vec3 v_b;
 out vec4 f_colour;
 void main() {
-    vec3 n = normalize(v_normal);
+    vec3 ab = v_b - v_a;  // normal from the capsule's axis: smooth even on the coarse mesh
+    float t = clamp(dot(v_pos - v_a, ab) / max(dot(ab, ab), 1e-10), 0.0, 1.0);
+    vec3 n = normalize(v_pos - (v_a + t * ab));
     float facing = clamp(dot(n, normalize(u_eye - v_pos)), 0.0, 1.0);
     float grazing = 1.0 - facing;
     vec3 lin = v_colour.rgb * v_colour.rgb * (2.0 * u_sky_ambient + max(dot(n, u_key_dir), 0.0) * u_key_colour);
