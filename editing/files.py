@@ -15,6 +15,7 @@ import io
 import json
 import os
 import tempfile
+import tokenize
 import zipfile
 import zlib
 from collections.abc import Callable
@@ -84,7 +85,7 @@ def _npy_joints(path: Path) -> np.ndarray:
     """Joints (F, 22, 3) from a HumanML3D .npy of features (F, 263) or joints (F, 22, 3)."""
     try:
         a = np.load(path, allow_pickle=False)
-    except _READ_ERRORS as e:
+    except (*_READ_ERRORS, SyntaxError, tokenize.TokenError, MemoryError) as e:  # a damaged header or data
         raise EditError(f"{path}: not a readable .npy array ({e}); save it with numpy.save") from e
     if not isinstance(a, np.ndarray) or a.dtype.kind not in "fiu":
         raise EditError(f"{path}: expected a numeric array, got {getattr(a, 'dtype', type(a))}")

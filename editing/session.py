@@ -86,15 +86,17 @@ class Session:
         return s
 
     @classmethod
-    def recover(cls, autosave: str | Path, prior=None, **kw) -> Session:
-        """A session on the history of an autosave a crashed session left (editing.find_recoverable)."""
+    def recover(cls, path: str | Path, prior=None, **kw) -> Session:
+        """A session on the history of the autosave `path` a crashed session left (see
+        editing.find_recoverable); a clean close of this session removes that file."""
         from editing.autosave import read_meta
 
+        path = Path(path)
         s = cls(prior, **kw)
-        meta = read_meta(Path(autosave))
+        meta = read_meta(path)
         project = Path(meta["project"]) if meta.get("project") else None
-        s._recovered = Path(autosave)
-        s._submit("io", "recover", lambda e: s._load_project(Path(autosave), False, project))
+        s._recovered = path
+        s._submit("io", "recover", lambda e: s._load_project(path, False, project))
         return s
 
     def open_project(self, path: str | Path, allow_other_prior: bool = False) -> None:

@@ -1,0 +1,75 @@
+"""Killing the process during an edit loses no committed edit: a real subprocess, SIGKILL, recover."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+
+from editing import Session, find_recoverable
+from tests.tiny import tiny_prior
+
+ROOT = Path(__file__).resolve().parent.parent
+
+CHILD = textwrap.dedent("""
+    import json, sys, threading, time
+    from editing import EditConfig, Session, Settings
+    from tests.tiny import tiny_prior
+
+    s = Session(tiny_prior(), settings=Settings(ddim_steps=2, edit=EditConfig(max_steps=3, tol_cm=0.0)), threads=1)
+    s.generate(seed=2, frames=12)
+    for k in range(int(sys.argv[1])):
+        s.drag("right_wrist", 5, (0.1 * k, 1.1, 0.2))
+        s.wait()  # committed and autosaved
+        print(json.dumps({"labels": list(s.snapshot().labels), "z": s.history.current.z.tolist()}), flush=True)
+    s.configure(max_steps=10**9)  # an edit that never finishes
+    started = threading.Event()
+    s.add_listener(lambda e: started.set() if e.kind == "step" and e.snapshot.step > 2 else None)
+    s.drag("head", 3, (0.0, 1.7, 0.3))
+    started.wait()
+    print("editing", flush=True)
+    time.sleep(120)
+""")
+
+
+def _run_and_kill(tmp_path: Path, commits: int) -> dict:
+    """Start the child, wait until its last edit streams, SIGKILL it; returns its last committed state."""
+    script = tmp_path / "child.py"
+    script.write_text(CHILD)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "DNO_STUDIO_AUTOSAVE": str(tmp_path / "autosave")}
+    child = subprocess.Popen([sys.executable, str(script), str(commits)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        lines = [child.stdout.readline() for _ in range(commits + 1)]
+        assert lines[-1].strip() == "editing", child.stderr.read() if child.poll() is not None else lines
+        os.kill(child.pid, signal.SIGKILL)
+        assert child.wait(30) == -signal.SIGKILL
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+        child.stdout.close()
+        child.stderr.close()
+    return json.loads(lines[-2])
+
+
+def test_a_killed_session_is_recovered_from_its_autosave_with_every_committed_edit(tmp_path):
+    last = _run_and_kill(tmp_path, commits=3)
+    found = find_recoverable(tmp_path / "autosave")
+    assert len(found) == 1 and list(found[0].labels) == last["labels"] and found[0].project is None
+    s = Session.recover(found[0].path, tiny_prior(), threads=1, autosave=tmp_path / "recovered.dno.autosave")
+    s.wait()
+    assert list(s.snapshot().labels) == last["labels"] and len(last["labels"]) == 4
+    assert np.array_equal(s.history.current.z, np.asarray(last["z"], np.float32))  # the very latent
+    assert np.all(np.isfinite(s.motion.joints))
+    s.undo()
+    s.wait()
+    assert s.snapshot().index == 2
+    s.close()  # a clean close removes both the recovered autosave and its own
+    assert find_recoverable(tmp_path / "autosave") == [] and not (tmp_path / "recovered.dno.autosave").exists()
