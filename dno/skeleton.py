@@ -4,7 +4,7 @@ Conventions: metres, Y up, 20 fps, a character faces +Z. Joint arrays are (..., 
 Rotations are 3x3 matrices (..., 22, 3, 3); `G[j]` is the global rotation of joint j and rotates
 the rest offsets of j's children, so `p[c] = p[j] + G[j] @ offset[c]`.
 
-FK and IK come in numpy (`fk`, `ik`) and torch (`fk_torch`) flavours; both use the same tables.
+`fk` takes numpy arrays or torch tensors (differentiable); `ik` is numpy.
 """
 
 from __future__ import annotations
@@ -106,28 +106,25 @@ def derive_offsets(joints: np.ndarray) -> np.ndarray:
     return offsets
 
 
-def fk(rotations: np.ndarray, root: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Forward kinematics. rotations (..., 22, 3, 3) local, root (..., 3) → joints (..., 22, 3)."""
+def fk(rotations, root, offsets):
+    """Forward kinematics, numpy or torch (differentiable) alike.
+
+    rotations (..., 22, 3, 3) local, root (..., 3), offsets (22, 3) of the same array type
+    → joints (..., 22, 3).
+    """
+    if isinstance(rotations, np.ndarray):
+        einsum, stack = np.einsum, np.stack
+    else:
+        import torch
+
+        einsum, stack = torch.einsum, torch.stack
     glob = [rotations[..., 0, :, :]]
     pos = [root]
     for j in range(1, NUM_JOINTS):
         p = PARENTS[j]
-        pos.append(pos[p] + np.einsum("...ij,j->...i", glob[p], offsets[j]))
+        pos.append(pos[p] + einsum("...ij,j->...i", glob[p], offsets[j]))
         glob.append(glob[p] @ rotations[..., j, :, :])
-    return np.stack(pos, axis=-2)
-
-
-def fk_torch(rotations, root, offsets):
-    """Differentiable FK. rotations (..., 22, 3, 3), root (..., 3), offsets (22, 3) tensor."""
-    import torch
-
-    glob = [rotations[..., 0, :, :]]
-    pos = [root]
-    for j in range(1, NUM_JOINTS):
-        p = PARENTS[j]
-        pos.append(pos[p] + torch.einsum("...ij,j->...i", glob[p], offsets[j]))
-        glob.append(glob[p] @ rotations[..., j, :, :])
-    return torch.stack(pos, dim=-2)
+    return stack(pos, -2)
 
 
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:

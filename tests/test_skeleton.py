@@ -28,12 +28,12 @@ def test_fk_exact_on_identity_and_known_rotation():
     assert np.allclose(j[1], [0.0, off[1, 1], -off[1, 0]])
 
 
-def test_fk_torch_matches_numpy():
+def test_fk_on_torch_tensors_matches_numpy():
     off = synth.offsets()
     rots = Rotation.random(5 * 22, random_state=1).as_matrix().reshape(5, 22, 3, 3)
     root = np.random.default_rng(0).normal(size=(5, 3))
     ref = sk.fk(rots, root, off)
-    got = sk.fk_torch(torch.tensor(rots), torch.tensor(root), torch.tensor(off)).numpy()
+    got = sk.fk(torch.tensor(rots), torch.tensor(root), torch.tensor(off)).numpy()
     assert np.allclose(ref, got, atol=1e-12)
 
 
