@@ -94,10 +94,13 @@ def edit_problem(settings: Settings, motion: Motion, z: np.ndarray, constraints:
         raise EditError("there is no enabled constraint to optimise for")
     crit = target
     if cfg.content_weight > 0:
+        hold = cfg.hold_root and changed.kind in ("drag", "pin", "keyframe")
         crit = crit + ContentPreservation.around(motion.joints, changed.edited_frames(motion.joints), cfg.ramp,
-                                                 pose_weight=cfg.content_weight, root_weight=cfg.content_weight)
+                                                 hold_root=hold, pose_weight=cfg.content_weight,
+                                                 root_weight=cfg.content_weight)
     dno_cfg = DNOConfig(steps=10**6, lr=cfg.lr, warmup=0, cosine=False, lambda_decorr=cfg.lambda_decorr,
-                        lambda_cont=cfg.lambda_cont, ddim_steps=settings.ddim_steps)
+                        lambda_cont=cfg.lambda_cont, ddim_steps=settings.ddim_steps, optimizer=cfg.optimizer,
+                        momentum=cfg.momentum)
     return Problem(crit, worst_stop(constraints, frames), (cfg.tol_cm / 100.0) ** 2, cfg.max_steps, dno_cfg, z)
 
 

@@ -124,14 +124,24 @@ def read_motion(path: str | Path, offsets: np.ndarray, max_frames: int, start: i
     if not path.is_file():
         raise EditError(f"{path}: no such file")
     joints = _npy_joints(path) if kind == ".npy" else _bvh_joints(path, offsets, skeleton)
+    return prepare_joints(joints, str(path), max_frames, start, frames)
+
+
+def prepare_joints(joints: np.ndarray, source: str, max_frames: int, start: int = 0,
+                   frames: int | None = None) -> np.ndarray:
+    """Joints (F, 22, 3) metres → frames [start, start + frames), checked (finite, a human in metres,
+    2..max_frames frames), in the prior's placement (frame 0's pelvis over the origin facing +Z)."""
+    joints = np.asarray(joints)
+    if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3) or joints.dtype.kind not in "fiu":
+        raise EditError(f"{source}: a motion is joints (F, {NUM_JOINTS}, 3) in metres, got {joints.shape}")
     total = len(joints)
     joints = joints[start : None if frames is None else start + frames]
     if len(joints) < 2:
-        raise EditError(f"{path}: {total} frames, and [{start}, {start + (frames or total)}) leaves fewer than 2")
+        raise EditError(f"{source}: {total} frames, and [{start}, {start + (frames or total)}) leaves fewer than 2")
     if len(joints) > max_frames:
-        raise EditError(f"{path}: {len(joints)} frames ({len(joints) / 20:.1f} s at 20 fps); the prior takes at most "
-                        f"{max_frames}; import a part with start= and frames=")
-    return canonical_frame(_check_joints(joints, str(path))).astype(np.float32)
+        raise EditError(f"{source}: {len(joints)} frames ({len(joints) / 20:.1f} s at 20 fps); the prior takes at "
+                        f"most {max_frames}; import a part with start= and frames=")
+    return canonical_frame(_check_joints(joints.astype(np.float32), source)).astype(np.float32)
 
 
 # --- export ---------------------------------------------------------------------------------

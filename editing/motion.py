@@ -69,22 +69,26 @@ class EditConfig:
     a CPU; these are tuned for a converged drag inside a second (measured by `python -m bench.edit`).
     """
 
-    lr: float = 0.1  # Adam on the normalised gradient, constant: no warm-up, no decay
+    lr: float = 0.1  # constant: no warm-up, no decay
+    optimizer: str = "adam"  # "adam" (the paper's) or "sgd" (heavy ball along the normalised gradient)
+    momentum: float = 0.9  # sgd only
     max_steps: int = 40  # per target: a coalesced target update gives the run this many steps again
     tol_cm: float = 2.0  # stop once the edited constraint is within this (RMS over its points)
     lambda_decorr: float = 1e3
     lambda_cont: float = 0.0  # ‖z − z_start‖ penalty; the explicit content term below does the work
     content_weight: float = 1.0  # ContentPreservation of pose and root path away from the edit
     ramp: int = 10  # frames over which content preservation fades in around the edit
+    hold_root: bool = True  # joint drags, pins and keyframes keep the whole pelvis path (no walking off)
     task_steps: int = 300  # whole-motion tasks (generate-by-task, in-between, blend, complete, refine)
     task_lr: float = 0.05
     fit_steps: int = 150  # import: DNO fit after inversion
     fit_tol_cm: float = 1.0
 
     def __post_init__(self):
-        if self.lr <= 0 or self.max_steps < 1 or self.tol_cm < 0 or self.task_steps < 1 or self.fit_steps < 0:
-            raise EditError(f"invalid EditConfig {self}: lr > 0, max_steps >= 1, tol_cm >= 0, task_steps >= 1 "
-                            f"and fit_steps >= 0 are required")
+        if self.lr <= 0 or self.max_steps < 1 or self.tol_cm < 0 or self.task_steps < 1 or self.fit_steps < 0 \
+                or self.optimizer not in ("adam", "sgd"):
+            raise EditError(f"invalid EditConfig {self}: lr > 0, max_steps >= 1, tol_cm >= 0, task_steps >= 1, "
+                            f"fit_steps >= 0 and optimizer 'adam' or 'sgd' are required")
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from dno.skeleton import NUM_JOINTS
 from editing import constraints as cons
 from editing.constraints import Constraint
 from editing.core import Core
-from editing.engine import Problem, constraint_criterion, edit_problem, task_problem, worst_stop
+from editing.engine import Problem, constraint_criterion, decode_motion, edit_problem, task_problem, worst_stop
 from editing.motion import EditConfig, EditError, Motion, Settings
 
 Factory = Callable[[Motion, tuple[Constraint, ...]], Constraint]  # from the motion and constraints it applies to
@@ -184,11 +184,11 @@ def refine(core: Core, epoch: int, seed: int, edit: EditConfig) -> None:
 # --- import, undo, redo ---------------------------------------------------------------------
 
 def import_joints(core: Core, epoch: int, joints: np.ndarray, label: str, settings: Settings) -> None:
-    """Motion → latent: DDIM inversion, then a dense DNO fit (streamed, cancellable) to every joint."""
+    """Motion → latent: a start latent (`fit_start`), then a dense DNO fit (streamed, cancellable) to every joint."""
     _check_length(core, len(joints))
     core.settle()
     settings = replace(settings, content=None, style=None)  # imports are unlabelled motions
-    z0 = tasks.invert(core.prior, joints[None], settings.ddim_steps)[0].numpy()
+    z0 = fit_start(core.prior, joints, settings)
     cfg = settings.edit
     if cfg.fit_steps == 0:
         core.commit(z0, (), settings, label, 0, {"reason": "inverted"})
@@ -197,6 +197,22 @@ def import_joints(core: Core, epoch: int, joints: np.ndarray, label: str, settin
     dno_cfg = DNOConfig(steps=cfg.fit_steps, lr=0.05, warmup=min(10, cfg.fit_steps), ddim_steps=settings.ddim_steps)
     problem = Problem(target, target, (cfg.fit_tol_cm / 100.0) ** 2, cfg.fit_steps, dno_cfg)
     core.start("import", None, label, z0, problem, (), settings, 0, epoch)
+
+
+def fit_start(prior, joints: np.ndarray, settings: Settings) -> np.ndarray:
+    """The start latent (F, 263) of an import's fit: DDIM inversion of joints (F, 22, 3), or a seeded
+    standard normal latent, whichever decodes closer. (With 1-2 DDIM steps the inversion is the
+    clean features scaled by sqrt(alpha_bar) at t = 999, nearly zero, far from the prior's inputs.)"""
+    inverted = tasks.invert(prior, joints[None], settings.ddim_steps)[0].numpy()
+    noise = tasks.random_latent(1, len(joints), seed=0)[0].numpy()
+
+    def error(z: np.ndarray) -> float:
+        try:
+            return float(np.linalg.norm(decode_motion(prior, z, settings).joints - joints, axis=-1).mean())
+        except EditError:  # decodes to a non-finite motion
+            return np.inf
+
+    return min((inverted, noise), key=error)
 
 
 def undo(core: Core, epoch: int) -> None:

@@ -271,12 +271,20 @@ class Session:
         edit = self.settings.edit
         self._submit("task", "refine", lambda e: ops.refine(self._core, e, seed, edit))
 
-    def import_motion(self, path: str | Path, start: int = 0, frames: int | None = None,
-                      skeleton: str | None = None) -> None:
-        """Import frames [start, start + frames) of a .bvh / .bvh.gz / .npy file as a new history entry."""
-        path, settings = Path(path), self.settings
-        self._submit("import", f"import {path.name}", lambda e: ops.import_joints(
-            self._core, e, self._read(path, start, frames, skeleton), f"import {path.name}", settings))
+    def import_motion(self, source: str | Path | np.ndarray, start: int = 0, frames: int | None = None,
+                      skeleton: str | None = None, label: str | None = None) -> None:
+        """Import frames [start, start + frames) of a .bvh / .bvh.gz / .npy file, or of joints (F, 22, 3)
+        metres, as a new history entry: DDIM inversion, then a DNO fit streamed like an edit."""
+        settings, limit = self.settings, self.prior.model.cfg.max_frames
+        if isinstance(source, np.ndarray):
+            label = label or "import joints"
+            joints = files.prepare_joints(source, label, limit, start, frames)
+            self._submit("import", label, lambda e: ops.import_joints(self._core, e, joints, label, settings))
+            return
+        path = Path(source)
+        label = label or f"import {path.name}"
+        self._submit("import", label, lambda e: ops.import_joints(
+            self._core, e, self._read(path, start, frames, skeleton), label, settings))
 
     def load_latent(self, z, label: str = "latent", settings: Settings | None = None) -> None:
         """Make latent z (F, 263) the current motion (a new entry)."""
