@@ -1,8 +1,13 @@
 """DNO Studio entry point: a thin dispatcher.
 
+    python main.py [FILE] [--prior P]          the editor window (FILE: a motion or a .dno project;
+                                               without one, the shipped default motion)
+    python main.py --headless --ui [--open FILE] [--demo drag|path] [--size WxH] --screenshot OUT.png
+                                               the whole editor UI rendered without a display
     python main.py --headless --open FILE [--frame N] [--size 1280x720] --screenshot OUT.png
     python main.py --headless --open FILE --frames A:B [--size WxH] --video OUT.mp4
-    python main.py [sampling options]          (no editor window yet: samples from the prior)
+    python main.py --sample [sampling options] samples from the prior (python -m dno.sample); also
+                                               what runs when there is no display
 
 FILE is a BVH (.bvh / .bvh.gz), a joints .npy (F, 22, 3) or (22, 3), or a features .npy (F, 263).
 """
@@ -120,9 +125,69 @@ def write_video(hr, joints: np.ndarray, frames: range, figure, style, path: Path
     print(f"wrote {path} ({len(frames)} frames at {fps} fps)")
 
 
+def headless_ui(args: argparse.Namespace) -> int:
+    """The editor's whole UI, rendered offscreen after an optional scripted demo, as a PNG."""
+    from app.demo import screenshot
+    from app.host import Host
+
+    if args.screenshot is None:
+        raise SystemExit("error: --headless --ui needs --screenshot OUT.png")
+    if args.open is not None and not args.open.exists():
+        raise SystemExit(f"error: {args.open} does not exist")
+    host = Host.for_prior(args.prior, args.open, autosave=False, find_recoverable=False)
+    host.start()
+    try:
+        out = screenshot(host, args.screenshot, args.size, args.demo)
+    finally:
+        host.close()
+    print(f"wrote {out} (the editor, {args.size[0]}x{args.size[1]}, demo {args.demo})")
+    return 0
+
+
+MOTION_SUFFIXES = (".bvh", ".bvh.gz", ".npy", ".dno")
+
+
+def editor_file(rest: list[str]) -> tuple[bool, Path | None]:
+    """Whether the leftover arguments ask for the editor, and the file to open: none, or one motion/project."""
+    if not rest:
+        return True, None
+    if len(rest) == 1 and not rest[0].startswith("-") and rest[0].lower().endswith(MOTION_SUFFIXES):
+        return True, Path(rest[0])
+    return False, None
+
+
+def editor(path: Path | None, prior: Path | None, rest: list[str]) -> int:
+    """Open the editor window; with no display, say so and run the headless job (sampling) instead."""
+    from app.window import WindowUnavailable, display_available
+
+    if path is not None and not path.exists():
+        raise SystemExit(f"error: {path} does not exist")
+    if display_available():
+        from app.host import Host
+        from app.window import run
+
+        host = Host.for_prior(prior, path)
+        host.start()
+        try:
+            return run(host)
+        except WindowUnavailable as exc:
+            host.close()
+            reason = str(exc)
+    else:
+        reason = "no display (DISPLAY and WAYLAND_DISPLAY are unset)"
+    print(f"DNO Studio: {reason}, so the editor window cannot open. Running the headless job instead: "
+          "sampling motions from the prior (python -m dno.sample) into out/samples/. For a picture of the "
+          "editor without a display: python main.py --headless --ui --screenshot editor.png", file=sys.stderr)
+    from dno.sample import main as sample_main
+
+    sample_main(rest if path is None else [])
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(description="DNO Studio", epilog="Without --headless (and until the editor "
-                                     "window exists) the remaining options go to `python -m dno.sample`.")
+    parser = argparse.ArgumentParser(description="DNO Studio", epilog="`python main.py [FILE]` opens the editor; "
+                                     "with --sample (or without a display) the remaining options go to "
+                                     "`python -m dno.sample`.")
     parser.add_argument("--headless", action="store_true", help="render without a window (EGL)")
     parser.add_argument("--open", type=Path, help="a motion: .bvh, .bvh.gz, joints .npy or features .npy")
     parser.add_argument("--frame", type=int, default=0, help="frame for --screenshot (negative counts from the end)")
@@ -131,6 +196,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--onion", type=int, default=0, help="onion skins on each side, 3 frames apart")
     parser.add_argument("--screenshot", type=Path, help="write one frame as PNG")
     parser.add_argument("--video", type=Path, help="write the frame range as MP4")
+    parser.add_argument("--ui", action="store_true", help="with --headless: render the whole editor UI")
+    parser.add_argument("--demo", choices=("none", "drag", "path"), default="none",
+                        help="with --headless --ui: a scripted edit before the screenshot")
+    parser.add_argument("--prior", type=Path, help="the prior file (default: assets/prior.pt)")
+    parser.add_argument("--sample", action="store_true", help="sample from the prior instead of opening the editor")
     return parser
 
 
@@ -140,8 +210,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.headless:
         if rest:
             raise SystemExit(f"error: unknown options for --headless: {' '.join(rest)}")
-        return headless(args)
-    from dno.sample import main as sample_main  # the editor window will take this branch over
+        return headless_ui(args) if args.ui else headless(args)
+    wants_editor, path = editor_file(rest)
+    if wants_editor and not args.sample:
+        return editor(path or args.open, args.prior, [])
+    from dno.sample import main as sample_main
 
     sample_main(rest)
     return 0

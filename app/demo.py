@@ -1,0 +1,111 @@
+"""Scripted interactions through synthetic input (the same events a user's mouse makes), shared by
+the README screenshots, the benchmark and the tests.
+
+Each function drives a HeadlessStudio (or anything with .frame / .play / .joint_xy / .world_xy)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from app import events as ev
+from app.headless import HeadlessStudio
+from app.host import Host
+from render import save_png
+
+
+def go_to_frame(hs: HeadlessStudio, frame: int) -> None:
+    hs.state.playing = False
+    hs.state.set_frame(frame)
+    hs.frame()
+
+
+def drag_joint(hs: HeadlessStudio, joint: str, delta: tuple[float, float], steps: int = 8,
+               release: bool = True, frames_per_step: int = 1) -> None:
+    """Press on a joint's handle, move by `delta` window pixels in `steps`, release."""
+    x, y = hs.joint_xy(joint)
+    hs.hover(x, y)
+    hs.frame([ev.MouseButton(ev.LEFT, True)])
+    for i in range(1, steps + 1):
+        t = i / steps
+        hs.frame([ev.MouseMove(x + t * delta[0], y + t * delta[1])])
+        for _ in range(frames_per_step - 1):
+            hs.frame()
+    if release:
+        hs.frame([ev.MouseButton(ev.LEFT, False)])
+
+
+def ground_stroke(hs: HeadlessStudio, points: np.ndarray, steps_per_segment: int = 3) -> list[list[ev.Event]]:
+    """Event frames of a left-button stroke through ground points (N, 2) of (x, z)."""
+    xy = [hs.world_xy(np.array([p[0], 0.0, p[1]])) for p in points]
+    frames: list[list[ev.Event]] = [[ev.MouseMove(*xy[0])], [ev.MouseButton(ev.LEFT, True)]]
+    for a, b in zip(xy[:-1], xy[1:], strict=True):
+        for i in range(1, steps_per_segment + 1):
+            t = i / steps_per_segment
+            frames.append([ev.MouseMove(a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]))])
+    frames.append([ev.MouseButton(ev.LEFT, False)])
+    return frames
+
+
+def draw_curve(hs: HeadlessStudio, length_m: float = 2.5, bend: float = 0.8) -> None:
+    """Draw a curved root path with the path tool, starting under the character."""
+    joints = hs.state.joints
+    start = joints[0, 0, [0, 2]]
+    heading = joints[-1, 0, [0, 2]] - start
+    heading = heading / (np.linalg.norm(heading) + 1e-9) if np.linalg.norm(heading) > 0.2 else np.array([0.0, 1.0])
+    side = np.array([heading[1], -heading[0]])
+    t = np.linspace(0.0, 1.0, 12)
+    pts = start + np.outer(t * length_m, heading) + np.outer(bend * np.sin(t * math.pi * 0.9) * t, side)
+    hs.state.tool = "path"
+    hs.play(ground_stroke(hs, pts))
+    hs.state.tool = "drag"
+
+
+def place_obstacle(hs: HeadlessStudio, centre: tuple[float, float], radius: float) -> None:
+    """Click the ground at `centre` with the obstacle tool and drag out `radius`."""
+    hs.state.tool = "obstacle"
+    a = hs.world_xy(np.array([centre[0], 0.0, centre[1]]))
+    b = hs.world_xy(np.array([centre[0] + radius, 0.0, centre[1]]))
+    hs.play(ev.drag(a, b, steps=5))
+    hs.state.tool = "drag"
+
+
+def stream(hs: HeadlessStudio, steps: int, timeout: float = 60.0) -> None:
+    """Run UI frames while the optimisation streams, until `steps` steps were seen or it ended."""
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        hs.frame()
+        snap = hs.state.snap
+        if snap is None or not snap.busy or len(hs.state.loss.steps) >= steps:
+            return
+        time.sleep(0.005)
+
+
+def screenshot(host: Host, out: Path, size: tuple[int, int] = (1600, 900), demo: str = "none",
+               timeout: float = 600.0) -> Path:
+    """Render the editor headless after an optional scripted demo ("none" | "drag" | "path") and save a PNG."""
+    with HeadlessStudio(host, size) as hs:
+        hs.settle(timeout)
+        s = hs.state
+        if demo in ("drag", "path"):
+            s.view.onion = demo == "path"
+            go_to_frame(hs, min(40, s.frames - 1))
+            s.selected = None
+            drag_joint(hs, "right_wrist", (70, -110), release=demo == "path")
+            if demo == "path":
+                hs.settle(timeout)
+            else:
+                stream(hs, steps=12, timeout=timeout)
+        if demo == "path":
+            draw_curve(hs)
+            hs.settle(timeout)
+            place_obstacle(hs, tuple(s.joints[s.frames // 2, 0, [0, 2]] + np.array([0.5, 0.3])), 0.3)
+            hs.settle(timeout)
+            s.view.motion_paths = True
+            s.selected = 21
+        hs.play([], then=3)
+        return save_png(out, hs.read_rgb())

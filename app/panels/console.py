@@ -1,0 +1,58 @@
+"""The Console panel: scrollback and an input line (Up/Down recall history) over app.console."""
+
+from __future__ import annotations
+
+from imgui_bundle import imgui
+
+from app import theme
+from app.console import Console
+
+_COLOURS = {"input": (0.55, 0.75, 1.0, 1.0), "output": (0.88, 0.9, 0.93, 1.0), "result": (0.75, 0.95, 0.75, 1.0),
+            "error": theme.BAD}
+
+
+class ConsolePanel:
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        self._recall = 0  # how far back Up has gone in the history
+        self._seen = 0
+        self._refocus = False
+
+    def _history(self, data: imgui.InputTextCallbackData) -> int:
+        if data.event_flag == imgui.InputTextFlags_.callback_history:
+            up = data.event_key == imgui.Key.up_arrow
+            self._recall = max(0, min(len(self.console.history), self._recall + (1 if up else -1)))
+            text = self.console.recall(self._recall)
+            data.delete_chars(0, data.buf_text_len)
+            data.insert_chars(0, text)
+        return 0
+
+    def draw(self, _state=None) -> None:
+        c = self.console
+        lines = c.snapshot_lines()
+        footer = imgui.get_frame_height_with_spacing()
+        imgui.begin_child("##scrollback", (0, -footer), imgui.ChildFlags_.borders)
+        font = theme.mono()
+        if font is not None:
+            imgui.push_font(font, 0.0)
+        for line in lines[-600:]:
+            imgui.push_style_color(imgui.Col_.text, imgui.ImVec4(*_COLOURS.get(line.kind, theme.MUTED)))
+            imgui.text_unformatted(line.text)
+            imgui.pop_style_color()
+        if font is not None:
+            imgui.pop_font()
+        if len(lines) != self._seen:
+            imgui.set_scroll_here_y(1.0)
+            self._seen = len(lines)
+        imgui.end_child()
+        imgui.text_disabled("running..." if c.running else c.prompt.strip())
+        imgui.same_line()
+        imgui.set_next_item_width(-1)
+        if self._refocus:
+            imgui.set_keyboard_focus_here()
+            self._refocus = False
+        flags = imgui.InputTextFlags_.enter_returns_true | imgui.InputTextFlags_.callback_history
+        entered, c.input = imgui.input_text("##console", c.input, flags, self._history)
+        if entered:
+            c.submit(c.input)
+            c.input, self._recall, self._refocus = "", 0, True

@@ -1,0 +1,149 @@
+"""The Tasks panel: whole-motion tasks with their inputs (generate, in-between, blend, complete,
+refine), each optionally run for several seeds, with the alternatives to choose from.
+
+Alternatives are consecutive history entries (one per seed); choosing one undoes / redoes to it,
+and the next edit continues from the chosen one (dropping the others, like any redo branch).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from imgui_bundle import imgui
+
+from app.panels.common import heading, tip
+from app.panels.edit import go_to
+from app.state import AppState
+
+JOINT_GROUPS = {
+    "root": ("pelvis",),
+    "hands": ("left_wrist", "right_wrist"),
+    "feet": ("left_foot", "right_foot", "left_ankle", "right_ankle"),
+    "head": ("head",),
+    "spine": ("spine1", "spine2", "spine3", "neck"),
+}
+
+
+@dataclass
+class Alternatives:
+    """Entries first .. first + count - 1 of the history came from one task with consecutive seeds."""
+
+    task: str
+    first: int
+    seeds: list[int]
+
+
+@dataclass
+class TaskForm:
+    content: int = 0  # 0 = none, else index + 1 into the prior's content names
+    style: int = 0
+    frames: int = 120
+    seed: int = 0
+    count: int = 1
+    blend_file: str = ""
+    blend_window: int = 10
+    groups: dict[str, bool] = field(default_factory=lambda: {"root": True, "hands": False, "feet": True,
+                                                             "head": False, "spine": False})
+    alternatives: Alternatives | None = None
+
+
+def form(state: AppState) -> TaskForm:
+    return state.panels.setdefault("tasks", TaskForm())
+
+
+def draw(state: AppState) -> None:
+    session = state.session
+    if session is None:
+        imgui.text_disabled("loading...")
+        return
+    f = form(state)
+    busy = state.snap is not None and state.snap.busy
+    imgui.push_item_width(-90)
+    _, f.seed = imgui.input_int("Seed", f.seed)
+    _, f.count = imgui.slider_int("Seeds", f.count, 1, 6)
+    tip("Run the task for this many consecutive seeds and choose among the results")
+    imgui.pop_item_width()
+    generate(state, f)
+    others(state, f)
+    alternatives(state, f)
+    if busy:
+        imgui.text_disabled("(queued after the running job)")
+
+
+def _run(state: AppState, f: TaskForm, task: str, call) -> None:
+    """Queue `call(seed)` for f.count seeds, remembering where the alternatives land in the history."""
+    snap = state.snap
+    first = (snap.index + 1) if snap is not None else 0
+    seeds = [f.seed + i for i in range(f.count)]
+    for seed in seeds:
+        state.act(task, call, seed)
+        if state.failed:
+            return
+    f.alternatives = Alternatives(task, first, seeds) if f.count > 1 else None
+
+
+def generate(state: AppState, f: TaskForm) -> None:
+    prior = state.session.prior
+    heading("Generate")
+    imgui.push_item_width(-90)
+    _, f.content = imgui.combo("Content", f.content, ["(any)"] + list(prior.content_names))
+    _, f.style = imgui.combo("Style", f.style, ["(any)"] + list(prior.style_names))
+    f.frames = min(f.frames, int(prior.model.cfg.max_frames))
+    _, f.frames = imgui.slider_int("Frames", f.frames, 20, int(prior.model.cfg.max_frames))
+    imgui.pop_item_width()
+    content = prior.content_names[f.content - 1] if f.content else None
+    style = prior.style_names[f.style - 1] if f.style else None
+    if imgui.button("Generate", (-1, 0)):
+        _run(state, f, "generate", lambda seed: state.session.generate(seed, f.frames, content, style))
+    tip("A new motion sampled from the prior (a new history entry)")
+
+
+def others(state: AppState, f: TaskForm) -> None:
+    s = state.session
+    heading("From the current motion")
+    if imgui.button("In-between", (-1, 0)):
+        _run(state, f, "in-between", lambda seed: s.inbetween(seed=seed))
+    tip("A new motion through the current first and last poses")
+    imgui.set_next_item_width(-90)
+    _, f.blend_file = imgui.input_text_with_hint("##blendfile", "motion file to blend with (.bvh / .npy)",
+                                                 f.blend_file)
+    imgui.set_next_item_width(-90)
+    _, f.blend_window = imgui.slider_int("Window", f.blend_window, 2, 40)
+    imgui.begin_disabled(not f.blend_file.strip())
+    if imgui.button("Blend", (-1, 0)):
+        path = f.blend_file.strip()
+        _run(state, f, "blend", lambda seed: s.blend(path, f.blend_window, seed))
+    imgui.end_disabled()
+    tip("The current motion followed by the file's, with a transition of `Window` frames")
+    imgui.text_disabled("keep:")
+    for i, name in enumerate(JOINT_GROUPS):
+        if i % 3 or i == 0:
+            imgui.same_line()
+        _, f.groups[name] = imgui.checkbox(name, f.groups[name])
+    joints = [j for name, on in f.groups.items() if on for j in JOINT_GROUPS[name]]
+    imgui.begin_disabled(not joints)
+    if imgui.button("Complete", (-1, 0)):
+        _run(state, f, "complete", lambda seed: s.complete(joints, seed))
+    imgui.end_disabled()
+    tip("Keep only the ticked joints of the current motion (every frame) and let the prior fill in the rest")
+    if imgui.button("Refine", (-1, 0)):
+        _run(state, f, "refine", lambda seed: s.refine(seed))
+    tip("Clean up a noisy motion (e.g. a jittery import) through the prior")
+
+
+def alternatives(state: AppState, f: TaskForm) -> None:
+    alt, snap = f.alternatives, state.snap
+    if alt is None or snap is None:
+        return
+    heading(f"Alternatives ({alt.task})")
+    for k, seed in enumerate(alt.seeds):
+        index = alt.first + k
+        ready = index < len(snap.labels)
+        if k:
+            imgui.same_line()
+        imgui.begin_disabled(not ready)
+        if imgui.radio_button(f"seed {seed}", snap.index == index) and ready:
+            go_to(state, index)
+        imgui.end_disabled()
+        if ready:
+            tip(snap.labels[index])

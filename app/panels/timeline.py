@@ -1,0 +1,164 @@
+"""The Timeline panel: transport (play/pause, step, loop, speed), the frame counter, and a strip to
+scrub (drag), select a range (Shift+drag; right-click clears) and see where constraints act."""
+
+from __future__ import annotations
+
+from imgui_bundle import imgui
+
+from app import theme
+from app.panels.common import tip
+from app.shortcuts import shortcut, toggle_play
+from app.state import FPS, AppState
+
+STRIP_PX = 64.0  # at most; less when the panel is short
+MIN_STRIP_PX = 30.0
+
+
+def draw(state: AppState) -> None:
+    transport(state)
+    strip(state)
+
+
+def transport(state: AppState) -> None:
+    n = state.frames
+    imgui.begin_disabled(n < 2)
+    if imgui.button("|<"):
+        state.playing = False
+        state.set_frame(state.edit_frames()[0])
+    tip("First frame (of the range) [Home]")
+    imgui.same_line()
+    if imgui.button("<"):
+        state.playing = False
+        state.set_frame(state.frame - 1)
+    tip("Previous frame [Left]")
+    imgui.same_line()
+    if imgui.button("Pause" if state.playing else "Play", (62, 0)):
+        toggle_play(state)
+    tip(f"Play / pause [{shortcut('play')}]")
+    imgui.same_line()
+    if imgui.button(">"):
+        state.playing = False
+        state.set_frame(state.frame + 1)
+    tip("Next frame [Right]")
+    imgui.same_line()
+    if imgui.button(">|"):
+        state.playing = False
+        state.set_frame(state.edit_frames()[1])
+    tip("Last frame (of the range) [End]")
+    imgui.end_disabled()
+    imgui.same_line(0, 16)
+    _, state.loop = imgui.checkbox("Loop", state.loop)
+    imgui.same_line()
+    imgui.set_next_item_width(110)
+    _, state.speed = imgui.slider_float("Speed", state.speed, 0.1, 2.0, "%.2fx")
+    imgui.same_line(0, 16)
+    imgui.text(f"Frame {state.frame:3d} / {max(n - 1, 0)}   {state.frame / FPS:5.2f} s")
+    imgui.same_line(0, 16)
+    range_controls(state)
+
+
+def range_controls(state: AppState) -> None:
+    n = state.frames
+    a, b = state.range if state.range is not None else (0, max(n - 1, 0))
+    imgui.set_next_item_width(150)
+    changed, a, b = imgui.drag_int_range2("Range", a, b, 0.5, 0, max(n - 1, 0))
+    if changed and n:
+        state.range = (min(a, b), max(a, b))
+    tip("The frames a root path covers (and drags or pins hold over, if enabled). Shift+drag on the strip.")
+    imgui.same_line()
+    imgui.begin_disabled(state.range is None)
+    if imgui.small_button("Clear"):
+        state.range = None
+    imgui.end_disabled()
+    imgui.same_line()
+    _, state.hold_range = imgui.checkbox("Hold over range", state.hold_range)
+    tip("Drags and pins hold the joint over the whole selected range instead of one frame")
+
+
+def _x(frame: float, left: float, width: float, n: int) -> float:
+    return left + (frame + 0.5) * width / max(n, 1)
+
+
+def _frame_at(x: float, left: float, width: float, n: int) -> int:
+    return int(min(max((x - left) / max(width, 1.0) * n, 0), n - 1))
+
+
+def strip(state: AppState) -> None:
+    n = state.frames
+    pos = imgui.get_cursor_screen_pos()
+    avail = imgui.get_content_region_avail()
+    width, height = max(avail.x, 50.0), min(max(avail.y, MIN_STRIP_PX), STRIP_PX)
+    imgui.invisible_button("##timeline", (width, height),
+                           imgui.ButtonFlags_.mouse_button_left | imgui.ButtonFlags_.mouse_button_right)
+    if n == 0:
+        return
+    _interact(state, pos.x, width, n)
+    dl = imgui.get_window_draw_list()
+    left, top = pos.x, pos.y
+    col = lambda rgba: imgui.get_color_u32(imgui.ImVec4(*rgba))  # noqa: E731
+    bottom = top + height
+    dl.add_rect_filled(imgui.ImVec2(left, top), imgui.ImVec2(left + width, bottom), col((0.1, 0.11, 0.13, 1)), 3)
+    if state.range is not None:
+        a, b = state.range
+        dl.add_rect_filled(imgui.ImVec2(_x(a - 0.5, left, width, n), top),
+                           imgui.ImVec2(_x(b + 0.5, left, width, n), bottom), col((1.0, 0.55, 0.2, 0.18)))
+    _ticks(dl, col, left, top, bottom, width, n)
+    _markers(state, dl, col, left, top + min(20.0, height - 12), width, n)
+    x = _x(state.frame, left, width, n)
+    dl.add_line(imgui.ImVec2(x, top), imgui.ImVec2(x, bottom), col(theme.ACCENT), 2.0)
+    label = str(state.frame)
+    tw = imgui.calc_text_size(label).x
+    dl.add_rect_filled(imgui.ImVec2(x - tw / 2 - 4, top), imgui.ImVec2(x + tw / 2 + 4, top + 17), col(theme.ACCENT), 3)
+    dl.add_text(imgui.ImVec2(x - tw / 2, top + 1), col((0.05, 0.05, 0.05, 1)), label)
+
+
+def _interact(state: AppState, left: float, width: float, n: int) -> None:
+    io = imgui.get_io()
+    if imgui.is_item_active() and imgui.is_mouse_down(0):
+        f = _frame_at(io.mouse_pos.x, left, width, n)
+        if io.key_shift:
+            start = _frame_at(io.mouse_clicked_pos[0].x, left, width, n)
+            state.range = (min(start, f), max(start, f))
+        else:
+            state.playing = False
+            state.set_frame(f)
+    if imgui.is_item_hovered() and imgui.is_mouse_clicked(1):
+        state.range = None
+    if imgui.is_item_hovered():
+        imgui.set_tooltip(f"frame {_frame_at(io.mouse_pos.x, left, width, n)}: drag to scrub, "
+                          "Shift+drag to select a range, right-click to clear it")
+
+
+def _ticks(dl, col, left: float, top: float, bottom: float, width: float, n: int) -> None:
+    step = next(s for s in (1, 2, 5, 10, 20, 50, 100, 200) if width / n * s >= 40)
+    for f in range(0, n, max(step // 2, 1)):
+        x = _x(f, left, width, n)
+        major = f % step == 0
+        dl.add_line(imgui.ImVec2(x, bottom - (10 if major else 5)), imgui.ImVec2(x, bottom),
+                    col((0.6, 0.63, 0.7, 0.7 if major else 0.35)), 1.0)
+        if major:
+            dl.add_text(imgui.ImVec2(x + 2, top + 2), col((0.6, 0.63, 0.7, 0.8)), str(f))
+
+
+def _markers(state: AppState, dl, col, left: float, top: float, width: float, n: int) -> None:
+    """A lane per constraint kind: bars over the frames a constraint holds, diamonds at its frame."""
+    lanes = ("drag", "pin", "path", "keyframe")
+    for c in state.snap.constraints if state.snap is not None else ():
+        if c.kind not in lanes:
+            continue
+        y = top + 7 * lanes.index(c.kind)
+        rgba = theme.KIND_COLOURS[c.kind]
+        rgba = rgba if c.enabled else (rgba[0], rgba[1], rgba[2], 0.3)
+        if c.kind == "path":
+            frames = c.get("frames")
+            a, b, at = min(frames), max(frames), None
+        elif c.kind == "keyframe":
+            a = b = at = c.get("frame")
+        else:
+            (a, b), at = c.get("hold"), c.get("frame") if c.kind == "drag" else None
+        x0, x1 = _x(a - 0.5, left, width, n), _x(b + 0.5, left, width, n)
+        dl.add_rect_filled(imgui.ImVec2(x0, y), imgui.ImVec2(x1, y + 4), col(rgba), 2)
+        if at is not None:
+            x = _x(at, left, width, n)
+            diamond = [(x, y - 3), (x + 5, y + 2), (x, y + 7), (x - 5, y + 2)]
+            dl.add_convex_poly_filled([imgui.ImVec2(*p) for p in diamond], col(rgba))

@@ -1,0 +1,182 @@
+"""The Viewport panel: a tool bar, the 3D view (rendered into a texture ImGui shows as an image),
+the mouse handling of app.viewport over it, and a status overlay."""
+
+from __future__ import annotations
+
+import moderngl
+import numpy as np
+from imgui_bundle import imgui
+
+from app import theme
+from app.imgui_gl import ImGuiRenderer
+from app.scene import build_scene
+from app.shortcuts import shortcut, toggle_pin
+from app.state import AppState
+from app.viewport import Pointer, ViewportController, frame_character
+from render import Renderer
+
+TOOLS = (("drag", "Drag"), ("path", "Path"), ("obstacle", "Obstacle"))
+TOOL_HINTS = {
+    "drag": "Drag a joint handle to move it at this frame; left-drag empty space orbits, Shift pans, wheel zooms.",
+    "path": "Press and drag on the ground to draw the root path over the selected frames (right-drag orbits).",
+    "obstacle": "Click the ground to place an obstacle and drag to size it; drag an obstacle to move it.",
+}
+_BUTTONS = (imgui.ButtonFlags_.mouse_button_left | imgui.ButtonFlags_.mouse_button_right
+            | imgui.ButtonFlags_.mouse_button_middle)
+
+
+class ViewTarget:
+    """A colour texture + depth buffer the scene is rendered into; recreated when the size changes."""
+
+    def __init__(self, ctx: moderngl.Context, size: tuple[int, int]) -> None:
+        self.size = size
+        self.colour = ctx.texture(size, 4)
+        self.colour.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self.depth = ctx.depth_renderbuffer(size)
+        self.framebuffer = ctx.framebuffer(color_attachments=[self.colour], depth_attachment=self.depth)
+
+    def read_rgb(self) -> np.ndarray:
+        """(H, W, 3) uint8, top row first."""
+        raw = self.framebuffer.read(components=3, alignment=1)
+        return np.frombuffer(raw, dtype=np.uint8).reshape(self.size[1], self.size[0], 3)[::-1].copy()
+
+    def release(self) -> None:
+        for obj in (self.framebuffer, self.colour, self.depth):
+            obj.release()
+
+
+class ViewportPanel:
+    """Owns the viewport's render target and its mouse controller."""
+
+    def __init__(self, ctx: moderngl.Context, renderer: Renderer, gui: ImGuiRenderer) -> None:
+        self.ctx, self.renderer, self.gui = ctx, renderer, gui
+        self.controller = ViewportController()
+        self.target: ViewTarget | None = None
+        self.origin = (0.0, 0.0)  # where the image was drawn (logical px), for tests and screenshots
+        self.scale = (1.0, 1.0)
+        self.version = 0  # counts 3D renders: the texture's content changed
+        self._key: tuple | None = None
+
+    def _ensure(self, size: tuple[int, int]) -> ViewTarget:
+        if self.target is None or self.target.size != size:
+            if self.target is not None:
+                self.gui.textures.pop(self.target.colour.glo, None)
+                self.target.release()
+            self.target = ViewTarget(self.ctx, size)
+            self.gui.register(self.target.colour)
+        return self.target
+
+    def draw(self, state: AppState) -> None:
+        """The panel body (inside its ImGui window)."""
+        toolbar(state)
+        avail = imgui.get_content_region_avail()
+        w, h = max(int(avail.x), 16), max(int(avail.y), 16)
+        sx, sy = imgui.get_io().display_framebuffer_scale
+        self.scale = (sx, sy)
+        px = (max(int(w * sx), 16), max(int(h * sy), 16))
+        target = self._ensure(px)
+        origin = imgui.get_cursor_screen_pos()
+        self.origin = (origin.x, origin.y)
+        imgui.image(imgui.ImTextureRef(target.colour.glo), (w, h), (0, 1), (1, 0))  # GL rows are bottom-up
+        imgui.set_cursor_screen_pos(origin)
+        imgui.invisible_button("##viewport", (w, h), _BUTTONS)
+        hovered = imgui.is_item_hovered()
+        self.controller.update(Pointer.from_imgui(self.origin, px, self.scale, hovered), state)
+        follow(state)
+        key = scene_key(state, px)
+        if key != self._key:  # most UI frames show the same scene: render only when it changed
+            self.renderer.render(build_scene(state), target.framebuffer, px)
+            self._key = key
+            self.version += 1
+        overlay(state, self.origin, (w, h))
+
+    def release(self) -> None:
+        if self.target is not None:
+            self.target.release()
+            self.target = None
+
+
+def scene_key(state: AppState, size: tuple[int, int]) -> tuple:
+    """Everything build_scene reads: equal keys give equal scenes."""
+    draft = state.draft_path
+    return (size, getattr(state.snap, "version", None), state.frame, state.camera, repr(state.view), state.hovered,
+            state.selected, id(state.ghost), None if draft is None else (len(draft), draft[-1].tobytes()),
+            state.draft_obstacle)
+
+
+def follow(state: AppState) -> None:
+    pose = state.pose
+    if state.view.follow and pose is not None:
+        root = pose[0]
+        state.camera = state.camera.follow(np.array([root[0], 0.0, root[2]]), smoothing=0.8)
+
+
+def toolbar(state: AppState) -> None:
+    for i, (name, label) in enumerate(TOOLS):
+        if i:
+            imgui.same_line()
+        active = state.tool == name
+        if active:
+            imgui.push_style_color(imgui.Col_.button, imgui.ImVec4(0.30, 0.44, 0.70, 1.0))
+        if imgui.button(f"{label}##tool"):
+            state.tool = name
+        if active:
+            imgui.pop_style_color()
+        if imgui.is_item_hovered():
+            imgui.set_tooltip(f"{TOOL_HINTS[name]}  [{shortcut('tool ' + name)}]")
+    imgui.same_line(0, 18)
+    v = state.view
+    _, v.ghost = imgui.checkbox("Ghost", v.ghost)
+    imgui.same_line()
+    _, v.onion = imgui.checkbox("Onion skins", v.onion)
+    imgui.same_line()
+    _, v.motion_paths = imgui.checkbox("Motion paths", v.motion_paths)
+    imgui.same_line()
+    _, v.follow = imgui.checkbox("Follow", v.follow)
+    imgui.same_line(0, 18)
+    if imgui.button("Frame"):
+        frame_character(state)
+    if imgui.is_item_hovered():
+        imgui.set_tooltip("Aim the camera at the character [F]")
+    imgui.same_line()
+    imgui.begin_disabled(state.selected is None)
+    if imgui.button("Pin"):
+        toggle_pin(state)
+    imgui.end_disabled()
+    if imgui.is_item_hovered(imgui.HoveredFlags_.allow_when_disabled):
+        imgui.set_tooltip("Pin / unpin the selected joint where it is at this frame [P]")
+
+
+def _text(dl: imgui.ImDrawList, pos: tuple[float, float], text: str, colour=(1, 1, 1, 0.92)) -> None:
+    shadow = imgui.get_color_u32(imgui.ImVec4(0, 0, 0, 0.6))
+    dl.add_text(imgui.ImVec2(pos[0] + 1, pos[1] + 1), shadow, text)
+    dl.add_text(imgui.ImVec2(*pos), imgui.get_color_u32(imgui.ImVec4(*colour)), text)
+
+
+def overlay(state: AppState, origin: tuple[float, float], size: tuple[int, int]) -> None:
+    """Frame and tool in the corner, the running job at the bottom, loading / failure in the middle."""
+    dl = imgui.get_window_draw_list()
+    x, y = origin
+    line = imgui.get_text_line_height_with_spacing()
+    if state.session is None:
+        host = state.host
+        text = host.error or f"DNO Studio - {host.status}"
+        width = imgui.calc_text_size(text).x
+        _text(dl, (x + (size[0] - width) / 2, y + size[1] / 2), text, theme.BAD if host.error else theme.MUTED)
+        return
+    joint = f"  -  {_joint_name(state.selected)}" if state.selected is not None else ""
+    _text(dl, (x + 10, y + 8), f"frame {state.frame} / {max(state.frames - 1, 0)}   {state.tool} tool{joint}")
+    snap = state.snap
+    if snap is not None and snap.busy:
+        obj = f"  {snap.objective_cm:.1f} cm" if snap.objective_cm is not None else ""
+        _text(dl, (x + 10, y + size[1] - line - 6), f"optimising: {snap.job}   step {snap.step}{obj}", theme.ACCENT)
+    elif state.result is not None and state.result.objective_cm is not None:
+        r = state.result
+        _text(dl, (x + 10, y + size[1] - line - 6),
+              f"{r.job}: {r.objective_cm:.2f} cm after {r.steps} steps ({r.seconds:.1f} s)", theme.MUTED)
+
+
+def _joint_name(j: int) -> str:
+    from dno.skeleton import JOINT_NAMES
+
+    return JOINT_NAMES[j]

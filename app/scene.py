@@ -1,0 +1,98 @@
+"""The render.Scene of the current UI frame, built from the app state and the session's snapshot."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from app.state import AppState
+from app.viewport import OBSTACLE_HEIGHT_M, obstacles
+from dno.skeleton import JOINT_NAMES, PARENTS
+from render import (
+    Figure,
+    HandleState,
+    Obstacle,
+    Palette,
+    PoseLayer,
+    Scene,
+    TargetMarker,
+    mannequin,
+    motion_path,
+    onion_skins,
+    root_trajectory,
+    target_path,
+)
+
+FIGURE: Figure = mannequin(JOINT_NAMES, PARENTS)
+PALETTE = Palette()
+MOTION_PATH_REACH = 30  # frames either side of the playhead
+
+
+def _covers(c, frame: int) -> bool:
+    hold = c.get("hold")
+    return c.enabled and hold[0] <= frame <= hold[1]
+
+
+def handle_states(state: AppState, frame: int) -> np.ndarray:
+    """(22,) HandleState per joint: pinned, then selected, then hovered win over normal."""
+    states = np.full(len(PARENTS), int(HandleState.NORMAL), dtype=np.int32)
+    for c in state.snap.constraints if state.snap is not None else ():
+        if c.kind == "pin" and _covers(c, frame):
+            states[c.get("joint")] = int(HandleState.PINNED)
+    if state.hovered is not None:
+        states[state.hovered] = int(HandleState.HOVERED)
+    if state.selected is not None:
+        states[state.selected] = int(HandleState.SELECTED)
+    return states
+
+
+def targets(state: AppState, frame: int) -> tuple[TargetMarker, ...]:
+    """Markers where enabled drag constraints want their joint at this frame."""
+    cons = state.snap.constraints if state.snap is not None else ()
+    return tuple(TargetMarker(c.get("joint"), np.asarray(c.get("to"), dtype=np.float64))
+                 for c in cons if c.kind == "drag" and _covers(c, frame))
+
+
+def lines(state: AppState, joints: np.ndarray, frame: int) -> tuple:
+    out = []
+    if state.view.trajectory and len(joints) > 1:
+        out.append(root_trajectory(joints))
+    for c in state.snap.constraints if state.snap is not None else ():
+        if c.kind == "path" and c.enabled:
+            out.append(target_path(np.asarray(c.get("points"), dtype=np.float64)))
+    if state.view.motion_paths and len(joints) > 1:
+        span = range(max(0, frame - MOTION_PATH_REACH), min(len(joints), frame + MOTION_PATH_REACH + 1))
+        for j in sorted({state.selected if state.selected is not None else 21, 20, 21}):
+            out.append(motion_path(joints, j, span, frame))
+    if state.draft_path is not None and len(state.draft_path) > 1:
+        out.append(target_path(state.draft_path, colour=PALETTE.handle_hovered))
+    return tuple(out)
+
+
+def scene_obstacles(state: AppState) -> tuple[Obstacle, ...]:
+    obs = [Obstacle(centre, radius, OBSTACLE_HEIGHT_M) for _, centre, radius in obstacles(state)]
+    if state.draft_obstacle is not None:
+        centre, radius = state.draft_obstacle
+        obs.append(Obstacle(centre, radius, OBSTACLE_HEIGHT_M))
+    return tuple(obs)
+
+
+def build_scene(state: AppState) -> Scene:
+    """Everything the viewport shows this frame (the ground alone before there is a motion)."""
+    joints = state.joints
+    if joints is None:
+        return Scene(PARENTS, camera=state.camera, figure=FIGURE, obstacles=scene_obstacles(state))
+    frame = state.frame
+    pose = joints[frame].astype(np.float64)
+    ghost = None
+    if state.view.ghost and state.ghost is not None and len(state.ghost) == len(joints):
+        before = state.ghost[frame].astype(np.float64)
+        if np.abs(before - pose).max() > 1e-3:
+            ghost = PoseLayer(before, PALETTE.ghost)
+    onion = ()
+    if state.view.onion:
+        k, step = state.view.onion_count, state.view.onion_step
+        onion = onion_skins(joints, frame, tuple(o * step for o in range(-k, k + 1) if o != 0), PALETTE)
+    return Scene(PARENTS, camera=state.camera, pose=pose, figure=FIGURE, ghost=ghost, onion_skins=onion,
+                 handle_states=handle_states(state, frame) if state.view.handles else None,
+                 targets=targets(state, frame), polylines=lines(state, joints, frame),
+                 obstacles=scene_obstacles(state), palette=PALETTE)

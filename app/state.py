@@ -1,0 +1,228 @@
+"""The editor's one state object. Panels are functions of it; the viewport controller and the
+shortcuts change it; each frame it polls the session's newest snapshot (never waiting on torch).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from app.host import Host
+from render import Camera
+
+log = logging.getLogger(__name__)
+FPS = 20  # the motion frame rate (dno.skeleton.FPS)
+
+
+@dataclass
+class Message:
+    level: str  # "error" | "info"
+    text: str
+    at: float = field(default_factory=time.monotonic)
+
+
+class Messages:
+    """Dismissable messages; errors stay until dismissed, info fades after a few seconds."""
+
+    INFO_SECONDS = 6.0
+
+    def __init__(self) -> None:
+        self.items: list[Message] = []
+
+    def error(self, text: str) -> None:
+        log.warning("%s", text)
+        if not self.items or self.items[-1].text != text:
+            self.items.append(Message("error", text))
+        del self.items[:-6]
+
+    def info(self, text: str) -> None:
+        self.items.append(Message("info", text))
+        del self.items[:-6]
+
+    def dismiss(self, index: int) -> None:
+        if 0 <= index < len(self.items):
+            del self.items[index]
+
+    def expire(self, now: float | None = None) -> None:
+        now = time.monotonic() if now is None else now
+        self.items = [m for m in self.items if m.level == "error" or now - m.at < self.INFO_SECONDS]
+
+    @property
+    def errors(self) -> list[str]:
+        return [m.text for m in self.items if m.level == "error"]
+
+
+@dataclass
+class View:
+    """What the viewport shows besides the pose."""
+
+    ghost: bool = True
+    onion: bool = False
+    onion_count: int = 3
+    onion_step: int = 3
+    motion_paths: bool = False
+    trajectory: bool = True
+    handles: bool = True
+    follow: bool = False
+
+
+@dataclass
+class LossTrace:
+    """The loss curve of the running (or last) optimisation, one point per seen step."""
+
+    job: str = ""
+    steps: list[int] = field(default_factory=list)
+    total: list[float] = field(default_factory=list)
+    criterion: list[float] = field(default_factory=list)
+
+    def add(self, step: int, info) -> None:
+        if self.steps and step <= self.steps[-1]:
+            return
+        row = int(info.best_trial[0]) * len(info.best_trial)  # rows are trial * B + sample; sample 0
+        terms = info.terms
+        self.steps.append(step)
+        self.total.append(float(terms["total"][row]))
+        self.criterion.append(float(terms.get("criterion", terms["total"])[row]))
+
+
+@dataclass
+class Result:
+    """How the last job ended, for the optimizer panel."""
+
+    job: str
+    objective_cm: float | None
+    steps: int
+    seconds: float
+
+
+@dataclass
+class AppState:
+    """Everything the editor knows besides the session's document."""
+
+    host: Host
+    camera: Camera = field(default_factory=lambda: Camera(target=(0.0, 0.9, 0.0), distance=4.5))
+    playhead: float = 0.0
+    playing: bool = False
+    loop: bool = True
+    speed: float = 1.0
+    range: tuple[int, int] | None = None  # selected frames (first, last) for range edits
+    hold_range: bool = False  # drags hold the target over the selected range
+    tool: str = "drag"  # "drag" | "path" | "obstacle"
+    selected: int | None = None
+    hovered: int | None = None
+    view: View = field(default_factory=View)
+    messages: Messages = field(default_factory=Messages)
+    snap: object | None = None  # the newest editing.Snapshot
+    loss: LossTrace = field(default_factory=LossTrace)
+    result: Result | None = None
+    ghost: np.ndarray | None = None  # joints (F, 22, 3) of the motion before the running/last edit
+    draft_path: np.ndarray | None = None  # (N, 3) ground points of a path being drawn
+    draft_obstacle: tuple[tuple[float, float], float] | None = None  # ((x, z), radius) being sized
+    panels: dict[str, object] = field(default_factory=dict)  # each panel's own form values, by panel
+    requests: set[str] = field(default_factory=set)  # UI requests from shortcuts ("open", "save")
+    quit: bool = False
+    failed: bool = False  # whether the last `act` was refused
+    _seen: int = -1
+    _job_started: float = 0.0
+    _was_busy: bool = False
+
+    # --- the session ----------------------------------------------------------------------------
+
+    @property
+    def session(self):
+        return self.host.session
+
+    def act(self, what: str, fn: Callable, *args, **kw):
+        """Call a session method; a refused command becomes a dismissable message, never a crash.
+        Returns what the method returned (None if it failed; `failed` tells which)."""
+        self.failed = True
+        if self.session is None:
+            self.messages.error(f"{what}: the session is still loading; try again in a moment")
+            return None
+        try:
+            result = fn(*args, **kw)
+        except Exception as e:  # noqa: BLE001 — EditError and anything unexpected alike
+            self.messages.error(f"{what}: {e}")
+            return None
+        self.failed = False
+        return result
+
+    def poll(self) -> None:
+        """Read the session's newest snapshot (cheap, never blocks on torch) and update what follows it."""
+        if self.session is None:
+            return
+        snap = self.session.snapshot()
+        if snap.version == self._seen:
+            return
+        self._seen, old = snap.version, self.snap
+        self.snap = snap
+        if snap.error and (old is None or old.error != snap.error):
+            self.messages.error(snap.error)
+        self._follow_job(old, snap)
+        motion = snap.shown
+        if motion is not None and self.ghost is not None and len(self.ghost) != motion.frames:
+            self.ghost = None
+        if motion is not None and self.range is not None:
+            a, b = self.range
+            self.range = (min(a, motion.frames - 1), min(b, motion.frames - 1))
+
+    def _follow_job(self, old, snap) -> None:
+        if snap.busy and (not self._was_busy or (old is not None and old.job != snap.job)):
+            self.loss = LossTrace(snap.job)
+            self._job_started = time.perf_counter()
+            if snap.motion is not None:
+                self.ghost = np.asarray(snap.motion.joints)
+        if snap.busy and snap.info is not None:
+            self.loss.add(snap.step, snap.info)
+        if snap.busy:
+            self.result = Result(snap.job, snap.objective_cm, snap.step, time.perf_counter() - self._job_started)
+        self._was_busy = snap.busy
+
+    # --- frames -------------------------------------------------------------------------------
+
+    @property
+    def frames(self) -> int:
+        motion = self.snap.shown if self.snap is not None else None
+        return motion.frames if motion is not None else 0
+
+    @property
+    def frame(self) -> int:
+        return min(max(int(math.floor(self.playhead + 1e-6)), 0), max(self.frames - 1, 0))
+
+    def set_frame(self, frame: float) -> None:
+        self.playhead = float(min(max(frame, 0), max(self.frames - 1, 0)))
+
+    def advance(self, dt: float) -> None:
+        """Move the playhead by dt seconds of playback."""
+        if not self.playing or self.frames < 2:
+            return
+        p = self.playhead + dt * FPS * self.speed
+        lo, hi = self.range if self.range is not None else (0, self.frames - 1)
+        if p > hi:
+            if self.loop:
+                p = lo + (p - hi) % max(hi - lo, 1)
+            else:
+                p, self.playing = hi, False
+        self.playhead = p
+
+    def edit_frames(self) -> tuple[int, int]:
+        """The frames a range edit covers: the selected range, else the whole motion."""
+        if self.range is not None:
+            return self.range
+        return 0, max(self.frames - 1, 0)
+
+    @property
+    def joints(self) -> np.ndarray | None:
+        """The shown motion's joints (F, 22, 3), or None before there is one."""
+        motion = self.snap.shown if self.snap is not None else None
+        return None if motion is None else np.asarray(motion.joints)
+
+    @property
+    def pose(self) -> np.ndarray | None:
+        j = self.joints
+        return None if j is None else j[self.frame]

@@ -1,0 +1,229 @@
+"""The editor UI, headless: the whole UI renders into an offscreen EGL framebuffer and synthetic
+mouse / key events go through ImGui exactly as a window's do. Assertions are on the session's
+state and on the pixels. A tiny random prior keeps the optimisation fast; a Gate is not needed
+because every check waits (without timing) for the session to be idle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from imgui_bundle import imgui
+
+from app import events as ev
+from app.demo import drag_joint, ground_stroke, place_obstacle
+from app.headless import HeadlessStudio
+from app.host import DefaultMotion, Host
+from app.panels import files
+from render import HeadlessUnavailable, Palette, create_headless_context
+from tests.test_session import tiny_session
+
+F = 40
+SIZE = (1100, 640)
+K = imgui.Key
+
+
+@pytest.fixture(scope="module")
+def gl():
+    try:
+        ctx = create_headless_context()
+    except HeadlessUnavailable as e:
+        pytest.skip(f"no headless OpenGL: {e}")
+    yield ctx
+    ctx.release()
+
+
+@pytest.fixture
+def hs(gl, tmp_path, monkeypatch):
+    monkeypatch.setenv("DNO_STUDIO_CONFIG", str(tmp_path / "config"))
+    session = tiny_session()
+    host = Host.ready(session, default=DefaultMotion(seed=1, frames=F, content=None))
+    studio = HeadlessStudio(host, SIZE, ctx=gl)
+    studio.settle()
+    yield studio
+    studio.release()
+    session.close()
+
+
+def constraint(hs: HeadlessStudio, cid: str):
+    return next((c for c in hs.state.snap.constraints if c.id == cid), None)
+
+
+def colour_near(rgb: np.ndarray, xy: tuple[float, float], colour, radius: int = 3, tol: int = 40) -> bool:
+    """Whether a pixel within `radius` of xy has `colour` (an RGBA tuple in [0, 1]) within `tol`."""
+    x, y = int(round(xy[0])), int(round(xy[1]))
+    patch = rgb[max(y - radius, 0):y + radius + 1, max(x - radius, 0):x + radius + 1].astype(int)
+    want = np.array([round(c * 255) for c in colour[:3]])
+    return bool((np.abs(patch - want).max(axis=-1) <= tol).any())
+
+
+def test_the_whole_ui_renders_with_the_default_motion(hs):
+    s = hs.state
+    assert s.snap.motion.frames == F and s.snap.labels == ("generate motion (seed 1, 40 frames)",)
+    rgb = hs.read_rgb()
+    assert rgb.shape == (SIZE[1], SIZE[0], 3)
+    assert colour_near(rgb, hs.joint_xy("pelvis"), Palette().handle_normal, radius=2)  # a handle on the pelvis
+    assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 500  # panels, text, shading: not a flat clear colour
+    assert hs.studio.viewport.target.size[0] > SIZE[0] // 2
+
+
+def test_hovering_a_handle_highlights_it(hs):
+    xy = hs.joint_xy("right_wrist")
+    hs.hover(*xy)
+    assert hs.state.hovered == 21
+    assert colour_near(hs.read_rgb(), xy, Palette().handle_hovered, radius=3)
+    hs.hover(xy[0] + 200, xy[1] + 200)
+    assert hs.state.hovered is None
+
+
+def test_dragging_a_handle_moves_the_joint_on_a_camera_facing_plane_and_commits(hs):
+    hs.state.set_frame(12)
+    hs.frame()
+    cam, before = hs.state.camera, hs.state.pose[21].copy()
+    x0, y0 = hs.joint_xy("right_wrist")
+    drag_joint(hs, "right_wrist", (60, -45), steps=6)
+    hs.settle()
+    c = constraint(hs, "drag:right_wrist@12")
+    assert c is not None and hs.state.selected == 21
+    to = np.asarray(c.get("to"))
+    size = hs.studio.viewport.target.size
+    u, v, depth = cam.project(to, size)
+    ox, oy = hs.studio.viewport.origin
+    assert abs(ox + u - (x0 + 60)) < 1.0 and abs(oy + v - (y0 - 45)) < 1.0  # the target follows the cursor
+    assert abs(depth - cam.project(before, size)[2]) < 1e-6  # at the joint's depth: a camera-facing plane
+    assert hs.state.snap.labels[-1] == "drag right_wrist @ 12" and not hs.state.snap.busy
+    assert hs.state.ghost is not None and np.allclose(hs.state.ghost[12, 21], before, atol=1e-6)
+
+
+def test_ctrl_z_undoes_and_ctrl_shift_z_redoes(hs):
+    drag_joint(hs, "left_wrist", (30, -30), steps=3)
+    hs.settle()
+    assert hs.state.snap.index == 1
+    hs.play(ev.chord(K.left_ctrl, K.z))
+    hs.settle()
+    assert hs.state.snap.index == 0 and hs.state.snap.constraints == ()
+    hs.play(ev.chord(K.left_ctrl, K.left_shift, K.z))
+    hs.settle()
+    assert hs.state.snap.index == 1 and constraint(hs, "drag:left_wrist@0") is not None
+
+
+def test_the_path_tool_draws_a_root_path_over_the_selected_range(hs):
+    hs.play(ev.chord(K._2))
+    assert hs.state.tool == "path"
+    hs.state.range = (5, 30)
+    root = hs.state.joints[0, 0, [0, 2]]
+    stroke = root + np.array([[0.0, 0.0], [0.3, 0.5], [0.8, 1.0], [1.5, 1.2]])
+    hs.play(ground_stroke(hs, stroke))
+    hs.settle()
+    c = constraint(hs, "path")
+    assert c is not None and list(c.get("frames")) == list(range(5, 31))
+    pts = np.asarray(c.get("points"))
+    assert np.allclose(pts[0], stroke[0], atol=0.05) and np.allclose(pts[-1], stroke[-1], atol=0.05)
+    assert hs.state.draft_path is None
+
+
+def test_the_obstacle_tool_places_and_sizes_a_cylinder(hs):
+    root = hs.state.joints[F // 2, 0, [0, 2]]
+    place_obstacle(hs, (float(root[0]) + 0.6, float(root[1])), 0.4)
+    hs.settle()
+    c = constraint(hs, "obstacle:1")
+    assert c is not None
+    assert np.allclose(c.get("center"), (root[0] + 0.6, root[1]), atol=0.03) and abs(c.get("radius") - 0.4) < 0.03
+
+
+def test_orbit_pan_zoom_and_frame(hs):
+    cx, cy = hs.viewport_centre()
+    empty = (cx + 260, cy - 150)  # sky, away from the character
+    cam = hs.state.camera
+    hs.play(ev.drag(empty, (empty[0] + 80, empty[1])))
+    assert hs.state.camera.yaw != cam.yaw and hs.state.selected is None
+    cam = hs.state.camera
+    shift = [[ev.Key(K.left_shift, True)]], [[ev.Key(K.left_shift, False)]]
+    hs.play(shift[0] + ev.drag(empty, (empty[0], empty[1] + 50)) + shift[1])
+    assert hs.state.camera.target != cam.target and hs.state.camera.yaw == cam.yaw
+    d = hs.state.camera.distance
+    hs.play([[ev.MouseMove(*empty)], [ev.Scroll(0, 2)]])
+    assert hs.state.camera.distance < d
+    hs.play(ev.chord(K.f))
+    pelvis = hs.state.pose[0]
+    assert np.linalg.norm(np.asarray(hs.state.camera.target)[[0, 2]] - pelvis[[0, 2]]) < 0.3
+
+
+def test_space_plays_and_the_timeline_scrubs(hs):
+    hs.play(ev.chord(K.space))
+    assert hs.state.playing
+    start = hs.state.playhead
+    hs.frame(dt=0.25)
+    assert hs.state.playhead == pytest.approx(start + 0.25 * 20, abs=0.2)
+    hs.play(ev.chord(K.space))
+    assert not hs.state.playing
+    # the strip spans the Timeline window's width: click at its right end
+    win = imgui_window_rect(hs, "Timeline")
+    hs.play(ev.click(win[0] + win[2] - 40, win[1] + win[3] - 20))
+    assert hs.state.frame > F * 0.8
+
+
+def imgui_window_rect(hs: HeadlessStudio, name: str) -> tuple[float, float, float, float]:
+    imgui.set_current_context(hs.studio.imgui_ctx)
+    w = imgui.internal.find_window_by_name(name)
+    return w.pos.x, w.pos.y, w.size.x, w.size.y
+
+
+def test_pin_toggles_with_p(hs):
+    hs.state.selected = 20
+    hs.play(ev.chord(K.p))
+    hs.settle()
+    assert constraint(hs, "pin:left_wrist@0-0") is not None
+    hs.play(ev.chord(K.p))
+    hs.settle()
+    assert constraint(hs, "pin:left_wrist@0-0") is None
+
+
+def test_console_code_runs_in_the_session_namespace(hs):
+    console = hs.studio.console
+    console.submit("cid = s.drag('left_wrist', 3, (0.3, 1.2, 0.25))")
+    console.submit("cid")
+    assert console.wait_idle()
+    hs.settle()
+    assert constraint(hs, "drag:left_wrist@3") is not None
+    assert console.lines[-1].text == "'drag:left_wrist@3'"
+    console.submit("1/0")
+    console.wait_idle()
+    assert "ZeroDivisionError" in console.lines[-1].text
+
+
+def test_typing_in_the_console_panel_is_not_a_shortcut(hs):
+    imgui.set_current_context(hs.studio.imgui_ctx)
+    imgui.set_window_focus("Console")
+    hs.frame()
+    hs.studio.console_panel._refocus = True  # as after a submission: the input line has the keyboard
+    hs.play([], then=2)
+    hs.play([[ev.Text("x = 1 + 2")], [ev.Key(K.enter, True)], [ev.Key(K.enter, False)], [ev.Text(" ")]])
+    assert hs.studio.console.wait_idle()
+    assert hs.studio.console.namespace.get("x") == 3
+    assert not hs.state.playing  # the typed space went to the text field, not to play / pause
+
+
+def test_errors_are_messages_not_crashes(hs, monkeypatch):
+    hs.state.act("drag", hs.state.session.drag, "no_such_joint", 0, (0, 1, 0))
+    assert any("unknown joint" in m for m in hs.state.messages.errors)
+    from app.panels import optimizer
+
+    monkeypatch.setattr(optimizer, "status", lambda state: 1 / 0)
+    hs.play([], then=2)  # the broken panel is reported; every other panel and the frame carry on
+    assert any("Optimizer panel failed: ZeroDivisionError" in m for m in hs.state.messages.errors)
+    n = len(hs.state.messages.items)
+    hs.state.messages.dismiss(0)
+    assert len(hs.state.messages.items) == n - 1
+
+
+def test_file_commands_export_and_import(hs, tmp_path):
+    files.perform(hs.studio, "export_bvh", tmp_path / "out.bvh")
+    files.perform(hs.studio, "export_png", tmp_path / "view")
+    files.perform(hs.studio, "save", tmp_path / "proj")
+    hs.state.session.wait()
+    assert (tmp_path / "out.bvh").stat().st_size > 1000 and (tmp_path / "view.png").exists()
+    assert (tmp_path / "proj.dno").exists() and hs.studio.recent.items[0].endswith("proj.dno")
+    files.perform(hs.studio, "open", tmp_path / "out.bvh")
+    hs.settle()
+    assert hs.state.snap.labels[-1] == "import out.bvh"
