@@ -78,22 +78,31 @@ def one_drag(prior: Prior, seed: int, ddim_steps: int, lr: float, warmup: int, m
     start = time.perf_counter()
     res = dno.run(lambda info: stamps.append(time.perf_counter()))
     err = float(np.sqrt(target.loss(torch.as_tensor(res.joints), None).item())) * 100
+    before = task.criterion.terms[1].reference  # (1, F, 22, 3): the content term's reference, the motion before
+    far = np.abs(np.arange(FRAMES) - frames[0]) > 20
+    ground = np.array([1.0, 0.0, 1.0], np.float32)
+    rel = lambda j: j - j[:, :, :1] * ground  # noqa: E731
+    content = np.linalg.norm(rel(res.joints)[:, far] - rel(before)[:, far], axis=-1).mean() * 100
+    drift = np.linalg.norm((res.joints[:, far, 0] - before[:, far, 0])[..., [0, 2]], axis=-1).mean() * 100
     return {"steps": res.steps, "seconds": stamps[-1] - start, "first_ms": (stamps[0] - start) * 1e3,
-            "converged": res.reason == "tol", "error_cm": err}
+            "converged": res.reason == "tol", "error_cm": err, "content_cm": float(content),
+            "root_drift_cm": float(drift)}
 
 
-def drag_sweep(prior: Prior, drags: int, grid: list[tuple[int, float, int]]) -> list[dict]:
-    """One row per (DDIM steps, lr, warm-up): medians over `drags` seeded drags."""
+def drag_sweep(prior: Prior, drags: int, grid: list[tuple[int, float, int]], max_steps: int = 150) -> list[dict]:
+    """One row per (DDIM steps, lr, warm-up): medians over `drags` seeded drags (Adam, schedule = max_steps)."""
     out = []
     for ddim_steps, lr, warmup in grid:
-        runs = [one_drag(prior, seed, ddim_steps, lr, warmup) for seed in range(drags)]
+        runs = [one_drag(prior, seed, ddim_steps, lr, warmup, max_steps) for seed in range(drags)]
         secs = [r["seconds"] for r in runs]
         row = {"ddim_steps": ddim_steps, "lr": lr, "warmup": warmup, "runs": len(runs),
                "converged": sum(r["converged"] for r in runs),
                "median_steps": float(np.median([r["steps"] for r in runs])), "median_s": float(np.median(secs)),
                "p95_s": float(np.percentile(secs, 95)),
                "first_update_ms": float(np.median([r["first_ms"] for r in runs])),
-               "median_error_cm": float(np.median([r["error_cm"] for r in runs]))}
+               "median_error_cm": float(np.median([r["error_cm"] for r in runs])),
+               "median_content_cm": float(np.median([r["content_cm"] for r in runs])),
+               "median_root_drift_cm": float(np.median([r["root_drift_cm"] for r in runs]))}
         print(row, flush=True)
         out.append(row)
     return out
@@ -151,7 +160,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default assets/prior.pt)")
     ap.add_argument("--data", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "mocap" / "bandai")
     ap.add_argument("--clips", type=int, default=4, help="validation clips for steps to converge")
-    ap.add_argument("--drags", type=int, default=8, help="drags per sweep setting")
+    ap.add_argument("--drags", type=int, default=4, help="drags per sweep setting")
+    ap.add_argument("--max-steps", type=int, default=150, help="sweep: give up on a drag after this many steps")
     ap.add_argument("--ddim-steps", type=int, default=None, help="shipped DDIM steps (default: the prior's)")
     ap.add_argument("--skip", default="", help="comma list of sections to skip: converge,sweep")
     args = ap.parse_args(argv)
@@ -173,8 +183,8 @@ def main(argv: list[str] | None = None) -> None:
         clips, _ = load_clips(args.data, FRAMES, args.clips, 0)
         result["steps_to_converge"] = steps_to_converge(prior, clips, k)
     if "sweep" not in skip:
-        grid = [(n, lr, w) for n in (1, 2, 4) for lr in (0.05, 0.1, 0.2) for w in (0, 50)] + [(10, 0.1, 0)]
-        result["drag_sweep"] = drag_sweep(prior, args.drags, grid)
+        grid = [(n, lr, w) for n in (1, 2, 4) for lr, w in ((0.05, 50), (0.02, 10), (0.05, 10), (0.1, 0))]
+        result["drag_sweep"] = drag_sweep(prior, args.drags, grid, args.max_steps)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=1))
     print(f"wrote {args.json}")

@@ -21,19 +21,24 @@ from dno.representation import joints_to_features
 from dno.skeleton import PARENTS
 
 
-def _guide(prior, criterion: Criterion, x0: torch.Tensor, scale: float, iters: int) -> torch.Tensor:
-    """x0 (B, F, 263) after `iters` gradient steps of size `scale` on the criterion."""
+def _guide(prior, criterion: Criterion, x0: torch.Tensor, scale: float, iters: int, normalize: bool) -> torch.Tensor:
+    """x0 (B, F, 263) after `iters` gradient steps on the criterion: −scale ∇, or with normalize a step
+    of L2 length `scale` along −∇ per sample (the plain gradient is badly conditioned: root velocities
+    move every later frame)."""
     for _ in range(iters):
         x0 = x0.detach().requires_grad_(True)
         with torch.enable_grad():
             loss = criterion.loss(prior.to_joints(x0), x0).sum()
             grad, = torch.autograd.grad(loss, x0)
-        x0 = x0 - scale * torch.nan_to_num(grad)
+        grad = torch.nan_to_num(grad)
+        if normalize:
+            grad = grad / grad.flatten(1).norm(dim=1).clamp_min(1e-12).view(-1, 1, 1)
+        x0 = x0 - scale * grad
     return x0.detach()
 
 
 def loss_guided(prior, criterion: Criterion, z: torch.Tensor, ddim_steps: int = 10, scale: float = 1.0,
-                iters: int = 1, last_step: bool = True) -> torch.Tensor:
+                iters: int = 1, last_step: bool = True, normalize: bool = False) -> torch.Tensor:
     """Loss-guided DDIM from z (B, F, 263) → normalised x0 (B, F, 263).
 
     At each step x0_hat = model(x_t, t) is moved by `iters` steps of −scale ∇ criterion(x0_hat); the
@@ -50,7 +55,7 @@ def loss_guided(prior, criterion: Criterion, z: torch.Tensor, ddim_steps: int = 
             x0 = prior.model(x, tt)
         last = i + 1 == len(ts)
         if not last or last_step:
-            x0 = _guide(prior, criterion, x0, scale, iters)
+            x0 = _guide(prior, criterion, x0, scale, iters, normalize)
         if last:
             break
         a_t, a_prev = ab[t].float(), ab[ts[i + 1]].float()

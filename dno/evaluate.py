@@ -136,7 +136,7 @@ def run_method(prior, method: str, p: Problem, args) -> dict[str, np.ndarray]:
     if method == "lgd":
         z = p.task.z_init
         return {"lgd": to_joints(baselines.loss_guided(prior, crit, z, args.ddim_steps, args.lgd_scale,
-                                                       args.lgd_iters))}
+                                                       args.lgd_iters, normalize=not args.lgd_plain))}
     if method == "sdedit":
         if p.raw is None or name == "edit":
             return {}
@@ -230,8 +230,9 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--lr", type=float, default=None)
     ap.add_argument("--warmup", type=int, default=None)
     ap.add_argument("--fit-steps", type=int, default=200, help="edit: DNO steps of the motion → latent fit")
-    ap.add_argument("--lgd-scale", type=float, default=1.0, help="loss-guided diffusion: step size on x0")
-    ap.add_argument("--lgd-iters", type=int, default=5, help="loss-guided diffusion: guidance steps per DDIM step")
+    ap.add_argument("--lgd-scale", type=float, default=1.0, help="loss-guided diffusion: step length on x0")
+    ap.add_argument("--lgd-iters", type=int, default=20, help="loss-guided diffusion: guidance steps per DDIM step")
+    ap.add_argument("--lgd-plain", action="store_true", help="loss-guided diffusion: plain (unnormalised) gradient")
     ap.add_argument("--sdedit-t", default="100,300,500,700", help="SDEdit start steps to sweep")
     ap.add_argument("--sigma", type=float, default=2.0, help="smoothing baseline: Gaussian sigma (frames)")
     args = ap.parse_args(argv)
