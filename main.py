@@ -83,11 +83,18 @@ def headless(args: argparse.Namespace) -> int:
     from render import HeadlessRenderer, HeadlessUnavailable, mannequin, save_png
     from render.playback import PlaybackStyle, facing_yaw, motion_scene, portrait_camera
 
-    if args.open is None:
-        raise SystemExit("error: --headless needs --open FILE")
+    if args.script is not None:  # run the script on an editing session; render its result if asked
+        from editing.script import script_joints
+
+        joints = script_joints(args.script, args.open, args.prior)
+        if joints is None or (args.screenshot is None and args.video is None):
+            return 0
+    elif args.open is None:
+        raise SystemExit("error: --headless needs --open FILE (or --script FILE)")
     if args.screenshot is None and args.video is None:
         raise SystemExit("error: --headless needs --screenshot OUT.png and/or --video OUT.mp4")
-    joints = load_joints(args.open)
+    if args.script is None:
+        joints = load_joints(args.open)
     frame = args.frame if args.frame >= 0 else len(joints) + args.frame
     if not 0 <= frame < len(joints):
         raise SystemExit(f"error: --frame {args.frame} is outside the motion's {len(joints)} frames")
@@ -200,6 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--demo", choices=("none", "drag", "path"), default="none",
                         help="with --headless --ui: a scripted edit before the screenshot")
     parser.add_argument("--prior", type=Path, help="the prior file (default: assets/prior.pt)")
+    parser.add_argument("--script", type=Path, help="with --headless: run a Python script on an editing session "
+                        "(see editing.script); --open FILE starts it on that file, --screenshot renders the result")
     parser.add_argument("--sample", action="store_true", help="sample from the prior instead of opening the editor")
     return parser
 

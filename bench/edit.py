@@ -1,0 +1,237 @@
+"""Interactive-edit benchmark through the real session API.
+
+    python -m bench.edit --data DIR --clips N --json OUT [--ckpt FILE] [--ddim-steps K] [--threads T]
+
+Clips are 120-frame windows of the validation takes of DIR, fitted to latents by the session's
+import (cached under cache/). On each clip, through `editing.Session` exactly as the GUI drives it:
+- drag: a wrist 15 cm in a random direction at a random frame in [30, 90);
+- path: the pelvis 30 cm sideways on the ground at a random frame in [30, 90);
+- inbetween: a new motion between the clip's first and last poses.
+Reported per kind: median and p95 time from the call to the commit, time to the first streamed
+DNO step, iterations, objective error (RMS over the constraint's points), content displacement
+(root-relative joints at frames more than 20 from the edit) and root drift (pelvis xz there) against
+the motion before the edit, and foot skating / jitter of the results; "original" gives the same of
+the motions before editing. ms_per_step is one DNO step of the edit settings, reference_ms_per_step
+one of the paper's (10 DDIM steps, Adam), both on a 120-frame latent in this process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dno import metrics
+from dno.criteria import JointTarget
+from dno.optimize import DNO, DNOConfig
+from editing import EditConfig, Session, Settings
+from editing.files import prepare_joints
+from editing.history import latent_array
+
+FRAMES = 120
+MARGIN = 20  # content is measured at frames more than this far from the edit
+CACHE = Path(__file__).resolve().parent.parent / "cache"
+
+
+def load_clips(data: Path, n: int, seed: int) -> np.ndarray:
+    """n validation windows (n, 120, 22, 3) of DIR, in the prior's placement."""
+    from bench.prior import cached_windows
+    from dno.data import split_files
+
+    paths = sorted(list(data.rglob("*.bvh")) + list(data.rglob("*.bvh.gz")))
+    if not paths:
+        raise SystemExit(f"no .bvh or .bvh.gz files under {data}; pass --data DIR")
+    val = cached_windows(split_files(paths)["val"], FRAMES, 10)
+    if len(val) < n:
+        raise SystemExit(f"only {len(val)} validation windows of {FRAMES} frames in {data}; lower --clips")
+    idx = np.sort(np.random.default_rng(seed).choice(len(val), n, replace=False))
+    return np.stack([prepare_joints(val[i], f"clip {i}", FRAMES) for i in idx])
+
+
+def fitted_latents(s: Session, clips: np.ndarray) -> tuple[np.ndarray, list[float]]:
+    """Latents (n, 120, 263) of the clips by the session's import, cached per prior and settings."""
+    fit = (s.settings.ddim_steps, s.settings.edit.fit_steps, s.settings.edit.fit_tol_cm)
+    key = hashlib.sha256(clips.tobytes() + s.prior_id.encode() + repr(fit).encode()).hexdigest()[:16]
+    path = CACHE / f"bench_edit_fit_{key}.npz"
+    if path.exists():
+        d = np.load(path)
+        return d["z"], d["fit_cm"].tolist()
+    zs, errs = [], []
+    for i, clip in enumerate(clips):
+        s.import_motion(clip, label=f"clip {i}")
+        s.wait()
+        zs.append(s.history.current.z)
+        errs.append(float(np.linalg.norm(s.motion.joints - clip, axis=-1).mean() * 100))
+        print(f"fit clip {i}: {errs[-1]:.2f} cm MPJPE after {s.history.current.info.get('steps')} steps", flush=True)
+    CACHE.mkdir(exist_ok=True)
+    np.savez(path, z=np.stack(zs), fit_cm=np.array(errs))
+    return np.stack(zs), errs
+
+
+class Timer:
+    """Listener: times the first DNO step and the commit after `start()`."""
+
+    def __init__(self):
+        self.t0, self.first, self.change, self.commit = 0.0, None, None, None
+        self.done = threading.Event()
+
+    def start(self) -> None:
+        self.first = self.change = self.commit = None
+        self.done.clear()
+        self.t0 = time.perf_counter()
+
+    def __call__(self, e) -> None:
+        now = time.perf_counter()
+        if e.kind == "step" and e.snapshot.info is not None:
+            # step 1 decodes the latent the edit started from; step 2 shows the first changed motion
+            if self.first is None:
+                self.first = now - self.t0
+            elif self.change is None:
+                self.change = now - self.t0
+        elif e.kind in ("commit", "error"):
+            self.commit = now - self.t0
+            self.done.set()
+
+
+def content(edited: np.ndarray, original: np.ndarray, frames: list[int]) -> tuple[float, float]:
+    """(mean root-relative joint displacement, mean pelvis xz displacement) in cm at frames more than
+    MARGIN from every edited frame."""
+    far = np.all(np.abs(np.arange(len(edited))[:, None] - np.asarray(frames)[None]) > MARGIN, axis=1)
+    ground = np.array([1.0, 0.0, 1.0])
+    rel = lambda j: j - j[:, :1] * ground  # noqa: E731
+    pose = np.linalg.norm(rel(edited)[far] - rel(original)[far], axis=-1).mean() * 100
+    root = np.linalg.norm((edited[far, 0] - original[far, 0])[:, [0, 2]], axis=-1).mean() * 100
+    return float(pose), float(root)
+
+
+def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, rng: np.random.Generator) -> dict:
+    """One scripted edit of latent z through the session; its figures."""
+    s.load_latent(z, "original")
+    s.wait()
+    original = s.motion.joints
+    frame = int(rng.integers(30, 90))
+    timer.start()
+    if kind == "drag":
+        d = rng.normal(size=3)
+        joint = "right_wrist" if rng.random() < 0.5 else "left_wrist"
+        target = original[frame, 21 if joint == "right_wrist" else 20] + 0.15 * d / np.linalg.norm(d)
+        s.drag(joint, frame, tuple(target))
+        frames = [frame]
+    elif kind == "path":
+        a = rng.uniform(0, 2 * np.pi)
+        s.set_root_path([frame], [tuple(original[frame, 0, [0, 2]] + 0.3 * np.array([np.cos(a), np.sin(a)]))])
+        frames = [frame]
+    else:
+        s.inbetween(clip[0], clip[-1], FRAMES, seed=int(rng.integers(1 << 30)))
+        frames = [0, FRAMES - 1]
+    timer.done.wait()
+    s.wait()
+    edited, info = s.motion.joints, s.history.current.info
+    pose, root = content(edited, original if kind != "inbetween" else clip, frames)
+    return {"seconds": timer.commit, "first_ms": (timer.first or np.nan) * 1000,
+            "change_ms": (timer.change or np.nan) * 1000, "steps": info.get("steps", 0),
+            "objective_cm": info.get("objective_cm", np.nan), "content_cm": pose, "root_drift_cm": root,
+            "foot_skating": metrics.foot_skating_ratio(edited[None]), "jitter": metrics.jitter(edited[None]),
+            "reason": info.get("reason", "")}
+
+
+def summary(rows: list[dict], tol_cm: float) -> dict:
+    col = lambda k: np.array([r[k] for r in rows], float)  # noqa: E731
+    sec = col("seconds")
+    return {"n": len(rows), "median_s": float(np.median(sec)), "p95_s": float(np.percentile(sec, 95)),
+            "first_update_ms": float(np.nanmedian(col("first_ms"))),
+            "first_update_p95_ms": float(np.nanpercentile(col("first_ms"), 95)),
+            "first_change_ms": float(np.nanmedian(col("change_ms"))),
+            "iterations": float(np.median(col("steps"))), "objective_cm": float(np.median(col("objective_cm"))),
+            "converged": float(np.mean(col("objective_cm") <= tol_cm)),
+            "content_cm": float(np.median(col("content_cm"))),
+            "content_p95_cm": float(np.percentile(col("content_cm"), 95)),
+            "root_drift_cm": float(np.median(col("root_drift_cm"))),
+            "root_drift_p95_cm": float(np.percentile(col("root_drift_cm"), 95)),
+            "foot_skating": float(np.mean(col("foot_skating"))), "jitter": float(np.mean(col("jitter")))}
+
+
+def ms_per_step(prior, cfg: DNOConfig, steps: int) -> float:
+    """Median wall time (ms) of one DNO step of `cfg` on a 120-frame latent (after one warm-up step)."""
+    z = torch.randn(1, FRAMES, 263, generator=torch.Generator().manual_seed(0))
+    dno = DNO(prior, JointTarget.at(FRAMES, [(60, 21, (0.3, 1.2, 0.3))]), z, cfg)
+    dno.step()
+    times = []
+    for _ in range(steps):
+        t = time.perf_counter()
+        dno.step()
+        times.append(time.perf_counter() - t)
+    return float(np.median(times) * 1000)
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description="Interactive-edit benchmark through editing.Session.")
+    ap.add_argument("--data", type=Path, required=True, help="folder of BVH takes (validation split is used)")
+    ap.add_argument("--clips", type=int, default=8)
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default assets/prior.pt)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--ddim-steps", type=int, default=Settings().ddim_steps)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads of the session worker")
+    ap.add_argument("--kinds", default="drag,path,inbetween")
+    ap.add_argument("--trials", type=int, default=2, help="edits of each kind per clip (in-between: 1)")
+    ap.add_argument("--reference-steps", type=int, default=5, help="steps timed for the paper's configuration")
+    for f, v in EditConfig().__dict__.items():
+        ap.add_argument(f"--{f.replace('_', '-')}", type=type(v) if not isinstance(v, bool) else int, default=v)
+    return ap.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse(argv)
+    edit = EditConfig(**{f: (bool(getattr(args, f)) if isinstance(v, bool) else getattr(args, f))
+                         for f, v in EditConfig().__dict__.items()})
+    settings = Settings(ddim_steps=args.ddim_steps, edit=edit)
+    load = {"loadavg_before": os.getloadavg()}
+    s = Session(args.ckpt, settings=settings, autosave=False, threads=args.threads)
+    clips = load_clips(args.data, args.clips, args.seed)
+    zs, fit_cm = fitted_latents(s, clips)
+    timer = Timer()
+    s.add_listener(timer)
+    rng = np.random.default_rng(args.seed)
+    out: dict = {}
+    for kind in args.kinds.split(","):
+        rows = [trial(s, timer, latent_array(z), kind, clip, rng) for z, clip in zip(zs, clips, strict=True)
+                for _ in range(1 if kind == "inbetween" else args.trials)]
+        out[kind] = summary(rows, edit.tol_cm)
+        print(kind, json.dumps(out[kind]), flush=True)
+    originals = []
+    for z in zs:
+        s.load_latent(latent_array(z))
+        s.wait()
+        originals.append(s.motion.joints)
+    originals = np.stack(originals)
+    s.close()
+    torch.set_num_threads(args.threads)
+    ours = DNOConfig(lr=edit.lr, warmup=0, cosine=False, ddim_steps=args.ddim_steps, optimizer=edit.optimizer)
+    out |= {"original": {"foot_skating": metrics.foot_skating_ratio(originals), "jitter": metrics.jitter(originals)},
+            "ms_per_step": ms_per_step(s.prior, ours, 20),
+            "reference_ms_per_step": ms_per_step(s.prior, DNOConfig(), args.reference_steps)}
+    out["reference_s_per_edit"] = out["reference_ms_per_step"] * 300 / 1000  # the paper's 300 steps
+    if "drag" in out:
+        out["speedup_vs_reference"] = out["reference_s_per_edit"] / out["drag"]["median_s"]
+    load["loadavg_after"] = os.getloadavg()
+    out["config"] = {"ddim_steps": args.ddim_steps, "threads": args.threads, "clips": args.clips, "trials": args.trials,
+                     "prior": str(args.ckpt or "assets/prior.pt"), "prior_id": s.prior_id, "edit": edit.__dict__,
+                     "fit_cm": fit_cm}
+    out["machine"] = {**load, "cpus": os.cpu_count()}
+    text = json.dumps(out, indent=1)
+    print(text)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text)
+
+
+if __name__ == "__main__":
+    main()
