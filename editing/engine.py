@@ -19,7 +19,7 @@ import torch
 
 from dno.criteria import ContentPreservation, Criterion
 from dno.diffusion import ddim_sample, ddim_timesteps
-from dno.optimize import DNO, DNOConfig, StepInfo
+from dno.optimize import DNO, DNOConfig, StepInfo, normalize_per_sample
 from editing.constraints import Constraint
 from editing.motion import EditError, Motion, Settings
 
@@ -55,6 +55,32 @@ class Problem:
     budget: int
     cfg: DNOConfig
     z_start: np.ndarray | None = None
+    frame_mask: np.ndarray | None = None  # (F,) 0/1: latent frames the run may change (None: all)
+
+
+class LocalDNO(DNO):
+    """DNO whose update moves only the latent frames of `frame_mask` (F,) (the normalised gradient is
+    masked and normalised again), so an edit cannot rewrite the latent far from where it acts."""
+
+    def __init__(self, *args, frame_mask: np.ndarray | None = None, **kw):
+        super().__init__(*args, **kw)
+        self.set_mask(frame_mask)
+
+    def set_mask(self, frame_mask: np.ndarray | None) -> None:
+        self.frame_mask = None if frame_mask is None else torch.tensor(frame_mask, dtype=torch.float32).view(1, -1, 1)
+
+    def _adam(self, g: torch.Tensor, lr: float, finite: torch.Tensor) -> None:
+        if self.frame_mask is not None:
+            g, _ = normalize_per_sample(g * self.frame_mask)
+        super()._adam(g, lr, finite)
+
+
+def window_mask(frames: int, edited: list[int], window: int) -> np.ndarray | None:
+    """(F,) 1 within `window` frames of an edited frame, else 0; None when window <= 0 or nothing is edited."""
+    if window <= 0 or not edited:
+        return None
+    dist = np.abs(np.arange(frames)[:, None] - np.asarray(edited)[None]).min(axis=1)
+    return (dist <= window).astype(np.float32)
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,7 +127,8 @@ def edit_problem(settings: Settings, motion: Motion, z: np.ndarray, constraints:
     dno_cfg = DNOConfig(steps=10**6, lr=cfg.lr, warmup=0, cosine=False, lambda_decorr=cfg.lambda_decorr,
                         lambda_cont=cfg.lambda_cont, ddim_steps=settings.ddim_steps, optimizer=cfg.optimizer,
                         momentum=cfg.momentum)
-    return Problem(crit, worst_stop(constraints, frames), (cfg.tol_cm / 100.0) ** 2, cfg.max_steps, dno_cfg, z)
+    mask = window_mask(frames, changed.edited_frames(motion.joints), cfg.window)
+    return Problem(crit, worst_stop(constraints, frames), (cfg.tol_cm / 100.0) ** 2, cfg.max_steps, dno_cfg, z, mask)
 
 
 def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | None, seed: int) -> Problem:
@@ -120,8 +147,9 @@ class Run:
 
     def __init__(self, prior, settings: Settings, z0: np.ndarray, problem: Problem):
         start = None if problem.z_start is None else torch.from_numpy(np.array(problem.z_start))[None]
-        self.dno = DNO(prior, problem.criterion, torch.from_numpy(np.array(z0, np.float32))[None], problem.cfg,
-                       z_start=start, stop=problem.stop, denoiser=denoiser_for(prior, settings))
+        self.dno = LocalDNO(prior, problem.criterion, torch.from_numpy(np.array(z0, np.float32))[None], problem.cfg,
+                            z_start=start, stop=problem.stop, denoiser=denoiser_for(prior, settings),
+                            frame_mask=problem.frame_mask)
         self.problem = problem
         self.left = problem.budget
         self.shown_z = np.array(z0, np.float32)
@@ -141,6 +169,7 @@ class Run:
     def retarget(self, problem: Problem) -> None:
         """Follow a moved target (a coalesced drag update): same z and Adam state, a fresh budget."""
         self.dno.update_criterion(problem.criterion, problem.stop)
+        self.dno.set_mask(problem.frame_mask)
         self.problem = problem
         self.left = problem.budget
 

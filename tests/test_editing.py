@@ -170,3 +170,20 @@ def test_read_motion_accepts_features_and_joints_npy(tmp_path):
     np.save(tmp_path / "cm.npy", joints * 100)
     with pytest.raises(EditError, match="centimetres"):
         files.read_motion(tmp_path / "cm.npy", offsets, 196)
+
+
+def test_a_windowed_run_changes_only_the_latent_frames_near_the_edit():
+    from editing.engine import Run, decode_motion, edit_problem
+    from editing.motion import EditConfig
+    from tests.tiny import tiny_prior
+
+    prior = tiny_prior()
+    settings = Settings(ddim_steps=2, edit=EditConfig(window=3, tol_cm=0.0, max_steps=4))
+    z = np.random.default_rng(0).normal(size=(F, 263)).astype(np.float32)
+    motion = decode_motion(prior, z, settings)
+    c = cons.drag(21, 8, tuple(motion.joints[8, 21] + 0.2))
+    run = Run(prior, settings, z, edit_problem(settings, motion, z, (c,), c))
+    for _ in range(4):
+        run.step()
+    moved = np.abs(run.dno.z[0].numpy() - z).max(axis=1) > 0
+    assert moved[5:12].all() and not moved[:5].any() and not moved[12:].any()
