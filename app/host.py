@@ -19,6 +19,13 @@ SHIPPED_PRIOR = ROOT / "assets" / "prior.pt"
 TRAINING_CHECKPOINT = ROOT / "runs" / "prior" / "last.pt"
 
 
+# Torch threads of the editor's DNO worker. The GUI thread and the software rasteriser need a core
+# of their own; on a 2-core machine two torch threads then oversubscribe it, and OpenMP's waiting
+# makes every step many times slower (measured: 40 tiny-prior steps 3.6 s with 1 thread, 116 s with
+# 2, while another job kept both cores busy).
+EDITOR_THREADS = 1
+
+
 @dataclass(frozen=True)
 class DefaultMotion:
     """What the editor opens with when no file is given: a seeded sample of the prior."""
@@ -65,12 +72,12 @@ class Host:
 
     @classmethod
     def for_prior(cls, prior: str | Path | None = None, open_path: Path | None = None, autosave: bool = True,
-                  **kw) -> Host:
+                  threads: int | None = EDITOR_THREADS, **kw) -> Host:
         """A host that loads `prior` (default: `default_prior()`) into a Session."""
         def make():
             from editing import Session
 
-            return Session(Path(prior) if prior else default_prior(), autosave=autosave)
+            return Session(Path(prior) if prior else default_prior(), autosave=autosave, threads=threads)
 
         return cls(make, open_path, **kw)
 

@@ -21,7 +21,9 @@ from app.host import Host
 from app.recent import config_dir
 
 log = logging.getLogger(__name__)
-Driver = Callable[[object, int], list | None]  # (studio, frame number) -> extra events, or None to quit
+# (studio, frame number) -> extra events, or None to quit; an optional .after(studio, screen) runs after
+# every drawn frame, before the buffers swap (for screenshots).
+Driver = Callable[[object, int], list | None]
 
 
 class WindowUnavailable(RuntimeError):
@@ -120,6 +122,9 @@ def _loop(window, ctx, studio, queue: list, driver: Driver | None) -> None:
         studio.frame(batch, now - last, (w, h), screen, (fw / w, fh / h))
         last = now
         if studio.drawn:  # an unchanged frame is not drawn: the front buffer already shows it
+            after = getattr(driver, "after", None)
+            if after is not None:
+                after(studio, screen)
             glfw.swap_buffers(window)
         n += 1
 

@@ -1,0 +1,98 @@
+"""A smoke run of the real window: open it, wait for the default motion, drag a joint with synthetic
+events (through the glfw window's event path), wait for the edit to commit, save a screenshot of
+the window's framebuffer and print a JSON summary.
+
+    DISPLAY=:99 python -m app.smoke --prior PRIOR.pt --out shot.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from app import events as ev
+from app.host import Host
+
+
+class SmokeDriver:
+    """Drives the window frame by frame: wait, drag `joint` by `delta` pixels, wait, capture, quit."""
+
+    def __init__(self, out: Path, joint: str = "right_wrist", delta: tuple[float, float] = (50, -60),
+                 timeout: float = 240.0) -> None:
+        self.out, self.joint, self.delta = out, joint, delta
+        self.deadline = time.monotonic() + timeout
+        self.phase, self.plan, self.result = "load", [], {}
+        self._capture = False
+
+    def __call__(self, studio, n: int) -> list | None:
+        state = studio.state
+        if time.monotonic() > self.deadline:
+            self.result["error"] = f"timed out in phase {self.phase}"
+            return None
+        idle = state.session is not None and not state.session.busy and state.snap is not None
+        if self.phase == "load" and idle and state.snap.motion is not None and studio.viewport.target is not None:
+            self.plan = self._drag(studio)
+            self.phase = "drag"
+        if self.phase == "drag":
+            if self.plan:
+                return self.plan.pop(0)
+            self.phase = "settle"
+        if self.phase == "settle" and idle and state.snap.version == state.session.snapshot().version:
+            self.phase, self._capture = "capture", True
+            studio.gui.invalidate()
+            return []
+        if self.phase == "done":
+            return None
+        return []
+
+    def _drag(self, studio) -> list[list]:
+        from dno.skeleton import JOINT_NAMES
+
+        state, vp = studio.state, studio.viewport
+        u, v, _ = state.camera.project(state.pose[JOINT_NAMES.index(self.joint)], vp.target.size)
+        x, y = vp.origin[0] + u / vp.scale[0], vp.origin[1] + v / vp.scale[1]
+        self.result["press"] = [x, y]
+        return ev.drag((x, y), (x + self.delta[0], y + self.delta[1]), steps=8) + [[], []]
+
+    def after(self, studio, screen) -> None:
+        """Called after each drawn frame, before the buffers swap: the capture happens here."""
+        if not self._capture:
+            return
+        from render import save_png
+
+        w, h = screen.viewport[2], screen.viewport[3]
+        rgb = np.frombuffer(screen.read(viewport=(0, 0, w, h), components=3, alignment=1), np.uint8)
+        save_png(self.out, rgb.reshape(h, w, 3)[::-1])
+        snap = studio.state.snap
+        self.result.update(out=str(self.out), size=[w, h], labels=list(snap.labels),
+                           constraints=[c.id for c in snap.constraints])
+        self._capture, self.phase = False, "done"
+
+
+def main(argv: list[str] | None = None) -> int:
+    from app.window import WindowUnavailable, run
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--prior", type=Path, default=None)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--size", type=int, nargs=2, default=(1280, 760))
+    args = p.parse_args(argv)
+    host = Host.for_prior(args.prior, autosave=False, find_recoverable=False)
+    host.start()
+    driver = SmokeDriver(args.out)
+    try:
+        run(host, tuple(args.size), "DNO Studio (smoke)", driver=driver, ini_path=args.out.with_suffix(".ini"))
+    except WindowUnavailable as e:
+        print(json.dumps({"error": f"window unavailable: {e}"}))
+        return 3
+    print(json.dumps(driver.result))
+    return 0 if "out" in driver.result else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
