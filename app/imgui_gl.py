@@ -8,7 +8,9 @@ and draws user textures (the 3D viewport) registered with `register`.
 from __future__ import annotations
 
 import ctypes
+import math
 import zlib
+from dataclasses import dataclass
 
 import moderngl
 import numpy as np
@@ -41,6 +43,57 @@ void main() {
 """
 
 
+Rect = tuple[int, int, int, int]  # x, y, width, height in framebuffer pixels, top-left origin
+
+
+@dataclass(frozen=True, eq=False)
+class DrawList:
+    """One ImGui draw list as plain data: vertex bytes, indices, and its commands with clip
+    rectangles already in framebuffer pixels (x1, y1, x2, y2), texture id, index count, offset."""
+
+    vertices: bytes
+    indices: np.ndarray  # (N,) uint32
+    commands: tuple[tuple[tuple[int, int, int, int], int, int, int], ...]
+
+    @property
+    def vertex_count(self) -> int:
+        return len(self.vertices) // imgui.VERTEX_SIZE
+
+    @property
+    def index_count(self) -> int:
+        return len(self.indices)
+
+    @staticmethod
+    def grab(cmds: imgui.ImDrawList, origin: tuple[float, float], scale: tuple[float, float],
+             size: tuple[int, int]) -> DrawList:
+        vtx = ctypes.string_at(cmds.vtx_buffer.data_address(), cmds.vtx_buffer.size() * imgui.VERTEX_SIZE)
+        raw = ctypes.string_at(cmds.idx_buffer.data_address(), cmds.idx_buffer.size() * imgui.INDEX_SIZE)
+        idx = np.frombuffer(raw, dtype=np.uint32 if imgui.INDEX_SIZE == 4 else np.uint16).astype(np.uint32)
+        out = []
+        for c in cmds.cmd_buffer:
+            r = c.clip_rect
+            clip = (max(int((r.x - origin[0]) * scale[0]), 0), max(int((r.y - origin[1]) * scale[1]), 0),
+                    min(int(math.ceil((r.z - origin[0]) * scale[0])), size[0]),
+                    min(int(math.ceil((r.w - origin[1]) * scale[1])), size[1]))
+            out.append((clip, int(c.get_tex_id()), int(c.elem_count), int(c.idx_offset)))
+        return DrawList(vtx, idx, tuple(out))
+
+    def digest(self, versions: dict[int, int]) -> int:
+        """A checksum of everything drawn, including the content version of user textures it shows."""
+        shown = tuple(versions.get(c[1], 0) for c in self.commands)
+        return zlib.crc32(repr((self.commands, shown)).encode(), zlib.crc32(self.indices.tobytes(),
+                                                                            zlib.crc32(self.vertices)))
+
+    def bounds(self) -> Rect | None:
+        """The union of the commands' clip rectangles (nothing outside it is drawn), or None."""
+        boxes = [c[0] for c in self.commands if c[2] > 0 and c[0][2] > c[0][0] and c[0][3] > c[0][1]]
+        if not boxes:
+            return None
+        x1, y1 = min(b[0] for b in boxes), min(b[1] for b in boxes)
+        x2, y2 = max(b[2] for b in boxes), max(b[3] for b in boxes)
+        return x1, y1, x2 - x1, y2 - y1
+
+
 def _ortho(x: float, y: float, w: float, h: float) -> np.ndarray:
     """The projection of ImGui's display rectangle onto clip space (column-major for GL)."""
     left, right, top, bottom = x, x + w, y, y + h
@@ -68,7 +121,7 @@ class ImGuiRenderer:
         self.textures: dict[int, moderngl.Texture] = {}
         self._atlas: dict[int, moderngl.Texture] = {}  # ImGui-managed textures, by ImTextureData.unique_id
         self._atlas_ids: set[int] = set()
-        self._last_key: tuple | None = None
+        self.versions: dict[int, int] = {}  # content version of each user texture
         io = imgui.get_io()
         io.backend_flags |= imgui.BackendFlags_.renderer_has_textures.value
         pio = imgui.get_platform_io()
@@ -80,9 +133,13 @@ class ImGuiRenderer:
                                      index_buffer=self.ibo, index_element_size=4)  # rebased to 32 bits
 
     def register(self, texture: moderngl.Texture) -> int:
-        """Make `texture` drawable with imgui.image(ImTextureRef(id), ...); returns the id."""
+        """Make `texture` drawable with imgui.image(ImTextureRef(id), ...); returns the id. Call
+        `touch(id)` whenever its content changes, so the canvas redraws where it is shown."""
         self.textures[texture.glo] = texture
         return texture.glo
+
+    def touch(self, tex_id: int) -> None:
+        self.versions[tex_id] = self.versions.get(tex_id, 0) + 1
 
     # ---- ImGui-managed textures (font atlas) -------------------------------------------------
 
@@ -112,6 +169,7 @@ class ImGuiRenderer:
         for r in tex.updates:
             block = np.ascontiguousarray(pixels[r.y:r.y + r.h, r.x:r.x + r.w])
             t.write(block.tobytes(), viewport=(r.x, r.y, r.w, r.h))
+        self.touch(t.glo)  # glyphs changed: what shows them must be redrawn
         tex.status = imgui.ImTextureStatus.ok
 
     def _destroy(self, tex: imgui.ImTextureData) -> None:
@@ -125,87 +183,60 @@ class ImGuiRenderer:
 
     # ---- drawing -----------------------------------------------------------------------------
 
-    def render(self, draw_data: imgui.ImDrawData, framebuffer: moderngl.Framebuffer,
-               clear: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0), extra: object = None) -> bool:
-        """Clear `framebuffer` and draw `draw_data` (imgui.get_draw_data() after imgui.render()) on it.
-
-        Skips both when the draw data, the framebuffer and `extra` (a key for the content of user
-        textures) are all what they were last time, since the framebuffer already shows them;
-        returns whether it drew.
-        """
+    def begin(self) -> None:
+        """Before reading a frame's draw data: create / update the textures ImGui asked for."""
         self._update_textures()
-        scale = draw_data.framebuffer_scale
-        dx, dy = draw_data.display_pos
-        dw, dh = draw_data.display_size
-        fb_w, fb_h = int(dw * scale.x), int(dh * scale.y)
-        if fb_w <= 0 or fb_h <= 0:
-            return False
-        lists = [self._grab(cmds) for cmds in draw_data.cmd_lists]
-        key = (zlib.crc32(b"".join(v + i + c for v, i, c in lists)), framebuffer.glo, fb_w, fb_h, extra, clear)
-        if key == self._last_key:
-            return False
-        self._last_key = key
+
+    def draw(self, lists: list[DrawList], framebuffer: moderngl.Framebuffer, size: tuple[int, int],
+             rects: list[Rect], clear: tuple[float, float, float, float]) -> None:
+        """Clear `rects` (framebuffer pixels, top-left origin) of `framebuffer` and draw `lists` into them.
+
+        Everything outside the rectangles is left alone, so a persistent framebuffer only pays
+        for what changed (app.canvas decides which rectangles those are).
+        """
         ctx = self.ctx
-        framebuffer.viewport = (0, 0, fb_w, fb_h)
-        framebuffer.color_mask, framebuffer.depth_mask = (True, True, True, True), True
+        framebuffer.viewport = (0, 0, *size)
+        framebuffer.color_mask, framebuffer.depth_mask = (True, True, True, True), False
         framebuffer.use()
-        ctx.scissor = None
-        framebuffer.clear(*clear)
-        ctx.enable_only(moderngl.BLEND)
-        ctx.blend_equation = moderngl.FUNC_ADD
-        ctx.blend_func = (moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA, moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA)
-        self.prog["u_proj"].write(_ortho(dx, dy, dw, dh).tobytes())
+        self.prog["u_proj"].write(_ortho(0.0, 0.0, float(size[0]), float(size[1])).tobytes())
         self.prog["u_tex"].value = 0
         self._upload(lists)
-        first = 0
-        for cmds, (_, idx, _) in zip(draw_data.cmd_lists, lists, strict=True):
-            self._draw_list(cmds, first, (dx, dy), (scale.x, scale.y), fb_h)
-            first += len(idx) // imgui.INDEX_SIZE
+        ctx.enable_only(moderngl.NOTHING)
+        ctx.blend_equation = moderngl.FUNC_ADD
+        ctx.blend_func = (moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA, moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA)
+        for rect in rects:
+            x, y, w, h = rect
+            ctx.scissor = None
+            framebuffer.clear(*clear, viewport=(x, size[1] - y - h, w, h))
+            first = 0
+            for dl in lists:
+                self._draw_commands(dl, first, rect, size[1])
+                first += dl.index_count
         ctx.scissor = None
         ctx.disable(moderngl.BLEND)
-        return True
+        framebuffer.depth_mask = True
 
-    def invalidate(self) -> None:
-        """Draw the next frame even if it looks unchanged (the framebuffer was overwritten)."""
-        self._last_key = None
-
-    @staticmethod
-    def _grab(cmds: imgui.ImDrawList) -> tuple[bytes, bytes, bytes]:
-        """The vertex and index bytes of a draw list, and a digest of its commands."""
-        vtx = ctypes.string_at(cmds.vtx_buffer.data_address(), cmds.vtx_buffer.size() * imgui.VERTEX_SIZE)
-        idx = ctypes.string_at(cmds.idx_buffer.data_address(), cmds.idx_buffer.size() * imgui.INDEX_SIZE)
-        digest = repr([(c.clip_rect.x, c.clip_rect.y, c.clip_rect.z, c.clip_rect.w, c.get_tex_id(), c.elem_count,
-                        c.idx_offset) for c in cmds.cmd_buffer]).encode()
-        return vtx, idx, digest
-
-    def _upload(self, lists: list[tuple[bytes, bytes, bytes]]) -> None:
+    def _upload(self, lists: list[DrawList]) -> None:
         """All draw lists in one vertex and one index buffer (indices rebased), written once per
         frame: rewriting a buffer between draws would make the driver wait for the earlier draws."""
-        dtype = np.uint32 if imgui.INDEX_SIZE == 4 else np.uint16
         base, parts = 0, []
-        for vtx, idx, _ in lists:
-            parts.append(np.frombuffer(idx, dtype=dtype).astype(np.uint32) + base)
-            base += len(vtx) // imgui.VERTEX_SIZE
-        vtx = b"".join(v for v, _, _ in lists)
+        for dl in lists:
+            parts.append(dl.indices + np.uint32(base))
+            base += dl.vertex_count
+        vtx = b"".join(dl.vertices for dl in lists)
         idx = np.concatenate(parts).tobytes() if parts else b""
         self._ensure(max(len(vtx), 1), max(len(idx), 1))
         if vtx and idx:
             self.vbo.write(vtx)
             self.ibo.write(idx)
 
-    def _draw_list(self, cmds: imgui.ImDrawList, first: int, origin: tuple[float, float],
-                   scale: tuple[float, float], fb_h: int) -> None:
-        """Draw one list's commands; its indices start at `first` in the shared index buffer."""
-        for cmd in cmds.cmd_buffer:
-            if cmd.elem_count == 0:
+    def _draw_commands(self, dl: DrawList, first: int, rect: Rect, fb_h: int) -> None:
+        """Draw one list's commands clipped to `rect`; its indices start at `first` in the index buffer."""
+        rx, ry, rw, rh = rect
+        for (x1, y1, x2, y2), tex_id, count, offset in dl.commands:
+            x1, y1, x2, y2 = max(x1, rx), max(y1, ry), min(x2, rx + rw), min(y2, ry + rh)
+            if x2 <= x1 or y2 <= y1 or count == 0:
                 continue
-            x1 = (cmd.clip_rect.x - origin[0]) * scale[0]
-            y1 = (cmd.clip_rect.y - origin[1]) * scale[1]
-            x2 = (cmd.clip_rect.z - origin[0]) * scale[0]
-            y2 = (cmd.clip_rect.w - origin[1]) * scale[1]
-            if x2 <= x1 or y2 <= y1:
-                continue
-            tex_id = cmd.get_tex_id()
             tex = self.textures.get(tex_id)
             if tex is None:
                 continue  # a texture released meanwhile: skip rather than draw garbage
@@ -216,8 +247,8 @@ class ImGuiRenderer:
                 self.ctx.enable(moderngl.BLEND)
             else:
                 self.ctx.disable(moderngl.BLEND)
-            self.ctx.scissor = (int(x1), int(fb_h - y2), int(x2 - x1), int(y2 - y1))
-            self.vao.render(moderngl.TRIANGLES, vertices=cmd.elem_count, first=first + cmd.idx_offset)
+            self.ctx.scissor = (x1, fb_h - y2, x2 - x1, y2 - y1)
+            self.vao.render(moderngl.TRIANGLES, vertices=count, first=first + offset)
 
     def _ensure(self, vtx_bytes: int, idx_bytes: int) -> None:
         grow = False

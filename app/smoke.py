@@ -44,7 +44,7 @@ class SmokeDriver:
             self.phase = "settle"
         if self.phase == "settle" and idle and state.snap.version == state.session.snapshot().version:
             self.phase, self._capture = "capture", True
-            studio.gui.invalidate()
+            studio.canvas.invalidate()
             return []
         if self.phase == "done":
             return None

@@ -18,6 +18,7 @@ import moderngl
 from imgui_bundle import imgui, implot
 
 from app import theme
+from app.canvas import Canvas
 from app.console import Console
 from app.events import Event, feed
 from app.exports import VideoExport
@@ -53,6 +54,7 @@ class Studio:
         self.first_layout = ini_path is None or not Path(ini_path).exists()
         theme.apply(dpi_scale)
         self.gui = ImGuiRenderer(ctx)
+        self.canvas = Canvas(ctx, self.gui)
         self.renderer = Renderer(ctx)
         self.state = AppState(host)
         self.console = Console({"app": self.state})
@@ -103,7 +105,7 @@ class Studio:
         first = self.frames == 0 and self.first_layout
         guarded(state, "drawing the UI", lambda: layout.draw(self, first))
         imgui.render()
-        self.drawn = self.gui.render(imgui.get_draw_data(), framebuffer, theme.CLEAR, self.viewport.version)
+        self.drawn = self.canvas.present(imgui.get_draw_data(), framebuffer, theme.CLEAR)
         self.frames += 1
         self.frame_ms = 1000.0 * (time.perf_counter() - start)
         if start - self._shown_at > 0.5:  # the menu bar's figure changes twice a second, not every frame
@@ -112,6 +114,7 @@ class Studio:
     def release(self) -> None:
         imgui.set_current_context(self.imgui_ctx)
         self.viewport.release()
+        self.canvas.release()
         self.gui.release()
         self.renderer.release()
         implot.destroy_context(self.implot_ctx)

@@ -90,7 +90,7 @@ def run(host: Host, size: tuple[int, int] = (1600, 900), title: str = "DNO Studi
         studio = Studio(ctx, host, ini_path=layout, dpi_scale=scale)
         queue: list = []
         _attach(window, queue)
-        glfw.set_window_refresh_callback(window, lambda _w: studio.gui.invalidate())  # exposed: draw again
+        glfw.set_window_refresh_callback(window, lambda _w: studio.canvas.invalidate())  # exposed: draw again
         _loop(window, ctx, studio, queue, driver)
         studio.release()
     finally:

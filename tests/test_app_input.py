@@ -201,3 +201,18 @@ def test_the_console_evaluates_executes_continues_blocks_and_recalls():
     assert "'session'" in texts and "line 0" in texts and "line 1" in texts
     assert c.lines[-1].kind == "error" and "NameError" in c.lines[-1].text
     assert c.recall(1) == "undefined_name" and c.recall(99) == ""
+
+
+def test_the_canvas_redraws_only_where_draw_lists_changed():
+    from app.canvas import damage, merge
+
+    size = (100, 100)
+    a, b = (1, (0, 0, 10, 10)), (2, (50, 50, 20, 20))
+    assert damage(None, [a, b], size) == [(0, 0, 100, 100)]  # first frame: everything
+    assert damage([a, b], [a, b], size) == []  # nothing changed: nothing drawn
+    moved = (3, (60, 60, 20, 20))
+    assert damage([a, b], [a, moved], size) == [(50, 50, 30, 30)]  # old and new place of the changed list
+    assert damage([a, b], [a], size) == [(0, 0, 100, 100)]  # a window came or went
+    big = (4, (0, 0, 90, 90))
+    assert damage([a, b], [big, b], size) == [(0, 0, 100, 100)]  # most of the screen: one full redraw
+    assert sorted(merge([(0, 0, 5, 5), (4, 4, 5, 5), (20, 20, 1, 1)])) == [(0, 0, 9, 9), (20, 20, 1, 1)]

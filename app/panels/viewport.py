@@ -54,7 +54,7 @@ class ViewportPanel:
         self.target: ViewTarget | None = None
         self.origin = (0.0, 0.0)  # where the image was drawn (logical px), for tests and screenshots
         self.scale = (1.0, 1.0)
-        self.version = 0  # counts 3D renders: the texture's content changed
+        self.version = 0  # counts 3D renders
         self._key: tuple | None = None
 
     def _ensure(self, size: tuple[int, int]) -> ViewTarget:
@@ -88,6 +88,7 @@ class ViewportPanel:
             self.renderer.render(build_scene(state), target.framebuffer, px)
             self._key = key
             self.version += 1
+            self.gui.touch(target.colour.glo)
         overlay(state, self.origin, (w, h))
 
     def release(self) -> None:

@@ -1,0 +1,143 @@
+"""UI frame time of the whole editor while a DNO run streams, headless:
+`python -m bench.app [--prior P] [--size 1280x720] [--frames 240] [--json OUT]`.
+
+The editor (every panel, the viewport with the full scene: handles, ghost, onion skins, motion
+paths, root trajectory, a root-path constraint, an obstacle, a drag target, the live loss plot)
+runs on an offscreen EGL framebuffer through `Studio.frame`, the code the window runs. A frame is
+timed from the first event to `ctx.finish()`, so it includes what the software rasteriser spends.
+
+Scenarios, each while the session's worker streams a DNO run into the viewport:
+  drag   - the mouse drags a wrist around a circle, every frame a new target (coalesced into
+           one run): the interaction the editor exists for. Headline median_ms / p95_ms.
+  orbit  - the camera orbits every frame (the 3D view is redrawn every frame: the worst case).
+`steps_streamed` counts the optimisation steps the UI showed during the measured frames.
+Frame times are inflated while other jobs (e.g. training) use the cores: `load` records them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+from app import events as ev
+from app.demo import draw_curve, go_to_frame, place_obstacle
+from app.headless import HeadlessStudio
+from app.host import DEFAULT_MOTION, Host
+
+
+def _load() -> dict:
+    try:
+        up = subprocess.run(["uptime"], capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        up = ""
+    return {"uptime": up, "loadavg": list(os.getloadavg()), "cpus": os.cpu_count()}
+
+
+def _stats(ms: list[float]) -> dict:
+    a = np.asarray(ms)
+    return {"median_ms": round(float(np.median(a)), 2), "p95_ms": round(float(np.percentile(a, 95)), 2),
+            "mean_ms": round(float(a.mean()), 2), "fps_median": round(1000.0 / float(np.median(a)), 1)}
+
+
+def _frame(hs: HeadlessStudio, events: list) -> float:
+    t0 = time.perf_counter()
+    hs.frame(events)
+    with hs.ctx:
+        hs.ctx.finish()
+    return (time.perf_counter() - t0) * 1e3
+
+
+def full_scene(hs: HeadlessStudio, timeout: float) -> None:
+    """A root path, an obstacle, onion skins and motion paths: the busy case of the viewport."""
+    s = hs.state
+    draw_curve(hs)
+    hs.settle(timeout)
+    mid = s.joints[s.frames // 2, 0, [0, 2]]
+    place_obstacle(hs, (float(mid[0]) + 0.6, float(mid[1]) + 0.2), 0.3)
+    hs.settle(timeout)
+    s.view.onion, s.view.motion_paths, s.view.ghost = True, True, True
+    go_to_frame(hs, s.frames // 3)
+
+
+def measure(hs: HeadlessStudio, scenario: str, frames: int, warmup: int) -> dict:
+    """Press on the wrist, then time frames while the run streams (drag: the mouse circles)."""
+    s = hs.state
+    s.selected = None
+    x0, y0 = hs.joint_xy("right_wrist")
+    hs.hover(x0, y0)
+    hs.frame([ev.MouseButton(ev.LEFT, True)])
+    ms, redrawn, first_step, last_step = [], 0, None, None
+    for i in range(warmup + frames):
+        t = i / 40.0
+        if scenario == "drag":
+            events = [ev.MouseMove(x0 + 40 * math.sin(t), y0 - 40 + 40 * math.cos(t))]
+        else:
+            s.camera = s.camera.orbit(0.01, 0.0)
+            events = []
+        dt = _frame(hs, events)
+        snap = s.snap
+        if i >= warmup:
+            ms.append(dt)
+            redrawn += int(hs.studio.drawn)
+            if snap is not None and snap.busy:
+                first_step = snap.step if first_step is None else first_step
+                last_step = snap.step
+    hs.frame([ev.MouseButton(ev.LEFT, False)])
+    streamed = 0 if first_step is None else max(0, last_step - first_step)
+    return {**_stats(ms), "frames": len(ms), "redrawn_frames": redrawn, "steps_streamed": streamed,
+            "busy_at_end": bool(s.snap is not None and s.snap.busy)}
+
+
+def run(prior: Path | None, size: tuple[int, int], frames: int, warmup: int, timeout: float) -> dict:
+    load_before = _load()
+    host = Host.for_prior(prior, autosave=False, find_recoverable=False)
+    host.start()
+    out: dict = {}
+    try:
+        with HeadlessStudio(host, size) as hs:
+            hs.settle(timeout)
+            full_scene(hs, timeout)
+            # A long run, so the measurement sees steps streaming the whole time.
+            hs.state.act("configure", hs.state.session.configure, max_steps=400, tol_cm=0.0)
+            for scenario in ("drag", "orbit"):
+                out[scenario] = measure(hs, scenario, frames, warmup)
+                hs.state.session.cancel()
+                hs.settle(timeout)
+            renderer = str(hs.ctx.info.get("GL_RENDERER", "?"))
+    finally:
+        host.close()
+    return {"median_ms": out["drag"]["median_ms"], "p95_ms": out["drag"]["p95_ms"], **out,
+            "size": list(size), "renderer": renderer, "python": platform.python_version(),
+            "default_motion": f"{DEFAULT_MOTION.content} seed {DEFAULT_MOTION.seed}, {DEFAULT_MOTION.frames} frames",
+            "load_before": load_before, "load_after": _load()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description="UI frame time of the editor while DNO streams (headless)")
+    p.add_argument("--prior", type=Path, default=None, help="default: assets/prior.pt (or the training checkpoint)")
+    p.add_argument("--size", default="1280x720")
+    p.add_argument("--frames", type=int, default=240)
+    p.add_argument("--warmup", type=int, default=20)
+    p.add_argument("--timeout", type=float, default=600.0)
+    p.add_argument("--json", type=Path, default=None)
+    args = p.parse_args(argv)
+    w, h = (int(v) for v in args.size.lower().split("x"))
+    result = run(args.prior, (w, h), args.frames, args.warmup, args.timeout)
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
