@@ -16,9 +16,15 @@ from app.host import Host
 from render import save_png
 
 
-def go_to_frame(hs: HeadlessStudio, frame: int) -> None:
+def go_to_frame(hs: HeadlessStudio, frame: int, look: bool = True) -> None:
+    """Stop playback at `frame` and (look) aim the camera at the pose there, as the F key does."""
+    from app.viewport import frame_character
+
     hs.state.playing = False
     hs.state.set_frame(frame)
+    if look:
+        frame_character(hs.state)
+        hs.state.camera = hs.state.camera.zoom(1.5)
     hs.frame()
 
 

@@ -68,6 +68,7 @@ class View:
     motion_paths: bool = False
     trajectory: bool = True
     handles: bool = True
+    gizmo: bool = True  # the translate gizmo on the selected joint
     follow: bool = False
 
 
@@ -88,6 +89,20 @@ class LossTrace:
         self.steps.append(step)
         self.total.append(float(terms["total"][row]))
         self.criterion.append(float(terms.get("criterion", terms["total"])[row]))
+
+
+TASK_LABELS = ("generate", "import", "in-between", "blend", "complete", "refine", "opened", "recover")
+
+
+def _new_motion(old, snap) -> bool:
+    """Whether the committed motion is a new one (a task, an import, a project), not an edit of the last."""
+    if old is None or old.motion is None:
+        return True
+    if old.motion.frames != snap.motion.frames:
+        return True
+    if snap.serial == old.serial or not snap.labels or snap.index < 0:
+        return False
+    return snap.labels[snap.index].startswith(TASK_LABELS) and snap.index == len(snap.labels) - 1
 
 
 @dataclass
@@ -164,12 +179,20 @@ class AppState:
         if snap.error and (old is None or old.error != snap.error):
             self.messages.error(snap.error)
         self._follow_job(old, snap)
+        if snap.motion is not None and _new_motion(old, snap):
+            self.frame_motion(np.asarray(snap.motion.joints))
         motion = snap.shown
         if motion is not None and self.ghost is not None and len(self.ghost) != motion.frames:
             self.ghost = None
         if motion is not None and self.range is not None:
             a, b = self.range
             self.range = (min(a, motion.frames - 1), min(b, motion.frames - 1))
+
+    def frame_motion(self, joints: np.ndarray) -> None:
+        """Aim the camera at the whole motion (F, 22, 3), keeping its angles: every frame in view."""
+        pts = joints[:: max(1, len(joints) // 24)].reshape(-1, 3)
+        pts = np.concatenate([pts, pts * np.array([1.0, 0.0, 1.0])])  # and the floor under it
+        self.camera = self.camera.framing(pts, margin=1.1)
 
     def _follow_job(self, old, snap) -> None:
         if snap.busy and (not self._was_busy or (old is not None and old.job != snap.job)):

@@ -227,3 +227,17 @@ def test_file_commands_export_and_import(hs, tmp_path):
     files.perform(hs.studio, "open", tmp_path / "out.bvh")
     hs.settle()
     assert hs.state.snap.labels[-1] == "import out.bvh"
+
+
+def test_the_gizmo_moves_the_selected_joint_along_one_axis(hs):
+    hs.state.selected = 21
+    hs.play([], then=2)
+    before = hs.state.pose[21].copy()
+    o, x = np.array(hs.world_xy(before)), np.array(hs.world_xy(before + np.array([0.3, 0.0, 0.0])))
+    along = (x - o) / np.linalg.norm(x - o)
+    start = o + 40 * along  # on the gizmo's X arrow
+    hs.hover(*start)
+    hs.play(ev.drag(tuple(start), tuple(start + 40 * along), steps=4))
+    hs.settle()
+    to = np.asarray(constraint(hs, "drag:right_wrist@0").get("to"))
+    assert to[0] > before[0] + 0.05 and np.allclose(to[1:], before[1:], atol=1e-5)  # x moved, y and z did not

@@ -44,7 +44,7 @@ def draw(studio, first: bool) -> None:
     window(state, "Timeline", timeline.draw)
     window(state, "Document", edit.document)
     window(state, "Console", studio.console_panel.draw)
-    window(state, "History", edit.history, focus=first)
+    window(state, "History", edit.history, focus=studio.frames == 1 and studio.first_layout)
     window(state, "Tasks", tasks.draw)
     window(state, "Optimizer", optimizer.draw, focus=first)
     guarded(state, "the file dialog", lambda: files.draw(studio))

@@ -97,6 +97,7 @@ def view_menu(state: AppState) -> None:
     v.motion_paths = imgui.menu_item("Motion paths", "", v.motion_paths)[1]
     v.trajectory = imgui.menu_item("Root trajectory", "", v.trajectory)[1]
     v.handles = imgui.menu_item("Joint handles", "", v.handles)[1]
+    v.gizmo = imgui.menu_item("Translate gizmo on the selection", "", v.gizmo)[1]
     v.follow = imgui.menu_item("Follow the character", "", v.follow)[1]
     imgui.separator()
     if imgui.menu_item("Frame the character", shortcut("frame"), False)[0]:

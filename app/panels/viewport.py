@@ -8,6 +8,7 @@ import numpy as np
 from imgui_bundle import imgui
 
 from app import theme
+from app.gizmo import Gizmo
 from app.imgui_gl import ImGuiRenderer
 from app.scene import build_scene
 from app.shortcuts import shortcut, toggle_pin
@@ -51,6 +52,8 @@ class ViewportPanel:
     def __init__(self, ctx: moderngl.Context, renderer: Renderer, gui: ImGuiRenderer) -> None:
         self.ctx, self.renderer, self.gui = ctx, renderer, gui
         self.controller = ViewportController()
+        self.gizmo = Gizmo()
+        self._gizmo_hot = False  # the gizmo had the mouse last frame
         self.target: ViewTarget | None = None
         self.origin = (0.0, 0.0)  # where the image was drawn (logical px), for tests and screenshots
         self.scale = (1.0, 1.0)
@@ -78,9 +81,14 @@ class ViewportPanel:
         origin = imgui.get_cursor_screen_pos()
         self.origin = (origin.x, origin.y)
         imgui.image(imgui.ImTextureRef(target.colour.glo), (w, h), (0, 1), (1, 0))  # GL rows are bottom-up
-        imgui.set_cursor_screen_pos(origin)
-        imgui.invisible_button("##viewport", (w, h), _BUTTONS)
-        hovered = imgui.is_item_hovered()
+        # The viewport takes the mouse with an invisible button, except while the gizmo has it:
+        # ImGuizmo only activates when no ImGui item is hovered (this frame or the last).
+        hovered = False
+        if not (self._gizmo_hot and self.controller.gesture is None):
+            imgui.set_cursor_screen_pos(origin)
+            imgui.invisible_button("##viewport", (w, h), _BUTTONS)
+            hovered = imgui.is_item_hovered()
+        self._gizmo_hot = self.gizmo.draw(state, self.origin, (w, h), px)
         self.controller.update(Pointer.from_imgui(self.origin, px, self.scale, hovered), state)
         follow(state)
         key = scene_key(state, px)
@@ -132,6 +140,10 @@ def toolbar(state: AppState) -> None:
     _, v.onion = imgui.checkbox("Onion skins", v.onion)
     imgui.same_line()
     _, v.motion_paths = imgui.checkbox("Motion paths", v.motion_paths)
+    imgui.same_line()
+    _, v.gizmo = imgui.checkbox("Gizmo", v.gizmo)
+    if imgui.is_item_hovered():
+        imgui.set_tooltip("A translate gizmo on the selected joint, for moves along one axis or plane")
     imgui.same_line()
     _, v.follow = imgui.checkbox("Follow", v.follow)
     imgui.same_line(0, 18)
