@@ -170,7 +170,7 @@ class Core:
     def finish(self, reason: str) -> None:
         """Commit the active run's newest shown latent as one entry."""
         a, self.active = self.active, None
-        if a.run.last is None and a.run.steps > 0:
+        if a.run.last is None and a.run.steps > 0 and reason != "superseded":
             raise EditError(f"{a.label}: every optimisation step gave a non-finite motion, so nothing was "
                             f"changed; move the target closer or undo the last edits")
         info = {**a.info, "reason": reason, "steps": a.run.steps, "seconds": round(time.perf_counter() - a.started, 4)}

@@ -22,6 +22,7 @@ from dno.diffusion import ddim_sample, ddim_timesteps
 from dno.optimize import DNO, DNOConfig, StepInfo, normalize_per_sample
 from editing.constraints import Constraint
 from editing.motion import EditError, Motion, Settings
+from editing.solver import Residuals, edit_residuals, gauss_newton_step
 
 
 def denoiser_for(prior, settings: Settings):
@@ -56,6 +57,9 @@ class Problem:
     cfg: DNOConfig
     z_start: np.ndarray | None = None
     frame_mask: np.ndarray | None = None  # (F,) 0/1: latent frames the run may change (None: all)
+    residuals: Residuals | None = None  # point residuals for Gauss-Newton steps (None: DNO only)
+    gn_iterations: int = 0
+    gn_damping: float = 1e-3
 
 
 class LocalDNO(DNO):
@@ -127,8 +131,10 @@ def edit_problem(settings: Settings, motion: Motion, z: np.ndarray, constraints:
     dno_cfg = DNOConfig(steps=10**6, lr=cfg.lr, warmup=0, cosine=False, lambda_decorr=cfg.lambda_decorr,
                         lambda_cont=cfg.lambda_cont, ddim_steps=settings.ddim_steps, optimizer=cfg.optimizer,
                         momentum=cfg.momentum)
-    mask = window_mask(frames, changed.edited_frames(motion.joints), cfg.window)
-    return Problem(crit, worst_stop(constraints, frames), (cfg.tol_cm / 100.0) ** 2, cfg.max_steps, dno_cfg, z, mask)
+    edited = changed.edited_frames(motion.joints)
+    residuals = edit_residuals(changed, constraints, motion.joints, edited) if cfg.solver == "gauss-newton" else None
+    return Problem(crit, worst_stop(constraints, frames), (cfg.tol_cm / 100.0) ** 2, cfg.max_steps, dno_cfg, z,
+                   window_mask(frames, edited, cfg.window), residuals, cfg.gn_iterations, cfg.gn_damping)
 
 
 def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | None, seed: int) -> Problem:
@@ -142,29 +148,61 @@ def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | Non
 
 
 class Run:
-    """A DNO run stepped by the worker. It remembers the latent of the newest finite decoded motion
-    (what was last shown), which is what a commit stores."""
+    """An optimisation stepped by the worker: Gauss-Newton steps first when the problem has point
+    residuals (at most `gn_iterations` per target), then DNO steps. It remembers the latent of the
+    newest finite decoded motion (what was last shown), which is what a commit stores."""
 
     def __init__(self, prior, settings: Settings, z0: np.ndarray, problem: Problem):
         start = None if problem.z_start is None else torch.from_numpy(np.array(problem.z_start))[None]
+        self.prior = prior
         self.dno = LocalDNO(prior, problem.criterion, torch.from_numpy(np.array(z0, np.float32))[None], problem.cfg,
                             z_start=start, stop=problem.stop, denoiser=denoiser_for(prior, settings),
                             frame_mask=problem.frame_mask)
         self.problem = problem
         self.left = problem.budget
+        self.gn_left = problem.gn_iterations if problem.residuals is not None else 0
         self.shown_z = np.array(z0, np.float32)
         self.last: StepInfo | None = None
         self.steps = 0
 
     def step(self) -> StepInfo:
-        """One DNO step; returns what it decoded (the latent before this step's update)."""
-        z_in = self.dno.z[0].detach().numpy().copy()
-        info = self.dno.step()
+        """One Gauss-Newton or DNO step; returns what it decoded."""
         self.steps += 1
         self.left -= 1
+        if self.gn_left > 0:
+            self.gn_left -= 1
+            return self._gauss_newton()
+        z_in = self.dno.z[0].detach().numpy().copy()
+        info = self.dno.step()  # decodes z_in, then updates z
         if not info.reverted:
             self.shown_z, self.last = z_in, info
         return info
+
+    def _gauss_newton(self) -> StepInfo:
+        """A Gauss-Newton step, then a plain decode of the new latent: the info shows the updated motion."""
+        z = self.dno.z[:1]
+        dz, _ = gauss_newton_step(lambda zz: self.prior.to_joints(self.dno.decode(zz)), z, self.problem.residuals,
+                                  self.problem.gn_damping, mask=self.dno.frame_mask)
+        z_new = z + dz
+        with torch.no_grad():
+            x = self.dno.decode(z_new)
+            joints = self.prior.to_joints(x)
+            crit = self.problem.criterion.loss(joints, x)
+            stop = self.problem.stop.loss(joints, x).numpy() if self.problem.stop is not None else None
+        terms = {"criterion": crit.numpy(), "decorr": np.zeros(1), "cont": np.zeros(1), "total": crit.numpy()}
+        finite = bool(torch.isfinite(joints).all() and np.all(np.isfinite(terms["total"])))
+        info = StepInfo(self.steps, 0.0, terms, np.array([float(dz.norm())]), x, joints.numpy(), np.zeros(1, int),
+                        () if finite else (0,), stop)
+        if finite and (self.last is None or not self._worse(info)):
+            self.dno.z = z_new.detach().clone()
+            self.shown_z, self.last = z_new[0].detach().numpy().copy(), info
+        else:
+            self.gn_left = 0  # not converging: DNO steps from the last good latent
+        return info
+
+    def _worse(self, info: StepInfo) -> bool:
+        return info.stop_loss is not None and self.last.stop_loss is not None and \
+            float(info.stop_loss[0]) > float(self.last.stop_loss[0])
 
     def retarget(self, problem: Problem) -> None:
         """Follow a moved target (a coalesced drag update): same z and Adam state, a fresh budget."""
@@ -172,6 +210,8 @@ class Run:
         self.dno.set_mask(problem.frame_mask)
         self.problem = problem
         self.left = problem.budget
+        self.gn_left = problem.gn_iterations if problem.residuals is not None else 0
+        self.last = None  # the old target's error says nothing about the new one
 
     @property
     def objective(self) -> float:

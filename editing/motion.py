@@ -69,7 +69,10 @@ class EditConfig:
     a CPU; these are tuned for a converged drag inside a second (measured by `python -m bench.edit`).
     """
 
-    lr: float = 0.1  # constant: no warm-up, no decay
+    solver: str = "gauss-newton"  # point edits start with latent Gauss-Newton steps (editing.solver); "dno": never
+    gn_iterations: int = 4  # at most this many Gauss-Newton steps per target before DNO steps take over
+    gn_damping: float = 1e-3
+    lr: float = 0.1  # DNO steps: constant: no warm-up, no decay
     optimizer: str = "adam"  # "adam" (the paper's) or "sgd" (heavy ball along the normalised gradient)
     momentum: float = 0.9  # sgd only
     max_steps: int = 40  # per target: a coalesced target update gives the run this many steps again
@@ -87,9 +90,9 @@ class EditConfig:
 
     def __post_init__(self):
         if self.lr <= 0 or self.max_steps < 1 or self.tol_cm < 0 or self.task_steps < 1 or self.fit_steps < 0 \
-                or self.optimizer not in ("adam", "sgd"):
+                or self.optimizer not in ("adam", "sgd") or self.solver not in ("gauss-newton", "dno"):
             raise EditError(f"invalid EditConfig {self}: lr > 0, max_steps >= 1, tol_cm >= 0, task_steps >= 1, "
-                            f"fit_steps >= 0 and optimizer 'adam' or 'sgd' are required")
+                            f"fit_steps >= 0, optimizer 'adam' or 'sgd', solver 'gauss-newton' or 'dno' are required")
 
 
 @dataclass(frozen=True)

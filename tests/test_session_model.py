@@ -170,8 +170,8 @@ def check(s, model: Model, shown: dict, errors: list) -> None:
     h = s.history
     real = [(e.label.split()[0], tuple((c.id, c.enabled, c.get("to") if c.kind == "drag" else None)
                                        for c in e.constraints)) for e in h.entries]
-    assert real == [(m.kind, m.cons) for m in model.entries] and h.index == model.index
-    assert len(errors) == model.errors
+    assert real == [(m.kind, m.cons) for m in model.entries] and h.index == model.index, errors
+    assert len(errors) == model.errors, errors
     first = {}
     for e, m in zip(h.entries, model.entries, strict=True):
         assert np.array_equal(first.setdefault(m.token, e.z), e.z)

@@ -1,0 +1,116 @@
+"""Latent inverse kinematics: damped Gauss-Newton steps on a few point residuals through the DDIM chain.
+
+A drag asks for a handful of numbers (a joint's x, y, z at a frame) while the latent has F x 263.
+One Levenberg-Marquardt step on point residuals r(z) (R,) with Jacobian J (R, F·263),
+
+    Δz = −Jᵀ (J Jᵀ + μ I)⁻¹ r,     μ = damping · mean(diag(J Jᵀ))
+
+is the smallest latent change that zeroes the linearised residuals; it reaches a drag target in one
+to three steps where normalised-gradient DNO takes tens. Residual rows also hold the pelvis's ground
+position at anchor frames outside the edit, so the root path there stays where it was. J comes from
+one backward pass through R stacked copies of z. This is an optimiser of the same latent DNO
+optimises (it runs first; DNO steps take over if it does not converge, see editing.engine.Run).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from editing.constraints import Constraint
+
+ANCHOR_GAP = 21  # anchor frames sit this far outside the edit (content is judged > 20 frames away)
+MAX_ROWS = 15  # more residual rows than this and the batched Jacobian costs more than DNO steps save
+
+
+@dataclass(frozen=True)
+class Residuals:
+    """R point residuals: joints[b, frames[r], joints[r], axes[r]] − targets[r], as (B, R)."""
+
+    frames: np.ndarray
+    joints: np.ndarray
+    axes: np.ndarray
+    targets: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def of(self, joints: torch.Tensor) -> torch.Tensor:
+        """joints (B, F, 22, 3) → residuals (B, R) in metres."""
+        picked = joints[:, self.frames, self.joints, self.axes]
+        return picked - torch.as_tensor(self.targets, dtype=joints.dtype)
+
+
+def _rows(c: Constraint) -> list[tuple[int, int, int, float]]:
+    """(frame, joint, axis, target) rows of a point constraint; [] for kinds that are not points."""
+    p = dict(c.params)
+    if c.kind == "drag":
+        first, last = p["hold"]
+        return [(f, p["joint"], a, p["to"][a]) for f in range(first, last + 1) for a in range(3)]
+    if c.kind == "pin":
+        first, _ = p["hold"]
+        return [(first + i, p["joint"], a, pt[a]) for i, pt in enumerate(p["points"]) for a in range(3)]
+    if c.kind == "path":
+        return [(f, 0, a, pt[k]) for f, pt in zip(p["frames"], p["points"], strict=True) for k, a in enumerate((0, 2))]
+    return []
+
+
+def anchor_frames(frames: int, edited: list[int], gap: int = ANCHOR_GAP) -> list[int]:
+    """Frames `gap` before the first and after the last edited frame, and the last frame, that lie
+    outside the edit (frame 0 is always at the origin, so it needs no anchor)."""
+    lo, hi = min(edited), max(edited)
+    return sorted(f for f in {lo - gap, hi + gap, frames - 1} if 0 < f < frames and max(lo - f, f - hi) >= gap)
+
+
+def edit_residuals(changed: Constraint, others: tuple[Constraint, ...], reference: np.ndarray,
+                   edited: list[int]) -> Residuals | None:
+    """The residuals of a point edit (drag / pin / path) plus the other enabled point constraints and
+    the root anchors on `reference` (F, 22, 3); None when the edit is not a point edit or too big."""
+    rows = _rows(changed)
+    if not rows or changed.kind == "pin":
+        return None
+    for c in others:
+        if c.enabled and c.id != changed.id:
+            more = _rows(c)
+            if not more and c.kind != "obstacle":  # a keyframe: leave the run to DNO
+                return None
+            rows += more
+    for f in anchor_frames(len(reference), edited):
+        rows += [(f, 0, a, float(reference[f, 0, a])) for a in (0, 2)]
+    if len(rows) > MAX_ROWS:
+        return None
+    f, j, a, t = (np.array(v) for v in zip(*rows, strict=True))
+    return Residuals(f.astype(np.int64), j.astype(np.int64), a.astype(np.int64), t.astype(np.float32))
+
+
+def gauss_newton_step(joints_of: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, res: Residuals,
+                      damping: float = 1e-3, max_step: float = 0.1,
+                      mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """One damped Gauss-Newton step from z (1, F, D): (Δz (1, F, D), residuals at z (R,)).
+
+    max_step caps ‖Δz‖ at that fraction of ‖z‖ (a trust region for a poorly linear chain); mask
+    (1, F, 1) restricts the step to some latent frames.
+    """
+    n = len(res)
+    zz = z.detach().repeat(n, 1, 1).requires_grad_(True)
+    with torch.enable_grad():
+        r = res.of(joints_of(zz))  # (R, R): row b is the residual vector at copy b of z
+        jac, = torch.autograd.grad(r.diagonal().sum(), zz)  # row b = ∂r_b / ∂z
+    if mask is not None:
+        jac = jac * mask
+    r0 = r[0].detach().double()
+    J = jac.flatten(1).double()  # (R, F·D)
+    jjt = J @ J.T
+    mu = damping * float(jjt.diagonal().mean().clamp_min(1e-12))
+    try:
+        dz = -(J.T @ torch.linalg.solve(jjt + mu * torch.eye(n, dtype=J.dtype), r0))
+    except torch.linalg.LinAlgError:  # a degenerate Jacobian (e.g. all zero): no step
+        dz = torch.zeros_like(J[0])
+    limit = max_step * float(z.norm())
+    norm = float(dz.norm())
+    if norm > limit > 0:
+        dz = dz * (limit / norm)
+    return dz.view_as(z).to(z.dtype), r0.float()
