@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from editing.history import Entry
 from editing.motion import EditError
 
 log = logging.getLogger(__name__)
@@ -141,3 +142,33 @@ class Saver:
                 with self._cv:
                     self._running = False
                     self._cv.notify_all()
+
+
+class Autosaver:
+    """A session's autosave: where it goes (fixed, beside the project, or untitled) and its Saver.
+    A session that is given a project later moves its autosave beside it (removing the untitled one)."""
+
+    def __init__(self, fixed: Path | None = None):
+        self.fixed, self.file = fixed, None
+        self.saver = Saver()
+
+    def request(self, project: Path | None, entries: list[Entry], index: int, prior_id: str, meta: dict) -> None:
+        from editing.files import save_project
+
+        stale = None
+        if self.file is None or (self.fixed is None and project is not None and self.file != autosave_path(project)):
+            stale, self.file = self.file, self.fixed or autosave_path(project)
+            self.file.parent.mkdir(parents=True, exist_ok=True)
+        target = self.file
+
+        def save() -> None:
+            save_project(target, entries, index, prior_id, meta)
+            if stale is not None:
+                stale.unlink(missing_ok=True)
+
+        self.saver.request(save)
+
+    def close(self, remove: bool) -> None:
+        self.saver.close()
+        if remove and self.file is not None:
+            self.file.unlink(missing_ok=True)

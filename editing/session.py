@@ -29,7 +29,7 @@ import numpy as np
 
 from editing import constraints as cons
 from editing import files, ops
-from editing.autosave import Saver, autosave_path
+from editing.autosave import Autosaver
 from editing.core import Core, Event, Snapshot
 from editing.history import DEFAULT_LIMIT_BYTES, History, latent_array
 from editing.motion import EditError, Motion, Settings, joint_index
@@ -60,11 +60,9 @@ class Session:
         self._errors: list[EditError] = []
         self._obstacles = itertools.count(1)
         self._prior_id: str | None = None
-        self._autosave_fixed = Path(autosave) if isinstance(autosave, (str, Path)) else None
-        self._autosave_on = bool(autosave)
-        self.autosave_file: Path | None = None
+        fixed = Path(autosave) if isinstance(autosave, (str, Path)) else None
+        self._autosaver = Autosaver(fixed) if autosave else None
         self._recovered: Path | None = None
-        self._saver = Saver() if self._autosave_on else None
         self.history = History(history_bytes)
         self._core = Core(self.prior, self.history, self._publish, lambda: self._worker.epoch, self._autosave,
                           lambda e: self._on_error(None, e))
@@ -321,8 +319,8 @@ class Session:
         EditError of those commands (TimeoutError if not idle within `timeout` s)."""
         if not self._worker.wait(timeout):
             raise TimeoutError(f"the session is still busy after {timeout} s; call wait() again or cancel()")
-        if self._saver is not None:
-            self._saver.flush(timeout)
+        if self._autosaver is not None:
+            self._autosaver.saver.flush(timeout)
         with self._lock:
             errors, self._errors = self._errors, []
         if errors:
@@ -362,12 +360,10 @@ class Session:
     def close(self, keep_autosave: bool = False) -> None:
         """Stop the worker (cancelling what runs) and remove the autosave: a clean close."""
         self._worker.close()
-        if self._saver is not None:
-            self._saver.close()
-        if not keep_autosave:
-            for p in (self.autosave_file, self._recovered):
-                if p is not None:
-                    p.unlink(missing_ok=True)
+        if self._autosaver is not None:
+            self._autosaver.close(remove=not keep_autosave)
+        if not keep_autosave and self._recovered is not None:
+            self._recovered.unlink(missing_ok=True)
 
     def __enter__(self) -> Session:
         return self
@@ -409,19 +405,11 @@ class Session:
 
     def _autosave(self) -> None:
         """After a commit / undo / redo (worker thread): queue a save of the whole history."""
-        if self._saver is None:
-            return
-        stale = None
-        if self.autosave_file is None or (self._autosave_fixed is None and self.project is not None
-                                          and self.autosave_file != autosave_path(self.project)):
-            stale, self.autosave_file = self.autosave_file, self._autosave_fixed or autosave_path(self.project)
-            self.autosave_file.parent.mkdir(parents=True, exist_ok=True)
-        entries, index, target = list(self.history.entries), self.history.index, self.autosave_file
-        meta, pid = self._meta(), self.prior_id
+        if self._autosaver is not None:
+            self._autosaver.request(self.project, list(self.history.entries), self.history.index, self.prior_id,
+                                    self._meta())
 
-        def save() -> None:
-            files.save_project(target, entries, index, pid, meta)
-            if stale is not None:  # the untitled autosave, now that the project has its own
-                stale.unlink(missing_ok=True)
-
-        self._saver.request(save)
+    @property
+    def autosave_file(self) -> Path | None:
+        """Where this session autosaves (None before its first commit, or with autosave off)."""
+        return self._autosaver.file if self._autosaver is not None else None
