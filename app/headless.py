@@ -78,7 +78,7 @@ class HeadlessStudio:
     def world_xy(self, point: np.ndarray) -> tuple[float, float]:
         """Window coordinates (logical px) of a world point (3,) in the viewport."""
         vp = self.studio.viewport
-        uvw = self.state.camera.project(np.asarray(point, dtype=np.float64), vp.target.size)
+        uvw = self.state.camera.project(np.asarray(point, dtype=np.float64), vp.px)
         return vp.origin[0] + uvw[0] / vp.scale[0], vp.origin[1] + uvw[1] / vp.scale[1]
 
     def joint_xy(self, joint: str | int) -> tuple[float, float]:
@@ -89,7 +89,7 @@ class HeadlessStudio:
 
     def viewport_centre(self) -> tuple[float, float]:
         vp = self.studio.viewport
-        w, h = vp.target.size
+        w, h = vp.px
         return vp.origin[0] + w / 2 / vp.scale[0], vp.origin[1] + h / 2 / vp.scale[1]
 
     def hover(self, x: float, y: float, frames: int = 2) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from app.state import AppState
@@ -12,6 +14,7 @@ from render import (
     HandleState,
     Obstacle,
     Palette,
+    Polyline,
     PoseLayer,
     Scene,
     TargetMarker,
@@ -76,8 +79,17 @@ def scene_obstacles(state: AppState) -> tuple[Obstacle, ...]:
     return tuple(obs)
 
 
-def build_scene(state: AppState) -> Scene:
-    """Everything the viewport shows this frame (the ground alone before there is a motion)."""
+def _scaled(lines: tuple[Polyline, ...], k: float) -> tuple[Polyline, ...]:
+    if k == 1.0:
+        return lines
+    return tuple(replace(p, width_px=p.width_px * k, dots_px=p.dots_px * k) for p in lines)
+
+
+def build_scene(state: AppState, px_scale: float = 1.0) -> Scene:
+    """Everything the viewport shows this frame (the ground alone before there is a motion).
+
+    px_scale: render size / shown size; pixel sizes (handles, lines) shrink by it so that they look
+    the same once the image is scaled up."""
     joints = state.joints
     if joints is None:
         return Scene(PARENTS, camera=state.camera, figure=FIGURE, obstacles=scene_obstacles(state))
@@ -94,5 +106,6 @@ def build_scene(state: AppState) -> Scene:
         onion = onion_skins(joints, frame, tuple(o * step for o in range(-k, k + 1) if o != 0), PALETTE)
     return Scene(PARENTS, camera=state.camera, pose=pose, figure=FIGURE, ghost=ghost, onion_skins=onion,
                  handle_states=handle_states(state, frame) if state.view.handles else None,
-                 targets=targets(state, frame), polylines=lines(state, joints, frame),
+                 handle_px=6.5 * px_scale, targets=targets(state, frame),
+                 polylines=_scaled(lines(state, joints, frame), px_scale),
                  obstacles=scene_obstacles(state), palette=PALETTE)

@@ -54,7 +54,7 @@ class SmokeDriver:
         from dno.skeleton import JOINT_NAMES
 
         state, vp = studio.state, studio.viewport
-        u, v, _ = state.camera.project(state.pose[JOINT_NAMES.index(self.joint)], vp.target.size)
+        u, v, _ = state.camera.project(state.pose[JOINT_NAMES.index(self.joint)], vp.px)
         x, y = vp.origin[0] + u / vp.scale[0], vp.origin[1] + v / vp.scale[1]
         self.result["press"] = [x, y]
         return ev.drag((x, y), (x + self.delta[0], y + self.delta[1]), steps=8) + [[], []]

@@ -69,6 +69,7 @@ class View:
     trajectory: bool = True
     handles: bool = True
     gizmo: bool = True  # the translate gizmo on the selected joint
+    adaptive: bool = True  # render the 3D view smaller while it moves (app.panels.viewport)
     follow: bool = False
 
 

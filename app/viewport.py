@@ -10,6 +10,7 @@ worker streams the result back; nothing here waits for it.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,6 +24,7 @@ PICK_RADIUS_PX = 12.0
 CLICK_SLOP_PX = 3.0  # a press that moves less than this is a click
 PATH_SPACING_M = 0.02
 MIN_PATH_M = 0.1
+DRAG_SEND_S = 1 / 30  # at most this often a new drag target: each one costs the DNO worker a retarget
 MIN_OBSTACLE_M = 0.1
 DEFAULT_OBSTACLE_M = 0.3
 OBSTACLE_HEIGHT_M = 1.0
@@ -90,6 +92,7 @@ class JointDrag:
     anchor: np.ndarray  # (3,) the joint where the drag started; the drag plane goes through it
     offset: np.ndarray  # (3,) joint minus the plane point under the cursor at the press
     last: tuple[float, float] | None = None  # where the last target was sent from
+    sent_at: float = -1.0  # time.monotonic() of the last target
     travel: float = 0.0
 
 
@@ -195,6 +198,10 @@ class ViewportController:
         g.travel += math.hypot(p.du, p.dv)
         if g.last is not None and math.dist(g.last, (p.u, p.v)) < 0.5:
             return
+        now = time.monotonic()
+        if now - g.sent_at < DRAG_SEND_S and not p.released[LEFT]:
+            return  # the release frame always sends, so the last target is where the mouse let go
+        g.sent_at = now
         hit = ray_camera_plane(state.camera, state.camera.pixel_ray(p.u, p.v, p.size), g.anchor)
         if hit is None:
             return

@@ -6,12 +6,17 @@ paths, root trajectory, a root-path constraint, an obstacle, a drag target, the 
 runs on an offscreen EGL framebuffer through `Studio.frame`, the code the window runs. A frame is
 timed from the first event to `ctx.finish()`, so it includes what the software rasteriser spends.
 
+Frames are paced at 60 Hz as the window's vsync paces them (the time left over is slept, which
+is when the DNO worker gets the CPU it shares with the UI); a frame's time is the work alone.
+
 Scenarios, each while the session's worker streams a DNO run into the viewport:
-  drag   - the mouse drags a wrist around a circle, every frame a new target (coalesced into
-           one run): the interaction the editor exists for. Headline median_ms / p95_ms.
-  orbit  - the camera orbits every frame (the 3D view is redrawn every frame: the worst case).
-`steps_streamed` counts the optimisation steps the UI showed during the measured frames.
-Frame times are inflated while other jobs (e.g. training) use the cores: `load` records them.
+  drag   - the mouse drags a wrist around a circle, a new target every frame (coalesced into one
+           run): the interaction the editor exists for. Headline median_ms / p95_ms.
+  orbit  - the drag is held still and the camera orbits every frame, so the 3D view is redrawn
+           every frame as well: the worst case.
+`redrawn_*` are the same figures over only the frames that changed the picture (a frame where
+nothing changed draws nothing); `steps_streamed` counts the optimisation steps the UI showed.
+Frame times are inflated while other jobs use the cores: `load_before` / `load_after` record them.
 """
 
 from __future__ import annotations
@@ -47,12 +52,18 @@ def _stats(ms: list[float]) -> dict:
             "mean_ms": round(float(a.mean()), 2), "fps_median": round(1000.0 / float(np.median(a)), 1)}
 
 
+PERIOD_S = 1 / 60
+
+
 def _frame(hs: HeadlessStudio, events: list) -> float:
+    """One UI frame (finished on the GPU), then sleep out the 60 Hz period; returns the work in ms."""
     t0 = time.perf_counter()
-    hs.frame(events)
+    hs.frame(events, dt=PERIOD_S)
     with hs.ctx:
         hs.ctx.finish()
-    return (time.perf_counter() - t0) * 1e3
+    spent = time.perf_counter() - t0
+    time.sleep(max(0.0, PERIOD_S - spent))
+    return spent * 1e3
 
 
 def full_scene(hs: HeadlessStudio, timeout: float) -> None:
@@ -68,32 +79,33 @@ def full_scene(hs: HeadlessStudio, timeout: float) -> None:
 
 
 def measure(hs: HeadlessStudio, scenario: str, frames: int, warmup: int) -> dict:
-    """Press on the wrist, then time frames while the run streams (drag: the mouse circles)."""
+    """Press on the wrist and start the run, then time frames while it streams."""
     s = hs.state
     s.selected = None
     x0, y0 = hs.joint_xy("right_wrist")
     hs.hover(x0, y0)
     hs.frame([ev.MouseButton(ev.LEFT, True)])
-    ms, redrawn, first_step, last_step = [], 0, None, None
+    hs.frame([ev.MouseMove(x0, y0 - 40)])
+    ms, drawn, steps = [], [], set()
     for i in range(warmup + frames):
         t = i / 40.0
         if scenario == "drag":
-            events = [ev.MouseMove(x0 + 40 * math.sin(t), y0 - 40 + 40 * math.cos(t))]
+            events = [ev.MouseMove(x0 + 40 * math.sin(t), y0 - 80 + 40 * math.cos(t))]
         else:
             s.camera = s.camera.orbit(0.01, 0.0)
             events = []
         dt = _frame(hs, events)
-        snap = s.snap
         if i >= warmup:
             ms.append(dt)
-            redrawn += int(hs.studio.drawn)
-            if snap is not None and snap.busy:
-                first_step = snap.step if first_step is None else first_step
-                last_step = snap.step
+            if hs.studio.drawn:
+                drawn.append(dt)
+            if s.snap is not None and s.snap.busy:
+                steps.add((s.snap.job, s.snap.step))
+    busy = bool(s.snap is not None and s.snap.busy)
     hs.frame([ev.MouseButton(ev.LEFT, False)])
-    streamed = 0 if first_step is None else max(0, last_step - first_step)
-    return {**_stats(ms), "frames": len(ms), "redrawn_frames": redrawn, "steps_streamed": streamed,
-            "busy_at_end": bool(s.snap is not None and s.snap.busy)}
+    redrawn = {f"redrawn_{k}": v for k, v in _stats(drawn).items()} if drawn else {}
+    return {**_stats(ms), "frames": len(ms), "redrawn_frames": len(drawn), **redrawn,
+            "steps_streamed": len(steps), "busy_at_end": busy}
 
 
 def run(prior: Path | None, size: tuple[int, int], frames: int, warmup: int, timeout: float) -> dict:

@@ -64,7 +64,7 @@ def test_the_whole_ui_renders_with_the_default_motion(hs):
     assert rgb.shape == (SIZE[1], SIZE[0], 3)
     assert colour_near(rgb, hs.joint_xy("pelvis"), Palette().handle_normal, radius=2)  # a handle on the pelvis
     assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 500  # panels, text, shading: not a flat clear colour
-    assert hs.studio.viewport.target.size[0] > SIZE[0] // 2
+    assert hs.studio.viewport.px[0] > SIZE[0] // 2
 
 
 def test_hovering_a_handle_highlights_it(hs):
@@ -86,7 +86,7 @@ def test_dragging_a_handle_moves_the_joint_on_a_camera_facing_plane_and_commits(
     c = constraint(hs, "drag:right_wrist@12")
     assert c is not None and hs.state.selected == 21
     to = np.asarray(c.get("to"))
-    size = hs.studio.viewport.target.size
+    size = hs.studio.viewport.px
     u, v, depth = cam.project(to, size)
     ox, oy = hs.studio.viewport.origin
     assert abs(ox + u - (x0 + 60)) < 1.0 and abs(oy + v - (y0 - 45)) < 1.0  # the target follows the cursor

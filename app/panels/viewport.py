@@ -3,6 +3,8 @@ the mouse handling of app.viewport over it, and a status overlay."""
 
 from __future__ import annotations
 
+import time
+
 import moderngl
 import numpy as np
 from imgui_bundle import imgui
@@ -22,6 +24,11 @@ TOOL_HINTS = {
     "path": "Press and drag on the ground to draw the root path over the selected frames (right-drag orbits).",
     "obstacle": "Click the ground to place an obstacle and drag to size it; drag an obstacle to move it.",
 }
+# While the view changes continuously (orbiting, dragging, playing, a run streaming) it renders at
+# this share of its size and is scaled up; when it settles it renders once more at full size.
+# A software rasteriser's cost grows with the pixels it shades (see bench.app).
+INTERACTIVE_SCALE = 0.7
+SETTLE_S = 0.25
 _BUTTONS = (imgui.ButtonFlags_.mouse_button_left | imgui.ButtonFlags_.mouse_button_right
             | imgui.ButtonFlags_.mouse_button_middle)
 
@@ -54,20 +61,34 @@ class ViewportPanel:
         self.controller = ViewportController()
         self.gizmo = Gizmo()
         self._gizmo_hot = False  # the gizmo had the mouse last frame
-        self.target: ViewTarget | None = None
+        self.targets: dict[tuple[int, int], ViewTarget] = {}  # full size and the interactive one
+        self.target: ViewTarget | None = None  # the one shown
+        self.px = (16, 16)  # the viewport's size in framebuffer pixels: projections and picking use it
         self.origin = (0.0, 0.0)  # where the image was drawn (logical px), for tests and screenshots
         self.scale = (1.0, 1.0)
         self.version = 0  # counts 3D renders
         self._key: tuple | None = None
+        self._camera, self._camera_moved = None, 0.0
 
-    def _ensure(self, size: tuple[int, int]) -> ViewTarget:
-        if self.target is None or self.target.size != size:
-            if self.target is not None:
-                self.gui.textures.pop(self.target.colour.glo, None)
-                self.target.release()
-            self.target = ViewTarget(self.ctx, size)
-            self.gui.register(self.target.colour)
-        return self.target
+    def _ensure(self, size: tuple[int, int], full: tuple[int, int]) -> ViewTarget:
+        if size not in self.targets:
+            for key in [k for k in self.targets if k not in (size, full)]:  # a resize: drop the old sizes
+                self.gui.textures.pop(self.targets[key].colour.glo, None)
+                self.targets.pop(key).release()
+            self.targets[size] = ViewTarget(self.ctx, size)
+            self.gui.register(self.targets[size].colour)
+        t = self.targets[size]
+        t.colour.filter = (moderngl.NEAREST, moderngl.NEAREST) if size == full else (moderngl.LINEAR, moderngl.LINEAR)
+        return t
+
+    def interactive(self, state: AppState) -> bool:
+        """Whether the view is changing continuously now (then it renders at INTERACTIVE_SCALE)."""
+        now = time.monotonic()
+        if state.camera != self._camera:
+            self._camera, self._camera_moved = state.camera, now
+        busy = state.snap is not None and state.snap.busy
+        return (self.controller.gesture is not None or self.gizmo.matrix is not None or state.playing or busy
+                or now - self._camera_moved < SETTLE_S)
 
     def draw(self, state: AppState) -> None:
         """The panel body (inside its ImGui window)."""
@@ -77,7 +98,10 @@ class ViewportPanel:
         sx, sy = imgui.get_io().display_framebuffer_scale
         self.scale = (sx, sy)
         px = (max(int(w * sx), 16), max(int(h * sy), 16))
-        target = self._ensure(px)
+        self.px = px
+        k = INTERACTIVE_SCALE if self.interactive(state) and state.view.adaptive else 1.0
+        size = (max(int(px[0] * k), 16), max(int(px[1] * k), 16))
+        target = self.target = self._ensure(size, px)
         origin = imgui.get_cursor_screen_pos()
         self.origin = (origin.x, origin.y)
         imgui.image(imgui.ImTextureRef(target.colour.glo), (w, h), (0, 1), (1, 0))  # GL rows are bottom-up
@@ -91,18 +115,19 @@ class ViewportPanel:
         self._gizmo_hot = self.gizmo.draw(state, self.origin, (w, h), px)
         self.controller.update(Pointer.from_imgui(self.origin, px, self.scale, hovered), state)
         follow(state)
-        key = scene_key(state, px)
+        key = scene_key(state, size)
         if key != self._key:  # most UI frames show the same scene: render only when it changed
-            self.renderer.render(build_scene(state), target.framebuffer, px)
+            self.renderer.render(build_scene(state, size[0] / px[0]), target.framebuffer, size)
             self._key = key
             self.version += 1
             self.gui.touch(target.colour.glo)
         overlay(state, self.origin, (w, h))
 
     def release(self) -> None:
-        if self.target is not None:
-            self.target.release()
-            self.target = None
+        for t in self.targets.values():
+            t.release()
+        self.targets.clear()
+        self.target = None
 
 
 def scene_key(state: AppState, size: tuple[int, int]) -> tuple:
