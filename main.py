@@ -2,7 +2,7 @@
 
     python main.py [FILE] [--prior P]          the editor window (FILE: a motion or a .dno project;
                                                without one, the shipped default motion)
-    python main.py --headless --ui [--open FILE] [--demo drag|path] [--size WxH] --screenshot OUT.png
+    python main.py --headless --ui [--open FILE] [--demo drag|path|obstacle] [--size WxH] --screenshot OUT.png
                                                the whole editor UI rendered without a display
     python main.py --headless --open FILE [--frame N] [--size 1280x720] --screenshot OUT.png
     python main.py --headless --open FILE --frames A:B [--size WxH] --video OUT.mp4
@@ -204,7 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--screenshot", type=Path, help="write one frame as PNG")
     parser.add_argument("--video", type=Path, help="write the frame range as MP4")
     parser.add_argument("--ui", action="store_true", help="with --headless: render the whole editor UI")
-    parser.add_argument("--demo", choices=("none", "drag", "path"), default="none",
+    parser.add_argument("--demo", choices=("none", "drag", "path", "obstacle"), default="none",
                         help="with --headless --ui: a scripted edit before the screenshot")
     parser.add_argument("--prior", type=Path, help="the prior file (default: assets/prior.pt)")
     parser.add_argument("--script", type=Path, help="with --headless: run a Python script on an editing session "

@@ -63,7 +63,7 @@ def draw_curve(hs: HeadlessStudio, length_m: float = 2.5, bend: float = 0.8) -> 
     heading = heading / (np.linalg.norm(heading) + 1e-9) if np.linalg.norm(heading) > 0.2 else np.array([0.0, 1.0])
     side = np.array([heading[1], -heading[0]])
     t = np.linspace(0.0, 1.0, 12)
-    pts = start + np.outer(t * length_m, heading) + np.outer(bend * np.sin(t * math.pi * 0.9) * t, side)
+    pts = start + np.outer(t * length_m, heading) + np.outer(bend * np.sin(t * math.pi), side)
     hs.state.tool = "path"
     hs.play(ground_stroke(hs, pts))
     hs.state.tool = "drag"
@@ -91,27 +91,42 @@ def stream(hs: HeadlessStudio, steps: int, timeout: float = 60.0) -> None:
         time.sleep(0.005)
 
 
+DEMOS = ("none", "drag", "path", "obstacle")
+
+
+def run_demo(hs: HeadlessStudio, demo: str, timeout: float = 600.0) -> None:
+    """A scripted edit through synthetic input: "drag" the right wrist up at frame 40, draw a
+    curved root "path", or put an "obstacle" on the walk; each waits for the result."""
+    s = hs.state
+    if demo == "drag":
+        go_to_frame(hs, min(40, s.frames - 1))
+        drag_joint(hs, "right_wrist", (70, -110))
+        hs.settle(timeout)
+    elif demo == "path":
+        s.frame_motion(s.joints)
+        go_to_frame(hs, s.frames // 2, look=False)
+        draw_curve(hs, length_m=float(np.linalg.norm(s.joints[-1, 0, [0, 2]] - s.joints[0, 0, [0, 2]])))
+        hs.settle(timeout)
+        s.view.onion, s.view.onion_count, s.view.onion_step = True, 4, 12
+    elif demo == "obstacle":
+        s.frame_motion(s.joints)
+        go_to_frame(hs, s.frames // 2, look=False)
+        walk = s.joints[-1, 0, [0, 2]] - s.joints[0, 0, [0, 2]]
+        side = np.array([walk[1], -walk[0]]) / (np.linalg.norm(walk) + 1e-9)
+        mid = s.joints[s.frames // 2, 0, [0, 2]] + 0.12 * side
+        place_obstacle(hs, (float(mid[0]), float(mid[1])), 0.35)
+        hs.settle(timeout)
+        s.view.onion, s.view.onion_count, s.view.onion_step = True, 4, 12
+        go_to_frame(hs, s.frames // 2 + 14, look=False)
+    elif demo != "none":
+        raise ValueError(f"unknown demo {demo!r}; choose one of {', '.join(DEMOS)}")
+
+
 def screenshot(host: Host, out: Path, size: tuple[int, int] = (1600, 900), demo: str = "none",
                timeout: float = 600.0) -> Path:
-    """Render the editor headless after an optional scripted demo ("none" | "drag" | "path") and save a PNG."""
+    """Render the editor headless after an optional scripted demo (see run_demo) and save a PNG."""
     with HeadlessStudio(host, size) as hs:
         hs.settle(timeout)
-        s = hs.state
-        if demo in ("drag", "path"):
-            s.view.onion = demo == "path"
-            go_to_frame(hs, min(40, s.frames - 1))
-            s.selected = None
-            drag_joint(hs, "right_wrist", (70, -110), release=demo == "path")
-            if demo == "path":
-                hs.settle(timeout)
-            else:
-                stream(hs, steps=12, timeout=timeout)
-        if demo == "path":
-            draw_curve(hs)
-            hs.settle(timeout)
-            place_obstacle(hs, tuple(s.joints[s.frames // 2, 0, [0, 2]] + np.array([0.5, 0.3])), 0.3)
-            hs.settle(timeout)
-            s.view.motion_paths = True
-            s.selected = 21
+        run_demo(hs, demo, timeout)
         hs.play([], then=3)
         return save_png(out, hs.read_rgb())

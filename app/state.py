@@ -193,7 +193,7 @@ class AppState:
         """Aim the camera at the whole motion (F, 22, 3), keeping its angles: every frame in view."""
         pts = joints[:: max(1, len(joints) // 24)].reshape(-1, 3)
         pts = np.concatenate([pts, pts * np.array([1.0, 0.0, 1.0])])  # and the floor under it
-        self.camera = self.camera.framing(pts, margin=1.1)
+        self.camera = self.camera.framing(pts, margin=0.8)  # framing fits a sphere: looser than the box
 
     def _follow_job(self, old, snap) -> None:
         if snap.busy and (not self._was_busy or (old is not None and old.job != snap.job)):

@@ -3,7 +3,7 @@ optimisation (ImPlot), cancel, and the objective error of the last one."""
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import fields, replace
 
 import numpy as np
 from imgui_bundle import imgui, implot
@@ -89,6 +89,7 @@ def settings(state: AppState) -> None:
     if c:
         changed["content_weight"] = v
     tip("Weight of content preservation away from the edit (pose and root path)")
+    changed.update(solver_options(cfg))
     if changed:
         state.act("optimizer settings", session.configure, **changed)
     c, v = imgui.slider_int("DDIM steps", session.settings.ddim_steps, 1, 20)
@@ -97,6 +98,32 @@ def settings(state: AppState) -> None:
     tip("The DDIM chain new motions are made with (generate, import). A latent keeps the chain it was made "
         "with, so edits of the current motion keep its own.")
     imgui.pop_item_width()
+
+
+SOLVERS = ("gauss-newton", "dno")
+
+
+def solver_options(cfg) -> dict:
+    """The solver and pelvis / window options, where this version of editing.EditConfig has them."""
+    names = {f.name for f in fields(cfg)}
+    changed = {}
+    if "solver" in names:
+        current = SOLVERS.index(cfg.solver) if cfg.solver in SOLVERS else 0
+        c, i = imgui.combo("Solver", current, ["Gauss-Newton, then DNO", "DNO only"])
+        if c:
+            changed["solver"] = SOLVERS[i]
+        tip("Point edits (drags, root paths) can start with latent Gauss-Newton steps, then DNO refines")
+    if "hold_root" in names:
+        c, v = imgui.checkbox("Hold the pelvis path", cfg.hold_root)
+        if c:
+            changed["hold_root"] = v
+        tip("Joint drags, pins and keyframes keep the whole pelvis path (no walking off)")
+    if "window" in names:
+        c, v = imgui.slider_int("Window frames", cfg.window, 0, 60)
+        if c:
+            changed["window"] = v
+        tip("Only latent frames this close to the edit change (0: the whole latent)")
+    return changed
 
 
 def _set_ddim_steps(state: AppState, steps: int) -> None:
