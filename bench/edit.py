@@ -206,6 +206,7 @@ def main(argv: list[str] | None = None) -> None:
                 for _ in range(1 if kind == "inbetween" else args.trials)]
         out[kind] = summary(rows, edit.tol_cm)
         print(kind, json.dumps(out[kind]), flush=True)
+        out[kind]["trials"] = [{k: (round(v, 4) if isinstance(v, float) else v) for k, v in r.items()} for r in rows]
     originals = []
     for z in zs:
         s.load_latent(latent_array(z))

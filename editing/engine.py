@@ -12,7 +12,7 @@ Only the session's worker thread calls into this module.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -22,7 +22,7 @@ from dno.diffusion import ddim_sample, ddim_timesteps
 from dno.optimize import DNO, DNOConfig, StepInfo, normalize_per_sample
 from editing.constraints import Constraint
 from editing.motion import EditError, Motion, Settings
-from editing.solver import Residuals, edit_residuals, gauss_newton_step
+from editing.solver import Residuals, edit_residuals, jacobian, lm_step, same_rows
 
 
 def denoiser_for(prior, settings: Settings):
@@ -60,6 +60,7 @@ class Problem:
     residuals: Residuals | None = None  # point residuals for Gauss-Newton steps (None: DNO only)
     gn_iterations: int = 0
     gn_damping: float = 1e-3
+    anchor_tol: float = 0.03  # m: how far a pelvis anchor may be off when the run stops
 
 
 class LocalDNO(DNO):
@@ -132,9 +133,11 @@ def edit_problem(settings: Settings, motion: Motion, z: np.ndarray, constraints:
                         lambda_cont=cfg.lambda_cont, ddim_steps=settings.ddim_steps, optimizer=cfg.optimizer,
                         momentum=cfg.momentum)
     edited = changed.edited_frames(motion.joints)
-    residuals = edit_residuals(changed, constraints, motion.joints, edited) if cfg.solver == "gauss-newton" else None
+    residuals = edit_residuals(changed, constraints, motion.joints, edited, cfg.gn_anchors) \
+        if cfg.solver == "gauss-newton" else None
     return Problem(crit, worst_stop(constraints, frames), (cfg.tol_cm / 100.0) ** 2, cfg.max_steps, dno_cfg, z,
-                   window_mask(frames, edited, cfg.window), residuals, cfg.gn_iterations, cfg.gn_damping)
+                   window_mask(frames, edited, cfg.window), residuals, cfg.gn_iterations, cfg.gn_damping,
+                   cfg.anchor_tol_cm / 100.0)
 
 
 def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | None, seed: int) -> Problem:
@@ -145,6 +148,9 @@ def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | Non
                         lambda_decorr=1e3, ddim_steps=settings.ddim_steps, seed=seed)
     tol = (cfg.tol_cm / 100.0) ** 2 if stop is not None else 0.0
     return Problem(criterion, stop, tol, cfg.task_steps, dno_cfg)
+
+
+BACKTRACK = (1.0, 0.5, 0.25)  # fractions of a Gauss-Newton step tried, longest first
 
 
 class Run:
@@ -161,6 +167,8 @@ class Run:
         self.problem = problem
         self.left = problem.budget
         self.gn_left = problem.gn_iterations if problem.residuals is not None else 0
+        self._jac: torch.Tensor | None = None  # the kept Gauss-Newton Jacobian and residuals at dno.z
+        self._r: torch.Tensor | None = None
         self.shown_z = np.array(z0, np.float32)
         self.last: StepInfo | None = None
         self.steps = 0
@@ -173,45 +181,67 @@ class Run:
             self.gn_left -= 1
             return self._gauss_newton()
         z_in = self.dno.z[0].detach().numpy().copy()
+        self._jac = None  # z moves without Gauss-Newton: a kept Jacobian would be stale
         info = self.dno.step()  # decodes z_in, then updates z
         if not info.reverted:
             self.shown_z, self.last = z_in, info
         return info
 
     def _gauss_newton(self) -> StepInfo:
-        """A Gauss-Newton step, then a plain decode of the new latent: the info shows the updated motion."""
-        z = self.dno.z[:1]
-        dz, _ = gauss_newton_step(lambda zz: self.prior.to_joints(self.dno.decode(zz)), z, self.problem.residuals,
-                                  self.problem.gn_damping, mask=self.dno.frame_mask)
-        z_new = z + dz
+        """A Gauss-Newton step with backtracking, then a plain decode of the new latent (the info shows
+        the updated motion; a rejected try is marked reverted, so it is never shown).
+
+        The Jacobian is kept and reused (a chord step, forward passes only) while that keeps reducing
+        the residuals; when it does not, a fresh one is computed in the same step; when that fails too,
+        DNO steps take over from the last good latent.
+        """
+        z, res = self.dno.z[:1], self.problem.residuals
+        for fresh in (self._jac is None, True):  # a failed chord step retries at once with a fresh Jacobian
+            if fresh:
+                self._jac, self._r = jacobian(lambda zz: self.prior.to_joints(self.dno.decode(zz)), z, res,
+                                              self.dno.frame_mask)
+            d = lm_step(self._jac, self._r, float(z.norm()), self.problem.gn_damping).view_as(z).to(z.dtype)
+            for alpha in BACKTRACK:
+                info, r_new, z_new = self._try(z + alpha * d, res)
+                if not info.reverted and float(r_new.norm()) < float(self._r.norm()):
+                    self.dno.z, self._r = z_new, r_new
+                    self.shown_z, self.last = z_new[0].numpy().copy(), info
+                    return info
+            if fresh:
+                break
+        self.gn_left = 0  # not converging: DNO steps from the last good latent
+        self._jac = None
+        return replace(info, reverted=(0,))  # keeps the last good motion on screen
+
+    def _try(self, z_new: torch.Tensor, res: Residuals) -> tuple[StepInfo, torch.Tensor, torch.Tensor]:
+        """Decode a candidate latent: (its StepInfo, marked reverted unless finite; residuals; z)."""
         with torch.no_grad():
             x = self.dno.decode(z_new)
             joints = self.prior.to_joints(x)
-            crit = self.problem.criterion.loss(joints, x)
+            crit = self.problem.criterion.loss(joints, x).numpy()
             stop = self.problem.stop.loss(joints, x).numpy() if self.problem.stop is not None else None
-        terms = {"criterion": crit.numpy(), "decorr": np.zeros(1), "cont": np.zeros(1), "total": crit.numpy()}
-        finite = bool(torch.isfinite(joints).all() and np.all(np.isfinite(terms["total"])))
-        info = StepInfo(self.steps, 0.0, terms, np.array([float(dz.norm())]), x, joints.numpy(), np.zeros(1, int),
+            r_new = res.of(joints)[0].double()
+        finite = bool(torch.isfinite(joints).all() and torch.isfinite(r_new).all())
+        terms = {"criterion": crit, "decorr": np.zeros(1), "cont": np.zeros(1), "total": crit}
+        info = StepInfo(self.steps, 0.0, terms, np.zeros(1), x, joints.numpy(), np.zeros(1, int),
                         () if finite else (0,), stop)
-        if finite and (self.last is None or not self._worse(info)):
-            self.dno.z = z_new.detach().clone()
-            self.shown_z, self.last = z_new[0].detach().numpy().copy(), info
-        else:
-            self.gn_left = 0  # not converging: DNO steps from the last good latent
-        return info
-
-    def _worse(self, info: StepInfo) -> bool:
-        return info.stop_loss is not None and self.last.stop_loss is not None and \
-            float(info.stop_loss[0]) > float(self.last.stop_loss[0])
+        return info, r_new, z_new.detach().clone()
 
     def retarget(self, problem: Problem) -> None:
         """Follow a moved target (a coalesced drag update): same z and Adam state, a fresh budget."""
+        old = self.problem.residuals
         self.dno.update_criterion(problem.criterion, problem.stop)
         self.dno.set_mask(problem.frame_mask)
         self.problem = problem
         self.left = problem.budget
         self.gn_left = problem.gn_iterations if problem.residuals is not None else 0
         self.last = None  # the old target's error says nothing about the new one
+        keep = self._jac is not None and old is not None and problem.residuals is not None and \
+            same_rows(old, problem.residuals)
+        if keep:  # the same rows at the same z: only the residuals move with the target
+            self._r = self._r + torch.as_tensor(old.targets - problem.residuals.targets, dtype=self._r.dtype)
+        else:
+            self._jac = None
 
     @property
     def objective(self) -> float:
@@ -220,9 +250,16 @@ class Run:
             return math.inf
         return float(np.sqrt(max(0.0, float(self.last.stop_loss[0]))))
 
+    def _anchors_hold(self) -> bool:
+        """While Gauss-Newton steps run, the pelvis anchors must also be within the tolerance."""
+        res = self.problem.residuals
+        if self.gn_left <= 0 or res is None or not res.anchors or self._r is None:
+            return True
+        return float(self._r[-res.anchors:].abs().max()) <= self.problem.anchor_tol
+
     @property
     def reason(self) -> str:
         """Why the run is over ("tol" | "steps"), or "" while it should go on."""
-        if self.problem.tol > 0 and self.objective ** 2 <= self.problem.tol:
+        if self.problem.tol > 0 and self.objective ** 2 <= self.problem.tol and self._anchors_hold():
             return "tol"
         return "steps" if self.left <= 0 else ""

@@ -70,9 +70,11 @@ class EditConfig:
     """
 
     solver: str = "gauss-newton"  # point edits start with latent Gauss-Newton steps (editing.solver); "dno": never
-    gn_iterations: int = 4  # at most this many Gauss-Newton steps per target before DNO steps take over
+    gn_iterations: int = 8  # at most this many Gauss-Newton steps per target before DNO steps take over
     gn_damping: float = 1e-3
-    lr: float = 0.1  # DNO steps: constant: no warm-up, no decay
+    gn_anchors: bool = True  # Gauss-Newton rows also hold the pelvis ground position outside the edit
+    anchor_tol_cm: float = 3.0  # ... to within this when a Gauss-Newton run stops
+    lr: float = 0.05  # DNO steps: constant: no warm-up, no decay
     optimizer: str = "adam"  # "adam" (the paper's) or "sgd" (heavy ball along the normalised gradient)
     momentum: float = 0.9  # sgd only
     max_steps: int = 40  # per target: a coalesced target update gives the run this many steps again
@@ -82,7 +84,7 @@ class EditConfig:
     content_weight: float = 1.0  # ContentPreservation of pose and root path away from the edit
     ramp: int = 10  # frames over which content preservation fades in around the edit
     hold_root: bool = True  # joint drags, pins and keyframes keep the whole pelvis path (no walking off)
-    window: int = 0  # > 0: only latent frames within this many frames of the edit change (0: the whole latent)
+    window: int = 15  # > 0: only latent frames within this many frames of the edit change (0: the whole latent)
     task_steps: int = 300  # whole-motion tasks (generate-by-task, in-between, blend, complete, refine)
     task_lr: float = 0.05
     fit_steps: int = 150  # import: DNO fit after inversion

@@ -8,7 +8,7 @@ One Levenberg-Marquardt step on point residuals r(z) (R,) with Jacobian J (R, F�
 is the smallest latent change that zeroes the linearised residuals; it reaches a drag target in one
 to three steps where normalised-gradient DNO takes tens. Residual rows also hold the pelvis's ground
 position at anchor frames outside the edit, so the root path there stays where it was. J comes from
-one backward pass through R stacked copies of z. This is an optimiser of the same latent DNO
+one forward pass and R backward passes. This is an optimiser of the same latent DNO
 optimises (it runs first; DNO steps take over if it does not converge, see editing.engine.Run).
 """
 
@@ -34,6 +34,7 @@ class Residuals:
     joints: np.ndarray
     axes: np.ndarray
     targets: np.ndarray
+    anchors: int = 0  # the last `anchors` rows hold the pelvis at anchor frames
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -44,7 +45,7 @@ class Residuals:
         return picked - torch.as_tensor(self.targets, dtype=joints.dtype)
 
 
-def _rows(c: Constraint) -> list[tuple[int, int, int, float]]:
+def point_rows(c: Constraint) -> list[tuple[int, int, int, float]]:
     """(frame, joint, axis, target) rows of a point constraint; [] for kinds that are not points."""
     p = dict(c.params)
     if c.kind == "drag":
@@ -66,51 +67,60 @@ def anchor_frames(frames: int, edited: list[int], gap: int = ANCHOR_GAP) -> list
 
 
 def edit_residuals(changed: Constraint, others: tuple[Constraint, ...], reference: np.ndarray,
-                   edited: list[int]) -> Residuals | None:
-    """The residuals of a point edit (drag / pin / path) plus the other enabled point constraints and
-    the root anchors on `reference` (F, 22, 3); None when the edit is not a point edit or too big."""
-    rows = _rows(changed)
+                   edited: list[int], anchors: bool = True) -> Residuals | None:
+    """The residuals of a point edit (drag / path) plus the other enabled point constraints and (anchors)
+    the pelvis ground position at anchor frames of `reference` (F, 22, 3); None when the edit is not
+    a point edit or has too many rows."""
+    rows = point_rows(changed)
     if not rows or changed.kind == "pin":
         return None
     for c in others:
         if c.enabled and c.id != changed.id:
-            more = _rows(c)
+            more = point_rows(c)
             if not more and c.kind != "obstacle":  # a keyframe: leave the run to DNO
                 return None
             rows += more
-    for f in anchor_frames(len(reference), edited):
-        rows += [(f, 0, a, float(reference[f, 0, a])) for a in (0, 2)]
+    held = [(f, 0, a, float(reference[f, 0, a])) for f in anchor_frames(len(reference), edited) for a in (0, 2)]
+    rows += held if anchors else []
     if len(rows) > MAX_ROWS:
         return None
     f, j, a, t = (np.array(v) for v in zip(*rows, strict=True))
-    return Residuals(f.astype(np.int64), j.astype(np.int64), a.astype(np.int64), t.astype(np.float32))
+    return Residuals(f.astype(np.int64), j.astype(np.int64), a.astype(np.int64), t.astype(np.float32),
+                     len(held) if anchors else 0)
 
 
-def gauss_newton_step(joints_of: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, res: Residuals,
-                      damping: float = 1e-3, max_step: float = 0.1,
-                      mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """One damped Gauss-Newton step from z (1, F, D): (Δz (1, F, D), residuals at z (R,)).
-
-    max_step caps ‖Δz‖ at that fraction of ‖z‖ (a trust region for a poorly linear chain); mask
-    (1, F, 1) restricts the step to some latent frames.
-    """
+def jacobian(joints_of: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, res: Residuals,
+             mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(J (R, F·D) float64, residuals (R,) float64) at z (1, F, D); mask (1, F, 1) zeroes the columns
+    of latent frames the step may not change."""
     n = len(res)
-    zz = z.detach().repeat(n, 1, 1).requires_grad_(True)
+    zz = z.detach().clone().requires_grad_(True)
     with torch.enable_grad():
-        r = res.of(joints_of(zz))  # (R, R): row b is the residual vector at copy b of z
-        jac, = torch.autograd.grad(r.diagonal().sum(), zz)  # row b = ∂r_b / ∂z
+        r = res.of(joints_of(zz))[0]  # (R,)
+        # one backward per row through the kept graph: on a CPU this beats R stacked copies of z
+        # (measured: 9 rows ≈ 1 forward + 9 backwards ≈ 0.6x the stacked batch) and torch.func.vmap
+        rows = [torch.autograd.grad(r[i], zz, retain_graph=i + 1 < n)[0] for i in range(n)]
+    jac = torch.cat(rows)  # (R, F, D)
     if mask is not None:
         jac = jac * mask
-    r0 = r[0].detach().double()
-    J = jac.flatten(1).double()  # (R, F·D)
+    return jac.flatten(1).double(), r.detach().double()
+
+
+def lm_step(J: torch.Tensor, r: torch.Tensor, z_norm: float, damping: float = 1e-3,
+            max_step: float = 0.1) -> torch.Tensor:
+    """Δz (F·D,) float64 = −Jᵀ (J Jᵀ + μ I)⁻¹ r with μ = damping · mean(diag(J Jᵀ)), its norm capped at
+    max_step · ‖z‖ (a trust region for a chain that is not linear far out)."""
     jjt = J @ J.T
     mu = damping * float(jjt.diagonal().mean().clamp_min(1e-12))
     try:
-        dz = -(J.T @ torch.linalg.solve(jjt + mu * torch.eye(n, dtype=J.dtype), r0))
+        dz = -(J.T @ torch.linalg.solve(jjt + mu * torch.eye(len(r), dtype=J.dtype), r))
     except torch.linalg.LinAlgError:  # a degenerate Jacobian (e.g. all zero): no step
-        dz = torch.zeros_like(J[0])
-    limit = max_step * float(z.norm())
-    norm = float(dz.norm())
-    if norm > limit > 0:
-        dz = dz * (limit / norm)
-    return dz.view_as(z).to(z.dtype), r0.float()
+        return torch.zeros_like(J[0])
+    norm, limit = float(dz.norm()), max_step * z_norm
+    return dz * (limit / norm) if norm > limit > 0 else dz
+
+
+def same_rows(a: Residuals, b: Residuals) -> bool:
+    """Whether two residual sets differ only in their targets (then a Jacobian carries over)."""
+    return len(a) == len(b) and all(np.array_equal(x, y) for x, y in
+                                    ((a.frames, b.frames), (a.joints, b.joints), (a.axes, b.axes)))
