@@ -137,7 +137,7 @@ class Host:
         from editing import Session
 
         old = self.session
-        new = Session.recover(autosave, prior=old.prior if old is not None else None)
+        new = Session.recover(autosave, prior=old.prior if old is not None else None, threads=EDITOR_THREADS)
         if old is not None:
             old.close(keep_autosave=True)
         self.recoverable = [r for r in self.recoverable if Path(r.path) != Path(autosave)]

@@ -241,3 +241,43 @@ def test_the_gizmo_moves_the_selected_joint_along_one_axis(hs):
     hs.settle()
     to = np.asarray(constraint(hs, "drag:right_wrist@0").get("to"))
     assert to[0] > before[0] + 0.05 and np.allclose(to[1:], before[1:], atol=1e-5)  # x moved, y and z did not
+
+
+def test_mp4_export_runs_a_few_frames_per_ui_frame(hs, tmp_path):
+    hs.state.range = (0, 9)
+    files.perform(hs.studio, "export_mp4", tmp_path / "clip")
+    assert hs.studio.video is not None  # the export is under way, the UI keeps running
+    for _ in range(20):
+        if hs.studio.video is None:
+            break
+        hs.frame()
+    assert hs.studio.video is None and (tmp_path / "clip.mp4").stat().st_size > 1000
+
+
+def test_task_alternatives_are_history_entries_to_choose_from(hs):
+    from app.panels import tasks
+
+    f = tasks.form(hs.state)
+    f.count, f.seed, f.frames = 3, 5, F
+    tasks._run(hs.state, f, "generate", lambda seed: hs.state.session.generate(seed, F))
+    hs.settle()
+    assert hs.state.snap.labels[1:] == tuple(f"generate motion (seed {k}, {F} frames)" for k in (5, 6, 7))
+    assert f.alternatives.first == 1 and f.alternatives.seeds == [5, 6, 7]
+    from app.panels.edit import go_to
+
+    go_to(hs.state, 2)  # choose seed 6
+    hs.settle()
+    assert hs.state.snap.index == 2
+
+
+def test_recovering_an_autosave_replaces_the_session(hs, tmp_path):
+    drag_joint(hs, "left_wrist", (20, -20), steps=2)
+    hs.settle()
+    hs.state.session.save(tmp_path / "crashed.dno")
+    hs.state.session.wait()
+    old = hs.state.session
+    hs.state.host.recover(tmp_path / "crashed.dno")
+    hs.settle()
+    assert hs.state.session is not old and hs.studio.console.namespace["s"] is hs.state.session
+    assert hs.state.snap.labels[-1] == "drag left_wrist @ 0"
+    hs.state.session.close()
