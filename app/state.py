@@ -181,13 +181,18 @@ class AppState:
             self.messages.error(snap.error)
         self._follow_job(old, snap)
         if snap.motion is not None and _new_motion(old, snap):
-            self.frame_motion(np.asarray(snap.motion.joints))
+            self.frame_pose(np.asarray(snap.motion.joints[min(self.frame, snap.motion.frames - 1)]))
         motion = snap.shown
         if motion is not None and self.ghost is not None and len(self.ghost) != motion.frames:
             self.ghost = None
         if motion is not None and self.range is not None:
             a, b = self.range
             self.range = (min(a, motion.frames - 1), min(b, motion.frames - 1))
+
+    def frame_pose(self, pose: np.ndarray, room: float = 1.6) -> None:
+        """Aim the camera at a pose (22, 3) with `room` around it, keeping the camera's angles."""
+        pts = np.concatenate([pose, pose[:1] * np.array([1.0, 0.0, 1.0])])  # and the floor under the root
+        self.camera = self.camera.framing(pts, margin=1.3).zoom(room)
 
     def frame_motion(self, joints: np.ndarray) -> None:
         """Aim the camera at the whole motion (F, 22, 3), keeping its angles: every frame in view."""

@@ -279,8 +279,5 @@ def submit_path(state: AppState, points: list[tuple[float, float]]) -> bool:
 
 def frame_character(state: AppState) -> None:
     """Aim the camera at the current pose and back off until it fits (the F key)."""
-    pose = state.pose
-    if pose is None:
-        return
-    pts = np.concatenate([pose, pose[:1] * np.array([1.0, 0.0, 1.0])])  # include the floor under the root
-    state.camera = state.camera.framing(pts, margin=1.3)
+    if state.pose is not None:
+        state.frame_pose(state.pose, room=1.0)

@@ -24,6 +24,7 @@ log = logging.getLogger(__name__)
 # (studio, frame number) -> extra events, or None to quit; an optional .after(studio, screen) runs after
 # every drawn frame, before the buffers swap (for screenshots).
 Driver = Callable[[object, int], list | None]
+FRAME_S = 1 / 60
 
 
 class WindowUnavailable(RuntimeError):
@@ -107,6 +108,9 @@ def _loop(window, ctx, studio, queue: list, driver: Driver | None) -> None:
     last = time.perf_counter()
     n = 0
     while not glfw.window_should_close(window) and not studio.state.quit:
+        # At most 60 frames a second, even where vsync does nothing (Xvfb): the time left is slept,
+        # and that is when the DNO worker thread gets the CPU (and the GIL) it shares with the UI.
+        time.sleep(max(0.0, FRAME_S - (time.perf_counter() - last)))
         glfw.poll_events() if _animating(studio) or queue or driver else glfw.wait_events_timeout(1 / 30)
         if driver is not None:
             extra = driver(studio, n)

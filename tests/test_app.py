@@ -235,7 +235,7 @@ def test_the_gizmo_moves_the_selected_joint_along_one_axis(hs):
     before = hs.state.pose[21].copy()
     o, x = np.array(hs.world_xy(before)), np.array(hs.world_xy(before + np.array([0.3, 0.0, 0.0])))
     along = (x - o) / np.linalg.norm(x - o)
-    start = o + 40 * along  # on the gizmo's X arrow
+    start = o + 25 * along  # on the gizmo's X arrow (its length is a share of the view)
     hs.hover(*start)
     hs.play(ev.drag(tuple(start), tuple(start + 40 * along), steps=4))
     hs.settle()
