@@ -103,7 +103,8 @@ class Canvas:
         self.redrawn = sum(w * h for _, _, w, h in rects) / (size[0] * size[1])
         if not rects:
             return False
-        self.gui.draw(lists, self.framebuffer, size, rects, clear)
+        display = (origin[0], origin[1], draw_data.display_size.x, draw_data.display_size.y)
+        self.gui.draw(lists, self.framebuffer, size, rects, clear, display)
         self.ctx.copy_framebuffer(target, self.framebuffer)
         return True
 

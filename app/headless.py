@@ -24,15 +24,18 @@ from render import OffscreenTarget, create_headless_context
 
 
 class HeadlessStudio:
-    """A Studio drawing into an offscreen target of `size` (logical = physical pixels)."""
+    """A Studio drawing into an offscreen target: `size` logical pixels, `scale` framebuffer pixels
+    per logical pixel (2 acts like a high-DPI display whose window coordinates are logical)."""
 
-    def __init__(self, host: Host, size: tuple[int, int] = (1280, 720), ctx: moderngl.Context | None = None) -> None:
+    def __init__(self, host: Host, size: tuple[int, int] = (1280, 720), ctx: moderngl.Context | None = None,
+                 scale: float = 1.0) -> None:
         self._own_ctx = ctx is None
         self.ctx = ctx or create_headless_context()
         self.size = (int(size[0]), int(size[1]))
+        self.scale = float(scale)
         self.host = host
         with self.ctx:
-            self.target = OffscreenTarget(self.ctx, self.size)
+            self.target = OffscreenTarget(self.ctx, (round(self.size[0] * scale), round(self.size[1] * scale)))
             self.studio = Studio(self.ctx, host)
         self.dt = 1.0 / 60.0
 
@@ -42,7 +45,8 @@ class HeadlessStudio:
 
     def frame(self, events: Iterable[Event] = (), dt: float | None = None) -> None:
         with self.ctx:
-            self.studio.frame(list(events), self.dt if dt is None else dt, self.size, self.target.framebuffer)
+            self.studio.frame(list(events), self.dt if dt is None else dt, self.size, self.target.framebuffer,
+                              (self.scale, self.scale))
 
     def play(self, frames: Sequence[Sequence[Event]], then: int = 1) -> None:
         """One UI frame per element of `frames` (see app.events.click / drag / chord), then `then` idle frames."""

@@ -188,17 +188,22 @@ class ImGuiRenderer:
         self._update_textures()
 
     def draw(self, lists: list[DrawList], framebuffer: moderngl.Framebuffer, size: tuple[int, int],
-             rects: list[Rect], clear: tuple[float, float, float, float]) -> None:
+             rects: list[Rect], clear: tuple[float, float, float, float],
+             display: tuple[float, float, float, float] | None = None) -> None:
         """Clear `rects` (framebuffer pixels, top-left origin) of `framebuffer` and draw `lists` into them.
 
-        Everything outside the rectangles is left alone, so a persistent framebuffer only pays
-        for what changed (app.canvas decides which rectangles those are).
+        display: ImGui's display rectangle (x, y, w, h) in its own (logical) coordinates, which
+        fill the framebuffer's `size` pixels (default: the same numbers). Everything outside the
+        rectangles is left alone, so a persistent framebuffer only pays for what changed
+        (app.canvas decides which rectangles those are).
         """
         ctx = self.ctx
+        display = display or (0.0, 0.0, float(size[0]), float(size[1]))
+        self._filter(size[0] != round(display[2]))
         framebuffer.viewport = (0, 0, *size)
         framebuffer.color_mask, framebuffer.depth_mask = (True, True, True, True), False
         framebuffer.use()
-        self.prog["u_proj"].write(_ortho(0.0, 0.0, float(size[0]), float(size[1])).tobytes())
+        self.prog["u_proj"].write(_ortho(*display).tobytes())
         self.prog["u_tex"].value = 0
         self._upload(lists)
         ctx.enable_only(moderngl.NOTHING)
@@ -215,6 +220,13 @@ class ImGuiRenderer:
         ctx.scissor = None
         ctx.disable(moderngl.BLEND)
         framebuffer.depth_mask = True
+
+    def _filter(self, scaled: bool) -> None:
+        """NEAREST for glyphs drawn 1:1 (crisp and cheap), LINEAR when a framebuffer scale magnifies them."""
+        mode = moderngl.LINEAR if scaled else moderngl.NEAREST
+        for t in self._atlas.values():
+            if t.filter[0] != mode:
+                t.filter = (mode, mode)
 
     def _upload(self, lists: list[DrawList]) -> None:
         """All draw lists in one vertex and one index buffer (indices rebased), written once per

@@ -88,8 +88,8 @@ def _scaled(lines: tuple[Polyline, ...], k: float) -> tuple[Polyline, ...]:
 def build_scene(state: AppState, px_scale: float = 1.0) -> Scene:
     """Everything the viewport shows this frame (the ground alone before there is a motion).
 
-    px_scale: render size / shown size; pixel sizes (handles, lines) shrink by it so that they look
-    the same once the image is scaled up."""
+    px_scale: render pixels per window unit (the render / shown size ratio times the high-DPI
+    framebuffer scale); pixel sizes (handles, lines) scale by it, so they look the same on screen."""
     joints = state.joints
     if joints is None:
         return Scene(PARENTS, camera=state.camera, figure=FIGURE, obstacles=scene_obstacles(state))

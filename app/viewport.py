@@ -51,6 +51,7 @@ class Pointer:
     ctrl: bool = False
     shift: bool = False
     alt: bool = False
+    dpr: float = 1.0  # framebuffer pixels per window unit (high-DPI), for pixel tolerances
 
     @staticmethod
     def from_imgui(origin: tuple[float, float], size: tuple[int, int], scale: tuple[float, float],
@@ -68,7 +69,7 @@ class Pointer:
                        tuple(imgui.is_mouse_down(b) for b in buttons),
                        tuple(imgui.is_mouse_released(b) for b in buttons),
                        d.x * scale[0], d.y * scale[1], io.mouse_wheel if hovered else 0.0,
-                       io.key_ctrl, io.key_shift, io.key_alt)
+                       io.key_ctrl, io.key_shift, io.key_alt, float(scale[0]))
 
 
 # ---- gestures: what a held button is doing --------------------------------------------------------
@@ -131,7 +132,7 @@ class ViewportController:
         pose = state.pose
         state.hovered = None
         if p.hovered and pose is not None and state.view.handles and state.tool == "drag":
-            state.hovered = pick_joint(state.camera, p.size, pose, p.u, p.v, PICK_RADIUS_PX)
+            state.hovered = pick_joint(state.camera, p.size, pose, p.u, p.v, PICK_RADIUS_PX * p.dpr)
         if not p.hovered:
             return
         if p.wheel:
@@ -180,7 +181,7 @@ class ViewportController:
         g = self.gesture
         button = g.button if isinstance(g, (Orbit, Pan)) else LEFT
         if isinstance(g, Orbit):
-            state.camera = state.camera.orbit_pixels(p.du, p.dv)
+            state.camera = state.camera.orbit_pixels(p.du / p.dpr, p.dv / p.dpr)
             g.travel += math.hypot(p.du, p.dv)
         elif isinstance(g, Pan):
             state.camera = state.camera.pan_pixels(p.du, p.dv, p.size)
@@ -191,12 +192,12 @@ class ViewportController:
         elif isinstance(g, ObstacleGesture):
             self._size_obstacle(p, state, g)
         if p.released[button] or not p.down[button]:
-            self._finish(state, g)
+            self._finish(state, g, p.dpr)
             self.gesture = None
 
     def _drag_joint(self, p: Pointer, state: AppState, g: JointDrag) -> None:
         g.travel += math.hypot(p.du, p.dv)
-        if g.last is not None and math.dist(g.last, (p.u, p.v)) < 0.5:
+        if g.last is not None and math.dist(g.last, (p.u, p.v)) < 0.5 * p.dpr:
             return
         now = time.monotonic()
         if now - g.sent_at < DRAG_SEND_S and not p.released[LEFT]:
@@ -231,8 +232,8 @@ class ViewportController:
             g.centre, g.moved = centre, True
             state.act("move obstacle", state.session.move_obstacle, g.cid, centre)
 
-    def _finish(self, state: AppState, g: Gesture) -> None:
-        if isinstance(g, Orbit) and g.on_empty and g.travel < CLICK_SLOP_PX:
+    def _finish(self, state: AppState, g: Gesture, dpr: float = 1.0) -> None:
+        if isinstance(g, Orbit) and g.on_empty and g.travel < CLICK_SLOP_PX * dpr:
             state.selected = None
         elif isinstance(g, PathStroke):
             state.draft_path = None

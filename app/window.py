@@ -85,7 +85,11 @@ def run(host: Host, size: tuple[int, int] = (1600, 900), title: str = "DNO Studi
     window = _open_window(title, size)
     try:
         ctx = moderngl.create_context(require=330)
-        scale = max(glfw.get_window_content_scale(window))
+        # Fonts and sizes scale by the monitor's content scale, except what the framebuffer scale
+        # already does (macOS: window coordinates are logical, the framebuffer is 2x).
+        w, _ = glfw.get_window_size(window)
+        fw, _ = glfw.get_framebuffer_size(window)
+        scale = max(glfw.get_window_content_scale(window)) / max(fw / max(w, 1), 1.0)
         layout = ini_path if ini_path is not None else config_dir() / "imgui.ini"
         layout.parent.mkdir(parents=True, exist_ok=True)
         studio = Studio(ctx, host, ini_path=layout, dpi_scale=scale)

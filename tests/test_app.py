@@ -281,3 +281,43 @@ def test_recovering_an_autosave_replaces_the_session(hs, tmp_path):
     assert hs.state.session is not old and hs.studio.console.namespace["s"] is hs.state.session
     assert hs.state.snap.labels[-1] == "drag left_wrist @ 0"
     hs.state.session.close()
+
+
+def test_open_a_bvh_drag_draw_a_path_undo_both_play_and_export(hs, tmp_path):
+    """The issue's acceptance path, through the UI's own code paths."""
+    hs.state.session.export_bvh(tmp_path / "walk.bvh")
+    hs.state.session.wait()
+    files.perform(hs.studio, "open", tmp_path / "walk.bvh")
+    hs.settle()
+    opened = hs.state.snap.index
+    hs.state.set_frame(10)
+    drag_joint(hs, "right_wrist", (40, -40), steps=4)
+    hs.settle()
+    hs.play(ev.chord(K._2))
+    root = hs.state.joints[0, 0, [0, 2]]
+    hs.play(ground_stroke(hs, root + np.array([[0.0, 0.0], [0.4, 0.6], [1.0, 1.2]])))
+    hs.settle()
+    assert hs.state.snap.index == opened + 2 and {c.kind for c in hs.state.snap.constraints} == {"drag", "path"}
+    for _ in range(2):
+        hs.play(ev.chord(K.left_ctrl, K.z))
+        hs.settle()
+    assert hs.state.snap.index == opened and hs.state.snap.constraints == ()
+    hs.play(ev.chord(K.space))
+    hs.frame(dt=0.5)
+    assert hs.state.playing and hs.state.frame > 10
+    files.perform(hs.studio, "export_bvh", tmp_path / "result.bvh")
+    hs.state.session.wait()
+    assert (tmp_path / "result.bvh").read_text().startswith("HIERARCHY")
+
+
+def test_a_high_dpi_framebuffer_keeps_picking_and_drawing_in_window_coordinates(gl):
+    session = tiny_session()
+    host = Host.ready(session, default=DefaultMotion(seed=1, frames=F, content=None))
+    with HeadlessStudio(host, (900, 560), ctx=gl, scale=2.0) as hs:
+        hs.settle()
+        assert hs.read_rgb().shape == (1120, 1800, 3) and hs.studio.viewport.scale == (2.0, 2.0)
+        x, y = hs.joint_xy("right_wrist")  # window coordinates
+        hs.hover(x, y)
+        assert hs.state.hovered == 21
+        assert colour_near(hs.read_rgb(), (2 * x, 2 * y), Palette().handle_hovered, radius=5)
+    session.close()

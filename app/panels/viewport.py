@@ -117,7 +117,7 @@ class ViewportPanel:
         follow(state)
         key = scene_key(state, size)
         if key != self._key:  # most UI frames show the same scene: render only when it changed
-            self.renderer.render(build_scene(state, size[0] / px[0]), target.framebuffer, size)
+            self.renderer.render(build_scene(state, size[0] / px[0] * sx), target.framebuffer, size)
             self._key = key
             self.version += 1
             self.gui.touch(target.colour.glo)
