@@ -4,7 +4,8 @@
 
 Clips are 120-frame windows of the validation takes of DIR, fitted to latents by the session's
 import (cached under cache/). On each clip, through `editing.Session` exactly as the GUI drives it:
-- drag: a wrist 15 cm in a random direction at a random frame in [30, 90);
+- drag: a wrist 15 cm in a random direction at a random frame in [30, 90), after `Session.grab` (the
+  mouse-down hint the GUI sends before the first move; --no-grab measures without it);
 - path: the pelvis 30 cm sideways on the ground at a random frame in [30, 90);
 - inbetween: a new motion between the clip's first and last poses.
 Reported per kind: median and p95 time from the call to the commit, time to the first streamed
@@ -80,20 +81,25 @@ class Timer:
 
     def __init__(self):
         self.t0, self.first, self.change, self.commit = 0.0, None, None, None
+        self.original: np.ndarray | None = None
         self.done = threading.Event()
 
-    def start(self) -> None:
+    def start(self, original: np.ndarray) -> None:
         self.first = self.change = self.commit = None
+        self.original = original
         self.done.clear()
         self.t0 = time.perf_counter()
 
     def __call__(self, e) -> None:
         now = time.perf_counter()
-        if e.kind == "step" and e.snapshot.info is not None:
-            # step 1 decodes the latent the edit started from; step 2 shows the first changed motion
-            if self.first is None:
+        info = e.snapshot.info
+        if e.kind == "step" and info is not None:
+            if self.first is None:  # the first streamed optimisation step
                 self.first = now - self.t0
-            elif self.change is None:
+            # the first shown motion that differs from the one before the edit (a DNO step shows the
+            # latent it started from, a Gauss-Newton step the updated one; rejected tries are not shown)
+            if self.change is None and not info.reverted and info.joints.shape[1] == len(self.original) \
+                    and not np.array_equal(info.joints[0], self.original):
                 self.change = now - self.t0
         elif e.kind in ("commit", "error"):
             self.commit = now - self.t0
@@ -111,24 +117,30 @@ def content(edited: np.ndarray, original: np.ndarray, frames: list[int]) -> tupl
     return float(pose), float(root)
 
 
-def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, rng: np.random.Generator) -> dict:
+def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, rng: np.random.Generator,
+          grab: bool = True) -> dict:
     """One scripted edit of latent z through the session; its figures."""
     s.load_latent(z, "original")
     s.wait()
     original = s.motion.joints
     frame = int(rng.integers(30, 90))
-    timer.start()
     if kind == "drag":
         d = rng.normal(size=3)
         joint = "right_wrist" if rng.random() < 0.5 else "left_wrist"
         target = original[frame, 21 if joint == "right_wrist" else 20] + 0.15 * d / np.linalg.norm(d)
+        if grab:  # as the GUI does on mouse-down, before the first move
+            s.grab(joint, frame)
+            s.wait()
+        timer.start(original)
         s.drag(joint, frame, tuple(target))
         frames = [frame]
     elif kind == "path":
+        timer.start(original)
         a = rng.uniform(0, 2 * np.pi)
         s.set_root_path([frame], [tuple(original[frame, 0, [0, 2]] + 0.3 * np.array([np.cos(a), np.sin(a)]))])
         frames = [frame]
     else:
+        timer.start(original)
         s.inbetween(clip[0], clip[-1], FRAMES, seed=int(rng.integers(1 << 30)))
         frames = [0, FRAMES - 1]
     timer.done.wait()
@@ -182,6 +194,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--threads", type=int, default=1, help="torch threads of the session worker")
     ap.add_argument("--kinds", default="drag,path,inbetween")
     ap.add_argument("--trials", type=int, default=2, help="edits of each kind per clip (in-between: 1)")
+    ap.add_argument("--no-grab", action="store_true", help="drag without the mouse-down hint (Session.grab)")
     ap.add_argument("--reference-steps", type=int, default=5, help="steps timed for the paper's configuration")
     for f, v in EditConfig().__dict__.items():
         ap.add_argument(f"--{f.replace('_', '-')}", type=type(v) if not isinstance(v, bool) else int, default=v)
@@ -202,8 +215,8 @@ def main(argv: list[str] | None = None) -> None:
     rng = np.random.default_rng(args.seed)
     out: dict = {}
     for kind in args.kinds.split(","):
-        rows = [trial(s, timer, latent_array(z), kind, clip, rng) for z, clip in zip(zs, clips, strict=True)
-                for _ in range(1 if kind == "inbetween" else args.trials)]
+        rows = [trial(s, timer, latent_array(z), kind, clip, rng, not args.no_grab)
+                for z, clip in zip(zs, clips, strict=True) for _ in range(1 if kind == "inbetween" else args.trials)]
         out[kind] = summary(rows, edit.tol_cm)
         print(kind, json.dumps(out[kind]), flush=True)
         out[kind]["trials"] = [{k: (round(v, 4) if isinstance(v, float) else v) for k, v in r.items()} for r in rows]
@@ -223,7 +236,8 @@ def main(argv: list[str] | None = None) -> None:
     if "drag" in out:
         out["speedup_vs_reference"] = out["reference_s_per_edit"] / out["drag"]["median_s"]
     load["loadavg_after"] = os.getloadavg()
-    out["config"] = {"ddim_steps": args.ddim_steps, "threads": args.threads, "clips": args.clips, "trials": args.trials,
+    out["config"] = {"ddim_steps": args.ddim_steps, "threads": args.threads, "grab": not args.no_grab,
+                     "clips": args.clips, "trials": args.trials,
                      "prior": str(args.ckpt or "assets/prior.pt"), "prior_id": s.prior_id, "edit": edit.__dict__,
                      "fit_cm": fit_cm}
     out["machine"] = {**load, "cpus": os.cpu_count()}

@@ -95,6 +95,7 @@ class Core:
         self._publish, self._epoch, self._after_commit, self._report = publish, epoch, after_commit, report
         self.motion: Motion | None = None
         self.active: Active | None = None
+        self.prefetched = None  # an editing.engine.Prefetch from the last grab
         self.serial = 0
         self.version = 0
         self.error: str | None = None

@@ -153,6 +153,28 @@ def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | Non
 BACKTRACK = (1.0, 0.5, 0.25)  # fractions of a Gauss-Newton step tried, longest first
 
 
+@dataclass(frozen=True, eq=False)
+class Prefetch:
+    """A Gauss-Newton Jacobian computed before an edit arrives (when a handle is grabbed), valid for
+    one latent z (F, 263), one set of residual rows and one frame mask."""
+
+    z: np.ndarray
+    residuals: Residuals
+    mask: np.ndarray | None
+    jac: torch.Tensor
+    r: torch.Tensor
+
+
+def prefetch(prior, settings: Settings, problem: Problem) -> Prefetch | None:
+    """The Jacobian of `problem`'s residuals at its start latent (None without residuals)."""
+    if problem.residuals is None or problem.z_start is None:
+        return None
+    run = Run(prior, settings, problem.z_start, problem)
+    jac, r = jacobian(lambda zz: prior.to_joints(run.dno.decode(zz)), run.dno.z[:1], problem.residuals,
+                      run.dno.frame_mask)
+    return Prefetch(np.array(problem.z_start), problem.residuals, problem.frame_mask, jac, r)
+
+
 class Run:
     """An optimisation stepped by the worker: Gauss-Newton steps first when the problem has point
     residuals (at most `gn_iterations` per target), then DNO steps. It remembers the latent of the
@@ -186,6 +208,17 @@ class Run:
         if not info.reverted:
             self.shown_z, self.last = z_in, info
         return info
+
+    def adopt(self, pre: Prefetch | None) -> bool:
+        """Start from a prefetched Jacobian if it was computed for this latent, rows and mask."""
+        res, mask = self.problem.residuals, self.problem.frame_mask
+        if pre is None or res is None or self.steps or not same_rows(pre.residuals, res) \
+                or not np.array_equal(pre.z, self.shown_z) \
+                or (mask is None) != (pre.mask is None) or (mask is not None and not np.array_equal(mask, pre.mask)):
+            return False
+        self._jac = pre.jac
+        self._r = pre.r + torch.as_tensor(pre.residuals.targets - res.targets, dtype=pre.r.dtype)
+        return True
 
     def _gauss_newton(self) -> StepInfo:
         """A Gauss-Newton step with backtracking, then a plain decode of the new latent (the info shows

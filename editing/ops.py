@@ -18,7 +18,15 @@ from dno.skeleton import NUM_JOINTS
 from editing import constraints as cons
 from editing.constraints import Constraint
 from editing.core import Core
-from editing.engine import Problem, constraint_criterion, decode_motion, edit_problem, task_problem, worst_stop
+from editing.engine import (
+    Problem,
+    constraint_criterion,
+    decode_motion,
+    edit_problem,
+    prefetch,
+    task_problem,
+    worst_stop,
+)
 from editing.motion import EditConfig, EditError, Motion, Settings
 
 Factory = Callable[[Motion, tuple[Constraint, ...]], Constraint]  # from the motion and constraints it applies to
@@ -73,6 +81,20 @@ def upsert(core: Core, epoch: int, key: str, label: str, factory: Factory, edit:
     settings = _job_settings(settings, edit)
     problem = edit_problem(settings, motion, z, constraints, c)
     core.start("edit", key, label, z, problem, constraints, settings, core.current.seed, epoch, start=motion)
+    core.active.run.adopt(core.prefetched)
+    core.prefetched = None
+
+
+def grab(core: Core, epoch: int, joint: int, frame: int, hold: tuple[int, int] | None, edit: EditConfig) -> None:
+    """A handle was grabbed: compute the Gauss-Newton Jacobian of dragging it while the user has not
+    moved yet, so the drag's first update needs no backward pass. Nothing else changes; skipped
+    while an optimisation runs."""
+    if core.active is not None or core.history.current is None:
+        return
+    motion, z, current, settings = core.working()
+    c = cons.drag(joint, frame, tuple(float(v) for v in motion.joints[frame, joint]), hold)
+    settings = _job_settings(settings, edit)
+    core.prefetched = prefetch(core.prior, settings, edit_problem(settings, motion, z, _upsert(current, c), c))
 
 
 def remove(core: Core, epoch: int, cid: str) -> None:

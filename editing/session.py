@@ -43,12 +43,14 @@ class Session:
     """An editing session on one prior. prior: a `dno.prior.Prior` or a path (default assets/prior.pt).
 
     autosave: True (beside the project, or in editing.autosave.autosave_dir() while untitled), a
-    path, or False. threads: torch threads of the worker (None: torch's default). gate: a test hook
+    path, or False. threads: torch threads of the worker (default 1: it leaves the other core to the
+    GUI thread, and under load 2 threads were up to 10x slower from oversubscription; None: torch's
+    default). gate: a test hook
     (editing.worker.Gate) that makes the worker's progress step-by-step controllable.
     """
 
     def __init__(self, prior=None, *, settings: Settings | None = None, autosave: bool | str | Path = True,
-                 history_bytes: int = DEFAULT_LIMIT_BYTES, threads: int | None = None, gate: Gate | None = None):
+                 history_bytes: int = DEFAULT_LIMIT_BYTES, threads: int | None = 1, gate: Gate | None = None):
         from dno.prior import Prior, load_prior
 
         self.prior = prior if isinstance(prior, Prior) else load_prior(prior)
@@ -173,6 +175,14 @@ class Session:
         c = cons.drag(j, frame, tuple(float(v) for v in to), hold)
         self._edit(c.id, f"drag {c.label.split(' ', 1)[1]}", lambda m, cs: c, True)
         return c.id
+
+    def grab(self, joint: str | int, frame: int, hold: tuple[int, int] | None = None) -> None:
+        """A hint that a drag of `joint` at `frame` is about to start (call it on mouse-down): the worker
+        prepares the optimisation so the first drag update comes sooner. Changes nothing else."""
+        j = joint_index(joint)
+        cons.check_frame(frame, self._frames_now())
+        edit = self.settings.edit
+        self._submit("grab", f"grab {cons.JOINT_NAMES[j]}", lambda e: ops.grab(self._core, e, j, frame, hold, edit))
 
     def pin(self, joint: str | int, frames: int | tuple[int, int]) -> str:
         """Keep `joint` where it is now over a frame or (first, last) range during later edits."""
