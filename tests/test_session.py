@@ -222,3 +222,20 @@ def test_import_save_open_and_export(session, tmp_path):
         s3.wait()
     assert s3.snapshot().labels == ()
     s3.close()
+
+
+def test_grab_prefetches_the_gauss_newton_jacobian_for_the_drag(session, monkeypatch):
+    import editing.engine as engine
+
+    calls = []
+    real = engine.jacobian
+    monkeypatch.setattr(engine, "jacobian", lambda *a, **k: (calls.append(1), real(*a, **k))[1])
+    session.grab("right_wrist", 8)
+    session.wait()
+    assert len(calls) == 1 and len(session.history.entries) == 1  # a hint changes nothing
+    first = {}
+    session.add_listener(lambda e: first.setdefault("n", len(calls)) if e.snapshot.info is not None else None)
+    session.drag("right_wrist", 8, (0.3, 1.2, 0.2))
+    session.wait()
+    assert first["n"] == 1  # the first streamed step used the prefetched Jacobian
+    assert session.history.current.label == "drag right_wrist @ 8"
