@@ -16,6 +16,7 @@ import json
 import os
 import tempfile
 import tokenize
+import warnings
 import zipfile
 import zlib
 from collections.abc import Callable
@@ -104,10 +105,15 @@ def _npy_joints(path: Path) -> np.ndarray:
 
 
 def _bvh_joints(path: Path, offsets: np.ndarray, skeleton: str | None) -> np.ndarray:
-    from dno.retarget import load_motion
+    """BVH → joints via dno.retarget. A file already on the 22 t2m joints (DNO Studio's own export)
+    keeps its joint positions; other skeletons are retargeted onto `offsets`."""
+    from dno.bvh import read_bvh
+    from dno.retarget import detect_skeleton, retarget
 
     try:
-        return load_motion(path, skeleton, offsets=offsets)
+        bvh = read_bvh(path)
+        name = skeleton or detect_skeleton(bvh.names)
+        return retarget(bvh, name, canonical=name != "t2m", offsets=offsets)
     except FileNotFoundError as e:
         raise EditError(f"{path}: {e}") from e
     except _READ_ERRORS as e:
@@ -148,15 +154,73 @@ def prepare_joints(joints: np.ndarray, source: str, max_frames: int, start: int 
 
 # --- export ---------------------------------------------------------------------------------
 
-def export_bvh(path: str | Path, motion: Motion, offsets: np.ndarray, unit: str = "m") -> Path:
-    """BVH of the 22-joint skeleton `offsets`, local rotations by IK, metres (Blender imports it at
-    true size, Y up) or centimetres."""
+def export_bvh(path: str | Path, motion: Motion, offsets: np.ndarray, unit: str = "m", exact: bool = True) -> Path:
+    """BVH of the 22-joint skeleton `offsets` (22, 3), local rotations by IK, in metres (Blender's
+    importer brings it in at true size, Y up) or centimetres.
+
+    exact: every joint also carries position channels (its translation from its parent, per frame),
+    so the file reproduces the motion's joint positions even where decoded bones are not exactly the
+    skeleton's lengths. exact=False writes rotations only (the root alone translates): the classic
+    rig, whose positions are off by the bone-length error (up to ~16 cm at the wrists with the
+    shipped prior, measured).
+    """
     from dno.bvh import write_bvh
     from dno.skeleton import FPS, JOINT_NAMES, PARENTS, ik
 
-    rotations = ik(motion.joints.astype(np.float64), offsets)
-    return write_atomic(path, lambda tmp: write_bvh(tmp, JOINT_NAMES, PARENTS, offsets, motion.joints[:, 0],
-                                                    rotations, 1.0 / FPS, unit=unit))
+    joints = motion.joints.astype(np.float64)
+    rotations = ik(joints, offsets)
+    if not exact:
+        return write_atomic(path, lambda tmp: write_bvh(tmp, JOINT_NAMES, PARENTS, offsets, joints[:, 0], rotations,
+                                                        1.0 / FPS, unit=unit))
+    return write_atomic(path, lambda tmp: _write_exact_bvh(tmp, joints, rotations, offsets, unit))
+
+
+def _write_exact_bvh(path: Path, joints: np.ndarray, rotations: np.ndarray, offsets: np.ndarray, unit: str) -> None:
+    """BVH with 6 channels on every joint: translation t_j = G_parent^T (p_j - p_parent) and the local
+    rotation (ZYX Euler), so that FK gives back joints (F, 22, 3) exactly."""
+    import gzip
+
+    from scipy.spatial.transform import Rotation
+
+    from dno.skeleton import FPS, JOINT_NAMES, PARENTS
+
+    scale = {"m": 1.0, "cm": 100.0}.get(unit)
+    if scale is None:
+        raise EditError(f"unit must be 'm' or 'cm', got {unit!r}")
+    glob = [rotations[:, 0]]
+    for j in range(1, len(PARENTS)):
+        glob.append(glob[PARENTS[j]] @ rotations[:, j])
+    kids = [[c for c, p in enumerate(PARENTS) if p == j] for j in range(len(PARENTS))]
+    lines, order = ["HIERARCHY"], []
+
+    def joint(j: int, depth: int) -> None:
+        pad = "  " * depth
+        order.append(j)
+        lines.extend([f"{pad}{'ROOT' if j == 0 else 'JOINT'} {JOINT_NAMES[j]}", pad + "{",
+                      f"{pad}  OFFSET " + " ".join(f"{v * scale:.6f}" for v in offsets[j]),
+                      f"{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"])
+        if not kids[j]:
+            end = offsets[j] * 0.25 * scale
+            lines.extend([f"{pad}  End Site", pad + "  {", f"{pad}    OFFSET {end[0]:.6f} {end[1]:.6f} {end[2]:.6f}",
+                          pad + "  }"])
+        for c in kids[j]:
+            joint(c, depth + 1)
+        lines.append(pad + "}")
+
+    joint(0, 0)
+    cols = []
+    for j in order:
+        p = PARENTS[j]
+        t = joints[:, 0] if j == 0 else np.einsum("fji,fj->fi", glob[p], joints[:, j] - joints[:, p])
+        with warnings.catch_warnings():  # at gimbal lock scipy picks one of the equivalent angle sets
+            warnings.simplefilter("ignore", UserWarning)
+            cols += [t * scale, Rotation.from_matrix(rotations[:, j]).as_euler("ZYX", degrees=True)]
+    values = np.concatenate(cols, axis=1)
+    lines += ["MOTION", f"Frames: {len(values)}", f"Frame Time: {1.0 / FPS:.8f}"]
+    body = "\n".join(lines) + "\n" + "\n".join(" ".join(f"{v:.6f}" for v in row) for row in values) + "\n"
+    opener = gzip.open if path.suffix == ".gz" else open
+    with opener(path, "wt") as f:
+        f.write(body)
 
 
 def export_npy(path: str | Path, motion: Motion, features: bool = False) -> Path:

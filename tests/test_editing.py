@@ -138,11 +138,27 @@ def _on_skeleton(frames: int, offsets: np.ndarray, seed: int = 0) -> np.ndarray:
     return fk(ik(j, offsets), j[:, 0], offsets).astype(np.float32)
 
 
-def test_exported_bvh_reimports_to_the_same_joints_within_1cm(tmp_path):
+def _wobbly(frames: int, offsets: np.ndarray) -> np.ndarray:
+    """A motion whose bones change length from frame to frame by up to ±10 %, as decoded motions' do."""
+    from dno.skeleton import PARENTS, ik
+
+    j = synth.motion(frames, 1)
+    local = ik(j, offsets)
+    scale = 1 + 0.1 * np.sin(np.arange(frames)[:, None] * 0.7 + np.arange(22)[None])  # (F, 22)
+    glob, out = [local[:, 0]], [j[:, 0]]
+    for k in range(1, 22):
+        p = PARENTS[k]
+        out.append(out[p] + np.einsum("fij,j->fi", glob[p], offsets[k]) * scale[:, k : k + 1])
+        glob.append(glob[p] @ local[:, k])
+    return np.stack(out, axis=1).astype(np.float32)
+
+
+@pytest.mark.parametrize("exact", [True, False])
+def test_exported_bvh_reimports_to_the_same_joints_within_1cm(tmp_path, exact):
     offsets = synth.offsets()
-    joints = _on_skeleton(40, offsets)
+    joints = _wobbly(40, offsets) if exact else _on_skeleton(40, offsets)  # a classic rig needs true bones
     motion = Motion(joints, np.zeros((40, 263)))
-    path = files.export_bvh(tmp_path / "out.bvh", motion, offsets)
+    path = files.export_bvh(tmp_path / "out.bvh", motion, offsets, exact=exact)
     raw = read_bvh(path)
     order = [raw.names.index(n) for n in cons.JOINT_NAMES]
     positions = raw.global_positions()[:, order]  # what Blender shows: file units are metres
@@ -150,8 +166,17 @@ def test_exported_bvh_reimports_to_the_same_joints_within_1cm(tmp_path):
     back = files.read_motion(path, offsets, 196)  # the session's import: floor at 0, frame 0 canonical
     expected = canonical_frame(joints - np.array([0, joints[..., 1].min(), 0], np.float32))
     assert back.shape == joints.shape and np.linalg.norm(back - expected, axis=-1).max() < 0.01
-    cm = files.export_bvh(tmp_path / "out_cm.bvh.gz", motion, offsets, unit="cm")
+    cm = files.export_bvh(tmp_path / "out_cm.bvh.gz", motion, offsets, unit="cm", exact=exact)
     assert np.abs(read_bvh(cm).global_positions()[:, order] / 100.0 - joints).max() < 0.01
+
+
+def test_a_classic_rig_export_of_wobbly_bones_is_off_which_is_why_exact_is_the_default(tmp_path):
+    offsets = synth.offsets()
+    joints = _wobbly(40, offsets)
+    path = files.export_bvh(tmp_path / "rig.bvh", Motion(joints, np.zeros((40, 263))), offsets, exact=False)
+    raw = read_bvh(path)
+    order = [raw.names.index(n) for n in cons.JOINT_NAMES]
+    assert np.abs(raw.global_positions()[:, order] - joints).max() > 0.02
 
 
 def test_read_motion_accepts_features_and_joints_npy(tmp_path):
