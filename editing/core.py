@@ -96,6 +96,8 @@ class Core:
         self.motion: Motion | None = None
         self.active: Active | None = None
         self.prefetched = None  # an editing.engine.Prefetch from the last grab
+        self.gesture: str | None = None  # the constraint id of the open drag gesture (Session.grab)
+        self._gesture_serials: set[int] = set()  # entries that gesture committed
         self.serial = 0
         self.version = 0
         self.error: str | None = None
@@ -157,12 +159,19 @@ class Core:
     # --- committing ---------------------------------------------------------------------------
 
     def commit(self, z: np.ndarray, constraints: tuple[Constraint, ...], settings: Settings, label: str,
-               seed: int = 0, info: dict | None = None) -> Entry:
-        """Decode z, push a new entry (dropping the redo branch) and publish it."""
+               seed: int = 0, info: dict | None = None, key: str | None = None) -> Entry:
+        """Decode z, push a new entry (dropping the redo branch) and publish it. A commit of the open
+        gesture's constraint replaces that gesture's previous entry: one drag, one undo step."""
         motion = decode_motion(self.prior, z, settings)
         self.serial += 1
         entry = Entry(z, constraints, settings, label, seed, dict(info or {}), self.serial)
-        self.history.push(entry)
+        current = self.history.current
+        if key is not None and key == self.gesture and current is not None and current.serial in self._gesture_serials:
+            self.history.replace_current(entry)
+        else:
+            self.history.push(entry)
+        if key is not None and key == self.gesture:
+            self._gesture_serials.add(entry.serial)
         self.motion, self.error = motion, None
         self._publish(Event("commit", self.snapshot(), label))
         self._after_commit()
@@ -177,7 +186,12 @@ class Core:
         info = {**a.info, "reason": reason, "steps": a.run.steps, "seconds": round(time.perf_counter() - a.started, 4)}
         if np.isfinite(a.run.objective):
             info["objective_cm"] = round(a.run.objective * 100.0, 4)
-        self.commit(a.run.shown_z, a.constraints, a.settings, a.label, a.seed, info)
+        key = a.key if a.kind == "edit" else None
+        self.commit(a.run.shown_z, a.constraints, a.settings, a.label, a.seed, info, key)
+
+    def open_gesture(self, key: str | None) -> None:
+        """Start (key) or end (None) a drag gesture whose commits make one history entry."""
+        self.gesture, self._gesture_serials = key, set()
 
     def settle(self) -> None:
         """Before a command other than a coalescing update: commit a running edit (superseded)."""

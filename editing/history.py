@@ -84,6 +84,14 @@ class History:
         self.index = len(self.entries) - 1
         self._trim()
 
+    def replace_current(self, entry: Entry) -> None:
+        """Put `entry` in place of the current one (a drag gesture's later commits), dropping any redo."""
+        if self.current is None:
+            self.push(entry)
+            return
+        del self.entries[self.index :]
+        self.push(entry)
+
     def undo(self) -> Entry | None:
         """Move back one entry; None (and no change) at the oldest."""
         if not self.can_undo:

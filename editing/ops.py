@@ -86,10 +86,14 @@ def upsert(core: Core, epoch: int, key: str, label: str, factory: Factory, edit:
 
 
 def grab(core: Core, epoch: int, joint: int, frame: int, hold: tuple[int, int] | None, edit: EditConfig) -> None:
-    """A handle was grabbed: compute the Gauss-Newton Jacobian of dragging it while the user has not
-    moved yet, so the drag's first update needs no backward pass. Nothing else changes; skipped
-    while an optimisation runs."""
-    if core.active is not None or core.history.current is None:
+    """A handle was grabbed: open a gesture (its drags commit as one history entry) and compute the
+    Gauss-Newton Jacobian of dragging it while the user has not moved yet, so the drag's first
+    update needs no backward pass (skipped while an optimisation runs)."""
+    if core.history.current is None:
+        return
+    c = cons.drag(joint, frame, (0.0, 0.0, 0.0), hold)
+    core.open_gesture(c.id)
+    if core.active is not None:
         return
     motion, z, current, settings = core.working()
     c = cons.drag(joint, frame, tuple(float(v) for v in motion.joints[frame, joint]), hold)

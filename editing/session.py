@@ -177,8 +177,9 @@ class Session:
         return c.id
 
     def grab(self, joint: str | int, frame: int, hold: tuple[int, int] | None = None) -> None:
-        """A hint that a drag of `joint` at `frame` is about to start (call it on mouse-down): the worker
-        prepares the optimisation so the first drag update comes sooner. Changes nothing else."""
+        """Mouse-down on a handle: the drags of `joint` at `frame` that follow are one gesture (they commit
+        as one history entry, until any other command), and the worker prepares the optimisation so
+        the first drag update comes sooner. Changes nothing else."""
         j = joint_index(joint)
         cons.check_frame(frame, self._frames_now())
         edit = self.settings.edit
@@ -389,7 +390,12 @@ class Session:
         return snap.motion.frames if snap.motion is not None and self._worker.idle() else None
 
     def _submit(self, kind: str, label: str, execute: Callable[[int], None], key: str | None = None) -> None:
-        self._worker.submit(Command(kind, label, execute, key))
+        def run(epoch: int) -> None:
+            if kind != "grab" and not (kind == "edit" and key == self._core.gesture):
+                self._core.open_gesture(None)  # anything but a drag of the grabbed handle ends the gesture
+            execute(epoch)
+
+        self._worker.submit(Command(kind, label, run, key))
 
     def _publish(self, event: Event) -> None:
         with self._lock:

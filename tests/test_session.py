@@ -239,3 +239,22 @@ def test_grab_prefetches_the_gauss_newton_jacobian_for_the_drag(session, monkeyp
     session.wait()
     assert first["n"] == 1  # the first streamed step used the prefetched Jacobian
     assert session.history.current.label == "drag right_wrist @ 8"
+
+
+def test_a_grabbed_drag_gesture_is_one_undo_step_however_often_it_commits(session):
+    session.grab("right_wrist", 8)
+    for k in range(3):
+        session.drag("right_wrist", 8, (0.1 * k, 1.2, 0.2))
+        session.wait()  # each update converges (3 steps) and commits before the next
+    assert session.snapshot().labels[1:] == ("drag right_wrist @ 8",)
+    (c,) = session.history.current.constraints
+    assert c.get("to") == (0.2, 1.2, 0.2)
+    session.drag("left_wrist", 4, (0.0, 1.0, 0.3))  # another handle: the gesture is over
+    session.drag("right_wrist", 8, (0.3, 1.2, 0.2))
+    session.wait()
+    assert len(session.history.entries) == 4
+    session.undo()
+    session.undo()
+    session.undo()
+    session.wait()
+    assert session.snapshot().index == 0
