@@ -163,6 +163,9 @@ class ViewportController:
         anchor = np.asarray(state.pose[joint], dtype=np.float64)
         hit = ray_camera_plane(state.camera, state.camera.pixel_ray(p.u, p.v, p.size), anchor)
         offset = anchor - hit if hit is not None else np.zeros(3)
+        # Mouse-down: the drags that follow become one gesture (one undo entry) and the worker
+        # prepares the optimisation now, so the first streamed update comes sooner.
+        state.act("grab", state.session.grab, joint, state.frame, _hold(state, state.frame))
         return JointDrag(joint, state.frame, anchor, offset, last=(p.u, p.v))
 
     def _press_obstacle(self, p: Pointer, state: AppState) -> ObstacleGesture | None:
@@ -208,8 +211,7 @@ class ViewportController:
             return
         g.last = (p.u, p.v)
         target = tuple(float(x) for x in hit + g.offset)
-        hold = state.range if state.hold_range and state.range and state.range[0] <= g.frame <= state.range[1] else None
-        state.act("drag", state.session.drag, g.joint, g.frame, target, hold)
+        state.act("drag", state.session.drag, g.joint, g.frame, target, _hold(state, g.frame))
 
     def _extend_path(self, p: Pointer, state: AppState, g: PathStroke) -> None:
         hit = _ground(state, p)
@@ -282,3 +284,9 @@ def frame_character(state: AppState) -> None:
     """Aim the camera at the current pose and back off until it fits (the F key)."""
     if state.pose is not None:
         state.frame_pose(state.pose, room=1.0)
+
+
+def _hold(state: AppState, frame: int) -> tuple[int, int] | None:
+    """The selected range a drag at `frame` holds over, when 'hold over range' is on and covers it."""
+    r = state.range
+    return r if state.hold_range and r and r[0] <= frame <= r[1] else None
