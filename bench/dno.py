@@ -4,7 +4,7 @@
 
 - ms_per_step: median wall time of one DNO step (decode through the DDIM chain, criterion,
   backward, normalised Adam) at 120 frames, batch 1, 2 threads, for the shipped prior at its own
-  DDIM steps; ms_per_step_by_ddim at 1/2/4/10 steps; reference_ms_per_step for the paper's
+  DDIM steps; ms_per_step_by_ddim at 1/2/4/10 steps (and on 1 thread); reference_ms_per_step for the paper's
   configuration (an MDM-size denoiser: 8 layers, width 512, ff 1024, 4 heads; 10 DDIM steps;
   random weights, since only the time matters) measured in the same run.
 - steps_to_converge per task on N validation clips: the first step whose stop error (RMS, cm) is
@@ -164,8 +164,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--max-steps", type=int, default=150, help="sweep: give up on a drag after this many steps")
     ap.add_argument("--ddim-steps", type=int, default=None, help="shipped DDIM steps (default: the prior's)")
     ap.add_argument("--skip", default="", help="comma list of sections to skip: converge,sweep")
+    ap.add_argument("--threads", type=int, default=2, help="torch CPU threads (the timing also reports 1)")
     args = ap.parse_args(argv)
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
     prior = load_prior(args.ckpt)
     k = args.ddim_steps or prior.ddim_steps
     result = {"config": {"ckpt": str(args.ckpt or "assets/prior.pt"), "ddim_steps": k, "frames": FRAMES,
@@ -174,6 +175,9 @@ def main(argv: list[str] | None = None) -> None:
     result["reference_ms_per_step"] = ms_per_step(reference_prior(prior), 10)
     result["speedup"] = result["reference_ms_per_step"] / result["ms_per_step"]
     result["ms_per_step_by_ddim"] = {str(n): ms_per_step(prior, n) for n in (1, 2, 4, 10)}
+    torch.set_num_threads(1)  # other jobs on the cores make 2 threads wait on each other; compare
+    result["ms_per_step_by_ddim_1_thread"] = {str(n): ms_per_step(prior, n) for n in (1, 2, 4, 10)}
+    torch.set_num_threads(args.threads)
     result["load_avg_1min_at_timing"] = os.getloadavg()[0]
     print({k2: result[k2] for k2 in ("ms_per_step", "reference_ms_per_step", "ms_per_step_by_ddim")}, flush=True)
     skip = set(args.skip.split(","))

@@ -10,7 +10,9 @@ ground truth (refinement: the clean clip; completion: the observed joints; in-be
 key poses; blending: the targets outside the transition window; edit: all joints against the
 motion before the edit), FID_k against the training windows, foot skating ratio, jitter (m/s³).
 Edit adds objective_cm (distance at the edit target) and content_cm (root-relative joint
-displacement at frames more than 20 from the edit). "real" is the ground-truth clips themselves.
+displacement at frames more than 20 from the edit). mpjpe_local_cm is MPJPE with each frame's
+pelvis xz removed: the pose error without the drift of the root path, which the representation
+integrates from per-frame velocities. "real" is the ground-truth clips themselves.
 A method that does not apply to a task (e.g. SDEdit without a full input motion) is left out.
 """
 
@@ -166,6 +168,11 @@ def edit_figures(p: Problem, joints: np.ndarray) -> dict[str, float]:
     return {"objective_cm": objective, "content_cm": float(content)}
 
 
+def _ground_relative(j: np.ndarray) -> np.ndarray:
+    """Joints (N, F, 22, 3) minus each frame's pelvis x and z: the pose, wherever the body stands."""
+    return j - j[:, :, :1] * np.array([1.0, 0.0, 1.0], np.float32)
+
+
 def figures(rows: dict[str, list], truth: list, observed: list, reference: np.ndarray) -> dict[str, dict]:
     """The table: per row, MPJPE on the observed joints, FID_k, foot skating, jitter (+ edit extras)."""
     gt, mask = np.concatenate(truth), np.concatenate(observed)
@@ -173,7 +180,8 @@ def figures(rows: dict[str, list], truth: list, observed: list, reference: np.nd
     for name, parts in rows.items():
         motion = np.concatenate([m for m, _ in parts])
         row = {"mpjpe_cm": metrics.mpjpe_cm(motion, gt, mask), "fid_k": metrics.fid_k(motion, reference),
-               "foot_skating": metrics.foot_skating_ratio(motion), "jitter": metrics.jitter(motion)}
+               "foot_skating": metrics.foot_skating_ratio(motion), "jitter": metrics.jitter(motion),
+               "mpjpe_local_cm": metrics.mpjpe_cm(_ground_relative(motion), _ground_relative(gt), mask)}
         extras = [e for _, e in parts if e]
         for key in extras[0] if extras else ():
             row[key] = float(np.mean([e[key] for e in extras]))
@@ -209,6 +217,9 @@ def evaluate(prior, args) -> dict:
     sd = [k for k in table if k.startswith("sdedit@")]
     if sd:
         table["sdedit"] = dict(min((table[k] for k in sd), key=lambda r: r["mpjpe_cm"]))
+    if args.save_motions:
+        motions = {k: np.concatenate([m for m, _ in v]) for k, v in rows.items()}
+        np.savez_compressed(args.json.with_suffix(".npz"), truth=np.concatenate(truth), clips=clips, **motions)
     return {"task": args.task, "rows": table, "seconds_per_clip": {k: v / len(clips) for k, v in times.items()}}
 
 
@@ -235,6 +246,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--lgd-plain", action="store_true", help="loss-guided diffusion: plain (unnormalised) gradient")
     ap.add_argument("--sdedit-t", default="100,300,500,700", help="SDEdit start steps to sweep")
     ap.add_argument("--sigma", type=float, default=2.0, help="smoothing baseline: Gaussian sigma (frames)")
+    ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    ap.add_argument("--save-motions", action="store_true", help="also write every row's joints to OUT.npz")
     args = ap.parse_args(argv)
     args.methods = [m for m in args.methods.split(",") if m]
     bad = [m for m in args.methods if m not in METHODS]
@@ -249,7 +262,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parse(argv)
     from dno.prior import load_prior
 
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
     prior = load_prior(args.ckpt)
     args.ddim_steps = args.ddim_steps or prior.ddim_steps
     result = evaluate(prior, args)
