@@ -14,6 +14,7 @@ displacement at frames more than 20 from the edit). mpjpe_local_cm is MPJPE with
 pelvis xz removed: the pose error without the drift of the root path, which the representation
 integrates from per-frame velocities. "real" is the ground-truth clips themselves.
 A method that does not apply to a task (e.g. SDEdit without a full input motion) is left out.
+"dnofoot" (not in the paper) is DNO with `FootSkating(weight=--foot-weight)` added to the criterion.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import argparse
 import json
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -30,11 +31,11 @@ import torch
 from tqdm import tqdm
 
 from dno import baselines, metrics, tasks
-from dno.criteria import Criterion, JointTarget, RootPath
+from dno.criteria import Criterion, FootSkating, JointTarget, RootPath
 from dno.skeleton import NUM_JOINTS, fk
 
 TASKS = ("refinement", "completion", "inbetween", "blend", "edit")
-METHODS = ("dno", "lgd", "sdedit", "raw", "smooth", "noprior")
+METHODS = ("dno", "dnofoot", "lgd", "sdedit", "raw", "smooth", "noprior")
 EDIT_MARGIN = 20  # content is measured at frames more than this far from the edit
 
 
@@ -130,11 +131,14 @@ def run_method(prior, method: str, p: Problem, args) -> dict[str, np.ndarray]:
     """Joints (B, F, 22, 3) per row name (SDEdit gives one row per start step)."""
     crit, name = p.task.criterion, p.task.name
     to_joints = lambda x: prior.to_joints(x).numpy()  # noqa: E731
-    if method == "dno":
-        bar = tqdm(total=p.task.cfg.steps, desc=f"dno {name}", unit="step", leave=False)
-        res = tasks.solve(prior, p.task, lambda info: bar.update(1))
+    if method in ("dno", "dnofoot"):
+        task = p.task
+        if method == "dnofoot":  # not in the paper: DNO with a foot-contact term added to the criterion
+            task = replace(task, criterion=task.criterion + FootSkating(weight=args.foot_weight))
+        bar = tqdm(total=task.cfg.steps, desc=f"{method} {name}", unit="step", leave=False)
+        res = tasks.solve(prior, task, lambda info: bar.update(1))
         bar.close()
-        return {"dno": res.joints}
+        return {method: res.joints}
     if method == "lgd":
         z = p.task.z_init
         return {"lgd": to_joints(baselines.loss_guided(prior, crit, z, args.ddim_steps, args.lgd_scale,
@@ -247,6 +251,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--sdedit-t", default="100,300,500,700", help="SDEdit start steps to sweep")
     ap.add_argument("--sigma", type=float, default=2.0, help="smoothing baseline: Gaussian sigma (frames)")
     ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    ap.add_argument("--foot-weight", type=float, default=30.0, help="dnofoot: weight of the FootSkating term")
     ap.add_argument("--save-motions", action="store_true", help="also write every row's joints to OUT.npz")
     args = ap.parse_args(argv)
     args.methods = [m for m in args.methods.split(",") if m]
