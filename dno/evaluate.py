@@ -106,7 +106,7 @@ def build(prior, name: str, clips: np.ndarray, args, offset: int) -> Problem:
         raise ValueError("the edit task runs one clip per batch; use --batch 1")
     (crit, frame), = targets
     kw.pop("seed")
-    t = tasks.edit(prior, fit.z, crit, [frame], **kw)
+    t = tasks.edit(prior, fit.z, crit, [frame], tol=(args.edit_tol_cm / 100) ** 2, **kw)
     return Problem(t, fit.joints, np.ones((b, f, NUM_JOINTS), bool), fit.joints, crit, (frame,))
 
 
@@ -245,6 +245,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--lr", type=float, default=None)
     ap.add_argument("--warmup", type=int, default=None)
     ap.add_argument("--fit-steps", type=int, default=200, help="edit: DNO steps of the motion → latent fit")
+    ap.add_argument("--edit-tol-cm", type=float, default=0.0,
+                    help="edit: stop once the target is this close (cm), as the editor does (0: run all steps)")
     ap.add_argument("--lgd-scale", type=float, default=1.0, help="loss-guided diffusion: step length on x0")
     ap.add_argument("--lgd-iters", type=int, default=20, help="loss-guided diffusion: guidance steps per DDIM step")
     ap.add_argument("--lgd-plain", action="store_true", help="loss-guided diffusion: plain (unnormalised) gradient")
