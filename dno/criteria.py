@@ -277,6 +277,23 @@ class FootSkating(Criterion):
 
 
 @dataclass(frozen=True, eq=False)
+class Grounded(Criterion):
+    """Some foot on the floor: loss = weight · mean over frames of relu(min over `feet` of y − height)².
+
+    Pairs with FootSkating, which alone can be met by lifting the feet off the floor.
+    """
+
+    feet: tuple[int, ...] = (7, 8, 10, 11)
+    height: float = 0.02
+    weight: float = 1.0
+
+    def loss(self, joints: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        _check_joints(joints)
+        lowest = joints[:, :, list(self.feet), 1].amin(dim=-1)  # (B, F)
+        return self.weight * torch.relu(lowest - self.height).square().mean(-1)
+
+
+@dataclass(frozen=True, eq=False)
 class GroundPenetration(Criterion):
     """Joints below the floor y = `floor`: loss = weight · mean over frames, joints of relu(floor − y)²."""
 

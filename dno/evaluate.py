@@ -14,7 +14,8 @@ displacement at frames more than 20 from the edit). mpjpe_local_cm is MPJPE with
 pelvis xz removed: the pose error without the drift of the root path, which the representation
 integrates from per-frame velocities. "real" is the ground-truth clips themselves.
 A method that does not apply to a task (e.g. SDEdit without a full input motion) is left out.
-"dnofoot" (not in the paper) is DNO with `FootSkating(weight=--foot-weight)` added to the criterion.
+"dnofoot" (not in the paper) is DNO with `FootSkating + Grounded` (weight --foot-weight each) added
+to the criterion: no sliding foot in contact, and some foot on the floor (not hovering) at every frame.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import torch
 from tqdm import tqdm
 
 from dno import baselines, metrics, tasks
-from dno.criteria import Criterion, FootSkating, JointTarget, RootPath
+from dno.criteria import Criterion, FootSkating, Grounded, JointTarget, RootPath
 from dno.skeleton import NUM_JOINTS, fk
 
 TASKS = ("refinement", "completion", "inbetween", "blend", "edit")
@@ -134,7 +135,8 @@ def run_method(prior, method: str, p: Problem, args) -> dict[str, np.ndarray]:
     if method in ("dno", "dnofoot"):
         task = p.task
         if method == "dnofoot":  # not in the paper: DNO with a foot-contact term added to the criterion
-            task = replace(task, criterion=task.criterion + FootSkating(weight=args.foot_weight))
+            feet = FootSkating(weight=args.foot_weight) + Grounded(weight=args.foot_weight)
+            task = replace(task, criterion=task.criterion + feet)
         bar = tqdm(total=task.cfg.steps, desc=f"{method} {name}", unit="step", leave=False)
         res = tasks.solve(prior, task, lambda info: bar.update(1))
         bar.close()
@@ -253,7 +255,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--sdedit-t", default="100,300,500,700", help="SDEdit start steps to sweep")
     ap.add_argument("--sigma", type=float, default=2.0, help="smoothing baseline: Gaussian sigma (frames)")
     ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
-    ap.add_argument("--foot-weight", type=float, default=30.0, help="dnofoot: weight of the FootSkating term")
+    ap.add_argument("--foot-weight", type=float, default=30.0, help="dnofoot: weight of the foot terms")
     ap.add_argument("--save-motions", action="store_true", help="also write every row's joints to OUT.npz")
     args = ap.parse_args(argv)
     args.methods = [m for m in args.methods.split(",") if m]

@@ -92,6 +92,16 @@ def test_foot_skating_counts_sliding_feet_in_contact(motion):
     assert _loss(C.FootSkating(), lifted)[0] < 1e-12
 
 
+def test_grounded_pulls_the_lowest_foot_down(motion):
+    on_floor = motion - np.array([0.0, motion[..., [7, 8, 10, 11], 1].min(), 0.0], np.float32)
+    lowest = on_floor[:, [7, 8, 10, 11], 1].min(-1)
+    expected = (np.maximum(0.0, lowest - 0.02) ** 2).mean()
+    np.testing.assert_allclose(_loss(C.Grounded(), on_floor), [expected], rtol=1e-5)
+    floating = on_floor + np.array([0.0, 0.1, 0.0], np.float32)
+    np.testing.assert_allclose(_loss(C.Grounded(weight=2.0), floating),
+                               [2 * (np.maximum(0.0, lowest + 0.08) ** 2).mean()], rtol=1e-5)
+
+
 def test_ground_penetration(motion):
     sunk = motion - np.array([0.0, 0.1, 0.0], np.float32)
     expected = (np.maximum(0.0, -sunk[..., 1]) ** 2).mean()
@@ -135,7 +145,7 @@ def _all_criteria(motion) -> list[C.Criterion]:
         C.RootPath(frames, motion[frames, 0][:, [0, 2]]),
         C.KeyframePose(frames, motion[frames] + 0.05, relative=True),
         C.Obstacles(np.array([[0.1, 0.5], [0.0, 1.0]]), np.array([0.3, 0.2]), joints=(0, 20, 21)),
-        C.FootSkating(height=0.04), C.GroundPenetration(floor=0.01),
+        C.FootSkating(height=0.04), C.GroundPenetration(floor=0.01), C.Grounded(height=0.03),
         C.ContentPreservation.around(motion, [12], ramp=5),
     ]
 
