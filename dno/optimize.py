@@ -149,7 +149,8 @@ class DNO:
     """
 
     def __init__(self, prior, criterion, z_init: torch.Tensor, cfg: DNOConfig | None = None,
-                 z_start: torch.Tensor | None = None, stop=None, denoiser=None):
+                 z_start: torch.Tensor | None = None, stop=None, denoiser=None,
+                 grad_mask: torch.Tensor | None = None):
         if z_init.dim() != 3:
             raise ValueError(f"z_init must be (B, F, D), got {tuple(z_init.shape)}")
         cfg = cfg or DNOConfig()
@@ -176,6 +177,7 @@ class DNO:
         self.reverted_total = 0
         self._cancel = threading.Event()
         self._reset_best()
+        self.set_grad_mask(grad_mask)
 
     # --- public -----------------------------------------------------------------------------
 
@@ -198,6 +200,23 @@ class DNO:
             self.schedule_step = 0
         self._reset_best()
 
+    def set_grad_mask(self, mask: torch.Tensor | np.ndarray | None) -> None:
+        """Restrict updates to part of z: the gradient is multiplied by `mask` (broadcastable to z,
+        e.g. (F,) or (1, F, 1) per latent frame, 0 = frozen) before it is normalised, so the masked
+        entries never move and the unit-norm step goes entirely to the free ones. None: all free."""
+        if mask is None:
+            self.grad_mask = None
+            return
+        m = torch.as_tensor(np.asarray(mask, np.float32))
+        if m.dim() == 1:
+            m = m.view(1, -1, 1)
+        try:
+            torch.broadcast_shapes(m.shape, self.z.shape)
+        except RuntimeError as e:
+            raise ValueError(f"grad_mask of shape {tuple(m.shape)} does not broadcast to z {tuple(self.z.shape)}; "
+                             f"pass (F,) per latent frame or a tensor broadcastable to (B, F, D)") from e
+        self.grad_mask = m
+
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         """z (N, F, D) → normalised x0 (N, F, D) through the configured DDIM chain."""
         model = self.denoise
@@ -219,6 +238,8 @@ class DNO:
         finite = torch.isfinite(terms["total"]) & torch.isfinite(grad).flatten(1).all(dim=1)
         bad = torch.nonzero(~finite).flatten().tolist()
         grad = torch.where(finite.view(-1, 1, 1), grad, torch.zeros_like(grad))
+        if self.grad_mask is not None:
+            grad = grad * self.grad_mask
         norm_grad, grad_norm = normalize_per_sample(grad) if cfg.normalize_grad else (grad, grad.flatten(1).norm(dim=1))
         detached = {k: v.detach() for k, v in terms.items()}
         self._track_best(z.detach(), x.detach(), joints.detach(), detached, finite)

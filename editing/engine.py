@@ -4,7 +4,7 @@ An edit's problem (`edit_problem`) is the sum of the enabled constraints' criter
 preservation of the motion the edit started from — its ground-relative pose and its root path,
 released around the frames of the constraint that changed — and stops when that constraint is
 within `EditConfig.tol_cm`. The run is warm-started from the current latent, with a constant
-learning rate and no warm-up, so that the first steps already move (see `EditConfig`).
+learning rate after a warm-up of a few steps (see `EditConfig`).
 
 Only the session's worker thread calls into this module.
 """
@@ -19,7 +19,7 @@ import torch
 
 from dno.criteria import ContentPreservation, Criterion
 from dno.diffusion import ddim_sample, ddim_timesteps
-from dno.optimize import DNO, DNOConfig, StepInfo, normalize_per_sample
+from dno.optimize import DNO, DNOConfig, StepInfo
 from editing.constraints import Constraint
 from editing.motion import EditError, Motion, Settings
 from editing.solver import Residuals, edit_residuals, jacobian, lm_step, same_rows
@@ -61,23 +61,7 @@ class Problem:
     gn_iterations: int = 0
     gn_damping: float = 1e-3
     anchor_tol: float = 0.03  # m: how far a pelvis anchor may be off when the run stops
-
-
-class LocalDNO(DNO):
-    """DNO whose update moves only the latent frames of `frame_mask` (F,) (the normalised gradient is
-    masked and normalised again), so an edit cannot rewrite the latent far from where it acts."""
-
-    def __init__(self, *args, frame_mask: np.ndarray | None = None, **kw):
-        super().__init__(*args, **kw)
-        self.set_mask(frame_mask)
-
-    def set_mask(self, frame_mask: np.ndarray | None) -> None:
-        self.frame_mask = None if frame_mask is None else torch.tensor(frame_mask, dtype=torch.float32).view(1, -1, 1)
-
-    def _adam(self, g: torch.Tensor, lr: float, finite: torch.Tensor) -> None:
-        if self.frame_mask is not None:
-            g, _ = normalize_per_sample(g * self.frame_mask)
-        super()._adam(g, lr, finite)
+    gn_reach: float = 0.10  # m: a Gauss-Newton step asks each point to move at most this far
 
 
 def window_mask(frames: int, edited: list[int], window: int) -> np.ndarray | None:
@@ -129,7 +113,7 @@ def edit_problem(settings: Settings, motion: Motion, z: np.ndarray, constraints:
         crit = crit + ContentPreservation.around(motion.joints, changed.edited_frames(motion.joints), cfg.ramp,
                                                  hold_root=hold, pose_weight=cfg.content_weight,
                                                  root_weight=cfg.content_weight)
-    dno_cfg = DNOConfig(steps=10**6, lr=cfg.lr, warmup=0, cosine=False, lambda_decorr=cfg.lambda_decorr,
+    dno_cfg = DNOConfig(steps=10**6, lr=cfg.lr, warmup=cfg.warmup, cosine=False, lambda_decorr=cfg.lambda_decorr,
                         lambda_cont=cfg.lambda_cont, ddim_steps=settings.ddim_steps, optimizer=cfg.optimizer,
                         momentum=cfg.momentum)
     edited = changed.edited_frames(motion.joints)
@@ -137,7 +121,7 @@ def edit_problem(settings: Settings, motion: Motion, z: np.ndarray, constraints:
         if cfg.solver == "gauss-newton" else None
     return Problem(crit, worst_stop(constraints, frames), (cfg.tol_cm / 100.0) ** 2, cfg.max_steps, dno_cfg, z,
                    window_mask(frames, edited, cfg.window), residuals, cfg.gn_iterations, cfg.gn_damping,
-                   cfg.anchor_tol_cm / 100.0)
+                   cfg.anchor_tol_cm / 100.0, cfg.gn_reach_cm / 100.0)
 
 
 def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | None, seed: int) -> Problem:
@@ -151,6 +135,39 @@ def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | Non
 
 
 BACKTRACK = (1.0, 0.5, 0.25)  # fractions of a Gauss-Newton step tried, longest first
+
+
+def broyden(jac: torch.Tensor, dz: torch.Tensor, dr: torch.Tensor) -> torch.Tensor:
+    """Broyden's rank-one update of a Jacobian (R, N) after a step dz (N,) changed the residuals by dr (R,):
+    the secant condition J dz = dr then holds, so the next chord step follows the chain's curvature
+    along the path without a fresh Jacobian (R backward passes)."""
+    denom = float(dz @ dz)
+    if denom <= 0:
+        return jac
+    return jac + torch.outer(dr - jac @ dz, dz) / denom
+
+
+def reach_limited(r: torch.Tensor, res: Residuals, reach: float) -> torch.Tensor:
+    """The residuals (R,) one Gauss-Newton step aims to remove: the constraint points' rows scaled so
+    that no point is asked to move more than `reach` m (the anchors' rows as they are).
+
+    The chain is close to linear only near the current latent: asked for a 60 cm wrist move in one
+    linearised step, Gauss-Newton overshoots and stalls (measured: stuck at 44 cm, then 40 DNO steps),
+    while a few steps of at most 10 cm each follow the curved path to the target."""
+    if reach <= 0:
+        return r
+    n = len(res) - res.anchors
+    if n <= 0:
+        return r
+    point = res.frames[:n] * 64 + res.joints[:n]  # rows of one (frame, joint) are one point's axes
+    sq = np.zeros(int(point.max()) + 1)
+    np.add.at(sq, point, r[:n].detach().numpy() ** 2)
+    worst = float(np.sqrt(sq.max()))
+    if worst <= reach:
+        return r
+    out = r.clone()
+    out[:n] *= reach / worst
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -171,7 +188,7 @@ def prefetch(prior, settings: Settings, problem: Problem) -> Prefetch | None:
         return None
     run = Run(prior, settings, problem.z_start, problem)
     jac, r = jacobian(lambda zz: prior.to_joints(run.dno.decode(zz)), run.dno.z[:1], problem.residuals,
-                      run.dno.frame_mask)
+                      run.dno.grad_mask)
     return Prefetch(np.array(problem.z_start), problem.residuals, problem.frame_mask, jac, r)
 
 
@@ -183,9 +200,11 @@ class Run:
     def __init__(self, prior, settings: Settings, z0: np.ndarray, problem: Problem):
         start = None if problem.z_start is None else torch.from_numpy(np.array(problem.z_start))[None]
         self.prior = prior
-        self.dno = LocalDNO(prior, problem.criterion, torch.from_numpy(np.array(z0, np.float32))[None], problem.cfg,
-                            z_start=start, stop=problem.stop, denoiser=denoiser_for(prior, settings),
-                            frame_mask=problem.frame_mask)
+        # the update moves only the latent frames of the edit's window, so an edit cannot rewrite
+        # the latent far from where it acts
+        self.dno = DNO(prior, problem.criterion, torch.from_numpy(np.array(z0, np.float32))[None], problem.cfg,
+                       z_start=start, stop=problem.stop, denoiser=denoiser_for(prior, settings),
+                       grad_mask=problem.frame_mask)
         self.problem = problem
         self.left = problem.budget
         self.gn_left = problem.gn_iterations if problem.residuals is not None else 0
@@ -232,11 +251,13 @@ class Run:
         for fresh in (self._jac is None, True):  # a failed chord step retries at once with a fresh Jacobian
             if fresh:
                 self._jac, self._r = jacobian(lambda zz: self.prior.to_joints(self.dno.decode(zz)), z, res,
-                                              self.dno.frame_mask)
-            d = lm_step(self._jac, self._r, float(z.norm()), self.problem.gn_damping).view_as(z).to(z.dtype)
+                                              self.dno.grad_mask)
+            goal = reach_limited(self._r, res, self.problem.gn_reach)
+            d = lm_step(self._jac, goal, float(z.norm()), self.problem.gn_damping).view_as(z).to(z.dtype)
             for alpha in BACKTRACK:
                 info, r_new, z_new = self._try(z + alpha * d, res)
                 if not info.reverted and float(r_new.norm()) < float(self._r.norm()):
+                    self._jac = broyden(self._jac, (alpha * d).flatten().double(), r_new - self._r)
                     self.dno.z, self._r = z_new, r_new
                     self.shown_z, self.last = z_new[0].numpy().copy(), info
                     return info
@@ -264,7 +285,7 @@ class Run:
         """Follow a moved target (a coalesced drag update): same z and Adam state, a fresh budget."""
         old = self.problem.residuals
         self.dno.update_criterion(problem.criterion, problem.stop)
-        self.dno.set_mask(problem.frame_mask)
+        self.dno.set_grad_mask(problem.frame_mask)
         self.problem = problem
         self.left = problem.budget
         self.gn_left = problem.gn_iterations if problem.residuals is not None else 0

@@ -70,11 +70,14 @@ class EditConfig:
     """
 
     solver: str = "gauss-newton"  # point edits start with latent Gauss-Newton steps (editing.solver); "dno": never
-    gn_iterations: int = 8  # at most this many Gauss-Newton steps per target before DNO steps take over
+    gn_iterations: int = 24  # at most this many Gauss-Newton steps per target before DNO steps take over
     gn_damping: float = 1e-3
+    gn_reach_cm: float = 10.0  # ... each asking a point to move at most this far (0: the whole way at once)
     gn_anchors: bool = True  # Gauss-Newton rows also hold the pelvis ground position outside the edit
     anchor_tol_cm: float = 3.0  # ... to within this when a Gauss-Newton run stops
-    lr: float = 0.05  # DNO steps: constant: no warm-up, no decay
+    lr: float = 0.05  # DNO steps: constant after a short warm-up, no decay
+    warmup: int = 5  # DNO steps of linear lr warm-up: Adam's first step is lr on every latent entry
+    # (a sign step), so without one the first DNO step after Gauss-Newton threw a 3 cm drag off to 50 cm
     optimizer: str = "adam"  # "adam" (the paper's) or "sgd" (heavy ball along the normalised gradient)
     momentum: float = 0.9  # sgd only
     max_steps: int = 40  # per target: a coalesced target update gives the run this many steps again

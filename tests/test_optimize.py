@@ -212,3 +212,21 @@ def test_sgd_moves_z_by_lr_along_the_normalised_gradient(prior):
     assert float((d.z - z).norm()) == pytest.approx(0.3, rel=1e-4)
     with pytest.raises(ValueError, match="optimizer"):
         DNOConfig(optimizer="lbfgs")
+
+
+def test_a_grad_mask_freezes_the_masked_latent_frames_and_keeps_the_step_unit_norm(prior):
+    z = _z(1)
+    mask = np.zeros(F, np.float32)
+    mask[10:20] = 1.0
+    cfg = DNOConfig(steps=10, lr=0.3, warmup=0, cosine=False, ddim_steps=1, lambda_decorr=0.0, optimizer="sgd",
+                    momentum=0.0)
+    d = DNO(prior, _target(prior, z), z, cfg, grad_mask=mask)
+    d.step()
+    moved = (d.z - z)[0].norm(dim=-1)  # (F,)
+    assert float(moved[:10].abs().max()) == 0.0 and float(moved[20:].abs().max()) == 0.0
+    assert float((d.z - z).norm()) == pytest.approx(0.3, rel=1e-4)  # the whole step goes to the free frames
+    d.set_grad_mask(None)
+    d.step()
+    assert float((d.z - z)[0, :10].abs().max()) > 0.0
+    with pytest.raises(ValueError, match="broadcast"):
+        d.set_grad_mask(np.ones(F + 1, np.float32))
