@@ -50,6 +50,18 @@ def _finite(name: str, value: Any) -> None:
         raise EditError(f"{name} must be finite numbers, got {value!r}")
 
 
+MAX_WEIGHT = 100.0
+
+
+def check_weight(weight: float) -> float:
+    """A constraint weight: a finite number in (0, MAX_WEIGHT]."""
+    if isinstance(weight, bool) or not isinstance(weight, (int, float, np.integer, np.floating)) \
+            or not 0 < float(weight) <= MAX_WEIGHT:
+        raise EditError(f"a constraint weight must be a number in (0, {MAX_WEIGHT:g}], got {weight!r}; "
+                        f"to switch a constraint off, disable it instead")
+    return float(weight)
+
+
 def check_frame(frame: int, frames: int | None, what: str = "frame") -> int:
     """A frame index checked against a motion of `frames` frames (None: only >= 0)."""
     if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)):
@@ -69,10 +81,12 @@ class Constraint:
     kind: str
     params: tuple[tuple[str, Any], ...]
     enabled: bool = True
+    weight: float = 1.0  # scales the criterion against the other constraints and content preservation
 
     def __post_init__(self):
         if self.kind not in KINDS:
             raise EditError(f"unknown constraint kind {self.kind!r}; known: {', '.join(KINDS)}")
+        check_weight(self.weight)
 
     def get(self, key: str) -> Any:
         return dict(self.params)[key]
@@ -91,6 +105,9 @@ class Constraint:
     def with_enabled(self, enabled: bool) -> Constraint:
         return replace(self, enabled=enabled)
 
+    def with_weight(self, weight: float) -> Constraint:
+        return replace(self, weight=check_weight(weight))
+
     def last_frame(self) -> int:
         """The largest frame index the constraint refers to (-1: none)."""
         p = dict(self.params)
@@ -101,7 +118,11 @@ class Constraint:
         return int(p["frame"]) if self.kind == "keyframe" else -1
 
     def criterion(self, frames: int) -> Criterion:
-        """The DNO criterion of this constraint on a motion of `frames` frames."""
+        """The DNO criterion of this constraint on a motion of `frames` frames, times its weight."""
+        crit = self._criterion(frames)
+        return replace(crit, weight=crit.weight * self.weight) if self.weight != 1.0 else crit
+
+    def _criterion(self, frames: int) -> Criterion:
         if self.last_frame() >= frames:
             raise EditError(f"{self.label} refers to frame {self.last_frame()} but the motion has {frames} "
                             f"frames; remove the constraint or pick a frame inside the motion")
@@ -121,8 +142,7 @@ class Constraint:
 
     def stop_criterion(self, frames: int) -> Criterion:
         """What `EditConfig.tol_cm` is checked against: the criterion in plain m² (weight 1)."""
-        crit = self.criterion(frames)
-        return replace(crit, weight=1.0) if self.kind == "obstacle" else crit
+        return replace(self._criterion(frames), weight=1.0)
 
     def edited_frames(self, joints: np.ndarray) -> list[int]:
         """Frames of the current motion joints (F, 22, 3) that this constraint may change."""
@@ -137,14 +157,16 @@ class Constraint:
         return np.flatnonzero(dist < p["radius"] + OBSTACLE_REACH).tolist()
 
     def to_json(self) -> dict:
-        return {"id": self.id, "kind": self.kind, "params": dict(self.params), "enabled": self.enabled}
+        return {"id": self.id, "kind": self.kind, "params": dict(self.params), "enabled": self.enabled,
+                "weight": self.weight}
 
     @staticmethod
     def from_json(d: dict) -> Constraint:
         try:
             params = tuple(sorted((str(k), _freeze(v)) for k, v in dict(d["params"]).items()))
-            return Constraint(str(d["id"]), str(d["kind"]), params, bool(d.get("enabled", True)))
-        except (KeyError, TypeError, AttributeError) as e:
+            return Constraint(str(d["id"]), str(d["kind"]), params, bool(d.get("enabled", True)),
+                              float(d.get("weight", 1.0)))
+        except (KeyError, TypeError, AttributeError, ValueError) as e:
             raise EditError(f"malformed constraint record {json.dumps(d)[:200]}: {e}") from e
 
 

@@ -128,6 +128,26 @@ def set_enabled(core: Core, epoch: int, cid: str, enabled: bool | None, edit: Ed
     core.start("edit", cid, label, z, problem, constraints, settings, core.current.seed, epoch, start=motion)
 
 
+def set_weight(core: Core, epoch: int, cid: str, weight: float, edit: EditConfig) -> None:
+    """Change a constraint's weight; an enabled one is optimised for again under the new weight."""
+    cons.check_weight(weight)
+    find(_pending(core)[1], cid)
+    core.settle()
+    motion, z, current, settings = core.working()
+    c = find(current, cid)
+    if c.weight == float(weight):
+        return
+    c = c.with_weight(weight)
+    constraints = tuple(c if x.id == cid else x for x in current)
+    label = f"weight {weight:g} for {c.label}"
+    if not c.enabled:
+        core.commit(z, constraints, settings, label, core.current.seed)
+        return
+    settings = _job_settings(settings, edit)
+    problem = edit_problem(settings, motion, z, constraints, c)
+    core.start("edit", cid, label, z, problem, constraints, settings, core.current.seed, epoch, start=motion)
+
+
 # --- whole-motion tasks ---------------------------------------------------------------------
 
 def _check_length(core: Core, frames: int) -> None:

@@ -242,6 +242,14 @@ class Session:
         edit = self.settings.edit
         self._submit("edit", f"toggle {cid}", lambda e: ops.set_enabled(self._core, e, cid, enabled, edit), key=cid)
 
+    def set_weight(self, cid: str, weight: float) -> None:
+        """Weigh constraint `cid` against the others and against content preservation (default 1; in
+        (0, 100]); an enabled constraint is optimised for again. Gauss-Newton steps meet point
+        constraints exactly where they can, so the weight matters where constraints compete."""
+        cons.check_weight(weight)
+        edit = self.settings.edit
+        self._submit("edit", f"weight {cid}", lambda e: ops.set_weight(self._core, e, cid, weight, edit), key=cid)
+
     def _edit(self, key: str, label: str, factory: ops.Factory, run: bool) -> None:
         edit = self.settings.edit
         self._submit("edit", label, lambda e: ops.upsert(self._core, e, key, label, factory, edit, run), key=key)

@@ -321,3 +321,15 @@ def test_a_high_dpi_framebuffer_keeps_picking_and_drawing_in_window_coordinates(
         assert hs.state.hovered == 21
         assert colour_near(hs.read_rgb(), (2 * x, 2 * y), Palette().handle_hovered, radius=5)
     session.close()
+
+
+def test_the_constraints_panel_shows_weights_and_applies_them_through_the_session(hs):
+    cid = hs.state.session.drag("left_wrist", 3, (0.3, 1.2, 0.25))
+    hs.settle()
+    hs.play([], then=2)  # the panel draws its weight column for the new constraint
+    assert not any("panel failed" in m for m in hs.state.messages.errors)
+    hs.state.act("set weight", hs.state.session.set_weight, cid, 3.0)
+    hs.settle()
+    assert constraint(hs, cid).weight == 3.0
+    hs.state.act("set weight", hs.state.session.set_weight, cid, 0.0)
+    assert any("weight must be" in m for m in hs.state.messages.errors)

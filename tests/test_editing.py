@@ -212,3 +212,22 @@ def test_a_windowed_run_changes_only_the_latent_frames_near_the_edit():
         run.step()
     moved = np.abs(run.dno.z[0].numpy() - z).max(axis=1) > 0
     assert moved[5:12].all() and not moved[:5].any() and not moved[12:].any()
+
+
+def test_a_constraint_weight_scales_its_criterion_but_not_its_stop_and_round_trips():
+    joints = torch.tensor(synth.motion(F, 0)[None])
+    for c in (cons.drag(21, 5, (0.3, 1.2, 0.1)), cons.root_path([2, 9], [(0.0, 0.1), (0.2, 0.5)]),
+              cons.obstacle(1, (0.0, 0.0), 0.5)):
+        heavy = c.with_weight(2.5)
+        plain = float(c.criterion(F).loss(joints, None))
+        assert plain > 0
+        assert float(heavy.criterion(F).loss(joints, None)) == pytest.approx(2.5 * plain, rel=1e-6)
+        assert float(heavy.stop_criterion(F).loss(joints, None)) == pytest.approx(
+            float(c.stop_criterion(F).loss(joints, None)), rel=1e-6)
+        back = cons.Constraint.from_json(heavy.to_json())
+        assert back == heavy and back.weight == 2.5
+    old_record = {"id": "path", "kind": "path", "params": {"frames": [2], "points": [[0.0, 0.1]]}}
+    assert cons.Constraint.from_json(old_record).weight == 1.0  # files written before weights existed
+    for bad in (0, -1.0, float("nan"), float("inf"), 1e3, "2", True):
+        with pytest.raises(EditError, match="weight"):
+            cons.drag(21, 5, (0.3, 1.2, 0.1)).with_weight(bad)

@@ -258,3 +258,23 @@ def test_a_grabbed_drag_gesture_is_one_undo_step_however_often_it_commits(sessio
     session.undo()
     session.wait()
     assert session.snapshot().index == 0
+
+
+def test_set_weight_reoptimises_an_enabled_constraint_and_is_one_undo_step(session):
+    cid = session.drag("right_wrist", 8, (0.3, 1.2, 0.2))
+    session.wait()
+    before = len(session.history.entries)
+    z_before = session.history.current.z.copy()
+    session.set_weight(cid, 4.0)
+    session.wait()
+    (c,) = session.history.current.constraints
+    assert c.weight == 4.0 and len(session.history.entries) == before + 1
+    assert not np.array_equal(session.history.current.z, z_before)  # it ran again
+    session.undo()
+    session.wait()
+    assert session.history.current.constraints[0].weight == 1.0
+    with pytest.raises(EditError, match="weight"):
+        session.set_weight(cid, -2.0)
+    session.set_weight("pin:nothing@0-0", 2.0)
+    with pytest.raises(EditError, match="no constraint"):
+        session.wait()

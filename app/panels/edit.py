@@ -54,10 +54,11 @@ def constraints(state: AppState) -> None:
         imgui.text_disabled("None yet: drag a joint, draw a path\nor place an obstacle.")
         return
     flags = imgui.TableFlags_.row_bg | imgui.TableFlags_.borders_inner_h | imgui.TableFlags_.sizing_stretch_prop
-    if not imgui.begin_table("##constraints", 4, flags):
+    if not imgui.begin_table("##constraints", 5, flags):
         return
     imgui.table_setup_column("on", imgui.TableColumnFlags_.width_fixed)
     imgui.table_setup_column("what", imgui.TableColumnFlags_.width_stretch)
+    imgui.table_setup_column("weight", imgui.TableColumnFlags_.width_fixed)
     imgui.table_setup_column("go", imgui.TableColumnFlags_.width_fixed)
     imgui.table_setup_column("del", imgui.TableColumnFlags_.width_fixed)
     for i, c in enumerate(cons):
@@ -78,6 +79,17 @@ def _constraint_row(state: AppState, c) -> None:
     rgba = theme.KIND_COLOURS.get(c.kind, theme.MUTED)
     imgui.text_colored(imgui.ImVec4(*rgba) if c.enabled else imgui.ImVec4(*theme.MUTED), c.label)
     tip(c.id)
+    imgui.table_next_column()
+    imgui.set_next_item_width(52 * imgui.get_font_size() / 13)
+    typed = state.panels.setdefault("constraint weights", {})  # weights being typed, by constraint id
+    changed, weight = imgui.input_float("##weight", typed.get(c.id, c.weight), 0.0, 0.0, "%.2g")
+    if changed:
+        typed[c.id] = weight  # shown while typing; applied when the field is left
+    if imgui.is_item_deactivated_after_edit():
+        weight = typed.pop(c.id, c.weight)
+        if weight != c.weight:
+            state.act("set weight", state.session.set_weight, c.id, weight)
+    tip("Weight against the other constraints and content preservation (applied on Enter)")
     imgui.table_next_column()
     frame = constraint_frame(c)
     imgui.begin_disabled(frame is None)
