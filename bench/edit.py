@@ -8,6 +8,9 @@ import (cached under cache/). On each clip, through `editing.Session` exactly as
   mouse-down hint the GUI sends before the first move; --no-grab measures without it);
 - path: the pelvis 30 cm sideways on the ground at a random frame in [30, 90);
 - inbetween: a new motion between the clip's first and last poses.
+Each clip is edited as an import leaves it: its latent plus the detail offsets that restore the
+captured clip exactly (`EditConfig.keep_detail`; --keep-detail 0 edits the plain fit), so
+"original" is the captured motion.
 Reported per kind: median and p95 time from the call to the commit, time to the first streamed
 DNO step, iterations, objective error (RMS over the constraint's points), content displacement
 (root-relative joints at frames more than 20 from the edit) and root drift (pelvis xz there) against
@@ -33,6 +36,7 @@ from dno import metrics
 from dno.criteria import JointTarget
 from dno.optimize import DNO, DNOConfig
 from editing import EditConfig, Session, Settings
+from editing.engine import decode_motion, with_detail
 from editing.files import prepare_joints
 from editing.history import latent_array
 
@@ -57,7 +61,8 @@ def load_clips(data: Path, n: int, seed: int) -> np.ndarray:
 
 
 def fitted_latents(s: Session, clips: np.ndarray) -> tuple[np.ndarray, list[float]]:
-    """Latents (n, 120, 263) of the clips by the session's import, cached per prior and settings."""
+    """Latents (n, 120, 263) of the clips by the session's import, and their fit MPJPE (cm) before
+    detail offsets, cached per prior and settings."""
     fit = (s.settings.ddim_steps, s.settings.edit.fit_steps, s.settings.edit.fit_tol_cm)
     key = hashlib.sha256(clips.tobytes() + s.prior_id.encode() + repr(fit).encode()).hexdigest()[:16]
     path = CACHE / f"bench_edit_fit_{key}.npz"
@@ -69,11 +74,20 @@ def fitted_latents(s: Session, clips: np.ndarray) -> tuple[np.ndarray, list[floa
         s.import_motion(clip, label=f"clip {i}")
         s.wait()
         zs.append(s.history.current.z)
-        errs.append(float(np.linalg.norm(s.motion.joints - clip, axis=-1).mean() * 100))
+        fitted = decode_motion(s.prior, s.history.current.z, s.history.current.settings.without_detail()).joints
+        errs.append(float(np.linalg.norm(fitted - clip, axis=-1).mean() * 100))
         print(f"fit clip {i}: {errs[-1]:.2f} cm MPJPE after {s.history.current.info.get('steps')} steps", flush=True)
     CACHE.mkdir(exist_ok=True)
     np.savez(path, z=np.stack(zs), fit_cm=np.array(errs))
     return np.stack(zs), errs
+
+
+def document(s: Session, z: np.ndarray, clip: np.ndarray) -> Settings:
+    """The settings of the clip's document as an import makes it: with the detail offsets that
+    restore the captured clip (EditConfig.keep_detail), else the plain fit."""
+    if not s.settings.edit.keep_detail:
+        return s.settings
+    return with_detail(s.prior, latent_array(z), s.settings, clip)
 
 
 class Timer:
@@ -119,8 +133,8 @@ def content(edited: np.ndarray, original: np.ndarray, frames: list[int]) -> tupl
 
 def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, rng: np.random.Generator,
           grab: bool = True) -> dict:
-    """One scripted edit of latent z through the session; its figures."""
-    s.load_latent(z, "original")
+    """One scripted edit of latent z (the clip's import) through the session; its figures."""
+    s.load_latent(z, "original", settings=document(s, z, clip))
     s.wait()
     original = s.motion.joints
     frame = int(rng.integers(30, 90))
@@ -221,8 +235,8 @@ def main(argv: list[str] | None = None) -> None:
         print(kind, json.dumps(out[kind]), flush=True)
         out[kind]["trials"] = [{k: (round(v, 4) if isinstance(v, float) else v) for k, v in r.items()} for r in rows]
     originals = []
-    for z in zs:
-        s.load_latent(latent_array(z))
+    for z, clip in zip(zs, clips, strict=True):
+        s.load_latent(latent_array(z), settings=document(s, z, clip))
         s.wait()
         originals.append(s.motion.joints)
     originals = np.stack(originals)

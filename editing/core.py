@@ -19,7 +19,7 @@ import numpy as np
 
 from dno.optimize import StepInfo
 from editing.constraints import Constraint
-from editing.engine import Problem, Run, decode_motion
+from editing.engine import Problem, Run, decode_motion, with_detail
 from editing.history import Entry, History, latent_array
 from editing.motion import EditError, Motion, Settings
 
@@ -84,6 +84,7 @@ class Active:
     info: dict = field(default_factory=dict)
     preview: Motion | None = None
     started: float = field(default_factory=time.perf_counter)
+    goal: np.ndarray | None = None  # an import's joints (F, 22, 3): what the fit's detail offsets restore
 
 
 class Core:
@@ -187,7 +188,11 @@ class Core:
         if np.isfinite(a.run.objective):
             info["objective_cm"] = round(a.run.objective * 100.0, 4)
         key = a.key if a.kind == "edit" else None
-        self.commit(a.run.shown_z, a.constraints, a.settings, a.label, a.seed, info, key)
+        settings = a.settings
+        if a.goal is not None and settings.edit.keep_detail:
+            settings = with_detail(self.prior, a.run.shown_z, settings, a.goal)
+            info["fit_cm"] = round(float(np.linalg.norm(settings.detail.offsets, axis=-1).mean()) * 100.0, 4)
+        self.commit(a.run.shown_z, a.constraints, settings, a.label, a.seed, info, key)
 
     def open_gesture(self, key: str | None) -> None:
         """Start (key) or end (None) a drag gesture whose commits make one history entry."""
@@ -203,12 +208,12 @@ class Core:
 
     def start(self, kind: str, key: str | None, label: str, z0: np.ndarray, problem: Problem,
               constraints: tuple[Constraint, ...], settings: Settings, seed: int, epoch: int,
-              start: Motion | None = None, info: dict | None = None) -> None:
+              start: Motion | None = None, info: dict | None = None, goal: np.ndarray | None = None) -> None:
         z0 = latent_array(z0)
         start = start if start is not None else decode_motion(self.prior, z0, settings)
         run = Run(self.prior, settings, z0, problem)
         self.active = Active(run, kind, key, label, constraints, settings, seed, epoch, start, z0, dict(info or {}),
-                             start)
+                             start, goal=goal)
         self._publish(Event("step", self.snapshot(preview=start)))
 
     # --- undo / redo / restore ----------------------------------------------------------------

@@ -20,8 +20,9 @@ import torch
 from dno.criteria import ContentPreservation, Criterion
 from dno.diffusion import ddim_sample, ddim_timesteps
 from dno.optimize import DNO, DNOConfig, StepInfo
+from dno.representation import joints_to_features
 from editing.constraints import Constraint
-from editing.motion import EditError, Motion, Settings
+from editing.motion import Detail, EditError, Motion, Settings
 from editing.solver import Residuals, edit_residuals, jacobian, lm_step, same_rows
 
 
@@ -31,17 +32,57 @@ def denoiser_for(prior, settings: Settings):
     return prior.denoiser(**cond, guidance=settings.guidance) if cond else prior.model
 
 
+class DetailPrior:
+    """A prior whose decoded joints carry a document's `Detail` offsets; everything else is the prior's.
+    DNO, Gauss-Newton and the criteria then all see the motion the user sees."""
+
+    def __init__(self, prior, detail: Detail):
+        self.prior, self.detail = prior, detail
+        self._offsets = torch.from_numpy(np.array(detail.offsets))
+
+    def __getattr__(self, name: str):
+        return getattr(self.prior, name)
+
+    def to_joints(self, x: torch.Tensor) -> torch.Tensor:
+        joints = self.prior.to_joints(x)
+        if joints.shape[-3] != self.detail.frames:
+            raise EditError(f"a {joints.shape[-3]}-frame latent cannot carry the {self.detail.frames}-frame detail "
+                            f"of this document")
+        return joints + self._offsets.to(joints.dtype)
+
+
+def prior_for(prior, settings: Settings):
+    """The prior as a document with these settings decodes: with its detail offsets, if any."""
+    if settings.detail is None:
+        return prior
+    base = prior.prior if isinstance(prior, DetailPrior) else prior
+    return DetailPrior(base, settings.detail)
+
+
+def with_detail(prior, z: np.ndarray, settings: Settings, joints: np.ndarray) -> Settings:
+    """Settings whose detail offsets make latent z decode exactly to joints (F, 22, 3)."""
+    plain = settings.without_detail()
+    fitted = decode_motion(prior, z, plain).joints
+    return replace(plain, detail=Detail(np.asarray(joints, np.float32) - fitted))
+
+
 def decode_motion(prior, z: np.ndarray, settings: Settings) -> Motion:
-    """Latent z (F, 263) → its Motion under `settings` (deterministic: the same z gives the same bits)."""
+    """Latent z (F, 263) → its Motion under `settings` (deterministic: the same z gives the same bits).
+
+    With detail offsets the features are recomputed from the joints, so the two stay one motion."""
     if z.ndim != 2 or z.shape[0] > prior.model.cfg.max_frames:
         raise EditError(f"a latent must be (F <= {prior.model.cfg.max_frames}, 263), got {z.shape}")
+    if settings.detail is not None and settings.detail.frames != z.shape[0]:
+        raise EditError(f"a {z.shape[0]}-frame latent cannot carry the {settings.detail.frames}-frame detail offsets")
     with torch.no_grad():
         x = ddim_sample(denoiser_for(prior, settings), torch.from_numpy(np.array(z, np.float32))[None],
                         ddim_timesteps(settings.ddim_steps))
-        joints = prior.to_joints(x)[0].numpy()
+        joints = prior_for(prior, settings).to_joints(x)[0].numpy()
         features = prior.denormalize(x)[0].numpy()
     if not (np.all(np.isfinite(joints)) and np.all(np.isfinite(features))):
         raise EditError("the latent decodes to a non-finite motion; undo, or reload the motion")
+    if settings.detail is not None:
+        features = joints_to_features(joints, prior.offsets).astype(np.float32)
     return Motion(joints, features)
 
 
@@ -187,7 +228,7 @@ def prefetch(prior, settings: Settings, problem: Problem) -> Prefetch | None:
     if problem.residuals is None or problem.z_start is None:
         return None
     run = Run(prior, settings, problem.z_start, problem)
-    jac, r = jacobian(lambda zz: prior.to_joints(run.dno.decode(zz)), run.dno.z[:1], problem.residuals,
+    jac, r = jacobian(lambda zz: run.prior.to_joints(run.dno.decode(zz)), run.dno.z[:1], problem.residuals,
                       run.dno.grad_mask)
     return Prefetch(np.array(problem.z_start), problem.residuals, problem.frame_mask, jac, r)
 
@@ -199,6 +240,7 @@ class Run:
 
     def __init__(self, prior, settings: Settings, z0: np.ndarray, problem: Problem):
         start = None if problem.z_start is None else torch.from_numpy(np.array(problem.z_start))[None]
+        prior = prior_for(prior, settings)
         self.prior = prior
         # the update moves only the latent frames of the edit's window, so an edit cannot rewrite
         # the latent far from where it acts

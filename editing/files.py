@@ -29,10 +29,10 @@ from dno.representation import FEATURE_DIM, canonical_frame, features_to_joints_
 from dno.skeleton import NUM_JOINTS
 from editing.constraints import Constraint
 from editing.history import Entry
-from editing.motion import EditError, Motion, Settings
+from editing.motion import Detail, EditError, Motion, Settings
 
 FORMAT = "dno-studio-project"
-VERSION = 1
+VERSION = 2  # 2: detail offsets of imported documents (detail/*.npy)
 MOTION_SUFFIXES = (".bvh", ".bvh.gz", ".npy")
 _READ_ERRORS = (ValueError, OSError, EOFError, zlib.error, UnicodeDecodeError, IndexError, KeyError, OverflowError)
 
@@ -266,27 +266,42 @@ def save_project(path: str | Path, entries: list[Entry], index: int, prior_finge
                  meta: dict | None = None) -> Path:
     """Write the history atomically (see the module docstring)."""
     records = [_entry_record(e, f"z/{i:04d}.npy") for i, e in enumerate(entries)]
+    details = {e.settings.detail.digest: e.settings.detail for e in entries if e.settings.detail is not None}
     doc = {"format": FORMAT, "version": VERSION, "prior_id": prior_fingerprint, "index": index,
-           "entries": records, "meta": meta or {}}
+           "entries": records, "details": {d: f"detail/{d}.npy" for d in details}, "meta": meta or {}}
 
     def write(tmp: Path) -> None:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
             zf.writestr("project.json", json.dumps(doc, indent=1))
-            for r, e in zip(records, entries, strict=True):
+            arrays = [(r["z"], e.z) for r, e in zip(records, entries, strict=True)]
+            arrays += [(doc["details"][d], detail.offsets) for d, detail in details.items()]
+            for name, array in arrays:
                 buf = io.BytesIO()
-                np.save(buf, e.z)
-                zf.writestr(r["z"], buf.getvalue())
+                np.save(buf, array)
+                zf.writestr(name, buf.getvalue())
 
     return write_atomic(path, write)
 
 
-def _entry(zf: zipfile.ZipFile, r: dict) -> Entry:
+def _entry(zf: zipfile.ZipFile, r: dict, details: dict[str, Detail]) -> Entry:
     z = np.load(io.BytesIO(zf.read(r["z"])), allow_pickle=False)
     if z.ndim != 2 or z.shape[1] != FEATURE_DIM or not np.all(np.isfinite(z)):
         raise EditError(f"latent {r['z']} is not a finite (F, {FEATURE_DIM}) array")
+    settings = Settings.from_dict(r["settings"], details)
+    if settings.detail is not None and settings.detail.frames != len(z):
+        raise EditError(f"latent {r['z']} has {len(z)} frames but its detail offsets {settings.detail.frames}")
     return Entry(z.astype(np.float32), tuple(Constraint.from_json(c) for c in r["constraints"]),
-                 Settings.from_dict(r["settings"]), str(r["label"]), int(r["seed"]), dict(r.get("info", {})),
-                 int(r.get("serial", 0)))
+                 settings, str(r["label"]), int(r["seed"]), dict(r.get("info", {})), int(r.get("serial", 0)))
+
+
+def _details(zf: zipfile.ZipFile, names: dict) -> dict[str, Detail]:
+    out = {}
+    for digest, name in dict(names).items():
+        detail = Detail(np.load(io.BytesIO(zf.read(name)), allow_pickle=False))
+        if detail.digest != digest:
+            raise EditError(f"detail offsets {name} do not match their digest {digest}: the file is damaged")
+        out[digest] = detail
+    return out
 
 
 def load_project(path: str | Path) -> Project:
@@ -299,7 +314,8 @@ def load_project(path: str | Path) -> Project:
                 raise EditError(f"{path} is not a DNO Studio project (format {doc.get('format')!r})")
             if int(doc.get("version", 0)) > VERSION:
                 raise EditError(f"{path} was written by a newer DNO Studio (version {doc['version']}); update")
-            entries = [_entry(zf, r) for r in doc["entries"]]
+            details = _details(zf, doc.get("details", {}))
+            entries = [_entry(zf, r, details) for r in doc["entries"]]
     except EditError:
         raise
     except (zipfile.BadZipFile, json.JSONDecodeError, TypeError, *_READ_ERRORS) as e:

@@ -42,7 +42,8 @@ class Entry:
 
     @property
     def nbytes(self) -> int:
-        return int(self.z.nbytes) + 512 * (1 + len(self.constraints))  # latents dominate
+        detail = self.settings.detail.offsets.nbytes if self.settings.detail is not None else 0
+        return int(self.z.nbytes) + detail + 512 * (1 + len(self.constraints))  # latents dominate
 
     def same_state(self, other: Entry) -> bool:
         """Same latent, constraints and settings (label, info and serial aside)."""

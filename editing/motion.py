@@ -6,6 +6,7 @@ touching torch.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
@@ -92,6 +93,7 @@ class EditConfig:
     task_lr: float = 0.05
     fit_steps: int = 150  # import: DNO fit after inversion
     fit_tol_cm: float = 1.0
+    keep_detail: bool = True  # imports keep what the fit misses as offsets on every decoded motion (Detail)
 
     def __post_init__(self):
         if self.lr <= 0 or self.max_steps < 1 or self.tol_cm < 0 or self.task_steps < 1 or self.fit_steps < 0 \
@@ -100,12 +102,40 @@ class EditConfig:
                             f"fit_steps >= 0, optimizer 'adam' or 'sgd', solver 'gauss-newton' or 'dno' are required")
 
 
+@dataclass(frozen=True, eq=False)
+class Detail:
+    """What the prior's fit of an imported motion misses: per-frame joint offsets (F, 22, 3) float32
+    metres, added to every decoded motion of the document, so an import shows (and edits keep) the
+    captured motion exactly instead of its 5-7 cm approximation by the latent. Compares by content."""
+
+    offsets: np.ndarray
+    digest: str = ""
+
+    def __post_init__(self):
+        a = readonly(self.offsets)
+        if a.ndim != 3 or a.shape[1:] != (NUM_JOINTS, 3) or not np.all(np.isfinite(a)):
+            raise EditError(f"detail offsets must be finite (F, {NUM_JOINTS}, 3), got {a.shape}")
+        object.__setattr__(self, "offsets", a)
+        object.__setattr__(self, "digest", hashlib.sha256(a.tobytes()).hexdigest()[:16])
+
+    @property
+    def frames(self) -> int:
+        return len(self.offsets)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Detail) and other.digest == self.digest
+
+    def __hash__(self) -> int:
+        return hash(self.digest)
+
+
 @dataclass(frozen=True)
 class Settings:
     """Decoding and edit settings of a document; part of every history entry.
 
     ddim_steps: the DDIM chain a latent is decoded with (a latent only means its motion under the
     chain it was made for). content / style: optional labels of the prior (classifier-free guided).
+    detail: offsets added to every decoded motion of an imported document (see `Detail`), or None.
     """
 
     ddim_steps: int = 2
@@ -113,20 +143,31 @@ class Settings:
     style: str | None = None
     guidance: float = 2.0
     edit: EditConfig = field(default_factory=EditConfig)
+    detail: Detail | None = None
 
     def __post_init__(self):
         if not 1 <= self.ddim_steps <= 1000:
             raise EditError(f"ddim_steps must be in 1..1000, got {self.ddim_steps}")
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """JSON-able; the detail is named by its digest (a project stores the array beside it)."""
+        d = asdict(replace(self, detail=None))
+        d["detail"] = self.detail.digest if self.detail is not None else None
+        return d
 
     @staticmethod
-    def from_dict(d: dict) -> Settings:
+    def from_dict(d: dict, details: dict[str, Detail] | None = None) -> Settings:
         known = {f.name for f in fields(EditConfig)}
         edit = EditConfig(**{k: v for k, v in dict(d.get("edit", {})).items() if k in known})
-        top = {f.name for f in fields(Settings)} - {"edit"}
-        return Settings(**{k: v for k, v in d.items() if k in top}, edit=edit)
+        top = {f.name for f in fields(Settings)} - {"edit", "detail"}
+        digest = d.get("detail")
+        if digest is not None and digest not in (details or {}):
+            raise EditError(f"the settings refer to detail offsets {digest!r} that the file does not contain")
+        return Settings(**{k: v for k, v in d.items() if k in top}, edit=edit,
+                        detail=(details or {}).get(digest) if digest is not None else None)
+
+    def without_detail(self) -> Settings:
+        return replace(self, detail=None) if self.detail is not None else self
 
     def with_edit(self, **kw) -> Settings:
         return replace(self, edit=replace(self.edit, **kw))

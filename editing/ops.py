@@ -25,6 +25,7 @@ from editing.engine import (
     edit_problem,
     prefetch,
     task_problem,
+    with_detail,
     worst_stop,
 )
 from editing.motion import EditConfig, EditError, Motion, Settings
@@ -165,6 +166,7 @@ def generate(core: Core, epoch: int, seed: int, frames: int, settings: Settings)
     except ValueError as e:
         raise EditError(str(e)) from e
     core.settle()
+    settings = settings.without_detail()
     z = tasks.random_latent(1, frames, seed)[0].numpy()
     name = " ".join(x for x in (settings.content, settings.style) if x) or "motion"
     core.commit(z, (), settings, f"generate {name} (seed {seed}, {frames} frames)", seed, {"reason": "sampled"})
@@ -172,6 +174,9 @@ def generate(core: Core, epoch: int, seed: int, frames: int, settings: Settings)
 
 def _run_task(core: Core, epoch: int, label: str, frames: int, problem: Problem, constraints: tuple[Constraint, ...],
               settings: Settings, seed: int) -> None:
+    """A new motion from a fresh latent: it has no imported detail (the task's targets already hold
+    what the user sees)."""
+    settings = settings.without_detail()
     z0 = tasks.random_latent(1, frames, seed)[0].numpy()
     core.start("task", None, label, z0, problem, constraints, settings, seed, epoch)
 
@@ -233,16 +238,18 @@ def import_joints(core: Core, epoch: int, joints: np.ndarray, label: str, settin
     """Motion → latent: a start latent (`fit_start`), then a dense DNO fit (streamed, cancellable) to every joint."""
     _check_length(core, len(joints))
     core.settle()
-    settings = replace(settings, content=None, style=None)  # imports are unlabelled motions
+    settings = replace(settings, content=None, style=None, detail=None)  # imports are unlabelled motions
     z0 = fit_start(core.prior, joints, settings)
     cfg = settings.edit
     if cfg.fit_steps == 0:
+        if cfg.keep_detail:
+            settings = with_detail(core.prior, z0, settings, joints)
         core.commit(z0, (), settings, label, 0, {"reason": "inverted"})
         return
     target = tasks.dense_target(joints[None], np.ones((1, len(joints), NUM_JOINTS), bool))
     dno_cfg = DNOConfig(steps=cfg.fit_steps, lr=0.05, warmup=min(10, cfg.fit_steps), ddim_steps=settings.ddim_steps)
     problem = Problem(target, target, (cfg.fit_tol_cm / 100.0) ** 2, cfg.fit_steps, dno_cfg)
-    core.start("import", None, label, z0, problem, (), settings, 0, epoch)
+    core.start("import", None, label, z0, problem, (), settings, 0, epoch, goal=np.asarray(joints, np.float32))
 
 
 def fit_start(prior, joints: np.ndarray, settings: Settings) -> np.ndarray:

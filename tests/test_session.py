@@ -278,3 +278,62 @@ def test_set_weight_reoptimises_an_enabled_constraint_and_is_one_undo_step(sessi
     session.set_weight("pin:nothing@0-0", 2.0)
     with pytest.raises(EditError, match="no constraint"):
         session.wait()
+
+
+def test_an_import_keeps_what_the_fit_misses_so_it_shows_and_edits_the_captured_motion(tmp_path):
+    from editing.files import prepare_joints
+    from tests import synth
+
+    joints = prepare_joints(synth.motion(F, 4), "synthetic", F)
+    s = tiny_session()
+    s.import_motion(joints, label="capture")
+    s.wait()
+    entry = s.history.current
+    assert entry.settings.detail is not None and entry.info["fit_cm"] > 1.0  # the tiny prior fits it badly
+    np.testing.assert_allclose(s.motion.joints, joints, atol=1e-5)  # shown exactly all the same
+    s.drag("right_wrist", 8, tuple(joints[8, 21] + [0.0, 0.05, 0.0]))
+    s.wait()
+    edited = s.history.current
+    assert edited.settings.detail == entry.settings.detail  # edits keep the document's detail
+    shown = s.motion.joints.copy()
+    s.save(tmp_path / "p")
+    s.undo()
+    s.wait()
+    np.testing.assert_allclose(s.motion.joints, joints, atol=1e-5)
+    s2 = Session.open(tmp_path / "p.dno", _PRIOR, threads=1, autosave=False)
+    s2.wait()
+    assert s2.history.current.settings.detail == entry.settings.detail
+    np.testing.assert_array_equal(s2.motion.joints, shown)  # the project restores the edited motion bit for bit
+    s2.generate(seed=1, frames=F)
+    s2.wait()
+    assert s2.history.current.settings.detail is None  # a new motion has no imported detail
+    s2.close()
+    plain = tiny_session()
+    plain.configure(keep_detail=False)
+    plain.import_motion(joints, label="capture")
+    plain.wait()
+    assert plain.history.current.settings.detail is None
+    assert np.abs(plain.motion.joints - joints).max() > 0.01
+    plain.close()
+    s.close()
+
+
+def test_a_project_with_damaged_detail_offsets_is_refused_with_a_clear_error(tmp_path):
+    import zipfile
+
+    from editing.files import load_project, prepare_joints
+    from tests import synth
+
+    s = tiny_session()
+    s.import_motion(prepare_joints(synth.motion(F, 5), "synthetic", F), label="capture")
+    s.save(tmp_path / "p")
+    s.wait()
+    s.close()
+    with zipfile.ZipFile(tmp_path / "p.dno") as zf:
+        files = {n: zf.read(n) for n in zf.namelist()}
+    name = next(n for n in files if n.startswith("detail/"))
+    with zipfile.ZipFile(tmp_path / "bad.dno", "w") as zf:
+        for n, data in files.items():
+            zf.writestr(n, data if n != name else files[name][:-8] + b"\0" * 8)
+    with pytest.raises(EditError, match="damaged"):
+        load_project(tmp_path / "bad.dno")
