@@ -19,11 +19,12 @@ import torch
 
 from dno.criteria import ContentPreservation, Criterion
 from dno.diffusion import ddim_sample, ddim_timesteps
+from dno.gauss_newton import BACKTRACK, Residuals, broyden, jacobian, lm_step, reach_limited, same_rows
 from dno.optimize import DNO, DNOConfig, StepInfo
 from dno.representation import joints_to_features
 from editing.constraints import Constraint
 from editing.motion import Detail, EditError, Motion, Settings
-from editing.solver import Residuals, edit_residuals, jacobian, lm_step, same_rows
+from editing.solver import edit_residuals
 
 
 def denoiser_for(prior, settings: Settings):
@@ -175,40 +176,8 @@ def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | Non
     return Problem(criterion, stop, tol, cfg.task_steps, dno_cfg)
 
 
-BACKTRACK = (1.0, 0.5, 0.25)  # fractions of a Gauss-Newton step tried, longest first
 
 
-def broyden(jac: torch.Tensor, dz: torch.Tensor, dr: torch.Tensor) -> torch.Tensor:
-    """Broyden's rank-one update of a Jacobian (R, N) after a step dz (N,) changed the residuals by dr (R,):
-    the secant condition J dz = dr then holds, so the next chord step follows the chain's curvature
-    along the path without a fresh Jacobian (R backward passes)."""
-    denom = float(dz @ dz)
-    if denom <= 0:
-        return jac
-    return jac + torch.outer(dr - jac @ dz, dz) / denom
-
-
-def reach_limited(r: torch.Tensor, res: Residuals, reach: float) -> torch.Tensor:
-    """The residuals (R,) one Gauss-Newton step aims to remove: the constraint points' rows scaled so
-    that no point is asked to move more than `reach` m (the anchors' rows as they are).
-
-    The chain is close to linear only near the current latent: asked for a 60 cm wrist move in one
-    linearised step, Gauss-Newton overshoots and stalls (measured: stuck at 44 cm, then 40 DNO steps),
-    while a few steps of at most 10 cm each follow the curved path to the target."""
-    if reach <= 0:
-        return r
-    n = len(res) - res.anchors
-    if n <= 0:
-        return r
-    point = res.frames[:n] * 64 + res.joints[:n]  # rows of one (frame, joint) are one point's axes
-    sq = np.zeros(int(point.max()) + 1)
-    np.add.at(sq, point, r[:n].detach().numpy() ** 2)
-    worst = float(np.sqrt(sq.max()))
-    if worst <= reach:
-        return r
-    out = r.clone()
-    out[:n] *= reach / worst
-    return out
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,4 +1,5 @@
-"""Latent inverse kinematics: damped Gauss-Newton steps on a few point residuals through the DDIM chain.
+"""Latent inverse kinematics for edits: which point residuals a drag, pin or path becomes (the
+Gauss-Newton steps themselves are dno.gauss_newton).
 
 A drag asks for a handful of numbers (a joint's x, y, z at a frame) while the latent has F x 263.
 One Levenberg-Marquardt step on point residuals r(z) (R,) with Jacobian J (R, F·263),
@@ -14,35 +15,13 @@ optimises (it runs first; DNO steps take over if it does not converge, see editi
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
-
 import numpy as np
-import torch
 
+from dno.gauss_newton import Residuals
 from editing.constraints import Constraint
 
 ANCHOR_GAP = 21  # anchor frames sit this far outside the edit (content is judged > 20 frames away)
 MAX_ROWS = 15  # more residual rows than this and the batched Jacobian costs more than DNO steps save
-
-
-@dataclass(frozen=True)
-class Residuals:
-    """R point residuals: joints[b, frames[r], joints[r], axes[r]] − targets[r], as (B, R)."""
-
-    frames: np.ndarray
-    joints: np.ndarray
-    axes: np.ndarray
-    targets: np.ndarray
-    anchors: int = 0  # the last `anchors` rows hold the pelvis at anchor frames
-
-    def __len__(self) -> int:
-        return len(self.frames)
-
-    def of(self, joints: torch.Tensor) -> torch.Tensor:
-        """joints (B, F, 22, 3) → residuals (B, R) in metres."""
-        picked = joints[:, self.frames, self.joints, self.axes]
-        return picked - torch.as_tensor(self.targets, dtype=joints.dtype)
 
 
 def point_rows(c: Constraint) -> list[tuple[int, int, int, float]]:
@@ -91,38 +70,7 @@ def edit_residuals(changed: Constraint, others: tuple[Constraint, ...], referenc
                      len(held) if anchors else 0)
 
 
-def jacobian(joints_of: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, res: Residuals,
-             mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """(J (R, F·D) float64, residuals (R,) float64) at z (1, F, D); mask (1, F, 1) zeroes the columns
-    of latent frames the step may not change."""
-    n = len(res)
-    zz = z.detach().clone().requires_grad_(True)
-    with torch.enable_grad():
-        r = res.of(joints_of(zz))[0]  # (R,)
-        # one backward per row through the kept graph: on a CPU this beats R stacked copies of z
-        # (measured: 9 rows ≈ 1 forward + 9 backwards ≈ 0.6x the stacked batch) and torch.func.vmap
-        rows = [torch.autograd.grad(r[i], zz, retain_graph=i + 1 < n)[0] for i in range(n)]
-    jac = torch.cat(rows)  # (R, F, D)
-    if mask is not None:
-        jac = jac * mask
-    return jac.flatten(1).double(), r.detach().double()
 
 
-def lm_step(J: torch.Tensor, r: torch.Tensor, z_norm: float, damping: float = 1e-3,
-            max_step: float = 0.1) -> torch.Tensor:
-    """Δz (F·D,) float64 = −Jᵀ (J Jᵀ + μ I)⁻¹ r with μ = damping · mean(diag(J Jᵀ)), its norm capped at
-    max_step · ‖z‖ (a trust region for a chain that is not linear far out)."""
-    jjt = J @ J.T
-    mu = damping * float(jjt.diagonal().mean().clamp_min(1e-12))
-    try:
-        dz = -(J.T @ torch.linalg.solve(jjt + mu * torch.eye(len(r), dtype=J.dtype), r))
-    except torch.linalg.LinAlgError:  # a degenerate Jacobian (e.g. all zero): no step
-        return torch.zeros_like(J[0])
-    norm, limit = float(dz.norm()), max_step * z_norm
-    return dz * (limit / norm) if norm > limit > 0 else dz
 
 
-def same_rows(a: Residuals, b: Residuals) -> bool:
-    """Whether two residual sets differ only in their targets (then a Jacobian carries over)."""
-    return len(a) == len(b) and all(np.array_equal(x, y) for x, y in
-                                    ((a.frames, b.frames), (a.joints, b.joints), (a.axes, b.axes)))

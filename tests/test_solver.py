@@ -1,13 +1,13 @@
-"""The latent Gauss-Newton pieces of editing.solver / editing.engine, on exact small cases."""
+"""The latent Gauss-Newton pieces (dno.gauss_newton) and the rows of edits (editing.solver), on exact small cases."""
 
 from __future__ import annotations
 
 import numpy as np
 import torch
 
+from dno.gauss_newton import Residuals, broyden, jacobian, keyframe_rows, lm_step, reach_limited, solve_points
 from editing import constraints as cons
-from editing.engine import broyden, reach_limited
-from editing.solver import Residuals, edit_residuals, jacobian, lm_step, point_rows
+from editing.solver import edit_residuals, point_rows
 
 
 def _res(frames, joints, axes, anchors=0) -> Residuals:
@@ -86,3 +86,30 @@ def test_a_drag_gets_point_rows_and_pelvis_anchors_outside_the_edit():
     res = edit_residuals(c, (c,), ref, [40])
     assert res is not None and len(res) - res.anchors == 3
     assert sorted(set(res.frames[3:].tolist())) == [19, 61, 119]  # 21 frames either side, and the last
+
+
+def test_keyframe_rows_cover_every_joint_and_axis_of_each_pose():
+    poses = np.arange(2 * 22 * 3, dtype=np.float32).reshape(2, 22, 3)
+    rows = keyframe_rows(np.array([0, 9]), poses)
+    assert len(rows) == 132
+    joints = torch.zeros(1, 10, 22, 3)
+    joints[0, [0, 9]] = torch.from_numpy(poses)
+    assert float(rows.of(joints).abs().max()) == 0.0
+
+
+def test_solve_points_reaches_a_far_target_in_reach_limited_steps_and_never_gets_worse():
+    w = torch.randn(5, 22 * 3, generator=torch.Generator().manual_seed(4)) * 0.3
+
+    def joints_of(z):  # a smooth, bounded, nonlinear latent → joints map
+        return torch.sin(z @ w).view(z.shape[0], 4, 22, 3)
+
+    z = torch.zeros(1, 4, 5)
+    rows = _res([1, 1, 1], [21, 21, 21], [0, 1, 2])
+    rows = Residuals(rows.frames, rows.joints, rows.axes, np.array([0.3, -0.2, 0.25], np.float32))
+    fit = solve_points(joints_of, z, rows, iterations=30, tol=1e-4, reach=0.1)
+    assert fit.rms_before > 0.2 and fit.rms_after <= 1e-4
+    assert fit.steps >= 3  # 0.45 m in steps of at most 0.1 m
+    assert fit.jacobians < fit.steps  # Broyden-updated chord steps, not a fresh Jacobian per step
+    unreachable = Residuals(rows.frames, rows.joints, rows.axes, np.array([5.0, 5.0, 5.0], np.float32))
+    stuck = solve_points(joints_of, z, unreachable, iterations=10)
+    assert stuck.rms_after <= stuck.rms_before  # sin() cannot reach 5: it stops without getting worse

@@ -1,0 +1,172 @@
+"""Damped Gauss-Newton (Levenberg-Marquardt) steps on a few point residuals of the decoded motion,
+through the DDIM chain: the latent optimiser for constraints that are a handful of numbers.
+
+A drag or a keyframe asks for some joints' x, y, z at some frames while the latent has F x 263.
+One step on point residuals r(z) (R,) with Jacobian J (R, F·263),
+
+    Δz = −Jᵀ (J Jᵀ + μ I)⁻¹ r,     μ = damping · mean(diag(J Jᵀ))
+
+is the smallest latent change that zeroes the linearised residuals; it reaches a target in a few
+steps where normalised-gradient DNO takes tens or hundreds. J comes from one forward pass and R
+backward passes; Broyden's rank-one updates keep it usable along the path without recomputing it,
+and `reach_limited` keeps each step inside the region where the chain is close to linear.
+`solve_points` runs such steps after (or instead of) DNO; editing.engine.Run streams them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+BACKTRACK = (1.0, 0.5, 0.25)  # fractions of a Gauss-Newton step tried, longest first
+
+
+@dataclass(frozen=True)
+class Residuals:
+    """R point residuals: joints[b, frames[r], joints[r], axes[r]] − targets[r], as (B, R)."""
+
+    frames: np.ndarray
+    joints: np.ndarray
+    axes: np.ndarray
+    targets: np.ndarray
+    anchors: int = 0  # the last `anchors` rows hold the pelvis at anchor frames
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def of(self, joints: torch.Tensor) -> torch.Tensor:
+        """joints (B, F, 22, 3) → residuals (B, R) in metres."""
+        picked = joints[:, self.frames, self.joints, self.axes]
+        return picked - torch.as_tensor(self.targets, dtype=joints.dtype)
+
+
+
+def jacobian(joints_of: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, res: Residuals,
+             mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(J (R, F·D) float64, residuals (R,) float64) at z (1, F, D); mask (1, F, 1) zeroes the columns
+    of latent frames the step may not change."""
+    n = len(res)
+    zz = z.detach().clone().requires_grad_(True)
+    with torch.enable_grad():
+        r = res.of(joints_of(zz))[0]  # (R,)
+        # one backward per row through the kept graph: on a CPU this beats R stacked copies of z
+        # (measured: 9 rows ≈ 1 forward + 9 backwards ≈ 0.6x the stacked batch) and torch.func.vmap
+        rows = [torch.autograd.grad(r[i], zz, retain_graph=i + 1 < n)[0] for i in range(n)]
+    jac = torch.cat(rows)  # (R, F, D)
+    if mask is not None:
+        jac = jac * mask
+    return jac.flatten(1).double(), r.detach().double()
+
+
+
+def lm_step(J: torch.Tensor, r: torch.Tensor, z_norm: float, damping: float = 1e-3,
+            max_step: float = 0.1) -> torch.Tensor:
+    """Δz (F·D,) float64 = −Jᵀ (J Jᵀ + μ I)⁻¹ r with μ = damping · mean(diag(J Jᵀ)), its norm capped at
+    max_step · ‖z‖ (a trust region for a chain that is not linear far out)."""
+    jjt = J @ J.T
+    mu = damping * float(jjt.diagonal().mean().clamp_min(1e-12))
+    try:
+        dz = -(J.T @ torch.linalg.solve(jjt + mu * torch.eye(len(r), dtype=J.dtype), r))
+    except torch.linalg.LinAlgError:  # a degenerate Jacobian (e.g. all zero): no step
+        return torch.zeros_like(J[0])
+    norm, limit = float(dz.norm()), max_step * z_norm
+    return dz * (limit / norm) if norm > limit > 0 else dz
+
+
+
+def broyden(jac: torch.Tensor, dz: torch.Tensor, dr: torch.Tensor) -> torch.Tensor:
+    """Broyden's rank-one update of a Jacobian (R, N) after a step dz (N,) changed the residuals by dr (R,):
+    the secant condition J dz = dr then holds, so the next chord step follows the chain's curvature
+    along the path without a fresh Jacobian (R backward passes)."""
+    denom = float(dz @ dz)
+    if denom <= 0:
+        return jac
+    return jac + torch.outer(dr - jac @ dz, dz) / denom
+
+
+
+def reach_limited(r: torch.Tensor, res: Residuals, reach: float) -> torch.Tensor:
+    """The residuals (R,) one Gauss-Newton step aims to remove: the constraint points' rows scaled so
+    that no point is asked to move more than `reach` m (the anchors' rows as they are).
+
+    The chain is close to linear only near the current latent: asked for a 60 cm wrist move in one
+    linearised step, Gauss-Newton overshoots and stalls (measured: stuck at 44 cm, then 40 DNO steps),
+    while a few steps of at most 10 cm each follow the curved path to the target."""
+    if reach <= 0:
+        return r
+    n = len(res) - res.anchors
+    if n <= 0:
+        return r
+    point = res.frames[:n] * 64 + res.joints[:n]  # rows of one (frame, joint) are one point's axes
+    sq = np.zeros(int(point.max()) + 1)
+    np.add.at(sq, point, r[:n].detach().numpy() ** 2)
+    worst = float(np.sqrt(sq.max()))
+    if worst <= reach:
+        return r
+    out = r.clone()
+    out[:n] *= reach / worst
+    return out
+
+
+def same_rows(a: Residuals, b: Residuals) -> bool:
+    """Whether two residual sets differ only in their targets (then a Jacobian carries over)."""
+    return len(a) == len(b) and all(np.array_equal(x, y) for x, y in
+                                    ((a.frames, b.frames), (a.joints, b.joints), (a.axes, b.axes)))
+
+
+def keyframe_rows(frames: np.ndarray, poses: np.ndarray) -> Residuals:
+    """Rows of whole poses (K, 22, 3) at frames (K,): every joint and axis."""
+    k, j = np.meshgrid(np.arange(len(frames)), np.arange(poses.shape[1]), indexing="ij")
+    k, j = np.repeat(k.ravel(), 3), np.repeat(j.ravel(), 3)
+    axes = np.tile(np.arange(3), len(k) // 3)
+    return Residuals(np.asarray(frames)[k].astype(np.int64), j.astype(np.int64), axes.astype(np.int64),
+                     poses[k, j, axes].astype(np.float32))
+
+
+@dataclass(frozen=True)
+class PointFit:
+    """What `solve_points` did: the latent (1, F, D), RMS residual (m) before and after, steps taken."""
+
+    z: torch.Tensor
+    rms_before: float
+    rms_after: float
+    steps: int
+    jacobians: int
+
+
+def solve_points(joints_of: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, rows: Residuals,
+                 iterations: int = 10, tol: float = 0.0, reach: float = 0.10, damping: float = 1e-3,
+                 mask: torch.Tensor | None = None) -> PointFit:
+    """Gauss-Newton on `rows` from latent z (1, F, D): chord steps on a Broyden-updated Jacobian, a fresh
+    Jacobian when one fails, backtracking; stops after `iterations` steps, at RMS <= tol (m), or when
+    no step reduces the residuals. A step is kept only if it lowers ‖r‖, so the fit never gets worse."""
+    with torch.no_grad():
+        r = rows.of(joints_of(z))[0].double()
+    rms0 = float(r.square().mean().sqrt())
+    jac, steps, jacobians = None, 0, 0
+    for _ in range(iterations):
+        if float(r.square().mean().sqrt()) <= tol:
+            break
+        moved = False
+        for fresh in (jac is None, True):
+            if fresh:
+                jac, r = jacobian(joints_of, z, rows, mask)
+                jacobians += 1
+            d = lm_step(jac, reach_limited(r, rows, reach), float(z.norm()), damping).view_as(z).to(z.dtype)
+            for alpha in BACKTRACK:
+                z_new = z + alpha * d
+                with torch.no_grad():
+                    r_new = rows.of(joints_of(z_new))[0].double()
+                if bool(torch.isfinite(r_new).all()) and float(r_new.norm()) < float(r.norm()):
+                    jac = broyden(jac, (alpha * d).flatten().double(), r_new - r)
+                    z, r, moved = z_new.detach(), r_new, True
+                    break
+            if moved or fresh:
+                break
+        if not moved:
+            break
+        steps += 1
+    return PointFit(z, rms0, float(r.square().mean().sqrt()), steps, jacobians)
