@@ -16,6 +16,8 @@ integrates from per-frame velocities. "real" is the ground-truth clips themselve
 A method that does not apply to a task (e.g. SDEdit without a full input motion) is left out.
 "dnofoot" (not in the paper) is DNO with `FootSkating + Grounded` (weight --foot-weight each) added
 to the criterion: no sliding foot in contact, and some foot on the floor (not hovering) at every frame.
+"dnogn" (not in the paper) is DNO followed by --gn-iterations Gauss-Newton steps on the task's point
+constraints (key poses, sparse joint targets; `dno.tasks.polish`), where it has any.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from dno.criteria import Criterion, FootSkating, Grounded, JointTarget, RootPath
 from dno.skeleton import NUM_JOINTS, fk
 
 TASKS = ("refinement", "completion", "inbetween", "blend", "edit")
-METHODS = ("dno", "dnofoot", "lgd", "sdedit", "raw", "smooth", "noprior")
+METHODS = ("dno", "dnofoot", "dnogn", "lgd", "sdedit", "raw", "smooth", "noprior")
 EDIT_MARGIN = 20  # content is measured at frames more than this far from the edit
 
 
@@ -132,7 +134,7 @@ def run_method(prior, method: str, p: Problem, args) -> dict[str, np.ndarray]:
     """Joints (B, F, 22, 3) per row name (SDEdit gives one row per start step)."""
     crit, name = p.task.criterion, p.task.name
     to_joints = lambda x: prior.to_joints(x).numpy()  # noqa: E731
-    if method in ("dno", "dnofoot"):
+    if method in ("dno", "dnofoot", "dnogn"):
         task = p.task
         if method == "dnofoot":  # not in the paper: DNO with a foot-contact term added to the criterion
             feet = FootSkating(weight=args.foot_weight) + Grounded(weight=args.foot_weight)
@@ -140,6 +142,8 @@ def run_method(prior, method: str, p: Problem, args) -> dict[str, np.ndarray]:
         bar = tqdm(total=task.cfg.steps, desc=f"{method} {name}", unit="step", leave=False)
         res = tasks.solve(prior, task, lambda info: bar.update(1))
         bar.close()
+        if method == "dnogn":  # not in the paper: then Gauss-Newton steps on the point constraints
+            res = tasks.polish(prior, task, res, args.gn_iterations)
         return {method: res.joints}
     if method == "lgd":
         z = p.task.z_init
@@ -256,6 +260,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--sigma", type=float, default=2.0, help="smoothing baseline: Gaussian sigma (frames)")
     ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     ap.add_argument("--foot-weight", type=float, default=30.0, help="dnofoot: weight of the foot terms")
+    ap.add_argument("--gn-iterations", type=int, default=8, help="dnogn: Gauss-Newton steps after DNO")
     ap.add_argument("--save-motions", action="store_true", help="also write every row's joints to OUT.npz")
     args = ap.parse_args(argv)
     args.methods = [m for m in args.methods.split(",") if m]

@@ -110,3 +110,16 @@ def test_no_prior_and_smoothing(clips):
 def test_task_settings_are_overridable(clips):
     task = tasks.refinement(clips, steps=7, ddim_steps=3, lr=0.2, warmup=0)
     assert task.cfg == DNOConfig(steps=7, ddim_steps=3, lr=0.2, warmup=0)
+
+
+def test_polish_pins_the_key_poses_down_after_dno_and_never_makes_them_worse(prior, clips):
+    task = tasks.inbetween(clips[:, 0], clips[:, -1], F, steps=10, ddim_steps=2, warmup=2)
+    res = tasks.solve(prior, task)
+    rows = tasks.point_rows(task.criterion, 1)
+    assert rows is not None and len(rows) == 2 * 22 * 3
+    polished = tasks.polish(prior, task, res, iterations=4)
+    before, after = task.criterion.loss(torch.as_tensor(res.joints), None), polished.loss
+    assert np.all(after <= before.numpy() + 1e-9) and float(after.sum()) < float(before.sum())
+    assert polished.joints.shape == res.joints.shape and polished.z.shape == res.z.shape
+    dense = tasks.dense_target(clips, np.ones(clips.shape[:3], bool))
+    assert tasks.point_rows(dense) is None  # thousands of rows: DNO's job, not Gauss-Newton's
