@@ -104,6 +104,8 @@ class Problem:
     gn_damping: float = 1e-3
     anchor_tol: float = 0.03  # m: how far a pelvis anchor may be off when the run stops
     gn_reach: float = 0.10  # m: a Gauss-Newton step asks each point to move at most this far
+    polish: Residuals | None = None  # point rows for Gauss-Newton steps after the DNO budget (tasks)
+    polish_iterations: int = 0
 
 
 def window_mask(frames: int, edited: list[int], window: int) -> np.ndarray | None:
@@ -166,14 +168,17 @@ def edit_problem(settings: Settings, motion: Motion, z: np.ndarray, constraints:
                    cfg.anchor_tol_cm / 100.0, cfg.gn_reach_cm / 100.0)
 
 
-def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | None, seed: int) -> Problem:
+def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | None, seed: int,
+                 polish: Residuals | None = None) -> Problem:
     """A whole-motion task (in-between, blend, completion, refinement) from a fresh latent: the paper's
-    cosine schedule over `task_steps`, with a short warm-up."""
+    cosine schedule over `task_steps`, with a short warm-up; then, if the stop is not met and the task
+    has point rows (`polish`, e.g. key poses), up to `task_gn_iterations` Gauss-Newton steps on them."""
     cfg = settings.edit
     dno_cfg = DNOConfig(steps=cfg.task_steps, lr=cfg.task_lr, warmup=min(10, cfg.task_steps // 10),
                         lambda_decorr=1e3, ddim_steps=settings.ddim_steps, seed=seed)
     tol = (cfg.tol_cm / 100.0) ** 2 if stop is not None else 0.0
-    return Problem(criterion, stop, tol, cfg.task_steps, dno_cfg)
+    return Problem(criterion, stop, tol, cfg.task_steps, dno_cfg, gn_reach=cfg.gn_reach_cm / 100.0,
+                   gn_damping=cfg.gn_damping, polish=polish, polish_iterations=cfg.task_gn_iterations)
 
 
 
@@ -224,9 +229,13 @@ class Run:
         self.shown_z = np.array(z0, np.float32)
         self.last: StepInfo | None = None
         self.steps = 0
+        self.polish_left = problem.polish_iterations if problem.polish is not None else 0
+        self.polishing = False
 
     def step(self) -> StepInfo:
         """One Gauss-Newton or DNO step; returns what it decoded."""
+        if self.left <= 0 and self.polish_left > 0:
+            self._start_polish()
         self.steps += 1
         self.left -= 1
         if self.gn_left > 0:
@@ -238,6 +247,14 @@ class Run:
         if not info.reverted:
             self.shown_z, self.last = z_in, info
         return info
+
+    def _start_polish(self) -> None:
+        """The DNO budget is spent: Gauss-Newton steps on the polish rows from the latent last shown."""
+        self.problem = replace(self.problem, residuals=self.problem.polish)
+        self.gn_left = self.left = self.polish_left
+        self.polish_left, self.polishing = 0, True
+        self.dno.z = torch.from_numpy(self.shown_z.copy())[None]
+        self._jac = None
 
     def adopt(self, pre: Prefetch | None) -> bool:
         """Start from a prefetched Jacobian if it was computed for this latent, rows and mask."""
@@ -275,6 +292,8 @@ class Run:
             if fresh:
                 break
         self.gn_left = 0  # not converging: DNO steps from the last good latent
+        if self.polishing:  # ... unless DNO's schedule is already spent: then the run is over
+            self.left = 0
         self._jac = None
         return replace(info, reverted=(0,))  # keeps the last good motion on screen
 
@@ -327,4 +346,4 @@ class Run:
         """Why the run is over ("tol" | "steps"), or "" while it should go on."""
         if self.problem.tol > 0 and self.objective ** 2 <= self.problem.tol and self._anchors_hold():
             return "tol"
-        return "steps" if self.left <= 0 else ""
+        return "steps" if self.left <= 0 and self.polish_left <= 0 else ""

@@ -13,6 +13,7 @@ from dataclasses import replace
 import numpy as np
 
 from dno import tasks
+from dno.gauss_newton import Residuals
 from dno.optimize import DNOConfig
 from dno.skeleton import NUM_JOINTS
 from editing import constraints as cons
@@ -193,7 +194,10 @@ def inbetween(core: Core, epoch: int, start: np.ndarray | None, end: np.ndarray 
     end = motion.joints[-1] if end is None else np.asarray(end, np.float32)
     keys = (cons.keyframe(0, start), cons.keyframe(frames - 1, end))
     settings = _job_settings(settings, edit)
-    problem = task_problem(settings, constraint_criterion(keys, frames), worst_stop(keys, frames), seed)
+    rows = [tasks.point_rows(k.criterion(frames)) for k in keys]
+    polish = Residuals(*(np.concatenate([getattr(r, f) for r in rows])
+                         for f in ("frames", "joints", "axes", "targets")))  # both key poses
+    problem = task_problem(settings, constraint_criterion(keys, frames), worst_stop(keys, frames), seed, polish)
     _run_task(core, epoch, f"in-between ({frames} frames)", frames, problem, keys, settings, seed)
 
 

@@ -191,7 +191,9 @@ def test_whole_motion_tasks_run_to_the_end_before_the_next_command(session):
     session.wait()
     entries = session.history.entries
     assert [e.label for e in entries[1:]] == ["in-between (12 frames)", "drag head @ 3"]
-    assert entries[1].info["reason"] == "steps" and entries[1].info["steps"] == STEPS
+    # the DNO steps, then Gauss-Newton steps on the key poses (at most task_gn_iterations, fewer if stuck)
+    assert entries[1].info["reason"] == "steps"
+    assert STEPS < entries[1].info["steps"] <= STEPS + EditConfig().task_gn_iterations
     assert [c.id for c in entries[1].constraints] == ["key@0", "key@11"]
     session.complete(["pelvis", "head"])
     session.refine()
