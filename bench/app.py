@@ -14,6 +14,9 @@ Scenarios, each while the session's worker streams a DNO run into the viewport:
            run): the interaction the editor exists for. Headline median_ms / p95_ms.
   orbit  - the drag is held still and the camera orbits every frame, so the 3D view is redrawn
            every frame as well: the worst case.
+  follow - drags as a person makes them (press on a wrist, move for 0.4 s at 60 Hz, release) at
+           several frames, directions and lengths; per drag: the seconds from the release until
+           the edit has converged and committed, the distance dragged and the objective error.
 `redrawn_*` are the same figures over only the frames that changed the picture (a frame where
 nothing changed draws nothing); `steps_streamed` counts the optimisation steps the UI showed.
 Frame times are inflated while other jobs use the cores: `load_before` / `load_after` record them.
@@ -108,6 +111,46 @@ def measure(hs: HeadlessStudio, scenario: str, frames: int, warmup: int) -> dict
             "steps_streamed": len(steps), "busy_at_end": busy}
 
 
+FOLLOW_MOVES = ((60, -90), (-50, -40), (80, 10), (-30, 70), (40, -140), (-90, -60))  # window pixels
+
+
+def follow(hs: HeadlessStudio, timeout: float) -> dict:
+    """Person-paced wrist drags through the UI; the time each takes to converge after the release."""
+    s, rows = hs.state, []
+    for k, (dx, dy) in enumerate(FOLLOW_MOVES):
+        frame = min(s.frames - 1, 20 + 13 * k)
+        go_to_frame(hs, frame)
+        joint = "right_wrist" if k % 2 == 0 else "left_wrist"
+        before = s.joints[frame].copy()
+        x, y = hs.joint_xy(joint)
+        hs.hover(x, y)
+        _frame(hs, [ev.MouseButton(ev.LEFT, True)])
+        t_press = time.perf_counter()
+        for i in range(1, 25):  # 0.4 s of mouse movement
+            _frame(hs, [ev.MouseMove(x + dx * i / 24, y + dy * i / 24)])
+        _frame(hs, [ev.MouseButton(ev.LEFT, False)])
+        t_release = time.perf_counter()
+        end = t_release + timeout
+        while time.perf_counter() < end and (s.snap is None or s.snap.busy or s.session.busy):
+            _frame(hs, [])
+        done = time.perf_counter()
+        hs.settle(timeout)
+        entry = s.session.history.current
+        (c,) = [c for c in entry.constraints if c.kind == "drag"] or [None]
+        j = 21 if joint == "right_wrist" else 20
+        moved = float(np.linalg.norm(np.asarray(c.get("to")) - before[j]) * 100) if c is not None else float("nan")
+        rows.append({"frame": frame, "joint": joint, "dragged_cm": round(moved, 2),
+                     "after_release_s": round(done - t_release, 3), "from_press_s": round(done - t_press, 3),
+                     "objective_cm": entry.info.get("objective_cm"), "steps": entry.info.get("steps")})
+        s.session.undo()
+        hs.settle(timeout)
+    after = np.array([r["after_release_s"] for r in rows])
+    obj = np.array([r["objective_cm"] if r["objective_cm"] is not None else np.nan for r in rows], float)
+    return {"median_after_release_s": round(float(np.median(after)), 3),
+            "max_after_release_s": round(float(after.max()), 3),
+            "median_objective_cm": round(float(np.nanmedian(obj)), 3), "drags": rows}
+
+
 def run(prior: Path | None, size: tuple[int, int], frames: int, warmup: int, timeout: float) -> dict:
     load_before = _load()
     host = Host.for_prior(prior, autosave=False, find_recoverable=False)
@@ -116,6 +159,7 @@ def run(prior: Path | None, size: tuple[int, int], frames: int, warmup: int, tim
     try:
         with HeadlessStudio(host, size) as hs:
             hs.settle(timeout)
+            out["follow"] = follow(hs, timeout)
             full_scene(hs, timeout)
             # A long run, so the measurement sees steps streaming the whole time.
             hs.state.act("configure", hs.state.session.configure, max_steps=400, tol_cm=0.0)
