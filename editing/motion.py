@@ -91,7 +91,10 @@ class EditConfig:
     window: int = 15  # > 0: only latent frames within this many frames of the edit change (0: the whole latent)
     task_steps: int = 300  # whole-motion tasks (generate-by-task, in-between, blend, complete, refine)
     task_lr: float = 0.05
-    task_gn_iterations: int = 8  # in-between: Gauss-Newton steps on the key poses after the DNO steps
+    # in-between: Gauss-Newton steps on the key poses after the DNO steps (0: none). Off by default:
+    # on real clips the linearised chain could remove only ~30% of the last 3 cm (the key poses lie
+    # partly off what the latent reaches), at ~2 s per 132-row Jacobian.
+    task_gn_iterations: int = 0
     fit_steps: int = 150  # import: DNO fit after inversion
     fit_tol_cm: float = 1.0
     keep_detail: bool = True  # imports keep what the fit misses as offsets on every decoded motion (Detail)

@@ -186,6 +186,7 @@ def test_pins_keyframes_toggles_and_removal(session):
 
 
 def test_whole_motion_tasks_run_to_the_end_before_the_next_command(session):
+    session.configure(task_gn_iterations=8)
     session.inbetween(frames=12)
     session.drag("head", 3, (0.0, 1.6, 0.2))  # queued behind the task, not superseding it
     session.wait()
@@ -193,7 +194,7 @@ def test_whole_motion_tasks_run_to_the_end_before_the_next_command(session):
     assert [e.label for e in entries[1:]] == ["in-between (12 frames)", "drag head @ 3"]
     # the DNO steps, then Gauss-Newton steps on the key poses (at most task_gn_iterations, fewer if stuck)
     assert entries[1].info["reason"] == "steps"
-    assert STEPS < entries[1].info["steps"] <= STEPS + EditConfig().task_gn_iterations
+    assert STEPS < entries[1].info["steps"] <= STEPS + 8
     assert [c.id for c in entries[1].constraints] == ["key@0", "key@11"]
     session.complete(["pelvis", "head"])
     session.refine()
