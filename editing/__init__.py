@@ -5,8 +5,8 @@ from editing.autosave import Recoverable, find_recoverable
 from editing.constraints import Constraint
 from editing.core import Event, Snapshot
 from editing.history import Entry, History
-from editing.motion import EditConfig, EditError, Motion, Settings
+from editing.motion import Detail, EditConfig, EditError, Motion, Settings
 from editing.session import Session
 
-__all__ = ["Constraint", "EditConfig", "EditError", "Entry", "Event", "History", "Motion", "Recoverable", "Session",
+__all__ = ["Constraint", "Detail", "EditConfig", "EditError", "Entry", "Event", "History", "Motion", "Recoverable", "Session",
            "Settings", "Snapshot", "find_recoverable"]
