@@ -8,5 +8,5 @@ from editing.history import Entry, History
 from editing.motion import Detail, EditConfig, EditError, Motion, Settings
 from editing.session import Session
 
-__all__ = ["Constraint", "Detail", "EditConfig", "EditError", "Entry", "Event", "History", "Motion", "Recoverable", "Session",
-           "Settings", "Snapshot", "find_recoverable"]
+__all__ = ["Constraint", "Detail", "EditConfig", "EditError", "Entry", "Event", "History", "Motion", "Recoverable",
+           "Session", "Settings", "Snapshot", "find_recoverable"]
