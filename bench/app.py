@@ -111,7 +111,7 @@ def measure(hs: HeadlessStudio, scenario: str, frames: int, warmup: int) -> dict
             "steps_streamed": len(steps), "busy_at_end": busy}
 
 
-FOLLOW_MOVES = ((60, -90), (-50, -40), (80, 10), (-30, 70), (40, -140), (-90, -60))  # window pixels
+FOLLOW_MOVES = ((30, -45), (-25, -20), (40, 5), (-15, 35), (20, -70), (-45, -30))  # window pixels: 15-40 cm
 
 
 def follow(hs: HeadlessStudio, timeout: float) -> dict:
