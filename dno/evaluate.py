@@ -250,6 +250,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--steps", type=int, default=None, help="DNO steps (default: the task's paper default)")
     ap.add_argument("--lr", type=float, default=None)
     ap.add_argument("--warmup", type=int, default=None)
+    ap.add_argument("--lambda-decorr", type=float, default=None, help="DNO: weight of the decorrelation term")
     ap.add_argument("--fit-steps", type=int, default=200, help="edit: DNO steps of the motion → latent fit")
     ap.add_argument("--edit-tol-cm", type=float, default=0.0,
                     help="edit: stop once the target is this close (cm), as the editor does (0: run all steps)")
@@ -268,7 +269,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     if bad:
         ap.error(f"unknown methods {bad}; choose from {', '.join(METHODS)}")
     args.sdedit_t = [int(t) for t in args.sdedit_t.split(",") if t]
-    args.dno = {k: v for k, v in (("steps", args.steps), ("lr", args.lr), ("warmup", args.warmup)) if v is not None}
+    args.dno = {k: v for k, v in (("steps", args.steps), ("lr", args.lr), ("warmup", args.warmup),
+                                  ("lambda_decorr", args.lambda_decorr)) if v is not None}
     return args
 
 

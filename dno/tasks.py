@@ -29,6 +29,14 @@ JOINT_SETS: dict[int, tuple[int, ...]] = {
 }
 
 
+# λ_decorr of the in-betweening task. Our criteria are means over points in m², so a 3 cm key-pose
+# error is ~1e-3 while λ R(z) = 1e3 · 4e-5 = 0.04 for a white latent: the paper's 1e3 made the
+# regulariser outweigh the key poses ~30x. In-betweening on 2 validation clips, 4 DDIM steps, 500
+# steps (MPJPE at the key poses / jitter m/s³): λ 1e3 3.53 cm / 37.3, 300 3.08 / 39.5,
+# 100 2.65 / 43.4, 10 2.32 / 51.5, 0 2.18 / 41.2.
+SPARSE_DECORR = 100.0
+
+
 @dataclass(frozen=True)
 class Task:
     """One DNO problem. observed: (B, F, 22) bool of the joints the task constrains (for evaluation)."""
@@ -168,7 +176,9 @@ def completion(joints: np.ndarray, joint_set: int = 6, seed: int = 0, steps: int
 def inbetween(start: np.ndarray, end: np.ndarray, frames: int, hold: int = 1, seed: int = 0, steps: int = 500,
               ddim_steps: int = 10, **cfg) -> Task:
     """In-betweening: global poses at the first and last `hold` frames (start, end: (B, hold, 22, 3)
-    or (B, 22, 3)); the start must be in the canonical placement (pelvis xz at the origin, facing +Z)."""
+    or (B, 22, 3)); the start must be in the canonical placement (pelvis xz at the origin, facing +Z).
+
+    λ_decorr defaults to SPARSE_DECORR, not the paper's 1e3 (see there)."""
     start, end = (np.asarray(p, np.float32) for p in (start, end))
     start, end = (p[:, None] if p.ndim == 3 else p for p in (start, end))
     if start.shape[1] != hold or end.shape[1] != hold:
@@ -177,6 +187,7 @@ def inbetween(start: np.ndarray, end: np.ndarray, frames: int, hold: int = 1, se
     crit = KeyframePose(frame_ids, np.concatenate([start, end], axis=1))
     observed = np.zeros((len(start), frames, NUM_JOINTS), bool)
     observed[:, frame_ids] = True
+    cfg.setdefault("lambda_decorr", SPARSE_DECORR)
     return Task("inbetween", crit, random_latent(len(start), frames, seed),
                 DNOConfig(steps=steps, ddim_steps=ddim_steps, seed=seed, **cfg), stop=crit, observed=observed)
 
@@ -204,7 +215,8 @@ def blend(a: np.ndarray, b: np.ndarray, window: int = 10, seed: int = 0, steps: 
     seam = a.shape[1]
     observed = np.ones(target.shape[:3], bool)
     observed[:, max(0, seam - window // 2) : seam + (window - window // 2)] = False
-    config = DNOConfig(steps=steps, ddim_steps=ddim_steps, lambda_cont=0.0, lambda_decorr=1e3, perturb=0.0,
+    cfg.setdefault("lambda_decorr", 1e3)
+    config = DNOConfig(steps=steps, ddim_steps=ddim_steps, lambda_cont=0.0, perturb=0.0,
                        seed=seed, **cfg)
     return Task("blend", dense_target(target, observed), random_latent(len(a), target.shape[1], seed), config,
                 observed=observed), target
