@@ -50,6 +50,7 @@ class TrainConfig:
     w_acc: float = 1.0
     w_foot: float = 1.0
     max_frames: int = 196
+    stop_at: int = 0  # > 0: end the run at this step (the lr schedule still spans `steps`)
 
 
 def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torch.Tensor, style: torch.Tensor,
@@ -123,7 +124,8 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
     gen = torch.Generator().manual_seed(cfg.seed * 1000 + rank * 7919 + step + 1)
     bar = tqdm(total=cfg.steps, initial=step, disable=not progress or rank != 0, desc="train", unit="step")
     t0 = time.time()
-    while step < cfg.steps:
+    end = min(cfg.steps, cfg.stop_at) if cfg.stop_at > 0 else cfg.steps
+    while step < end:
         feats, content, style = sampler.batch(cfg.batch)
         x0 = prior.normalize(torch.from_numpy(feats))
         terms = losses(net, prior, x0, torch.from_numpy(content), torch.from_numpy(style), cfg, gen)
@@ -141,7 +143,7 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
         log.append({"step": step, **{k: round(float(v.detach()), 5) for k, v in terms.items()}})
         bar.update(1)
         bar.set_postfix({k: f"{float(v.detach()):.3f}" for k, v in terms.items()})
-        if rank == 0 and (step % cfg.save_every == 0 or step == cfg.steps):
+        if rank == 0 and (step % cfg.save_every == 0 or step == end):
             _save(ckpt, model, ema, opt, step, cfg, prior, log, elapsed + time.time() - t0)
     bar.close()
     if rank == 0:
