@@ -169,13 +169,13 @@ def edit_problem(settings: Settings, motion: Motion, z: np.ndarray, constraints:
 
 
 def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | None, seed: int,
-                 polish: Residuals | None = None) -> Problem:
+                 polish: Residuals | None = None, lambda_decorr: float = 1e3) -> Problem:
     """A whole-motion task (in-between, blend, completion, refinement) from a fresh latent: the paper's
     cosine schedule over `task_steps`, with a short warm-up; then, if the stop is not met and the task
     has point rows (`polish`, e.g. key poses), up to `task_gn_iterations` Gauss-Newton steps on them."""
     cfg = settings.edit
     dno_cfg = DNOConfig(steps=cfg.task_steps, lr=cfg.task_lr, warmup=min(10, cfg.task_steps // 10),
-                        lambda_decorr=1e3, ddim_steps=settings.ddim_steps, seed=seed)
+                        lambda_decorr=lambda_decorr, ddim_steps=settings.ddim_steps, seed=seed)
     tol = (cfg.tol_cm / 100.0) ** 2 if stop is not None else 0.0
     return Problem(criterion, stop, tol, cfg.task_steps, dno_cfg, gn_reach=cfg.gn_reach_cm / 100.0,
                    gn_damping=cfg.gn_damping, polish=polish, polish_iterations=cfg.task_gn_iterations)

@@ -197,7 +197,8 @@ def inbetween(core: Core, epoch: int, start: np.ndarray | None, end: np.ndarray 
     rows = [tasks.point_rows(k.criterion(frames)) for k in keys]
     polish = Residuals(*(np.concatenate([getattr(r, f) for r in rows])
                          for f in ("frames", "joints", "axes", "targets")))  # both key poses
-    problem = task_problem(settings, constraint_criterion(keys, frames), worst_stop(keys, frames), seed, polish)
+    problem = task_problem(settings, constraint_criterion(keys, frames), worst_stop(keys, frames), seed, polish,
+                           lambda_decorr=tasks.SPARSE_DECORR)
     _run_task(core, epoch, f"in-between ({frames} frames)", frames, problem, keys, settings, seed)
 
 
