@@ -294,6 +294,20 @@ class Grounded(Criterion):
 
 
 @dataclass(frozen=True, eq=False)
+class Jerk(Criterion):
+    """Smooth motion: loss = weight · mean over frames and joints of the squared third difference of the
+    joint positions, in (m/s³)² at `fps` (the quantity whose magnitude the jitter metric averages)."""
+
+    fps: float = 20.0
+    weight: float = 1.0
+
+    def loss(self, joints: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        _check_joints(joints)
+        d3 = joints[:, 3:] - 3 * joints[:, 2:-1] + 3 * joints[:, 1:-2] - joints[:, :-3]
+        return self.weight * (d3 * self.fps**3).square().sum(-1).flatten(1).mean(-1)
+
+
+@dataclass(frozen=True, eq=False)
 class GroundPenetration(Criterion):
     """Joints below the floor y = `floor`: loss = weight · mean over frames, joints of relu(floor − y)²."""
 

@@ -94,7 +94,7 @@ def build(prior, name: str, clips: np.ndarray, args, offset: int) -> Problem:
         t = tasks.completion(clips, args.joints, **kw)
         return Problem(t, clips, t.observed, None)
     if name == "inbetween":
-        t = tasks.inbetween(clips[:, 0], clips[:, -1], f, **kw)
+        t = tasks.inbetween(clips[:, 0], clips[:, -1], f, jerk=args.jerk, **kw)
         return Problem(t, clips, t.observed, None)
     if name == "blend":
         half = f // 2
@@ -250,6 +250,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--steps", type=int, default=None, help="DNO steps (default: the task's paper default)")
     ap.add_argument("--lr", type=float, default=None)
     ap.add_argument("--warmup", type=int, default=None)
+    ap.add_argument("--jerk", type=float, default=tasks.INBETWEEN_JERK, help="in-between: weight of a Jerk term")
     ap.add_argument("--lambda-decorr", type=float, default=None, help="DNO: weight of the decorrelation term")
     ap.add_argument("--fit-steps", type=int, default=200, help="edit: DNO steps of the motion → latent fit")
     ap.add_argument("--edit-tol-cm", type=float, default=0.0,

@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from dno.criteria import ContentPreservation, Criterion, JointTarget, KeyframePose, Obstacles, RootPath
+from dno.criteria import ContentPreservation, Criterion, Jerk, JointTarget, KeyframePose, Obstacles, RootPath
 from dno.diffusion import ddim_invert, ddim_timesteps
 from dno.optimize import DNO, DNOConfig, DNOResult, StepInfo
 from dno.representation import FEATURE_DIM, heading, joints_to_features
@@ -35,6 +35,11 @@ JOINT_SETS: dict[int, tuple[int, ...]] = {
 # steps (MPJPE at the key poses / jitter m/s³): λ 1e3 3.53 cm / 37.3, 300 3.08 / 39.5,
 # 100 2.65 / 43.4, 10 2.32 / 51.5, 0 2.18 / 41.2.
 SPARSE_DECORR = 100.0
+# Weight of a Jerk term in in-betweening (not in the paper). With the key poses alone the frames
+# between follow a 4-step decode, jittering ~1.8x real motion (16 clips, λ 100: 2.91 cm, jitter
+# 48.0 vs 26.7). On 2 clips (MPJPE cm / jitter, real 10.9): jerk 0 2.65 / 43.4, 1e-7 ?, 2e-7 2.72 /
+# 13.3, 1e-6 2.95 / 9.5, 4e-6 3.43 / 7.0.
+INBETWEEN_JERK = 1e-7
 
 
 @dataclass(frozen=True)
@@ -174,7 +179,7 @@ def completion(joints: np.ndarray, joint_set: int = 6, seed: int = 0, steps: int
 
 
 def inbetween(start: np.ndarray, end: np.ndarray, frames: int, hold: int = 1, seed: int = 0, steps: int = 500,
-              ddim_steps: int = 10, **cfg) -> Task:
+              ddim_steps: int = 10, jerk: float = INBETWEEN_JERK, **cfg) -> Task:
     """In-betweening: global poses at the first and last `hold` frames (start, end: (B, hold, 22, 3)
     or (B, 22, 3)); the start must be in the canonical placement (pelvis xz at the origin, facing +Z).
 
@@ -184,12 +189,13 @@ def inbetween(start: np.ndarray, end: np.ndarray, frames: int, hold: int = 1, se
     if start.shape[1] != hold or end.shape[1] != hold:
         raise ValueError(f"start and end must hold {hold} poses each, got {start.shape} and {end.shape}")
     frame_ids = np.r_[np.arange(hold), np.arange(frames - hold, frames)]
-    crit = KeyframePose(frame_ids, np.concatenate([start, end], axis=1))
+    keys = KeyframePose(frame_ids, np.concatenate([start, end], axis=1))
+    crit = keys + Jerk(weight=jerk) if jerk > 0 else keys
     observed = np.zeros((len(start), frames, NUM_JOINTS), bool)
     observed[:, frame_ids] = True
     cfg.setdefault("lambda_decorr", SPARSE_DECORR)
     return Task("inbetween", crit, random_latent(len(start), frames, seed),
-                DNOConfig(steps=steps, ddim_steps=ddim_steps, seed=seed, **cfg), stop=crit, observed=observed)
+                DNOConfig(steps=steps, ddim_steps=ddim_steps, seed=seed, **cfg), stop=keys, observed=observed)
 
 
 def _turn(v: np.ndarray, phi: float) -> np.ndarray:

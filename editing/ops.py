@@ -13,6 +13,7 @@ from dataclasses import replace
 import numpy as np
 
 from dno import tasks
+from dno.criteria import Jerk
 from dno.gauss_newton import Residuals
 from dno.optimize import DNOConfig
 from dno.skeleton import NUM_JOINTS
@@ -197,7 +198,8 @@ def inbetween(core: Core, epoch: int, start: np.ndarray | None, end: np.ndarray 
     rows = [tasks.point_rows(k.criterion(frames)) for k in keys]
     polish = Residuals(*(np.concatenate([getattr(r, f) for r in rows])
                          for f in ("frames", "joints", "axes", "targets")))  # both key poses
-    problem = task_problem(settings, constraint_criterion(keys, frames), worst_stop(keys, frames), seed, polish,
+    criterion = constraint_criterion(keys, frames) + Jerk(weight=tasks.INBETWEEN_JERK)  # as dno.tasks.inbetween
+    problem = task_problem(settings, criterion, worst_stop(keys, frames), seed, polish,
                            lambda_decorr=tasks.SPARSE_DECORR)
     _run_task(core, epoch, f"in-between ({frames} frames)", frames, problem, keys, settings, seed)
 

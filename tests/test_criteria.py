@@ -180,3 +180,14 @@ def test_bad_joint_shape_is_refused():
 def test_content_preservation_can_hold_the_root_everywhere(motion):
     c = C.ContentPreservation.around(motion, [10], ramp=4, hold_root=True)
     assert np.all(c.weights[:, 0] == 1.0) and c.weights[10, 5] == 0.0
+
+
+def test_jerk_is_zero_for_constant_acceleration_and_exact_for_a_cubic():
+    from dno.criteria import Jerk
+
+    t = torch.arange(10, dtype=torch.float64)
+    quad = (0.01 * t**2)[None, :, None, None].expand(1, 10, 22, 3)
+    assert float(Jerk().loss(quad, None)) == pytest.approx(0.0, abs=1e-18)
+    cubic = (0.001 * t**3)[None, :, None, None].expand(1, 10, 22, 3)  # third difference 0.006 m per frame³
+    expected = 3 * (0.006 * 20**3) ** 2  # three axes, (m/s³)²
+    assert float(Jerk(weight=2.0).loss(cubic, None)) == pytest.approx(2 * expected, rel=1e-9)

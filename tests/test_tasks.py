@@ -42,7 +42,9 @@ def test_inbetween_constrains_first_and_last_frames(clips):
     task = tasks.inbetween(clips[:, 0], clips[:, -1], F, steps=5)
     assert task.observed[:, [0, -1]].all() and not task.observed[:, 1:-1].any()
     j = torch.as_tensor(clips)
-    assert task.criterion.loss(j, torch.zeros(2, F, 263)).max() < 1e-10
+    assert task.stop.loss(j, torch.zeros(2, F, 263)).max() < 1e-10  # the key poses are the clips'
+    assert task.criterion.loss(j, None).min() > 0  # ... and the criterion adds the Jerk term
+    assert task.cfg.lambda_decorr == tasks.SPARSE_DECORR
 
 
 def test_blend_aligns_the_second_motion_and_leaves_a_window(clips):
@@ -115,10 +117,10 @@ def test_task_settings_are_overridable(clips):
 def test_polish_pins_the_key_poses_down_after_dno_and_never_makes_them_worse(prior, clips):
     task = tasks.inbetween(clips[:, 0], clips[:, -1], F, steps=10, ddim_steps=2, warmup=2)
     res = tasks.solve(prior, task)
-    rows = tasks.point_rows(task.criterion, 1)
+    rows = tasks.point_rows(task.stop, 1)
     assert rows is not None and len(rows) == 2 * 22 * 3
     polished = tasks.polish(prior, task, res, iterations=4)
-    before, after = task.criterion.loss(torch.as_tensor(res.joints), None), polished.loss
+    before, after = task.stop.loss(torch.as_tensor(res.joints), None), polished.loss
     assert np.all(after <= before.numpy() + 1e-9) and float(after.sum()) < float(before.sum())
     assert polished.joints.shape == res.joints.shape and polished.z.shape == res.z.shape
     dense = tasks.dense_target(clips, np.ones(clips.shape[:3], bool))
