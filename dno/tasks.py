@@ -37,8 +37,8 @@ JOINT_SETS: dict[int, tuple[int, ...]] = {
 SPARSE_DECORR = 100.0
 # Weight of a Jerk term in in-betweening (not in the paper). With the key poses alone the frames
 # between follow a 4-step decode, jittering ~1.8x real motion (16 clips, λ 100: 2.91 cm, jitter
-# 48.0 vs 26.7). On 2 clips (MPJPE cm / jitter, real 10.9): jerk 0 2.65 / 43.4, 1e-7 ?, 2e-7 2.72 /
-# 13.3, 1e-6 2.95 / 9.5, 4e-6 3.43 / 7.0.
+# 48.0 vs 26.7); with jerk 1e-7, 2.995 cm and jitter 21.7. On 2 clips (MPJPE cm / jitter, real
+# 10.9): jerk 0 2.65 / 43.4, 2e-7 2.72 / 13.3, 1e-6 2.95 / 9.5, 4e-6 3.43 / 7.0.
 INBETWEEN_JERK = 1e-7
 
 
