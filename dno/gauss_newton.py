@@ -43,7 +43,6 @@ class Residuals:
         return picked - torch.as_tensor(self.targets, dtype=joints.dtype)
 
 
-
 def jacobian(joints_of: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, res: Residuals,
              mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """(J (R, F·D) float64, residuals (R,) float64) at z (1, F, D); mask (1, F, 1) zeroes the columns
@@ -61,7 +60,6 @@ def jacobian(joints_of: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor,
     return jac.flatten(1).double(), r.detach().double()
 
 
-
 def lm_step(J: torch.Tensor, r: torch.Tensor, z_norm: float, damping: float = 1e-3,
             max_step: float = 0.1) -> torch.Tensor:
     """Δz (F·D,) float64 = −Jᵀ (J Jᵀ + μ I)⁻¹ r with μ = damping · mean(diag(J Jᵀ)), its norm capped at
@@ -76,7 +74,6 @@ def lm_step(J: torch.Tensor, r: torch.Tensor, z_norm: float, damping: float = 1e
     return dz * (limit / norm) if norm > limit > 0 else dz
 
 
-
 def broyden(jac: torch.Tensor, dz: torch.Tensor, dr: torch.Tensor) -> torch.Tensor:
     """Broyden's rank-one update of a Jacobian (R, N) after a step dz (N,) changed the residuals by dr (R,):
     the secant condition J dz = dr then holds, so the next chord step follows the chain's curvature
@@ -85,7 +82,6 @@ def broyden(jac: torch.Tensor, dz: torch.Tensor, dr: torch.Tensor) -> torch.Tens
     if denom <= 0:
         return jac
     return jac + torch.outer(dr - jac @ dz, dz) / denom
-
 
 
 def reach_limited(r: torch.Tensor, res: Residuals, reach: float) -> torch.Tensor:
@@ -127,6 +123,44 @@ def keyframe_rows(frames: np.ndarray, poses: np.ndarray) -> Residuals:
 
 
 @dataclass(frozen=True)
+class Step:
+    """The outcome of `gn_step`: whether a step was accepted; the latent (1, F, D), residuals (R,) and
+    Jacobian to go on from; what `evaluate` returned for the last candidate tried; Jacobians computed."""
+
+    accepted: bool
+    z: torch.Tensor
+    r: torch.Tensor
+    jac: torch.Tensor
+    payload: object
+    jacobians: int
+
+
+def gn_step(joints_of: Callable[[torch.Tensor], torch.Tensor],
+            evaluate: Callable[[torch.Tensor], tuple[torch.Tensor, bool, object]],
+            z: torch.Tensor, r: torch.Tensor | None, jac: torch.Tensor | None, rows: Residuals,
+            reach: float = 0.10, damping: float = 1e-3, mask: torch.Tensor | None = None) -> Step:
+    """One Gauss-Newton step from latent z (1, F, D) with residuals r: a chord step on `jac` (kept
+    current by Broyden updates) and, when that does not lower ‖r‖ or there is no `jac`, a step on a
+    fresh Jacobian; each tries the BACKTRACK fractions. evaluate(z_new) → (residuals, finite, payload)
+    decodes a candidate. A step is accepted only if it is finite and lowers ‖r‖."""
+    payload, jacobians = None, 0
+    for fresh in (jac is None, True):  # a failed chord step retries at once with a fresh Jacobian
+        if fresh:
+            jac, r = jacobian(joints_of, z, rows, mask)
+            jacobians += 1
+        d = lm_step(jac, reach_limited(r, rows, reach), float(z.norm()), damping).view_as(z).to(z.dtype)
+        for alpha in BACKTRACK:
+            z_new = z + alpha * d
+            r_new, finite, payload = evaluate(z_new)
+            if finite and float(r_new.norm()) < float(r.norm()):
+                jac = broyden(jac, (alpha * d).flatten().double(), r_new - r)
+                return Step(True, z_new.detach(), r_new, jac, payload, jacobians)
+        if fresh:
+            break
+    return Step(False, z, r, jac, payload, jacobians)
+
+
+@dataclass(frozen=True)
 class PointFit:
     """What `solve_points` did: the latent (1, F, D), RMS residual (m) before and after, steps taken."""
 
@@ -140,33 +174,23 @@ class PointFit:
 def solve_points(joints_of: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, rows: Residuals,
                  iterations: int = 10, tol: float = 0.0, reach: float = 0.10, damping: float = 1e-3,
                  mask: torch.Tensor | None = None) -> PointFit:
-    """Gauss-Newton on `rows` from latent z (1, F, D): chord steps on a Broyden-updated Jacobian, a fresh
-    Jacobian when one fails, backtracking; stops after `iterations` steps, at RMS <= tol (m), or when
-    no step reduces the residuals. A step is kept only if it lowers ‖r‖, so the fit never gets worse."""
-    with torch.no_grad():
-        r = rows.of(joints_of(z))[0].double()
+    """`gn_step`s on `rows` from latent z (1, F, D); stops after `iterations` steps, at RMS <= tol (m), or
+    when no step reduces the residuals, so the fit never gets worse."""
+    def evaluate(z_new: torch.Tensor) -> tuple[torch.Tensor, bool, None]:
+        with torch.no_grad():
+            r_new = rows.of(joints_of(z_new))[0].double()
+        return r_new, bool(torch.isfinite(r_new).all()), None
+
+    r = evaluate(z)[0]
     rms0 = float(r.square().mean().sqrt())
     jac, steps, jacobians = None, 0, 0
     for _ in range(iterations):
         if float(r.square().mean().sqrt()) <= tol:
             break
-        moved = False
-        for fresh in (jac is None, True):
-            if fresh:
-                jac, r = jacobian(joints_of, z, rows, mask)
-                jacobians += 1
-            d = lm_step(jac, reach_limited(r, rows, reach), float(z.norm()), damping).view_as(z).to(z.dtype)
-            for alpha in BACKTRACK:
-                z_new = z + alpha * d
-                with torch.no_grad():
-                    r_new = rows.of(joints_of(z_new))[0].double()
-                if bool(torch.isfinite(r_new).all()) and float(r_new.norm()) < float(r.norm()):
-                    jac = broyden(jac, (alpha * d).flatten().double(), r_new - r)
-                    z, r, moved = z_new.detach(), r_new, True
-                    break
-            if moved or fresh:
-                break
-        if not moved:
+        step = gn_step(joints_of, evaluate, z, r, jac, rows, reach, damping, mask)
+        jacobians += step.jacobians
+        z, r, jac = step.z, step.r, step.jac
+        if not step.accepted:
             break
         steps += 1
     return PointFit(z, rms0, float(r.square().mean().sqrt()), steps, jacobians)

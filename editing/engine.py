@@ -19,7 +19,7 @@ import torch
 
 from dno.criteria import ContentPreservation, Criterion
 from dno.diffusion import ddim_sample, ddim_timesteps
-from dno.gauss_newton import BACKTRACK, Residuals, broyden, jacobian, lm_step, reach_limited, same_rows
+from dno.gauss_newton import Residuals, gn_step, jacobian, same_rows
 from dno.optimize import DNO, DNOConfig, StepInfo
 from dno.representation import joints_to_features
 from editing.constraints import Constraint
@@ -181,10 +181,6 @@ def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | Non
                    gn_damping=cfg.gn_damping, polish=polish, polish_iterations=cfg.task_gn_iterations)
 
 
-
-
-
-
 @dataclass(frozen=True, eq=False)
 class Prefetch:
     """A Gauss-Newton Jacobian computed before an edit arrives (when a handle is grabbed), valid for
@@ -275,30 +271,26 @@ class Run:
         the residuals; when it does not, a fresh one is computed in the same step; when that fails too,
         DNO steps take over from the last good latent.
         """
-        z, res = self.dno.z[:1], self.problem.residuals
-        for fresh in (self._jac is None, True):  # a failed chord step retries at once with a fresh Jacobian
-            if fresh:
-                self._jac, self._r = jacobian(lambda zz: self.prior.to_joints(self.dno.decode(zz)), z, res,
-                                              self.dno.grad_mask)
-            goal = reach_limited(self._r, res, self.problem.gn_reach)
-            d = lm_step(self._jac, goal, float(z.norm()), self.problem.gn_damping).view_as(z).to(z.dtype)
-            for alpha in BACKTRACK:
-                info, r_new, z_new = self._try(z + alpha * d, res)
-                if not info.reverted and float(r_new.norm()) < float(self._r.norm()):
-                    self._jac = broyden(self._jac, (alpha * d).flatten().double(), r_new - self._r)
-                    self.dno.z, self._r = z_new, r_new
-                    self.shown_z, self.last = z_new[0].numpy().copy(), info
-                    return info
-            if fresh:
-                break
+        res = self.problem.residuals
+
+        def evaluate(z_new: torch.Tensor) -> tuple[torch.Tensor, bool, StepInfo]:
+            info, r_new = self._try(z_new, res)
+            return r_new, not info.reverted, info
+
+        step = gn_step(lambda zz: self.prior.to_joints(self.dno.decode(zz)), evaluate, self.dno.z[:1], self._r,
+                       self._jac, res, self.problem.gn_reach, self.problem.gn_damping, self.dno.grad_mask)
+        if step.accepted:
+            self.dno.z, self._r, self._jac = step.z, step.r, step.jac
+            self.shown_z, self.last = step.z[0].numpy().copy(), step.payload
+            return step.payload
         self.gn_left = 0  # not converging: DNO steps from the last good latent
         if self.polishing:  # ... unless DNO's schedule is already spent: then the run is over
             self.left = 0
         self._jac = None
-        return replace(info, reverted=(0,))  # keeps the last good motion on screen
+        return replace(step.payload, reverted=(0,))  # keeps the last good motion on screen
 
-    def _try(self, z_new: torch.Tensor, res: Residuals) -> tuple[StepInfo, torch.Tensor, torch.Tensor]:
-        """Decode a candidate latent: (its StepInfo, marked reverted unless finite; residuals; z)."""
+    def _try(self, z_new: torch.Tensor, res: Residuals) -> tuple[StepInfo, torch.Tensor]:
+        """Decode a candidate latent: (its StepInfo, marked reverted unless finite; residuals)."""
         with torch.no_grad():
             x = self.dno.decode(z_new)
             joints = self.prior.to_joints(x)
@@ -309,7 +301,7 @@ class Run:
         terms = {"criterion": crit, "decorr": np.zeros(1), "cont": np.zeros(1), "total": crit}
         info = StepInfo(self.steps, 0.0, terms, np.zeros(1), x, joints.numpy(), np.zeros(1, int),
                         () if finite else (0,), stop)
-        return info, r_new, z_new.detach().clone()
+        return info, r_new
 
     def retarget(self, problem: Problem) -> None:
         """Follow a moved target (a coalesced drag update): same z and Adam state, a fresh budget."""

@@ -14,7 +14,7 @@ import numpy as np
 
 from dno import tasks
 from dno.criteria import Jerk
-from dno.gauss_newton import Residuals
+from dno.gauss_newton import keyframe_rows
 from dno.optimize import DNOConfig
 from dno.skeleton import NUM_JOINTS
 from editing import constraints as cons
@@ -195,9 +195,7 @@ def inbetween(core: Core, epoch: int, start: np.ndarray | None, end: np.ndarray 
     end = motion.joints[-1] if end is None else np.asarray(end, np.float32)
     keys = (cons.keyframe(0, start), cons.keyframe(frames - 1, end))
     settings = _job_settings(settings, edit)
-    rows = [tasks.point_rows(k.criterion(frames)) for k in keys]
-    polish = Residuals(*(np.concatenate([getattr(r, f) for r in rows])
-                         for f in ("frames", "joints", "axes", "targets")))  # both key poses
+    polish = keyframe_rows(np.array([0, frames - 1]), np.stack([start, end]))  # both key poses
     criterion = constraint_criterion(keys, frames) + Jerk(weight=tasks.INBETWEEN_JERK)  # as dno.tasks.inbetween
     problem = task_problem(settings, criterion, worst_stop(keys, frames), seed, polish,
                            lambda_decorr=tasks.SPARSE_DECORR)

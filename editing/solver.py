@@ -1,16 +1,7 @@
-"""Latent inverse kinematics for edits: which point residuals a drag, pin or path becomes (the
-Gauss-Newton steps themselves are dno.gauss_newton).
-
-A drag asks for a handful of numbers (a joint's x, y, z at a frame) while the latent has F x 263.
-One Levenberg-Marquardt step on point residuals r(z) (R,) with Jacobian J (R, F·263),
-
-    Δz = −Jᵀ (J Jᵀ + μ I)⁻¹ r,     μ = damping · mean(diag(J Jᵀ))
-
-is the smallest latent change that zeroes the linearised residuals; it reaches a drag target in one
-to three steps where normalised-gradient DNO takes tens. Residual rows also hold the pelvis's ground
-position at anchor frames outside the edit, so the root path there stays where it was. J comes from
-one forward pass and R backward passes. This is an optimiser of the same latent DNO
-optimises (it runs first; DNO steps take over if it does not converge, see editing.engine.Run).
+"""Latent inverse kinematics for edits: the point residuals a drag, pin or path becomes, plus pelvis
+anchors at frames outside the edit so the root path there stays where it was. The Gauss-Newton
+steps on them are dno.gauss_newton's; editing.engine.Run runs them first and falls back to DNO
+steps when they do not converge.
 """
 
 from __future__ import annotations
@@ -68,9 +59,3 @@ def edit_residuals(changed: Constraint, others: tuple[Constraint, ...], referenc
     f, j, a, t = (np.array(v) for v in zip(*rows, strict=True))
     return Residuals(f.astype(np.int64), j.astype(np.int64), a.astype(np.int64), t.astype(np.float32),
                      len(held) if anchors else 0)
-
-
-
-
-
-
