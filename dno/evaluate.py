@@ -173,8 +173,8 @@ def edit_figures(p: Problem, joints: np.ndarray) -> dict[str, float]:
     objective = float(np.sqrt(p.edit.loss(j, None).item() / p.edit.weight)) * 100.0
     f = joints.shape[1]
     far = np.abs(np.arange(f)[:, None] - np.array(p.edit_frames)[None]).min(1) > EDIT_MARGIN
-    rel = lambda a: a - a[:, :, :1] * np.array([1.0, 0.0, 1.0], np.float32)  # noqa: E731
-    content = np.linalg.norm(rel(joints)[:, far] - rel(p.truth)[:, far], axis=-1).mean() * 100.0
+    content = np.linalg.norm(_ground_relative(joints)[:, far] - _ground_relative(p.truth)[:, far], axis=-1)
+    content = content.mean() * 100.0
     return {"objective_cm": objective, "content_cm": float(content)}
 
 

@@ -64,6 +64,20 @@ def test_short_training_run_loss_falls_and_resumes(cache, tmp_path):
     assert a.shape == (2, 40, 22, 3) and np.array_equal(a, b)
 
 
+def test_stop_at_ends_the_run_early_on_the_schedule_of_steps_and_resumes_from_there(cache, tmp_path):
+    from dno.train import _lr
+
+    takes = load_takes("train", cache)
+    mcfg = ModelConfig(**{**TINY.to_dict(), "num_content": 2, "num_style": 1})
+    cfg = TrainConfig(steps=40, batch=4, warmup=2, save_every=100, stop_at=12)
+    prior = train(tmp_path / "run", cfg, mcfg, takes, progress=False)
+    state = torch.load(tmp_path / "run" / "last.pt", weights_only=False)
+    assert state["step"] == 12 and len(state["log"]) == 12 and prior.info["train_steps"] == 12
+    assert state["opt"]["param_groups"][0]["lr"] == pytest.approx(_lr(11, cfg))  # the 40-step cosine, not 12
+    train(tmp_path / "run", TrainConfig(**{**cfg.__dict__, "stop_at": 15}), mcfg, takes, progress=False)
+    assert torch.load(tmp_path / "run" / "last.pt", weights_only=False)["step"] == 15
+
+
 def test_torchrun_two_processes(cache, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
