@@ -16,7 +16,8 @@ Scenarios, each while the session's worker streams a DNO run into the viewport:
            every frame as well: the worst case.
   follow - drags as a person makes them (press on a wrist, move for 0.4 s at 60 Hz, release) at
            several frames, directions and lengths; per drag: the seconds from the release until
-           the edit has converged and committed, the distance dragged and the objective error.
+           the edit has converged and committed, the distance dragged and the objective error;
+           on the default motion, and with --open FILE also on that BVH (`follow_opened`).
 `redrawn_*` are the same figures over only the frames that changed the picture (a frame where
 nothing changed draws nothing); `steps_streamed` counts the optimisation steps the UI showed.
 Frame times are inflated while other jobs use the cores: `load_before` / `load_after` record them.
@@ -151,7 +152,8 @@ def follow(hs: HeadlessStudio, timeout: float) -> dict:
             "median_objective_cm": round(float(np.nanmedian(obj)), 3), "drags": rows}
 
 
-def run(prior: Path | None, size: tuple[int, int], frames: int, warmup: int, timeout: float) -> dict:
+def run(prior: Path | None, size: tuple[int, int], frames: int, warmup: int, timeout: float,
+        opened: Path | None = None) -> dict:
     load_before = _load()
     host = Host.for_prior(prior, autosave=False, find_recoverable=False)
     host.start()
@@ -160,6 +162,12 @@ def run(prior: Path | None, size: tuple[int, int], frames: int, warmup: int, tim
         with HeadlessStudio(host, size) as hs:
             hs.settle(timeout)
             out["follow"] = follow(hs, timeout)
+            if opened is not None:  # the same drags on an opened BVH (unlabelled, with detail offsets)
+                hs.state.session.import_motion(opened, frames=120)
+                hs.settle(timeout)
+                out["follow_opened"] = {"file": opened.name, **follow(hs, timeout)}
+                hs.state.session.undo()
+                hs.settle(timeout)
             full_scene(hs, timeout)
             # A long run, so the measurement sees steps streaming the whole time.
             hs.state.act("configure", hs.state.session.configure, max_steps=400, tol_cm=0.0)
@@ -184,9 +192,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=20)
     p.add_argument("--timeout", type=float, default=600.0)
     p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--open", type=Path, default=None, help="a BVH to run the follow drags on too (first 120 frames)")
     args = p.parse_args(argv)
     w, h = (int(v) for v in args.size.lower().split("x"))
-    result = run(args.prior, (w, h), args.frames, args.warmup, args.timeout)
+    result = run(args.prior, (w, h), args.frames, args.warmup, args.timeout, args.open)
     text = json.dumps(result, indent=2)
     print(text)
     if args.json is not None:

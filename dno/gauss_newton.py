@@ -16,12 +16,23 @@ and `reach_limited` keeps each step inside the region where the chain is close t
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 BACKTRACK = (1.0, 0.5, 0.25)  # fractions of a Gauss-Newton step tried, longest first
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """A pool of `threads` threads with one torch thread each, for Jacobian rows (backward passes on
+    CPU run on the thread that asks for them, so rows on two threads use two cores)."""
+    if threads not in _POOLS:
+        _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="jacobian",
+                                             initializer=torch.set_num_threads, initargs=(1,))
+    return _POOLS[threads]
 
 
 @dataclass(frozen=True)
@@ -44,16 +55,21 @@ class Residuals:
 
 
 def jacobian(joints_of: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, res: Residuals,
-             mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+             mask: torch.Tensor | None = None, threads: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
     """(J (R, F·D) float64, residuals (R,) float64) at z (1, F, D); mask (1, F, 1) zeroes the columns
-    of latent frames the step may not change."""
+    of latent frames the step may not change. threads > 1 computes rows on that many threads (the same
+    values: each row is its own backward pass)."""
     n = len(res)
     zz = z.detach().clone().requires_grad_(True)
     with torch.enable_grad():
         r = res.of(joints_of(zz))[0]  # (R,)
         # one backward per row through the kept graph: on a CPU this beats R stacked copies of z
-        # (measured: 9 rows ≈ 1 forward + 9 backwards ≈ 0.6x the stacked batch) and torch.func.vmap
-        rows = [torch.autograd.grad(r[i], zz, retain_graph=i + 1 < n)[0] for i in range(n)]
+        # (measured: 9 rows ≈ 1 forward + 9 backwards ≈ 0.6x the stacked batch) and torch.func.vmap;
+        # the graph is kept for every row, as concurrent backward passes over one graph need
+        if threads > 1 and n > 1:
+            rows = list(_pool(threads).map(lambda i: torch.autograd.grad(r[i], zz, retain_graph=True)[0], range(n)))
+        else:
+            rows = [torch.autograd.grad(r[i], zz, retain_graph=i + 1 < n)[0] for i in range(n)]
     jac = torch.cat(rows)  # (R, F, D)
     if mask is not None:
         jac = jac * mask
@@ -138,15 +154,17 @@ class Step:
 def gn_step(joints_of: Callable[[torch.Tensor], torch.Tensor],
             evaluate: Callable[[torch.Tensor], tuple[torch.Tensor, bool, object]],
             z: torch.Tensor, r: torch.Tensor | None, jac: torch.Tensor | None, rows: Residuals,
-            reach: float = 0.10, damping: float = 1e-3, mask: torch.Tensor | None = None) -> Step:
+            reach: float = 0.10, damping: float = 1e-3, mask: torch.Tensor | None = None,
+            threads: int = 1) -> Step:
     """One Gauss-Newton step from latent z (1, F, D) with residuals r: a chord step on `jac` (kept
     current by Broyden updates) and, when that does not lower ‖r‖ or there is no `jac`, a step on a
-    fresh Jacobian; each tries the BACKTRACK fractions. evaluate(z_new) → (residuals, finite, payload)
-    decodes a candidate. A step is accepted only if it is finite and lowers ‖r‖."""
+    fresh Jacobian (rows on `threads` threads); each tries the BACKTRACK fractions. evaluate(z_new) →
+    (residuals, finite, payload) decodes a candidate. A step is accepted only if it is finite and
+    lowers ‖r‖."""
     payload, jacobians = None, 0
     for fresh in (jac is None, True):  # a failed chord step retries at once with a fresh Jacobian
         if fresh:
-            jac, r = jacobian(joints_of, z, rows, mask)
+            jac, r = jacobian(joints_of, z, rows, mask, threads)
             jacobians += 1
         d = lm_step(jac, reach_limited(r, rows, reach), float(z.norm()), damping).view_as(z).to(z.dtype)
         for alpha in BACKTRACK:
@@ -173,7 +191,7 @@ class PointFit:
 
 def solve_points(joints_of: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, rows: Residuals,
                  iterations: int = 10, tol: float = 0.0, reach: float = 0.10, damping: float = 1e-3,
-                 mask: torch.Tensor | None = None) -> PointFit:
+                 mask: torch.Tensor | None = None, threads: int = 1) -> PointFit:
     """`gn_step`s on `rows` from latent z (1, F, D); stops after `iterations` steps, at RMS <= tol (m), or
     when no step reduces the residuals, so the fit never gets worse."""
     def evaluate(z_new: torch.Tensor) -> tuple[torch.Tensor, bool, None]:
@@ -187,7 +205,7 @@ def solve_points(joints_of: Callable[[torch.Tensor], torch.Tensor], z: torch.Ten
     for _ in range(iterations):
         if float(r.square().mean().sqrt()) <= tol:
             break
-        step = gn_step(joints_of, evaluate, z, r, jac, rows, reach, damping, mask)
+        step = gn_step(joints_of, evaluate, z, r, jac, rows, reach, damping, mask, threads)
         jacobians += step.jacobians
         z, r, jac = step.z, step.r, step.jac
         if not step.accepted:

@@ -162,6 +162,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--cache", type=Path, default=CACHE, help="preprocessed takes (python -m dno.data --build)")
     ap.add_argument("--tiny", action="store_true", help="a tiny model for smoke tests")
     ap.add_argument("--unconditional", action="store_true", help="no content/style labels")
+    ap.add_argument("--cond-drop", type=float, default=ModelConfig.cond_drop,
+                    help="classifier-free dropout probability of the labels (the unconditional model's share)")
     for f in fields(TrainConfig):
         ap.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
     args = ap.parse_args(argv)
@@ -170,7 +172,7 @@ def main(argv: list[str] | None = None) -> None:
     labels = {} if args.unconditional else {"num_content": len(takes.content_names),
                                              "num_style": len(takes.style_names)}
     base = TINY if args.tiny else ModelConfig()
-    mcfg = ModelConfig(**{**base.to_dict(), **labels, "max_frames": cfg.max_frames})
+    mcfg = ModelConfig(**{**base.to_dict(), **labels, "max_frames": cfg.max_frames, "cond_drop": args.cond_drop})
     torch.set_num_threads(max(1, (os.cpu_count() or 2) // int(os.environ.get("WORLD_SIZE", "1"))))
     prior = train(args.run_dir, cfg, mcfg, takes)
     if args.export and int(os.environ.get("RANK", "0")) == 0:

@@ -104,6 +104,7 @@ class Problem:
     gn_damping: float = 1e-3
     anchor_tol: float = 0.03  # m: how far a pelvis anchor may be off when the run stops
     gn_reach: float = 0.10  # m: a Gauss-Newton step asks each point to move at most this far
+    gn_threads: int = 1  # threads computing a Jacobian's rows
     polish: Residuals | None = None  # point rows for Gauss-Newton steps after the DNO budget (tasks)
     polish_iterations: int = 0
 
@@ -165,7 +166,7 @@ def edit_problem(settings: Settings, motion: Motion, z: np.ndarray, constraints:
         if cfg.solver == "gauss-newton" else None
     return Problem(crit, worst_stop(constraints, frames), (cfg.tol_cm / 100.0) ** 2, cfg.max_steps, dno_cfg, z,
                    window_mask(frames, edited, cfg.window), residuals, cfg.gn_iterations, cfg.gn_damping,
-                   cfg.anchor_tol_cm / 100.0, cfg.gn_reach_cm / 100.0)
+                   cfg.anchor_tol_cm / 100.0, cfg.gn_reach_cm / 100.0, cfg.gn_threads)
 
 
 def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | None, seed: int,
@@ -178,7 +179,8 @@ def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | Non
                         lambda_decorr=lambda_decorr, ddim_steps=settings.ddim_steps, seed=seed)
     tol = (cfg.tol_cm / 100.0) ** 2 if stop is not None else 0.0
     return Problem(criterion, stop, tol, cfg.task_steps, dno_cfg, gn_reach=cfg.gn_reach_cm / 100.0,
-                   gn_damping=cfg.gn_damping, polish=polish, polish_iterations=cfg.task_gn_iterations)
+                   gn_threads=cfg.gn_threads, gn_damping=cfg.gn_damping, polish=polish,
+                   polish_iterations=cfg.task_gn_iterations)
 
 
 @dataclass(frozen=True, eq=False)
@@ -199,7 +201,7 @@ def prefetch(prior, settings: Settings, problem: Problem) -> Prefetch | None:
         return None
     run = Run(prior, settings, problem.z_start, problem)
     jac, r = jacobian(lambda zz: run.prior.to_joints(run.dno.decode(zz)), run.dno.z[:1], problem.residuals,
-                      run.dno.grad_mask)
+                      run.dno.grad_mask, problem.gn_threads)
     return Prefetch(np.array(problem.z_start), problem.residuals, problem.frame_mask, jac, r)
 
 
@@ -278,7 +280,8 @@ class Run:
             return r_new, not info.reverted, info
 
         step = gn_step(lambda zz: self.prior.to_joints(self.dno.decode(zz)), evaluate, self.dno.z[:1], self._r,
-                       self._jac, res, self.problem.gn_reach, self.problem.gn_damping, self.dno.grad_mask)
+                       self._jac, res, self.problem.gn_reach, self.problem.gn_damping, self.dno.grad_mask,
+                       self.problem.gn_threads)
         if step.accepted:
             self.dno.z, self._r, self._jac = step.z, step.r, step.jac
             self.shown_z, self.last = step.z[0].numpy().copy(), step.payload

@@ -74,6 +74,7 @@ class EditConfig:
     gn_iterations: int = 24  # at most this many Gauss-Newton steps per target before DNO steps take over
     gn_damping: float = 1e-3
     gn_reach_cm: float = 10.0  # ... each asking a point to move at most this far (0: the whole way at once)
+    gn_threads: int = 2  # threads computing a Jacobian's rows (each a backward pass; 2: both cores of a laptop)
     gn_anchors: bool = True  # Gauss-Newton rows also hold the pelvis ground position outside the edit
     anchor_tol_cm: float = 3.0  # ... to within this when a Gauss-Newton run stops
     lr: float = 0.05  # DNO steps: constant after a short warm-up, no decay
@@ -100,10 +101,12 @@ class EditConfig:
     keep_detail: bool = True  # imports keep what the fit misses as offsets on every decoded motion (Detail)
 
     def __post_init__(self):
-        if self.lr <= 0 or self.max_steps < 1 or self.tol_cm < 0 or self.task_steps < 1 or self.fit_steps < 0 \
-                or self.optimizer not in ("adam", "sgd") or self.solver not in ("gauss-newton", "dno"):
-            raise EditError(f"invalid EditConfig {self}: lr > 0, max_steps >= 1, tol_cm >= 0, task_steps >= 1, "
-                            f"fit_steps >= 0, optimizer 'adam' or 'sgd', solver 'gauss-newton' or 'dno' are required")
+        if self.lr <= 0 or self.max_steps < 1 or self.gn_threads < 1 or self.tol_cm < 0 or self.task_steps < 1 \
+                or self.fit_steps < 0 or self.optimizer not in ("adam", "sgd") \
+                or self.solver not in ("gauss-newton", "dno"):
+            raise EditError(f"invalid EditConfig {self}: lr > 0, max_steps >= 1, gn_threads >= 1, tol_cm >= 0, "
+                            f"task_steps >= 1, fit_steps >= 0, optimizer 'adam' or 'sgd', solver 'gauss-newton' "
+                            f"or 'dno' are required")
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,14 +141,17 @@ class Settings:
     """Decoding and edit settings of a document; part of every history entry.
 
     ddim_steps: the DDIM chain a latent is decoded with (a latent only means its motion under the
-    chain it was made for). content / style: optional labels of the prior (classifier-free guided).
+    chain it was made for). content / style: optional labels of the prior; guidance: their
+    classifier-free guidance scale. 1.0 (the labelled model alone) by default: a guided decode calls
+    the denoiser twice per DDIM step and bends the latent → motion map, so person-paced drags of a
+    walk took a median 1.1 s to converge after the release at 2.0 and 0.07 s at 1.0.
     detail: offsets added to every decoded motion of an imported document (see `Detail`), or None.
     """
 
     ddim_steps: int = 2
     content: str | None = None
     style: str | None = None
-    guidance: float = 2.0
+    guidance: float = 1.0
     edit: EditConfig = field(default_factory=EditConfig)
     detail: Detail | None = None
 

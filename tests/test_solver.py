@@ -77,6 +77,8 @@ def test_jacobian_matches_finite_differences_and_the_mask_zeroes_frozen_frames()
     mask = torch.tensor([0.0, 1.0, 0.0, 1.0]).view(1, 4, 1)
     jm, _ = jacobian(joints_of, z, res, mask)
     assert float(jm.view(3, 4, 5)[:, [0, 2]].abs().max()) == 0.0
+    jt, rt = jacobian(joints_of, z, res, mask, threads=2)  # rows on two threads: the same values
+    assert torch.equal(jt, jm) and torch.equal(rt, r)
 
 
 def test_a_drag_gets_point_rows_and_pelvis_anchors_outside_the_edit():

@@ -78,6 +78,14 @@ def test_stop_at_ends_the_run_early_on_the_schedule_of_steps_and_resumes_from_th
     assert torch.load(tmp_path / "run" / "last.pt", weights_only=False)["step"] == 15
 
 
+def test_cond_drop_flag_sets_the_unconditional_share_of_the_exported_model(cache, tmp_path):
+    from dno.train import main
+
+    main(["--tiny", "--cache", str(cache), "--run-dir", str(tmp_path / "run"), "--steps", "2", "--batch", "2",
+          "--warmup", "1", "--cond-drop", "0.5", "--export", str(tmp_path / "p.pt")])
+    assert load_prior(tmp_path / "p.pt").model.cfg.cond_drop == 0.5
+
+
 def test_torchrun_two_processes(cache, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",

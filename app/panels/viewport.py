@@ -29,6 +29,10 @@ TOOL_HINTS = {
 # A software rasteriser's cost grows with the pixels it shades (see bench.app).
 INTERACTIVE_SCALE = 0.7
 SETTLE_S = 0.25
+# While an optimisation streams, a new step alone re-renders the 3D view at most this often: the
+# worker shares the CPU with the renderer, and every render it is spared goes to the edit (a
+# change the user makes, a camera move or a new frame, still renders at once).
+STREAM_INTERVAL_S = 1 / 30
 _BUTTONS = (imgui.ButtonFlags_.mouse_button_left | imgui.ButtonFlags_.mouse_button_right
             | imgui.ButtonFlags_.mouse_button_middle)
 
@@ -68,6 +72,7 @@ class ViewportPanel:
         self.scale = (1.0, 1.0)
         self.version = 0  # counts 3D renders
         self._key: tuple | None = None
+        self._rendered_at = 0.0
         self._camera, self._camera_moved = None, 0.0
 
     def _ensure(self, size: tuple[int, int], full: tuple[int, int]) -> ViewTarget:
@@ -116,12 +121,19 @@ class ViewportPanel:
         self.controller.update(Pointer.from_imgui(self.origin, px, self.scale, hovered), state)
         follow(state)
         key = scene_key(state, size)
-        if key != self._key:  # most UI frames show the same scene: render only when it changed
+        if key != self._key and not self._stream_wait(state, key):  # most frames show the same scene
             self.renderer.render(build_scene(state, size[0] / px[0] * sx), target.framebuffer, size)
-            self._key = key
+            self._key, self._rendered_at = key, time.monotonic()
             self.version += 1
             self.gui.touch(target.colour.glo)
         overlay(state, self.origin, (w, h))
+
+    def _stream_wait(self, state: AppState, key: tuple) -> bool:
+        """Whether to skip rendering `key` for now: only the streamed snapshot changed (a new
+        optimisation step) and the last render is younger than STREAM_INTERVAL_S."""
+        busy = state.snap is not None and state.snap.busy
+        only_step = self._key is not None and key[:1] + key[2:] == self._key[:1] + self._key[2:]
+        return busy and only_step and time.monotonic() - self._rendered_at < STREAM_INTERVAL_S
 
     def release(self) -> None:
         for t in self.targets.values():
