@@ -13,6 +13,7 @@ import moderngl
 from imgui_bundle import imgui
 
 from app.imgui_gl import DrawList, ImGuiRenderer, Rect
+from render import sync
 
 FULL_REDRAW_SHARE = 0.6  # past this share of the screen, one full redraw is cheaper than many pieces
 
@@ -105,6 +106,7 @@ class Canvas:
             return False
         display = (origin[0], origin[1], draw_data.display_size.x, draw_data.display_size.y)
         self.gui.draw(lists, self.framebuffer, size, rects, clear, display)
+        sync.finish()  # the copy below would wait for the drawing holding the GIL; wait here without it
         self.ctx.copy_framebuffer(target, self.framebuffer)
         return True
 

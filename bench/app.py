@@ -4,7 +4,7 @@
 The editor (every panel, the viewport with the full scene: handles, ghost, onion skins, motion
 paths, root trajectory, a root-path constraint, an obstacle, a drag target, the live loss plot)
 runs on an offscreen EGL framebuffer through `Studio.frame`, the code the window runs. A frame is
-timed from the first event to `ctx.finish()`, so it includes what the software rasteriser spends.
+timed from the first event to a glFinish, so it includes what the software rasteriser spends.
 
 Frames are paced at 60 Hz as the window's vsync paces them (the time left over is slept, which
 is when the DNO worker gets the CPU it shares with the UI); a frame's time is the work alone.
@@ -39,6 +39,7 @@ import numpy as np
 from app import events as ev
 from app.demo import draw_curve, go_to_frame, place_obstacle
 from app.headless import HeadlessStudio
+from render import sync
 from app.host import DEFAULT_MOTION, Host
 
 
@@ -64,7 +65,7 @@ def _frame(hs: HeadlessStudio, events: list) -> float:
     t0 = time.perf_counter()
     hs.frame(events, dt=PERIOD_S)
     with hs.ctx:
-        hs.ctx.finish()
+        sync.finish()  # as the window's swap_buffers does, the wait releases the GIL for the worker
     spent = time.perf_counter() - t0
     time.sleep(max(0.0, PERIOD_S - spent))
     return spent * 1e3

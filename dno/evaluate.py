@@ -94,11 +94,13 @@ def build(prior, name: str, clips: np.ndarray, args, offset: int) -> Problem:
         t = tasks.completion(clips, args.joints, **kw)
         return Problem(t, clips, t.observed, None)
     if name == "inbetween":
-        t = tasks.inbetween(clips[:, 0], clips[:, -1], f, jerk=args.jerk, **kw)
+        jerk = tasks.INBETWEEN_JERK if args.jerk is None else args.jerk
+        t = tasks.inbetween(clips[:, 0], clips[:, -1], f, jerk=jerk, **kw)
         return Problem(t, clips, t.observed, None)
     if name == "blend":
         half = f // 2
-        t, target = tasks.blend(clips[:, :half], np.roll(clips, 1, axis=0)[:, :half], **kw)
+        jerk = tasks.BLEND_JERK if args.jerk is None else args.jerk
+        t, target = tasks.blend(clips[:, :half], np.roll(clips, 1, axis=0)[:, :half], jerk=jerk, **kw)
         return Problem(t, target, t.observed, target)
     fit = tasks.fit_latent(prior, clips, args.ddim_steps, steps=args.fit_steps)
     print(f"edit: fitted latents to {b} clips, MPJPE {fit.inversion_cm.mean():.2f} cm (inversion) → "
@@ -250,7 +252,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--steps", type=int, default=None, help="DNO steps (default: the task's paper default)")
     ap.add_argument("--lr", type=float, default=None)
     ap.add_argument("--warmup", type=int, default=None)
-    ap.add_argument("--jerk", type=float, default=tasks.INBETWEEN_JERK, help="in-between: weight of a Jerk term")
+    ap.add_argument("--jerk", type=float, default=None,
+                    help="in-between / blend: weight of a Jerk term (default tasks.INBETWEEN_JERK / BLEND_JERK)")
     ap.add_argument("--lambda-decorr", type=float, default=None, help="DNO: weight of the decorrelation term")
     ap.add_argument("--fit-steps", type=int, default=200, help="edit: DNO steps of the motion → latent fit")
     ap.add_argument("--edit-tol-cm", type=float, default=0.0,

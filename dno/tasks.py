@@ -40,6 +40,8 @@ SPARSE_DECORR = 100.0
 # 48.0 vs 26.7); with jerk 1e-7, 2.995 cm and jitter 21.7. On 2 clips (MPJPE cm / jitter, real
 # 10.9): jerk 0 2.65 / 43.4, 2e-7 2.72 / 13.3, 1e-6 2.95 / 9.5, 4e-6 3.43 / 7.0.
 INBETWEEN_JERK = 1e-7
+BLEND_DECORR = 1e3  # appendix B
+BLEND_JERK = 0.0
 
 
 @dataclass(frozen=True)
@@ -213,7 +215,7 @@ def align_after(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def blend(a: np.ndarray, b: np.ndarray, window: int = 10, seed: int = 0, steps: int = 1000, ddim_steps: int = 10,
-          **cfg) -> tuple[Task, np.ndarray]:
+          jerk: float = BLEND_JERK, **cfg) -> tuple[Task, np.ndarray]:
     """Blend a then b (appendix B): dense targets on both except a `window`-frame transition around the
     seam; λ_cont 0, λ_decorr 1e3, γ 0. Returns the task and the concatenated target (B, Fa + Fb, 22, 3)."""
     a, b = _joints(a, "a"), _joints(b, "b")
@@ -221,11 +223,13 @@ def blend(a: np.ndarray, b: np.ndarray, window: int = 10, seed: int = 0, steps: 
     seam = a.shape[1]
     observed = np.ones(target.shape[:3], bool)
     observed[:, max(0, seam - window // 2) : seam + (window - window // 2)] = False
-    cfg.setdefault("lambda_decorr", 1e3)
+    cfg.setdefault("lambda_decorr", BLEND_DECORR)
     config = DNOConfig(steps=steps, ddim_steps=ddim_steps, lambda_cont=0.0, perturb=0.0,
                        seed=seed, **cfg)
-    return Task("blend", dense_target(target, observed), random_latent(len(a), target.shape[1], seed), config,
-                observed=observed), target
+    targets = dense_target(target, observed)
+    crit = targets + Jerk(weight=jerk) if jerk > 0 else targets
+    return Task("blend", crit, random_latent(len(a), target.shape[1], seed), config, observed=observed,
+                stop=targets if jerk > 0 else None), target
 
 
 # --- motion → latent ------------------------------------------------------------------------

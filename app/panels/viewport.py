@@ -13,6 +13,7 @@ from app import theme
 from app.gizmo import Gizmo
 from app.imgui_gl import ImGuiRenderer
 from app.scene import build_scene
+from render import sync
 from app.shortcuts import shortcut, toggle_pin
 from app.state import AppState
 from app.viewport import Pointer, ViewportController, frame_character
@@ -123,6 +124,7 @@ class ViewportPanel:
         key = scene_key(state, size)
         if key != self._key and not self._stream_wait(state, key):  # most frames show the same scene
             self.renderer.render(build_scene(state, size[0] / px[0] * sx), target.framebuffer, size)
+            sync.finish()  # wait for the pixels here, where the worker thread can run meanwhile
             self._key, self._rendered_at = key, time.monotonic()
             self.version += 1
             self.gui.touch(target.colour.glo)
