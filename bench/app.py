@@ -39,8 +39,8 @@ import numpy as np
 from app import events as ev
 from app.demo import draw_curve, go_to_frame, place_obstacle
 from app.headless import HeadlessStudio
-from render import sync
 from app.host import DEFAULT_MOTION, Host
+from render import sync
 
 
 def _load() -> dict:

@@ -13,11 +13,10 @@ from app import theme
 from app.gizmo import Gizmo
 from app.imgui_gl import ImGuiRenderer
 from app.scene import build_scene
-from render import sync
 from app.shortcuts import shortcut, toggle_pin
 from app.state import AppState
 from app.viewport import Pointer, ViewportController, frame_character
-from render import Renderer
+from render import Renderer, sync
 
 TOOLS = (("drag", "Drag"), ("path", "Path"), ("obstacle", "Obstacle"))
 TOOL_HINTS = {
