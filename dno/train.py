@@ -18,11 +18,10 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.distributed as dist
-import torch.nn.functional as F
 from tqdm import tqdm
 
 from dno.data import CACHE, Takes, WindowSampler, load_takes
-from dno.diffusion import NUM_TRAIN_STEPS, q_sample
+from dno.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample
 from dno.model import Denoiser, ModelConfig
 from dno.prior import Prior, feature_stats
 from dno.representation import SLICES
@@ -51,6 +50,10 @@ class TrainConfig:
     w_foot: float = 1.0
     max_frames: int = 196
     stop_at: int = 0  # > 0: end the run at this step (the lr schedule still spans `steps`)
+    # > 0: Min-SNR-γ weighting (Hang et al. 2023; for x0 prediction the weight is min(SNR_t, γ), here
+    # divided by γ so low-noise steps weigh 1): the noisiest steps, where the best x0 guess is a mean,
+    # no longer dominate the loss. 0: every step weighs the same.
+    snr_gamma: float = 0.0
 
 
 def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torch.Tensor, style: torch.Tensor,
@@ -62,17 +65,30 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     drop = torch.rand(b, generator=gen) < model_cfg(model).cond_drop
     content, style = content.masked_fill(drop, 0), style.masked_fill(drop, 0)
     pred = model(q_sample(x0, t, noise), t, content, style)
-    out = {"feat": F.mse_loss(pred, x0)}
+    w = snr_weights(t, cfg.snr_gamma)  # (B,)
+
+    def mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        return ((a - b).square().flatten(1).mean(1) * w).mean()
+
+    out = {"feat": mse(pred, x0)}
     jp, jt = prior.to_joints(pred), prior.to_joints(x0)  # (B, F, 22, 3)
-    out["pos"] = cfg.w_pos * F.mse_loss(jp, jt) / cfg.pos_unit**2
+    out["pos"] = cfg.w_pos * mse(jp, jt) / cfg.pos_unit**2
     vp, vt = jp[:, 1:] - jp[:, :-1], jt[:, 1:] - jt[:, :-1]
-    out["vel"] = cfg.w_vel * F.mse_loss(vp, vt) / cfg.vel_unit**2
-    out["acc"] = cfg.w_acc * F.mse_loss(vp[:, 1:] - vp[:, :-1], vt[:, 1:] - vt[:, :-1]) / cfg.acc_unit**2
+    out["vel"] = cfg.w_vel * mse(vp, vt) / cfg.vel_unit**2
+    out["acc"] = cfg.w_acc * mse(vp[:, 1:] - vp[:, :-1], vt[:, 1:] - vt[:, :-1]) / cfg.acc_unit**2
     contact = prior.denormalize(x0)[:, :-1, SLICES["contact"]] > 0.5  # (B, F-1, 4)
     foot_vel = vp[:, :, list(FOOT_JOINTS)]  # (B, F-1, 4, 3)
-    out["foot"] = cfg.w_foot * (foot_vel.square().sum(-1) * contact).mean() / cfg.vel_unit**2
+    out["foot"] = cfg.w_foot * ((foot_vel.square().sum(-1) * contact).flatten(1).mean(1) * w).mean() / cfg.vel_unit**2
     out["total"] = sum(out.values())
     return out
+
+
+def snr_weights(t: torch.Tensor, gamma: float) -> torch.Tensor:
+    """Per-sample loss weights (B,) of diffusion steps t (B,): min(SNR_t, γ) / γ, or ones when γ <= 0."""
+    if gamma <= 0:
+        return torch.ones(t.shape, dtype=torch.float32)
+    ab = ALPHA_BAR[t]
+    return ((ab / (1 - ab)).clamp(max=gamma) / gamma).float()
 
 
 def model_cfg(model: torch.nn.Module) -> ModelConfig:

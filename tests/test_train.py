@@ -78,6 +78,18 @@ def test_stop_at_ends_the_run_early_on_the_schedule_of_steps_and_resumes_from_th
     assert torch.load(tmp_path / "run" / "last.pt", weights_only=False)["step"] == 15
 
 
+def test_min_snr_weights_are_one_at_low_noise_and_fall_with_the_snr():
+    from dno.diffusion import ALPHA_BAR
+    from dno.train import snr_weights
+
+    t = torch.tensor([0, 100, 500, 900, 999])
+    assert torch.equal(snr_weights(t, 0.0), torch.ones(5))
+    w = snr_weights(t, 5.0)
+    ab = ALPHA_BAR[500]
+    assert w[0] == 1.0 and w[1] == 1.0 and float(w[2]) == pytest.approx(float(ab / (1 - ab)) / 5.0)
+    assert (w[1:].diff() < 0).all()
+
+
 def test_cond_drop_flag_sets_the_unconditional_share_of_the_exported_model(cache, tmp_path):
     from dno.train import main
 
