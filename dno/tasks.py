@@ -40,8 +40,12 @@ SPARSE_DECORR = 100.0
 # 48.0 vs 26.7); with jerk 1e-7, 2.995 cm and jitter 21.7. On 2 clips (MPJPE cm / jitter, real
 # 10.9): jerk 0 2.65 / 43.4, 2e-7 2.72 / 13.3, 1e-6 2.95 / 9.5, 4e-6 3.43 / 7.0.
 INBETWEEN_JERK = 1e-7
-BLEND_DECORR = 1e3  # appendix B
-BLEND_JERK = 0.0
+# Blending: the same scale argument as SPARSE_DECORR (appendix B's 1e3 outweighs mean-over-points
+# targets) and the same Jerk term as in-betweening. 8 validation clips, 4 DDIM steps (cm at the
+# targets / jitter, real 37.8): λ 1e3 4.01 / 46.7; λ 100 3.07 / 51.9; λ 100 + Jerk 1e-7 3.14 / 30.7;
+# λ 50 + Jerk 3.04 / 30.5; λ 10 + Jerk 3.33 / 29.3; λ 100 + Jerk at 10 DDIM steps 3.37 / 29.7.
+BLEND_DECORR = SPARSE_DECORR
+BLEND_JERK = INBETWEEN_JERK
 
 
 @dataclass(frozen=True)

@@ -209,7 +209,7 @@ def blend(core: Core, epoch: int, other: np.ndarray, window: int, seed: int, edi
     motion, _, _, settings = core.working()
     task, _ = tasks.blend(motion.joints[None], other[None], window=window, seed=seed)
     settings = _job_settings(settings, edit)
-    problem = task_problem(settings, task.criterion, None, seed)
+    problem = task_problem(settings, task.criterion, task.stop, seed, lambda_decorr=task.cfg.lambda_decorr)
     _run_task(core, epoch, f"blend (+{len(other)} frames)", motion.frames + len(other), problem, (), settings, seed)
 
 

@@ -53,10 +53,11 @@ def test_blend_aligns_the_second_motion_and_leaves_a_window(clips):
     assert not task.observed[:, 15:25].any() and task.observed[:, :15].all() and task.observed[:, 25:].all()
     np.testing.assert_allclose(target[:, 20, 0, [0, 2]], clips[:, 19, 0, [0, 2]], atol=1e-5)  # b starts where a ends
     assert tasks.blend(clips[:, :20], clips[:, :20], steps=5)[0].cfg.steps == 5
-    smooth, target = tasks.blend(clips[:, :20], clips[::-1, :20], steps=5, jerk=1e-3)
+    assert task.cfg.lambda_decorr == tasks.BLEND_DECORR
+    plain, target = tasks.blend(clips[:, :20], clips[::-1, :20], steps=5, jerk=0.0)
     j = torch.as_tensor(target)
-    assert torch.equal(smooth.stop.loss(j, None), task.criterion.loss(j, None))  # stops on the targets alone
-    assert (smooth.criterion.loss(j, None) > smooth.stop.loss(j, None)).all()  # ... and adds the Jerk term
+    assert plain.stop is None and torch.equal(task.stop.loss(j, None), plain.criterion.loss(j, None))
+    assert (task.criterion.loss(j, None) > task.stop.loss(j, None)).all()  # the default adds the Jerk term
 
 
 def test_edit_preserves_content_and_stops_on_the_target(prior):
