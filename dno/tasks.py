@@ -46,6 +46,9 @@ INBETWEEN_JERK = 1e-7
 # λ 50 + Jerk 3.04 / 30.5; λ 10 + Jerk 3.33 / 29.3; λ 100 + Jerk at 10 DDIM steps 3.37 / 29.7.
 BLEND_DECORR = SPARSE_DECORR
 BLEND_JERK = INBETWEEN_JERK
+# The fit is still improving at the paper's 1000 steps (our prior, 4 DDIM steps): 8 clips, 3.14 cm at
+# 1000 steps, 2.64 at 2000; 8 other clips (evaluate --seed 1), 3.16 and 2.81 cm (jitter 0.77x and 0.71x real).
+BLEND_STEPS = 2000
 
 
 @dataclass(frozen=True)
@@ -218,10 +221,11 @@ def align_after(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack(out).astype(np.float32)
 
 
-def blend(a: np.ndarray, b: np.ndarray, window: int = 10, seed: int = 0, steps: int = 1000, ddim_steps: int = 10,
-          jerk: float = BLEND_JERK, **cfg) -> tuple[Task, np.ndarray]:
+def blend(a: np.ndarray, b: np.ndarray, window: int = 10, seed: int = 0, steps: int = BLEND_STEPS,
+          ddim_steps: int = 10, jerk: float = BLEND_JERK, **cfg) -> tuple[Task, np.ndarray]:
     """Blend a then b (appendix B): dense targets on both except a `window`-frame transition around the
-    seam; λ_cont 0, λ_decorr 1e3, γ 0. Returns the task and the concatenated target (B, Fa + Fb, 22, 3)."""
+    seam; λ_cont 0, γ 0; λ_decorr BLEND_DECORR and a Jerk term BLEND_JERK (appendix B: 1e3, none), over
+    BLEND_STEPS steps (appendix B: 1000). Returns the task and the concatenated target (B, Fa + Fb, 22, 3)."""
     a, b = _joints(a, "a"), _joints(b, "b")
     target = np.concatenate([a, align_after(a, b)], axis=1)
     seam = a.shape[1]
