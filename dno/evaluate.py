@@ -85,6 +85,7 @@ def build(prior, name: str, clips: np.ndarray, args, offset: int) -> Problem:
     """The Problem of task `name` for clips (B, F, 22, 3); `offset` seeds per batch."""
     seed = args.seed * 1000 + offset
     kw = {"ddim_steps": args.ddim_steps, "seed": seed, **args.dno}
+    jerk = {} if args.jerk is None else {"jerk": args.jerk}  # else the task's default
     b, f = clips.shape[:2]
     if name == "refinement":
         noisy = clips + np.random.default_rng(seed).normal(0, args.noise, clips.shape).astype(np.float32)
@@ -94,13 +95,11 @@ def build(prior, name: str, clips: np.ndarray, args, offset: int) -> Problem:
         t = tasks.completion(clips, args.joints, **kw)
         return Problem(t, clips, t.observed, None)
     if name == "inbetween":
-        jerk = tasks.INBETWEEN_JERK if args.jerk is None else args.jerk
-        t = tasks.inbetween(clips[:, 0], clips[:, -1], f, jerk=jerk, **kw)
+        t = tasks.inbetween(clips[:, 0], clips[:, -1], f, **jerk, **kw)
         return Problem(t, clips, t.observed, None)
     if name == "blend":
         half = f // 2
-        jerk = tasks.BLEND_JERK if args.jerk is None else args.jerk
-        t, target = tasks.blend(clips[:, :half], np.roll(clips, 1, axis=0)[:, :half], jerk=jerk, **kw)
+        t, target = tasks.blend(clips[:, :half], np.roll(clips, 1, axis=0)[:, :half], **jerk, **kw)
         return Problem(t, target, t.observed, target)
     fit = tasks.fit_latent(prior, clips, args.ddim_steps, steps=args.fit_steps)
     print(f"edit: fitted latents to {b} clips, MPJPE {fit.inversion_cm.mean():.2f} cm (inversion) → "

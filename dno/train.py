@@ -67,8 +67,11 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     pred = model(q_sample(x0, t, noise), t, content, style)
     w = snr_weights(t, cfg.snr_gamma)  # (B,)
 
+    def weighted(x: torch.Tensor) -> torch.Tensor:  # per-sample means, weighted, then their mean
+        return (x.flatten(1).mean(1) * w).mean()
+
     def mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-        return ((a - b).square().flatten(1).mean(1) * w).mean()
+        return weighted((a - b).square())
 
     out = {"feat": mse(pred, x0)}
     jp, jt = prior.to_joints(pred), prior.to_joints(x0)  # (B, F, 22, 3)
@@ -78,7 +81,7 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     out["acc"] = cfg.w_acc * mse(vp[:, 1:] - vp[:, :-1], vt[:, 1:] - vt[:, :-1]) / cfg.acc_unit**2
     contact = prior.denormalize(x0)[:, :-1, SLICES["contact"]] > 0.5  # (B, F-1, 4)
     foot_vel = vp[:, :, list(FOOT_JOINTS)]  # (B, F-1, 4, 3)
-    out["foot"] = cfg.w_foot * ((foot_vel.square().sum(-1) * contact).flatten(1).mean(1) * w).mean() / cfg.vel_unit**2
+    out["foot"] = cfg.w_foot * weighted(foot_vel.square().sum(-1) * contact) / cfg.vel_unit**2
     out["total"] = sum(out.values())
     return out
 
