@@ -18,9 +18,9 @@ def _state(busy: bool) -> SimpleNamespace:
 
 def test_a_streamed_step_alone_waits_for_the_interval_and_anything_else_renders_at_once(monkeypatch):
     monkeypatch.setattr(viewport.time, "monotonic", lambda: 10.0)
-    old = ((640, 360), 7, 12, "camera")
-    step = ((640, 360), 8, 12, "camera")  # only the snapshot version moved
-    scrub = ((640, 360), 8, 13, "camera")  # and the frame
+    old = (((640, 360), 12, "camera"), 7)
+    step = (((640, 360), 12, "camera"), 8)  # only the snapshot version moved
+    scrub = (((640, 360), 13, "camera"), 8)  # and the frame
     recent = _panel(old, 10.0 - STREAM_INTERVAL_S / 2)
     assert ViewportPanel._stream_wait(recent, _state(True), step)
     assert not ViewportPanel._stream_wait(recent, _state(True), scrub)

@@ -133,7 +133,7 @@ class ViewportPanel:
         """Whether to skip rendering `key` for now: only the streamed snapshot changed (a new
         optimisation step) and the last render is younger than STREAM_INTERVAL_S."""
         busy = state.snap is not None and state.snap.busy
-        only_step = self._key is not None and key[:1] + key[2:] == self._key[:1] + self._key[2:]
+        only_step = self._key is not None and key[0] == self._key[0]
         return busy and only_step and time.monotonic() - self._rendered_at < STREAM_INTERVAL_S
 
     def release(self) -> None:
@@ -143,12 +143,13 @@ class ViewportPanel:
         self.target = None
 
 
-def scene_key(state: AppState, size: tuple[int, int]) -> tuple:
-    """Everything build_scene reads: equal keys give equal scenes."""
+def scene_key(state: AppState, size: tuple[int, int]) -> tuple[tuple, int | None]:
+    """Everything build_scene reads, as (all but the session's snapshot, the snapshot's version):
+    equal keys give equal scenes."""
     draft = state.draft_path
-    return (size, getattr(state.snap, "version", None), state.frame, state.camera, repr(state.view), state.hovered,
-            state.selected, id(state.ghost), None if draft is None else (len(draft), draft[-1].tobytes()),
-            state.draft_obstacle)
+    view = (size, state.frame, state.camera, repr(state.view), state.hovered, state.selected, id(state.ghost),
+            None if draft is None else (len(draft), draft[-1].tobytes()), state.draft_obstacle)
+    return view, getattr(state.snap, "version", None)
 
 
 def follow(state: AppState) -> None:
