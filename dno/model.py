@@ -14,7 +14,10 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
+from dno.diffusion import ALPHA_BAR
 from dno.representation import FEATURE_DIM
+
+OUTPUTS = ("v", "x0")
 
 
 @dataclass(frozen=True)
@@ -29,6 +32,11 @@ class ModelConfig:
     num_content: int = 0  # label vocabulary sizes, 0 = unconditional model
     num_style: int = 0
     cond_drop: float = 0.1  # classifier-free dropout probability of the labels during training
+    # How the network's output F becomes the x0 estimate. "v": x0 = sqrt(ab_t) x_t - sqrt(1 - ab_t) F
+    # (F is -v, Salimans & Ho 2022; EDM's skip preconditioning for unit data variance), so at low
+    # noise x0 is x_t itself and F only corrects it. "x0": F is x0 directly, which made a small
+    # network blur even a clean input (feature MSE 0.15 at t = 10, as at t = 500).
+    output: str = "v"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -45,6 +53,8 @@ def sinusoid(positions: torch.Tensor, dim: int) -> torch.Tensor:
 class Denoiser(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
+        if cfg.output not in OUTPUTS:
+            raise ValueError(f"unknown output '{cfg.output}'; choose one of {OUTPUTS}")
         self.cfg = cfg
         d = cfg.width
         self.in_conv = nn.Conv1d(cfg.feature_dim, d, kernel_size=3, padding=1)
@@ -57,6 +67,7 @@ class Denoiser(nn.Module):
         self.norm = nn.LayerNorm(d)
         self.out_conv = nn.Conv1d(d, cfg.feature_dim, kernel_size=3, padding=1)
         self.register_buffer("pos", sinusoid(torch.arange(cfg.max_frames + 1), d), persistent=False)
+        self.register_buffer("alpha_bar", ALPHA_BAR.float(), persistent=False)
 
     def forward(self, x: torch.Tensor, t: torch.Tensor, content: torch.Tensor | None = None,
                 style: torch.Tensor | None = None) -> torch.Tensor:
@@ -77,7 +88,11 @@ class Denoiser(nn.Module):
         h = self.in_conv(x.transpose(1, 2)).transpose(1, 2)  # (B, F, d)
         h = torch.cat([cond[:, None], h], dim=1) + self.pos[: f + 1]
         h = self.norm(self.encoder(h))[:, 1:]  # drop the condition token
-        return self.out_conv(h.transpose(1, 2)).transpose(1, 2)
+        out = self.out_conv(h.transpose(1, 2)).transpose(1, 2)
+        if self.cfg.output == "x0":
+            return out
+        ab = self.alpha_bar[t].to(x.dtype)[:, None, None]
+        return ab.sqrt() * x - (1 - ab).sqrt() * out
 
     def num_params(self) -> int:
         return sum(p.numel() for p in self.parameters())

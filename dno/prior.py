@@ -111,7 +111,7 @@ def load_prior(path: Path | str | None = None) -> Prior:
     if not path.exists():
         raise FileNotFoundError(f"no prior at {path}; train one with `python -m dno.train` or pass --ckpt")
     ck = torch.load(path, map_location="cpu", weights_only=False)
-    model = Denoiser(ModelConfig(**ck["model_config"]))
+    model = Denoiser(ModelConfig(**{"output": "x0", **ck["model_config"]}))  # files before "output" were x0
     weights = ck["ema"] if "ema" in ck else ck["model"]
     model.load_state_dict({k: v.float() for k, v in weights.items()})
     model.eval().requires_grad_(False)

@@ -54,6 +54,11 @@ class TrainConfig:
     # divided by γ so low-noise steps weigh 1): the noisiest steps, where the best x0 guess is a mean,
     # no longer dominate the loss. 0: every step weighs the same.
     snr_gamma: float = 0.0
+    # The geometric terms weigh alpha_bar_t ** p per sample (p = 0: every step the same). Near pure
+    # noise the recovered joints are a guess whose root path, integrated from guessed velocities, is
+    # metres off: at p = 0 the position term there was ~150x its value at low noise and drove the
+    # whole loss. p = 1 leaves them to the steps where the motion is visible.
+    geo_signal_power: float = 1.0
 
 
 def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torch.Tensor, style: torch.Tensor,
@@ -66,14 +71,15 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     content, style = content.masked_fill(drop, 0), style.masked_fill(drop, 0)
     pred = model(q_sample(x0, t, noise), t, content, style)
     w = snr_weights(t, cfg.snr_gamma)  # (B,)
+    w_geo = w * ALPHA_BAR[t].float() ** cfg.geo_signal_power
 
-    def weighted(x: torch.Tensor) -> torch.Tensor:  # per-sample means, weighted, then their mean
-        return (x.flatten(1).mean(1) * w).mean()
+    def weighted(x: torch.Tensor, weight: torch.Tensor = w_geo) -> torch.Tensor:  # weighted per-sample means
+        return (x.flatten(1).mean(1) * weight).mean()
 
     def mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         return weighted((a - b).square())
 
-    out = {"feat": mse(pred, x0)}
+    out = {"feat": weighted((pred - x0).square(), w)}
     jp, jt = prior.to_joints(pred), prior.to_joints(x0)  # (B, F, 22, 3)
     out["pos"] = cfg.w_pos * mse(jp, jt) / cfg.pos_unit**2
     vp, vt = jp[:, 1:] - jp[:, :-1], jt[:, 1:] - jt[:, :-1]
