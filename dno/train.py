@@ -54,6 +54,9 @@ class TrainConfig:
     # divided by γ so low-noise steps weigh 1): the noisiest steps, where the best x0 guess is a mean,
     # no longer dominate the loss. 0: every step weighs the same.
     snr_gamma: float = 0.0
+    # With snr_gamma > 0, SNR below this floor counts as the floor (Salimans & Ho's truncated SNR):
+    # the noisiest steps keep weight floor / γ instead of ~0, so the model still learns to start.
+    snr_floor: float = 0.0
     # The geometric terms weigh alpha_bar_t ** p per sample (p = 0: every step the same). Near pure
     # noise the recovered joints are a guess whose root path, integrated from guessed velocities, is
     # metres off: at p = 0 the position term there was ~150x its value at low noise and drove the
@@ -70,7 +73,7 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     drop = torch.rand(b, generator=gen) < model_cfg(model).cond_drop
     content, style = content.masked_fill(drop, 0), style.masked_fill(drop, 0)
     pred = model(q_sample(x0, t, noise), t, content, style)
-    w = snr_weights(t, cfg.snr_gamma)  # (B,)
+    w = snr_weights(t, cfg.snr_gamma, cfg.snr_floor)  # (B,)
     w_geo = w * ALPHA_BAR[t].float() ** cfg.geo_signal_power
 
     def weighted(x: torch.Tensor, weight: torch.Tensor = w_geo) -> torch.Tensor:  # weighted per-sample means
@@ -92,12 +95,12 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     return out
 
 
-def snr_weights(t: torch.Tensor, gamma: float) -> torch.Tensor:
-    """Per-sample loss weights (B,) of diffusion steps t (B,): min(SNR_t, γ) / γ, or ones when γ <= 0."""
+def snr_weights(t: torch.Tensor, gamma: float, floor: float = 0.0) -> torch.Tensor:
+    """Per-sample loss weights (B,) of diffusion steps t (B,): clamp(SNR_t, floor, γ) / γ, or ones when γ <= 0."""
     if gamma <= 0:
         return torch.ones(t.shape, dtype=torch.float32)
     ab = ALPHA_BAR[t]
-    return ((ab / (1 - ab)).clamp(max=gamma) / gamma).float()
+    return ((ab / (1 - ab)).clamp(min=floor, max=gamma) / gamma).float()
 
 
 def model_cfg(model: torch.nn.Module) -> ModelConfig:

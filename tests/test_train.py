@@ -88,6 +88,9 @@ def test_min_snr_weights_are_one_at_low_noise_and_fall_with_the_snr():
     ab = ALPHA_BAR[500]
     assert w[0] == 1.0 and w[1] == 1.0 and float(w[2]) == pytest.approx(float(ab / (1 - ab)) / 5.0)
     assert (w[1:].diff() < 0).all()
+    floored = snr_weights(t, 5.0, floor=1.0)  # truncated SNR: the noisiest steps keep 1/γ
+    assert torch.equal(floored[:2], w[:2]) and torch.allclose(floored[3:], torch.full((2,), 0.2))
+    assert float(floored[2]) == pytest.approx(max(float(w[2]), 0.2))
 
 
 def test_cond_drop_flag_sets_the_unconditional_share_of_the_exported_model(cache, tmp_path):
