@@ -32,11 +32,11 @@ class ModelConfig:
     num_content: int = 0  # label vocabulary sizes, 0 = unconditional model
     num_style: int = 0
     cond_drop: float = 0.1  # classifier-free dropout probability of the labels during training
-    # How the network's output F becomes the x0 estimate. "v": x0 = sqrt(ab_t) x_t - sqrt(1 - ab_t) F
-    # (F is -v, Salimans & Ho 2022; EDM's skip preconditioning for unit data variance), so at low
-    # noise x0 is x_t itself and F only corrects it. "x0": F is x0 directly, which made a small
-    # network blur even a clean input (feature MSE 0.15 at t = 10, as at t = 500).
-    output: str = "v"
+    # How the network's output F becomes the x0 estimate. "x0" (the shipped prior): F is x0. "v":
+    # x0 = sqrt(ab_t) x_t - sqrt(1 - ab_t) F (F is -v, Salimans & Ho 2022), so a clean input passes
+    # through. Tried at width 192 and dropped: F must then predict the noise, 263 numbers per
+    # frame, through 192-wide tokens, and the samples kept their noise (see the model card).
+    output: str = "x0"
 
     def to_dict(self) -> dict:
         return asdict(self)

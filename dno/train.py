@@ -57,11 +57,10 @@ class TrainConfig:
     # With snr_gamma > 0, SNR below this floor counts as the floor (Salimans & Ho's truncated SNR):
     # the noisiest steps keep weight floor / γ instead of ~0, so the model still learns to start.
     snr_floor: float = 0.0
-    # The geometric terms weigh alpha_bar_t ** p per sample (p = 0: every step the same). Near pure
-    # noise the recovered joints are a guess whose root path, integrated from guessed velocities, is
-    # metres off: at p = 0 the position term there was ~150x its value at low noise and drove the
-    # whole loss. p = 1 leaves them to the steps where the motion is visible.
-    geo_signal_power: float = 1.0
+    # The geometric terms weigh alpha_bar_t ** p per sample (p = 0, the shipped recipe: every step
+    # the same). Near pure noise the recovered joints are a guess whose root path, integrated from
+    # guessed velocities, is metres off: there the position term is ~150x its low-noise value.
+    geo_signal_power: float = 0.0
 
 
 def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torch.Tensor, style: torch.Tensor,

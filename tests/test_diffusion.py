@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from dno.diffusion import ALPHA_BAR, ddim_invert, ddim_sample, ddim_timesteps, q_sample
@@ -66,3 +67,21 @@ def test_q_sample_statistics():
     xt = q_sample(x0, t, torch.randn(x0.shape, generator=g, dtype=torch.float64))
     ab = ALPHA_BAR[500]
     assert abs(xt.mean() - ab.sqrt()) < 0.05 and abs(xt.var() - (1 - ab)) < 0.05
+
+
+def test_v_output_passes_the_input_through_scaled_by_the_signal_level():
+    torch.manual_seed(0)
+    x0_model = Denoiser(TINY).eval()
+    v_model = Denoiser(ModelConfig(**{**TINY.to_dict(), "output": "v"})).eval()
+    v_model.load_state_dict(x0_model.state_dict())
+    x, t = torch.randn(2, 16, 263), torch.tensor([10, 700])
+    ab = ALPHA_BAR[t].float()[:, None, None]
+    with torch.no_grad():
+        expected = ab.sqrt() * x - (1 - ab).sqrt() * x0_model(x, t)
+        torch.testing.assert_close(v_model(x, t), expected)
+    with torch.no_grad():
+        v_model.out_conv.weight.zero_()
+        v_model.out_conv.bias.zero_()
+        torch.testing.assert_close(v_model(x, t), ab.sqrt() * x)
+    with pytest.raises(ValueError, match="unknown output 'eps'"):
+        Denoiser(ModelConfig(**{**TINY.to_dict(), "output": "eps"}))

@@ -77,7 +77,7 @@ def test_gradient_normalisation_makes_steps_scale_free(prior):
     for _ in range(4):
         ia, ib = a.step(), b.step()
     np.testing.assert_allclose(ib.grad_norm / ia.grad_norm, 1e4, rtol=1e-3)
-    torch.testing.assert_close(a.z, b.z, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(a.z, b.z, rtol=1e-4, atol=1e-5)
 
 
 def test_dno_reduces_the_criterion(prior):
@@ -97,7 +97,7 @@ def test_seeded_regression(prior):
                                                    lambda_cont=1e-3, seed=7))
     infos = [d.step() for _ in range(30)]
     got = np.array([infos[0].terms["criterion"], infos[9].terms["criterion"], infos[-1].terms["criterion"]])
-    expected = np.array([[0.0200000, 0.0271150], [0.0111220, 0.0144230], [0.0033280, 0.0059040]])
+    expected = np.array([[0.0200000, 0.0405971], [0.0102361, 0.0195745], [0.0078091, 0.0113780]])
     np.testing.assert_allclose(got, expected, rtol=2e-3, atol=2e-6)
     assert infos[-1].terms["cont"][0] == pytest.approx(float((d.last_finite[0] - z[0]).norm()), rel=1e-5)
 

@@ -53,7 +53,7 @@ def test_short_training_run_loss_falls_and_resumes(cache, tmp_path):
     log = torch.load(tmp_path / "run" / "last.pt", weights_only=False)["log"]
     first = np.mean([r["total"] for r in log[:20]])
     last = np.mean([r["total"] for r in log[-20:]])
-    assert last < 0.7 * first
+    assert last < 0.5 * first
     # Resume: asking for more steps continues from the checkpoint's step, not from zero.
     prior = train(tmp_path / "run", TrainConfig(**{**cfg.__dict__, "steps": 160}), mcfg, takes, progress=False)
     assert len(torch.load(tmp_path / "run" / "last.pt", weights_only=False)["log"]) == 160
