@@ -89,7 +89,7 @@ def build(prior, name: str, clips: np.ndarray, args, offset: int) -> Problem:
     b, f = clips.shape[:2]
     if name == "refinement":
         noisy = clips + np.random.default_rng(seed).normal(0, args.noise, clips.shape).astype(np.float32)
-        t = tasks.refinement(noisy, **kw)
+        t = tasks.refinement(noisy, **jerk, **kw)
         return Problem(t, clips, t.observed, noisy)
     if name == "completion":
         t = tasks.completion(clips, args.joints, **kw)
@@ -252,7 +252,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--lr", type=float, default=None)
     ap.add_argument("--warmup", type=int, default=None)
     ap.add_argument("--jerk", type=float, default=None,
-                    help="in-between / blend: weight of a Jerk term (default tasks.INBETWEEN_JERK / BLEND_JERK)")
+                    help="in-between / blend / refinement: weight of a Jerk term "
+                         "(default tasks.INBETWEEN_JERK / BLEND_JERK; refinement none)")
     ap.add_argument("--lambda-decorr", type=float, default=None, help="DNO: weight of the decorrelation term")
     ap.add_argument("--fit-steps", type=int, default=200, help="edit: DNO steps of the motion → latent fit")
     ap.add_argument("--edit-tol-cm", type=float, default=0.0,

@@ -166,12 +166,14 @@ def obstacle(goal: np.ndarray, centers: np.ndarray, radii: np.ndarray, frames: i
 # --- tasks on observed joints ---------------------------------------------------------------
 
 def refinement(noisy: np.ndarray, seed: int = 0, steps: int = 500, ddim_steps: int = 10,
-               z_init: torch.Tensor | None = None, **cfg) -> Task:
-    """Denoise observed joints (B, F, 22, 3): dense targets on every joint and frame, random init."""
+               z_init: torch.Tensor | None = None, jerk: float = 0.0, **cfg) -> Task:
+    """Denoise observed joints (B, F, 22, 3): dense targets on every joint and frame, random init;
+    jerk > 0 adds a Jerk term of that weight (not in the paper)."""
     noisy = _joints(noisy, "noisy")
     observed = np.ones(noisy.shape[:3], bool)
     z0 = random_latent(len(noisy), noisy.shape[1], seed) if z_init is None else z_init
-    return Task("refinement", dense_target(noisy, observed), z0,
+    crit = dense_target(noisy, observed)
+    return Task("refinement", crit + Jerk(weight=jerk) if jerk > 0 else crit, z0,
                 DNOConfig(steps=steps, ddim_steps=ddim_steps, seed=seed, **cfg), observed=observed)
 
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from dno import baselines, tasks
-from dno.criteria import JointTarget
+from dno.criteria import Jerk, JointTarget
 from dno.optimize import DNOConfig
 from dno.representation import canonical_frame
 from tests import synth
@@ -31,6 +31,10 @@ def test_refinement_and_completion_masks(clips):
     ref = tasks.refinement(clips, steps=5, ddim_steps=2)
     assert ref.observed.all() and ref.z_init.shape == (2, F, 263) and ref.cfg.steps == 5
     assert ref.cfg.lr == 0.05 and ref.cfg.warmup == 50 and ref.cfg.lambda_decorr == 1e3
+    assert isinstance(ref.criterion, JointTarget)  # the paper's criterion unless a Jerk weight is asked for
+    smooth = tasks.refinement(clips, steps=5, ddim_steps=2, jerk=1e-7)
+    target, jerk = smooth.criterion.terms
+    assert isinstance(target, JointTarget) and isinstance(jerk, Jerk) and jerk.weight == 1e-7
     comp = tasks.completion(clips, joint_set=8, steps=5)
     assert comp.observed.sum(-1).max() == 8 and set(np.flatnonzero(comp.observed[0, 0])) == set(tasks.JOINT_SETS[8])
     assert comp.criterion.mask[:, :, 1].sum() == 0  # the left hip is not observed
