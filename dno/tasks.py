@@ -49,6 +49,9 @@ BLEND_JERK = INBETWEEN_JERK
 # The fit is still improving at the paper's 1000 steps (our prior, 4 DDIM steps): 8 clips, 3.14 cm at
 # 1000 steps, 2.64 at 2000; 8 other clips (evaluate --seed 1), 3.16 and 2.81 cm (jitter 0.77x and 0.71x real).
 BLEND_STEPS = 2000
+# In-betweening likewise (16 clips, λ 100 + Jerk 1e-7): 2.995 cm at 500 steps, 2.54 at 1000 (jitter
+# 0.73x real); 16 other clips (evaluate --seed 1) 2.64 cm at 1000 (jitter 0.50x).
+INBETWEEN_STEPS = 1000
 
 
 @dataclass(frozen=True)
@@ -189,7 +192,8 @@ def completion(joints: np.ndarray, joint_set: int = 6, seed: int = 0, steps: int
                 seed), DNOConfig(steps=steps, ddim_steps=ddim_steps, seed=seed, **cfg), observed=observed)
 
 
-def inbetween(start: np.ndarray, end: np.ndarray, frames: int, hold: int = 1, seed: int = 0, steps: int = 500,
+def inbetween(start: np.ndarray, end: np.ndarray, frames: int, hold: int = 1, seed: int = 0,
+              steps: int = INBETWEEN_STEPS,
               ddim_steps: int = 10, jerk: float = INBETWEEN_JERK, **cfg) -> Task:
     """In-betweening: global poses at the first and last `hold` frames (start, end: (B, hold, 22, 3)
     or (B, 22, 3)); the start must be in the canonical placement (pelvis xz at the origin, facing +Z).

@@ -45,6 +45,7 @@ def test_refinement_and_completion_masks(clips):
 def test_inbetween_constrains_first_and_last_frames(clips):
     task = tasks.inbetween(clips[:, 0], clips[:, -1], F, steps=5)
     assert task.observed[:, [0, -1]].all() and not task.observed[:, 1:-1].any()
+    assert tasks.inbetween(clips[:, 0], clips[:, -1], F).cfg.steps == tasks.INBETWEEN_STEPS == 1000
     j = torch.as_tensor(clips)
     assert task.stop.loss(j, torch.zeros(2, F, 263)).max() < 1e-10  # the key poses are the clips'
     assert task.criterion.loss(j, None).min() > 0  # ... and the criterion adds the Jerk term
