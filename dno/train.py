@@ -75,11 +75,11 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     w = snr_weights(t, cfg.snr_gamma, cfg.snr_floor)  # (B,)
     w_geo = w * ALPHA_BAR[t].float() ** cfg.geo_signal_power
 
-    def weighted(x: torch.Tensor, weight: torch.Tensor = w_geo) -> torch.Tensor:  # weighted per-sample means
+    def weighted(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:  # weighted per-sample means
         return (x.flatten(1).mean(1) * weight).mean()
 
-    def mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-        return weighted((a - b).square())
+    def mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:  # the geometric terms' MSE
+        return weighted((a - b).square(), w_geo)
 
     out = {"feat": weighted((pred - x0).square(), w)}
     jp, jt = prior.to_joints(pred), prior.to_joints(x0)  # (B, F, 22, 3)
@@ -89,7 +89,7 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     out["acc"] = cfg.w_acc * mse(vp[:, 1:] - vp[:, :-1], vt[:, 1:] - vt[:, :-1]) / cfg.acc_unit**2
     contact = prior.denormalize(x0)[:, :-1, SLICES["contact"]] > 0.5  # (B, F-1, 4)
     foot_vel = vp[:, :, list(FOOT_JOINTS)]  # (B, F-1, 4, 3)
-    out["foot"] = cfg.w_foot * weighted(foot_vel.square().sum(-1) * contact) / cfg.vel_unit**2
+    out["foot"] = cfg.w_foot * weighted(foot_vel.square().sum(-1) * contact, w_geo) / cfg.vel_unit**2
     out["total"] = sum(out.values())
     return out
 

@@ -140,3 +140,20 @@ def test_exported_bvh_reimports_to_the_same_joints(tmp_path):
     write_motion_bvh(tmp_path / "m.bvh", joints, synth.offsets())
     back = load_motion(tmp_path / "m.bvh", canonical=False)
     assert np.abs(back - joints).max() < 1e-3  # metres: well inside 1 cm
+
+
+def test_geo_signal_power_scales_the_geometric_terms_by_the_signal_level_and_leaves_the_feature_term():
+    from dno.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS
+    from dno.train import TrainConfig, losses
+    from tests.tiny import tiny_prior
+
+    prior = tiny_prior()
+    x0 = torch.randn(1, 24, 263, generator=torch.Generator().manual_seed(1))
+    none = torch.zeros(1, dtype=torch.long)
+    flat, faded = (losses(prior.model, prior, x0, none, none, TrainConfig(geo_signal_power=p),
+                          torch.Generator().manual_seed(5)) for p in (0.0, 1.0))
+    t = torch.randint(0, NUM_TRAIN_STEPS, (1,), generator=torch.Generator().manual_seed(5))
+    ab = float(ALPHA_BAR[t])
+    assert 0.0 < ab < 1.0 and faded["feat"] == flat["feat"]
+    for k in ("pos", "vel", "acc", "foot"):
+        assert float(faded[k]) == pytest.approx(float(flat[k]) * ab, rel=1e-5)
