@@ -23,7 +23,7 @@ from tqdm import tqdm
 from dno.data import CACHE, Takes, WindowSampler, load_takes
 from dno.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample
 from dno.model import Denoiser, ModelConfig
-from dno.prior import Prior, feature_stats
+from dno.prior import Prior, feature_stats, load_prior
 from dno.representation import SLICES
 from dno.skeleton import FOOT_JOINTS
 
@@ -123,15 +123,23 @@ def _save(path: Path, model, ema, opt, step: int, cfg: TrainConfig, prior: Prior
     os.replace(tmp, path)  # atomic: a crash mid-save keeps the previous checkpoint
 
 
-def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress: bool = True) -> Prior:
-    """Train (or resume) in `run`; returns the EMA prior. Distributed when WORLD_SIZE > 1."""
+def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress: bool = True,
+          init: Prior | None = None) -> Prior:
+    """Train (or resume) in `run`; returns the EMA prior. Distributed when WORLD_SIZE > 1.
+
+    `init`: a fresh run starts from these weights (model and EMA) and statistics, with a new
+    optimiser and step 0: a fine-tuning phase. A run that has a checkpoint resumes it instead.
+    """
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("gloo")
     torch.manual_seed(cfg.seed)
     mean, std = feature_stats(takes.features)
-    ema = Denoiser(mcfg)
+    ema = Denoiser(init.model.cfg if init else mcfg)
+    if init:
+        ema.load_state_dict(init.model.state_dict())
+        mean, std = init.mean.numpy(), init.std.numpy()
     prior = Prior(ema, torch.from_numpy(mean), torch.from_numpy(std), takes.offsets, takes.content_names,
                   takes.style_names)
     model = copy.deepcopy(ema)
@@ -187,6 +195,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--run-dir", type=Path, default=Path("runs/prior"), help="run folder (resumes from last.pt)")
     ap.add_argument("--export", type=Path, default=None, help="write the EMA prior (fp16) here when done")
     ap.add_argument("--cache", type=Path, default=CACHE, help="preprocessed takes (python -m dno.data --build)")
+    ap.add_argument("--init", type=Path, default=None,
+                    help="start a new run from this prior's weights (a fine-tuning phase; ignored when resuming)")
     ap.add_argument("--tiny", action="store_true", help="a tiny model for smoke tests")
     ap.add_argument("--unconditional", action="store_true", help="no content/style labels")
     ap.add_argument("--cond-drop", type=float, default=ModelConfig.cond_drop,
@@ -201,7 +211,8 @@ def main(argv: list[str] | None = None) -> None:
     base = TINY if args.tiny else ModelConfig()
     mcfg = ModelConfig(**{**base.to_dict(), **labels, "max_frames": cfg.max_frames, "cond_drop": args.cond_drop})
     torch.set_num_threads(max(1, (os.cpu_count() or 2) // int(os.environ.get("WORLD_SIZE", "1"))))
-    prior = train(args.run_dir, cfg, mcfg, takes)
+    init = load_prior(args.init) if args.init else None
+    prior = train(args.run_dir, cfg, mcfg, takes, init=init)
     if args.export and int(os.environ.get("RANK", "0")) == 0:
         prior.save(args.export)
         print(f"wrote {args.export}")

@@ -157,3 +157,28 @@ def test_geo_signal_power_scales_the_geometric_terms_by_the_signal_level_and_lea
     assert 0.0 < ab < 1.0 and faded["feat"] == flat["feat"]
     for k in ("pos", "vel", "acc", "foot"):
         assert float(faded[k]) == pytest.approx(float(flat[k]) * ab, rel=1e-5)
+
+
+def test_init_starts_a_new_run_from_a_prior_and_resume_wins_over_it(cache, tmp_path):
+    takes = load_takes("train", cache)
+    mcfg = ModelConfig(**{**TINY.to_dict(), "num_content": 2, "num_style": 1})
+    cfg = TrainConfig(steps=3, batch=4, warmup=1, save_every=100)
+    train(tmp_path / "a", cfg, mcfg, takes, progress=False).save(tmp_path / "a.pt", half=False)
+    start = load_prior(tmp_path / "a.pt")
+    # lr 0: the fine-tuning run's weights stay the init's, so any difference is a failure to load them.
+    frozen = TrainConfig(**{**cfg.__dict__, "lr": 0.0})
+    tuned = train(tmp_path / "b", frozen, ModelConfig(**{**mcfg.to_dict(), "width": 48}), takes, progress=False,
+                  init=start)
+    assert tuned.model.cfg == start.model.cfg  # the init's architecture, not the command line's
+    for k, v in start.model.state_dict().items():
+        assert torch.equal(tuned.model.state_dict()[k], v), k
+    assert torch.equal(tuned.mean, start.mean) and torch.equal(tuned.std, start.std)
+    state = torch.load(tmp_path / "b" / "last.pt", weights_only=False)
+    assert state["step"] == 3
+    # A run that has a checkpoint resumes it; the init is ignored.
+    other = train(tmp_path / "c", cfg, mcfg, takes, progress=False)
+    resumed = train(tmp_path / "b", TrainConfig(**{**frozen.__dict__, "steps": 4}), mcfg, takes, progress=False,
+                    init=other)
+    assert torch.load(tmp_path / "b" / "last.pt", weights_only=False)["step"] == 4
+    for k, v in start.model.state_dict().items():
+        assert torch.equal(resumed.model.state_dict()[k], v), k
