@@ -1,7 +1,7 @@
 """Benchmark of the motion prior against real motion.
 
     python -m bench.prior --data DIR --n 256 --json OUT [--ckpt assets/prior.pt] [--seeds 3]
-                          [--ddim-steps K] [--frames 120] [--stride 10]
+                          [--ddim-steps K] [--timestep-shift S] [--frames 120] [--stride 10]
 
 Real windows come from DIR through the project's own BVH pipeline (`dno.data.windows_from_files`,
 cached under cache/), on `dno.data.split_files`' train / validation split. Rows:
@@ -230,6 +230,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default: assets/prior.pt)")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--ddim-steps", type=int, default=None, help="default: the prior's own setting")
+    ap.add_argument("--timestep-shift", type=float, default=None,
+                    help="DDIM spacing shift of the samples (default: the prior's own setting)")
     ap.add_argument("--frames", type=int, default=120, help="window length (frames at 20 fps)")
     ap.add_argument("--stride", type=int, default=10, help="frames between real windows")
     ap.add_argument("--batch", type=int, default=64, help="samples per sampling batch")
@@ -243,13 +245,16 @@ def main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(2)
     prior = load_prior(args.ckpt)
+    if args.timestep_shift is not None:
+        prior.timestep_shift = args.timestep_shift
     real = load_real(args.data, args.frames, args.stride)
     sampler = prior_sampler(prior, args.frames, args.ddim_steps, args.batch)
     result = evaluate(real, sampler, args.n, args.seeds)
     result["fwd_bwd_ms_120"] = time_fwd_bwd(prior.model, 120)
     # Other jobs on the 2 cores slow the timing down; the load average says how busy they were.
     result["config"] = {"ckpt": str(args.ckpt or "assets/prior.pt"), "frames": args.frames, "stride": args.stride,
-                        "ddim_steps": args.ddim_steps or prior.ddim_steps, "data": str(args.data),
+                        "ddim_steps": args.ddim_steps or prior.ddim_steps,
+                        "timestep_shift": prior.timestep_shift, "data": str(args.data),
                         "load_avg_1min_at_timing": os.getloadavg()[0]}
     print_table(result)
     args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -36,17 +36,41 @@ def q_sample(x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Te
     return ab.sqrt() * x0 + (1 - ab).sqrt() * noise
 
 
-def ddim_timesteps(n: int, num_train: int = NUM_TRAIN_STEPS) -> list[int]:
-    """n evenly spaced training steps, descending: the chain starts at the noisiest step.
+def ddim_timesteps(n: int, num_train: int = NUM_TRAIN_STEPS, shift: float = 1.0) -> list[int]:
+    """n training steps, strictly descending: the chain starts at the noisiest step.
 
-    For n >= 2 the last model call is at step 0 (n=4 → [999, 666, 333, 0]); for n = 1 the single
-    call is at num_train - 1, a one-step x0 regression from noise.
+    shift = 1: evenly spaced; for n >= 2 the last model call is at step 0 (n=4 → [999, 666, 333, 0]);
+    for n = 1 the single call is at num_train - 1, a one-step x0 regression from noise.
+    shift = k > 1: evenly spaced in the time of the cosine schedule whose SNR is divided by k²
+    (Hoogeboom et al. 2023, "simple diffusion"), each mapped to the training step of nearest
+    log-SNR. High-dimensional data (120 frames x 263 features) is still identifiable at an SNR
+    where the cosine schedule is nearly over, so that is where a sample picks its mode; the shift
+    puts more of the n steps there.
     """
     if n < 1 or n > num_train:
         raise ValueError(f"DDIM steps must be in 1..{num_train}, got {n}")
+    if shift < 1:
+        raise ValueError(f"timestep shift must be >= 1, got {shift}")
     if n == 1:
         return [num_train - 1]
-    return [round(i * (num_train - 1) / (n - 1)) for i in range(n - 1, -1, -1)]
+    even = [round(i * (num_train - 1) / (n - 1)) for i in range(n - 1, -1, -1)]
+    if shift == 1:
+        return even
+    table = torch.log(ALPHA_BAR / (1 - ALPHA_BAR))
+    u = torch.tensor(even, dtype=torch.float64) / (num_train - 1)
+    target = _cosine_log_snr(u) - 2 * math.log(shift)
+    steps = [int((table - v).abs().argmin()) for v in target]
+    steps[0], steps[-1] = num_train - 1, 0
+    for i in range(1, n - 1):  # strictly descending, leaving room below for the rest
+        steps[i] = max(min(steps[i], steps[i - 1] - 1), n - 1 - i)
+    return steps
+
+
+def _cosine_log_snr(u: torch.Tensor, s: float = 0.008) -> torch.Tensor:
+    """log SNR of the continuous cosine schedule at times u in [0, 1]."""
+    ab = torch.cos((u + s) / (1 + s) * math.pi / 2) ** 2 / math.cos(s / (1 + s) * math.pi / 2) ** 2
+    ab = ab.clamp(1e-20, 1 - 1e-12)
+    return torch.log(ab / (1 - ab))
 
 
 def ddim_sample(model: Denoise, z: torch.Tensor, timesteps: list[int],

@@ -40,6 +40,10 @@ class Prior:
     style_names: list[str]
     ddim_steps: int = 10
     info: dict | None = None
+    # The DDIM spacing of `sample` (`dno.diffusion.ddim_timesteps`' shift): > 1 spends more of the
+    # steps at the low SNR where a sample drawn from noise picks its mode. `decode`, the map DNO
+    # optimises through (and dno.optimize, editing), stays evenly spaced: there z is optimised.
+    timestep_shift: float = 1.0
 
     def normalize(self, feats: torch.Tensor) -> torch.Tensor:
         return (feats - self.mean) / self.std
@@ -72,6 +76,10 @@ class Prior:
         """Latent z (B, F, 263) → normalised x0 (B, F, 263) by deterministic DDIM."""
         return ddim_sample(self.denoiser(**cond), z, ddim_timesteps(steps or self.ddim_steps))
 
+    def sampling_timesteps(self, steps: int | None = None) -> list[int]:
+        """The DDIM steps of drawing a sample from noise (default: the prior's own count), with its shift."""
+        return ddim_timesteps(steps or self.ddim_steps, shift=self.timestep_shift)
+
     def label(self, content: str | None, style: str | None) -> dict:
         out = {}
         for key, value, names in (("content", content, self.content_names), ("style", style, self.style_names)):
@@ -92,14 +100,16 @@ class Prior:
         g = torch.Generator().manual_seed(seed)
         z = torch.randn(n, frames, FEATURE_DIM, generator=g)
         cond = self.label(content, style)
+        denoise = self.denoiser(guidance=guidance, **cond) if cond else self.model
         with torch.no_grad():
-            return self.decode(z, ddim_steps, guidance=guidance, **cond) if cond else self.decode(z, ddim_steps)
+            return ddim_sample(denoise, z, self.sampling_timesteps(ddim_steps))
 
     def save(self, path: Path, half: bool = True) -> None:
         state = {k: (v.half() if half and v.is_floating_point() else v) for k, v in self.model.state_dict().items()}
         torch.save({"model_config": self.model.cfg.to_dict(), "model": state, "mean": self.mean, "std": self.std,
                     "offsets": self.offsets, "content_names": self.content_names, "style_names": self.style_names,
-                    "ddim_steps": self.ddim_steps, "info": self.info or {}}, path)
+                    "ddim_steps": self.ddim_steps, "timestep_shift": self.timestep_shift,
+                    "info": self.info or {}}, path)
 
 
 def load_prior(path: Path | str | None = None) -> Prior:
@@ -116,4 +126,5 @@ def load_prior(path: Path | str | None = None) -> Prior:
     model.load_state_dict({k: v.float() for k, v in weights.items()})
     model.eval().requires_grad_(False)
     return Prior(model, ck["mean"].float(), ck["std"].float(), np.asarray(ck["offsets"]), list(ck["content_names"]),
-                 list(ck["style_names"]), int(ck.get("ddim_steps", 10)), ck.get("info"))
+                 list(ck["style_names"]), int(ck.get("ddim_steps", 10)), ck.get("info"),
+                 float(ck.get("timestep_shift", 1.0)))

@@ -210,7 +210,10 @@ def main(argv: list[str] | None = None) -> None:
                                              "num_style": len(takes.style_names)}
     base = TINY if args.tiny else ModelConfig()
     mcfg = ModelConfig(**{**base.to_dict(), **labels, "max_frames": cfg.max_frames, "cond_drop": args.cond_drop})
-    torch.set_num_threads(max(1, (os.cpu_count() or 2) // int(os.environ.get("WORLD_SIZE", "1"))))
+    # OMP_NUM_THREADS, when set, wins (two runs side by side on 2 cores: 1 thread each).
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    threads = int(os.environ.get("OMP_NUM_THREADS") or 0) or (os.cpu_count() or 2) // world
+    torch.set_num_threads(max(1, threads))
     init = load_prior(args.init) if args.init else None
     prior = train(args.run_dir, cfg, mcfg, takes, init=init)
     if args.export and int(os.environ.get("RANK", "0")) == 0:

@@ -1,5 +1,9 @@
+import math
+
 import pytest
 import torch
+from hypothesis import given
+from hypothesis import strategies as st
 
 from dno.diffusion import ALPHA_BAR, ddim_invert, ddim_sample, ddim_timesteps, q_sample
 from dno.model import Denoiser, ModelConfig
@@ -19,6 +23,24 @@ def test_ddim_timesteps_exact():
     assert ddim_timesteps(4) == [999, 666, 333, 0]
     assert ddim_timesteps(10)[:3] == [999, 888, 777]
     assert len(ddim_timesteps(50)) == 50 and ddim_timesteps(50)[-1] == 0
+
+
+def test_shifted_timesteps_exact_and_divide_the_snr_by_shift_squared():
+    assert ddim_timesteps(10, shift=1.0) == ddim_timesteps(10)
+    assert ddim_timesteps(10, shift=8) == [999, 985, 970, 953, 933, 905, 865, 792, 621, 0]
+    assert ddim_timesteps(4, shift=8) == [999, 953, 865, 0]
+    snr = ALPHA_BAR / (1 - ALPHA_BAR)
+    for even, shifted in zip(ddim_timesteps(10)[2:-2], ddim_timesteps(10, shift=4)[2:-2], strict=True):
+        assert math.log(snr[even] / snr[shifted]) == pytest.approx(2 * math.log(4), abs=0.05)
+    with pytest.raises(ValueError, match="shift"):
+        ddim_timesteps(10, shift=0.5)
+
+
+@given(st.integers(2, 200), st.floats(1.0, 1000.0))
+def test_shifted_timesteps_descend_strictly_from_the_noisiest_step_to_zero(n, shift):
+    steps = ddim_timesteps(n, shift=shift)
+    assert len(steps) == n and steps[0] == 999 and steps[-1] == 0
+    assert all(a > b for a, b in zip(steps, steps[1:], strict=False))
 
 
 def test_ddim_with_an_oracle_denoiser_returns_its_x0():

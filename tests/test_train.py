@@ -182,3 +182,21 @@ def test_init_starts_a_new_run_from_a_prior_and_resume_wins_over_it(cache, tmp_p
     assert torch.load(tmp_path / "b" / "last.pt", weights_only=False)["step"] == 4
     for k, v in start.model.state_dict().items():
         assert torch.equal(resumed.model.state_dict()[k], v), k
+
+
+def test_sampling_uses_the_priors_timestep_shift_and_decode_stays_even(cache, tmp_path):
+    from dno.diffusion import ddim_sample, ddim_timesteps
+
+    takes = load_takes("train", cache)
+    prior = train(tmp_path / "run", TrainConfig(steps=3, batch=4, warmup=1, save_every=100), TINY, takes,
+                  progress=False)
+    prior.timestep_shift = 8.0
+    prior.save(tmp_path / "p.pt", half=False)
+    loaded = load_prior(tmp_path / "p.pt")
+    assert loaded.timestep_shift == 8.0 and loaded.sampling_timesteps(4) == [999, 953, 865, 0]
+    z = torch.randn(2, 40, 263, generator=torch.Generator().manual_seed(5))
+    with torch.no_grad():
+        shifted = ddim_sample(loaded.model, z, ddim_timesteps(4, shift=8.0))
+        even = ddim_sample(loaded.model, z, ddim_timesteps(4))
+        assert torch.equal(loaded.sample_features(2, 40, seed=5, ddim_steps=4), shifted)
+        assert torch.equal(loaded.decode(z, 4), even) and not torch.equal(shifted, even)
