@@ -56,14 +56,19 @@ def ddim_timesteps(n: int, num_train: int = NUM_TRAIN_STEPS, shift: float = 1.0)
     even = [round(i * (num_train - 1) / (n - 1)) for i in range(n - 1, -1, -1)]
     if shift == 1:
         return even
-    table = torch.log(ALPHA_BAR / (1 - ALPHA_BAR))
-    u = torch.tensor(even, dtype=torch.float64) / (num_train - 1)
-    target = _cosine_log_snr(u) - 2 * math.log(shift)
-    steps = [int((table - v).abs().argmin()) for v in target]
+    steps = shifted_steps(torch.tensor(even, dtype=torch.float64) / (num_train - 1), shift).tolist()
     steps[0], steps[-1] = num_train - 1, 0
     for i in range(1, n - 1):  # strictly descending, leaving room below for the rest
         steps[i] = max(min(steps[i], steps[i - 1] - 1), n - 1 - i)
     return steps
+
+
+def shifted_steps(u: torch.Tensor, shift: float) -> torch.Tensor:
+    """Times u in [0, 1] of the cosine schedule with SNR / shift² → the training steps (long) of
+    nearest log-SNR. u uniform gives the shifted schedule's training distribution."""
+    table = torch.log(ALPHA_BAR / (1 - ALPHA_BAR))
+    target = _cosine_log_snr(u.double()) - 2 * math.log(shift)
+    return (table[None] - target[:, None]).abs().argmin(1)
 
 
 def _cosine_log_snr(u: torch.Tensor, s: float = 0.008) -> torch.Tensor:

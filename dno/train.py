@@ -21,7 +21,7 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from dno.data import CACHE, Takes, WindowSampler, load_takes
-from dno.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample
+from dno.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample, shifted_steps
 from dno.model import Denoiser, ModelConfig
 from dno.prior import Prior, feature_stats, load_prior
 from dno.representation import SLICES
@@ -61,13 +61,20 @@ class TrainConfig:
     # the same). Near pure noise the recovered joints are a guess whose root path, integrated from
     # guessed velocities, is metres off: there the position term is ~150x its low-noise value.
     geo_signal_power: float = 0.0
+    # > 1: diffusion steps are drawn from the cosine schedule with SNR / t_shift² (as
+    # `ddim_timesteps(shift=)` spaces sampling), so the low-SNR steps where a sample picks its mode
+    # are trained more often. 1: uniform over the 1,000 steps.
+    t_shift: float = 1.0
 
 
 def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torch.Tensor, style: torch.Tensor,
            cfg: TrainConfig, gen: torch.Generator) -> dict[str, torch.Tensor]:
     """Loss terms for one batch x0 (B, F, 263) of normalised features."""
     b = x0.shape[0]
-    t = torch.randint(0, NUM_TRAIN_STEPS, (b,), generator=gen)
+    if cfg.t_shift > 1:
+        t = shifted_steps(torch.rand(b, generator=gen, dtype=torch.float64), cfg.t_shift)
+    else:
+        t = torch.randint(0, NUM_TRAIN_STEPS, (b,), generator=gen)
     noise = torch.randn(x0.shape, generator=gen)
     drop = torch.rand(b, generator=gen) < model_cfg(model).cond_drop
     content, style = content.masked_fill(drop, 0), style.masked_fill(drop, 0)
@@ -171,7 +178,8 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
         with torch.no_grad():
-            decay = min(cfg.ema, (step + 1) / (step + 10))
+            # A fresh model's EMA warms up; a fine-tune's EMA starts from the init's averaged weights.
+            decay = cfg.ema if init else min(cfg.ema, (step + 1) / (step + 10))
             for pe, pm in zip(ema.parameters(), model.parameters(), strict=True):
                 pe.lerp_(pm, 1 - decay)
         step += 1

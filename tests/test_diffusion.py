@@ -107,3 +107,13 @@ def test_v_output_passes_the_input_through_scaled_by_the_signal_level():
         torch.testing.assert_close(v_model(x, t), ab.sqrt() * x)
     with pytest.raises(ValueError, match="unknown output 'eps'"):
         Denoiser(ModelConfig(**{**TINY.to_dict(), "output": "eps"}))
+
+
+def test_shifted_steps_move_training_toward_low_snr():
+    from dno.diffusion import shifted_steps
+
+    u = torch.rand(200_000, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    even, shifted = shifted_steps(u, 1.0), shifted_steps(u, 8.0)
+    assert (even >= 990).double().mean() == pytest.approx(0.01, abs=0.002)  # shift 1: uniform steps
+    assert (shifted >= 990).double().mean() == pytest.approx(0.0735, abs=0.005)
+    assert (shifted < 100).double().mean() == pytest.approx(0.0082, abs=0.002)

@@ -200,3 +200,13 @@ def test_sampling_uses_the_priors_timestep_shift_and_decode_stays_even(cache, tm
         even = ddim_sample(loaded.model, z, ddim_timesteps(4))
         assert torch.equal(loaded.sample_features(2, 40, seed=5, ddim_steps=4), shifted)
         assert torch.equal(loaded.decode(z, 4), even) and not torch.equal(shifted, even)
+
+
+def test_a_fine_tunes_ema_starts_at_the_init_and_moves_by_one_minus_decay(cache, tmp_path):
+    takes = load_takes("train", cache)
+    cfg = TrainConfig(steps=1, batch=4, warmup=1, save_every=100, ema=0.9, t_shift=8.0)
+    start = train(tmp_path / "a", cfg, TINY, takes, progress=False)
+    tuned = train(tmp_path / "b", cfg, TINY, takes, progress=False, init=start)
+    raw = torch.load(tmp_path / "b" / "last.pt", weights_only=False)["model"]
+    for k, v in start.model.state_dict().items():
+        assert torch.allclose(tuned.model.state_dict()[k], 0.9 * v + 0.1 * raw[k], atol=1e-6), k
