@@ -202,6 +202,8 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description="Train the DNO Studio motion prior.")
     ap.add_argument("--run-dir", type=Path, default=Path("runs/prior"), help="run folder (resumes from last.pt)")
     ap.add_argument("--export", type=Path, default=None, help="write the EMA prior (fp16) here when done")
+    ap.add_argument("--timestep-shift", type=float, default=1.0,
+                    help="DDIM spacing shift the exported prior samples with (dno.diffusion.ddim_timesteps)")
     ap.add_argument("--cache", type=Path, default=CACHE, help="preprocessed takes (python -m dno.data --build)")
     ap.add_argument("--init", type=Path, default=None,
                     help="start a new run from this prior's weights (a fine-tuning phase; ignored when resuming)")
@@ -225,6 +227,7 @@ def main(argv: list[str] | None = None) -> None:
     init = load_prior(args.init) if args.init else None
     prior = train(args.run_dir, cfg, mcfg, takes, init=init)
     if args.export and int(os.environ.get("RANK", "0")) == 0:
+        prior.timestep_shift = args.timestep_shift
         prior.save(args.export)
         print(f"wrote {args.export}")
     if dist.is_initialized():

@@ -93,12 +93,13 @@ def test_min_snr_weights_are_one_at_low_noise_and_fall_with_the_snr():
     assert float(floored[2]) == pytest.approx(max(float(w[2]), 0.2))
 
 
-def test_cond_drop_flag_sets_the_unconditional_share_of_the_exported_model(cache, tmp_path):
+def test_cond_drop_and_timestep_shift_flags_reach_the_exported_model(cache, tmp_path):
     from dno.train import main
 
     main(["--tiny", "--cache", str(cache), "--run-dir", str(tmp_path / "run"), "--steps", "2", "--batch", "2",
-          "--warmup", "1", "--cond-drop", "0.5", "--export", str(tmp_path / "p.pt")])
-    assert load_prior(tmp_path / "p.pt").model.cfg.cond_drop == 0.5
+          "--warmup", "1", "--cond-drop", "0.5", "--timestep-shift", "8", "--export", str(tmp_path / "p.pt")])
+    prior = load_prior(tmp_path / "p.pt")
+    assert prior.model.cfg.cond_drop == 0.5 and prior.timestep_shift == 8.0
 
 
 def test_torchrun_two_processes(cache, tmp_path):
