@@ -61,18 +61,18 @@ class TrainConfig:
     # the same). Near pure noise the recovered joints are a guess whose root path, integrated from
     # guessed velocities, is metres off: there the position term is ~150x its low-noise value.
     geo_signal_power: float = 0.0
-    # > 1: diffusion steps are drawn from the cosine schedule with SNR / t_shift² (as
+    # > 1: diffusion steps are drawn from the cosine schedule with SNR / train_step_shift² (as
     # `ddim_timesteps(shift=)` spaces sampling), so the low-SNR steps where a sample picks its mode
     # are trained more often. 1: uniform over the 1,000 steps.
-    t_shift: float = 1.0
+    train_step_shift: float = 1.0
 
 
 def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torch.Tensor, style: torch.Tensor,
            cfg: TrainConfig, gen: torch.Generator) -> dict[str, torch.Tensor]:
     """Loss terms for one batch x0 (B, F, 263) of normalised features."""
     b = x0.shape[0]
-    if cfg.t_shift > 1:
-        t = shifted_steps(torch.rand(b, generator=gen, dtype=torch.float64), cfg.t_shift)
+    if cfg.train_step_shift > 1:
+        t = shifted_steps(torch.rand(b, generator=gen, dtype=torch.float64), cfg.train_step_shift)
     else:
         t = torch.randint(0, NUM_TRAIN_STEPS, (b,), generator=gen)
     noise = torch.randn(x0.shape, generator=gen)

@@ -205,7 +205,7 @@ def test_sampling_uses_the_priors_timestep_shift_and_decode_stays_even(cache, tm
 
 def test_a_fine_tunes_ema_starts_at_the_init_and_moves_by_one_minus_decay(cache, tmp_path):
     takes = load_takes("train", cache)
-    cfg = TrainConfig(steps=1, batch=4, warmup=1, save_every=100, ema=0.9, t_shift=8.0)
+    cfg = TrainConfig(steps=1, batch=4, warmup=1, save_every=100, ema=0.9, train_step_shift=8.0)
     start = train(tmp_path / "a", cfg, TINY, takes, progress=False)
     tuned = train(tmp_path / "b", cfg, TINY, takes, progress=False, init=start)
     raw = torch.load(tmp_path / "b" / "last.pt", weights_only=False)["model"]
