@@ -19,15 +19,20 @@ NUM_TRAIN_STEPS = 1000
 Denoise = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (x_t (B,F,D), t (B,)) -> x0
 
 
+def _cosine_f(u: torch.Tensor, s: float = 0.008) -> torch.Tensor:
+    """Nichol & Dhariwal's f(u) = cos²((u + s) / (1 + s) · π/2) at times u in [0, 1]; alpha_bar = f(u) / f(0)."""
+    return torch.cos((u + s) / (1 + s) * math.pi / 2) ** 2
+
+
 def cosine_alpha_bar(num_steps: int = NUM_TRAIN_STEPS, s: float = 0.008) -> torch.Tensor:
     """alpha_bar (num_steps,) float64 of the cosine schedule, betas clipped at 0.999."""
-    t = torch.arange(num_steps + 1, dtype=torch.float64) / num_steps
-    f = torch.cos((t + s) / (1 + s) * math.pi / 2) ** 2
+    f = _cosine_f(torch.arange(num_steps + 1, dtype=torch.float64) / num_steps, s)
     betas = (1 - f[1:] / f[:-1]).clamp(max=0.999)
     return torch.cumprod(1 - betas, dim=0)
 
 
 ALPHA_BAR = cosine_alpha_bar()
+LOG_SNR = torch.log(ALPHA_BAR / (1 - ALPHA_BAR))  # (1000,) of the training steps
 
 
 def q_sample(x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
@@ -66,16 +71,10 @@ def ddim_timesteps(n: int, num_train: int = NUM_TRAIN_STEPS, shift: float = 1.0)
 def shifted_steps(u: torch.Tensor, shift: float) -> torch.Tensor:
     """Times u in [0, 1] of the cosine schedule with SNR / shift² → the training steps (long) of
     nearest log-SNR. u uniform gives the shifted schedule's training distribution."""
-    table = torch.log(ALPHA_BAR / (1 - ALPHA_BAR))
-    target = _cosine_log_snr(u.double()) - 2 * math.log(shift)
-    return (table[None] - target[:, None]).abs().argmin(1)
-
-
-def _cosine_log_snr(u: torch.Tensor, s: float = 0.008) -> torch.Tensor:
-    """log SNR of the continuous cosine schedule at times u in [0, 1]."""
-    ab = torch.cos((u + s) / (1 + s) * math.pi / 2) ** 2 / math.cos(s / (1 + s) * math.pi / 2) ** 2
-    ab = ab.clamp(1e-20, 1 - 1e-12)
-    return torch.log(ab / (1 - ab))
+    u = u.double()
+    ab = (_cosine_f(u) / _cosine_f(torch.zeros(()))).clamp(1e-20, 1 - 1e-12)  # the continuous schedule
+    target = torch.log(ab / (1 - ab)) - 2 * math.log(shift)
+    return (LOG_SNR[None] - target[:, None]).abs().argmin(1)
 
 
 def ddim_sample(model: Denoise, z: torch.Tensor, timesteps: list[int],

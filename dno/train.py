@@ -142,11 +142,13 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("gloo")
     torch.manual_seed(cfg.seed)
-    mean, std = feature_stats(takes.features)
-    ema = Denoiser(init.model.cfg if init else mcfg)
     if init:
+        ema = Denoiser(init.model.cfg)
         ema.load_state_dict(init.model.state_dict())
         mean, std = init.mean.numpy(), init.std.numpy()
+    else:
+        ema = Denoiser(mcfg)
+        mean, std = feature_stats(takes.features)
     prior = Prior(ema, torch.from_numpy(mean), torch.from_numpy(std), takes.offsets, takes.content_names,
                   takes.style_names)
     model = copy.deepcopy(ema)
