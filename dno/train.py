@@ -120,10 +120,11 @@ def _lr(step: int, cfg: TrainConfig) -> float:
     return cfg.lr * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * min(frac, 1.0))))
 
 
-def _save(path: Path, model, ema, opt, step: int, cfg: TrainConfig, prior: Prior, log: list, elapsed: float) -> None:
+def _save(path: Path, model, ema, opt, step: int, cfg: TrainConfig, prior: Prior, log: list, elapsed: float,
+          fine_tune: bool) -> None:
     tmp = path.with_suffix(".tmp")
     torch.save({"model": model.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(), "step": step,
-                "elapsed": elapsed,
+                "elapsed": elapsed, "fine_tune": fine_tune,
                 "train_config": asdict(cfg), "model_config": ema.cfg.to_dict(), "mean": prior.mean,
                 "std": prior.std, "offsets": prior.offsets, "content_names": prior.content_names,
                 "style_names": prior.style_names, "log": log}, tmp)
@@ -142,26 +143,29 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("gloo")
     torch.manual_seed(cfg.seed)
-    if init:
-        ema = Denoiser(init.model.cfg)
+    run.mkdir(parents=True, exist_ok=True)
+    ckpt, step, log, elapsed = run / "last.pt", 0, [], 0.0
+    state = torch.load(ckpt, map_location="cpu", weights_only=False) if ckpt.exists() else None
+    # A fine-tune's EMA starts from averaged weights, so it does not warm up; the checkpoint keeps
+    # that (checkpoints from before the flag: whether --init is given again).
+    fine_tune = state.get("fine_tune", init is not None) if state else init is not None
+    ema = Denoiser(init.model.cfg if init else mcfg)
+    if state:
+        mean, std = state["mean"].numpy(), state["std"].numpy()
+    elif init:
         ema.load_state_dict(init.model.state_dict())
         mean, std = init.mean.numpy(), init.std.numpy()
     else:
-        ema = Denoiser(mcfg)
         mean, std = feature_stats(takes.features)
     prior = Prior(ema, torch.from_numpy(mean), torch.from_numpy(std), takes.offsets, takes.content_names,
                   takes.style_names)
     model = copy.deepcopy(ema)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    run.mkdir(parents=True, exist_ok=True)
-    ckpt, step, log, elapsed = run / "last.pt", 0, [], 0.0
-    if ckpt.exists():
-        state = torch.load(ckpt, map_location="cpu", weights_only=False)
+    if state:
         model.load_state_dict(state["model"])
         ema.load_state_dict(state["ema"])
         opt.load_state_dict(state["opt"])
         step, log, elapsed = state["step"], state["log"], state.get("elapsed", 0.0)
-        prior.mean, prior.std = state["mean"], state["std"]
     ema.requires_grad_(False)
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     sampler = WindowSampler(takes, seed=cfg.seed * 1000 + rank * 7919 + step)
@@ -180,8 +184,7 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
         with torch.no_grad():
-            # A fresh model's EMA warms up; a fine-tune's EMA starts from the init's averaged weights.
-            decay = cfg.ema if init else min(cfg.ema, (step + 1) / (step + 10))
+            decay = cfg.ema if fine_tune else min(cfg.ema, (step + 1) / (step + 10))
             for pe, pm in zip(ema.parameters(), model.parameters(), strict=True):
                 pe.lerp_(pm, 1 - decay)
         step += 1
@@ -189,7 +192,7 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
         bar.update(1)
         bar.set_postfix({k: f"{float(v.detach()):.3f}" for k, v in terms.items()})
         if rank == 0 and (step % cfg.save_every == 0 or step == end):
-            _save(ckpt, model, ema, opt, step, cfg, prior, log, elapsed + time.time() - t0)
+            _save(ckpt, model, ema, opt, step, cfg, prior, log, elapsed + time.time() - t0, fine_tune)
     bar.close()
     if rank == 0:
         prior.info = {"train_steps": step, "train_seconds": round(elapsed + time.time() - t0, 1),

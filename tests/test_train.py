@@ -93,13 +93,18 @@ def test_min_snr_weights_are_one_at_low_noise_and_fall_with_the_snr():
     assert float(floored[2]) == pytest.approx(max(float(w[2]), 0.2))
 
 
-def test_cond_drop_and_timestep_shift_flags_reach_the_exported_model(cache, tmp_path):
+def test_cond_drop_timestep_shift_and_thread_settings_reach_the_run(cache, tmp_path, monkeypatch):
     from dno.train import main
 
+    threads = torch.get_num_threads()
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")  # two runs side by side: the variable wins
+    torch.set_num_threads(2)
     main(["--tiny", "--cache", str(cache), "--run-dir", str(tmp_path / "run"), "--steps", "2", "--batch", "2",
           "--warmup", "1", "--cond-drop", "0.5", "--timestep-shift", "8", "--export", str(tmp_path / "p.pt")])
+    used = torch.get_num_threads()
+    torch.set_num_threads(threads)
     prior = load_prior(tmp_path / "p.pt")
-    assert prior.model.cfg.cond_drop == 0.5 and prior.timestep_shift == 8.0
+    assert prior.model.cfg.cond_drop == 0.5 and prior.timestep_shift == 8.0 and used == 1
 
 
 def test_torchrun_two_processes(cache, tmp_path):
@@ -211,3 +216,9 @@ def test_a_fine_tunes_ema_starts_at_the_init_and_moves_by_one_minus_decay(cache,
     raw = torch.load(tmp_path / "b" / "last.pt", weights_only=False)["model"]
     for k, v in start.model.state_dict().items():
         assert torch.allclose(tuned.model.state_dict()[k], 0.9 * v + 0.1 * raw[k], atol=1e-6), k
+    # Resumed without --init, the run is still a fine-tune: the full decay, no warm-up (0.1 at step 0).
+    resumed = train(tmp_path / "b", TrainConfig(**{**cfg.__dict__, "steps": 2}), TINY, takes, progress=False)
+    state = torch.load(tmp_path / "b" / "last.pt", weights_only=False)
+    assert state["fine_tune"] and not torch.load(tmp_path / "a" / "last.pt", weights_only=False)["fine_tune"]
+    for k, v in tuned.model.state_dict().items():
+        assert torch.allclose(resumed.model.state_dict()[k], 0.9 * v + 0.1 * state["model"][k], atol=1e-6), k
