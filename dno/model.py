@@ -1,7 +1,13 @@
 """The denoiser: an MDM-like transformer that predicts the clean motion x0 from x_t.
 
 Tokens: one per frame (input projection of the 263 normalised features, after a small temporal
-convolution) plus one leading token for the diffusion step and the optional content/style labels.
+convolution). The diffusion step and the optional content/style labels make one condition vector,
+which reaches the transformer in one of two ways (`ModelConfig.conditioning`):
+- "token" (MDM, and the priors shipped until 2026-12-15): a leading token the frames attend to;
+- "adaln" (DiT's adaLN-Zero, Peebles & Xie 2023): every block's layer norms are scaled and shifted,
+  and its residual branches gated, by linear maps of the condition, zero at initialisation so each
+  block starts as the identity. Every frame sees the step directly in every layer; DiT found it
+  clearly better than in-context tokens at the same compute.
 Sinusoidal positional encoding, so any length up to `max_frames` works. Classifier-free dropout of
 the labels lets the same model sample unconditionally (index 0 of each label table means "none").
 """
@@ -18,6 +24,7 @@ from dno.diffusion import ALPHA_BAR
 from dno.representation import FEATURE_DIM
 
 OUTPUTS = ("v", "x0")
+CONDITIONINGS = ("adaln", "token")
 
 
 @dataclass(frozen=True)
@@ -37,6 +44,7 @@ class ModelConfig:
     # through. Tried at width 192 and dropped: F must then predict the noise, 263 numbers per
     # frame, through 192-wide tokens, and the samples kept their noise (see the model card).
     output: str = "x0"
+    conditioning: str = "adaln"  # see the module docstring; files without the field are "token"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -50,21 +58,53 @@ def sinusoid(positions: torch.Tensor, dim: int) -> torch.Tensor:
     return torch.cat([angle.sin(), angle.cos()], dim=-1)
 
 
+class AdaLNBlock(nn.Module):
+    """A pre-norm transformer block whose norms and residual gates are set by the condition c."""
+
+    def __init__(self, d: int, heads: int, ff: int, dropout: float):
+        super().__init__()
+        self.norm1 = nn.LayerNorm(d, elementwise_affine=False)
+        self.attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
+        self.norm2 = nn.LayerNorm(d, elementwise_affine=False)
+        self.mlp = nn.Sequential(nn.Linear(d, ff), nn.GELU(), nn.Dropout(dropout), nn.Linear(ff, d))
+        self.drop = nn.Dropout(dropout)
+        self.modulation = nn.Linear(d, 6 * d)
+        nn.init.zeros_(self.modulation.weight)
+        nn.init.zeros_(self.modulation.bias)
+
+    def forward(self, h: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        """h (B, F, d) tokens, c (B, d) the activated condition."""
+        shift1, scale1, gate1, shift2, scale2, gate2 = self.modulation(c)[:, None].chunk(6, dim=-1)
+        y = self.norm1(h) * (1 + scale1) + shift1
+        h = h + gate1 * self.drop(self.attn(y, y, y, need_weights=False)[0])
+        y = self.norm2(h) * (1 + scale2) + shift2
+        return h + gate2 * self.drop(self.mlp(y))
+
+
 class Denoiser(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         if cfg.output not in OUTPUTS:
             raise ValueError(f"unknown output '{cfg.output}'; choose one of {OUTPUTS}")
+        if cfg.conditioning not in CONDITIONINGS:
+            raise ValueError(f"unknown conditioning '{cfg.conditioning}'; choose one of {CONDITIONINGS}")
         self.cfg = cfg
         d = cfg.width
         self.in_conv = nn.Conv1d(cfg.feature_dim, d, kernel_size=3, padding=1)
         self.time_mlp = nn.Sequential(nn.Linear(d, d), nn.SiLU(), nn.Linear(d, d))
         self.content = nn.Embedding(cfg.num_content + 1, d) if cfg.num_content else None
         self.style = nn.Embedding(cfg.num_style + 1, d) if cfg.num_style else None
-        layer = nn.TransformerEncoderLayer(d, cfg.heads, cfg.ff, cfg.dropout, activation="gelu",
-                                           batch_first=True, norm_first=True)
-        self.encoder = nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)
-        self.norm = nn.LayerNorm(d)
+        if cfg.conditioning == "token":
+            layer = nn.TransformerEncoderLayer(d, cfg.heads, cfg.ff, cfg.dropout, activation="gelu",
+                                               batch_first=True, norm_first=True)
+            self.encoder = nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)
+            self.norm = nn.LayerNorm(d)
+        else:
+            self.blocks = nn.ModuleList(AdaLNBlock(d, cfg.heads, cfg.ff, cfg.dropout) for _ in range(cfg.layers))
+            self.norm = nn.LayerNorm(d, elementwise_affine=False)
+            self.final_modulation = nn.Linear(d, 2 * d)
+            nn.init.zeros_(self.final_modulation.weight)
+            nn.init.zeros_(self.final_modulation.bias)
         self.out_conv = nn.Conv1d(d, cfg.feature_dim, kernel_size=3, padding=1)
         self.register_buffer("pos", sinusoid(torch.arange(cfg.max_frames + 1), d), persistent=False)
         self.register_buffer("alpha_bar", ALPHA_BAR.float(), persistent=False)
@@ -86,8 +126,16 @@ class Denoiser(nn.Module):
         if self.style is not None:
             cond = cond + self.style(none if style is None else style)
         h = self.in_conv(x.transpose(1, 2)).transpose(1, 2)  # (B, F, d)
-        h = torch.cat([cond[:, None], h], dim=1) + self.pos[: f + 1]
-        h = self.norm(self.encoder(h))[:, 1:]  # drop the condition token
+        if self.cfg.conditioning == "token":
+            h = torch.cat([cond[:, None], h], dim=1) + self.pos[: f + 1]
+            h = self.norm(self.encoder(h))[:, 1:]  # drop the condition token
+        else:
+            h = h + self.pos[1 : f + 1]
+            c = nn.functional.silu(cond)
+            for block in self.blocks:
+                h = block(h, c)
+            shift, scale = self.final_modulation(c)[:, None].chunk(2, dim=-1)
+            h = self.norm(h) * (1 + scale) + shift
         out = self.out_conv(h.transpose(1, 2)).transpose(1, 2)
         if self.cfg.output == "x0":
             return out

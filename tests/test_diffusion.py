@@ -117,3 +117,41 @@ def test_shifted_steps_move_training_toward_low_snr():
     assert (even >= 990).double().mean() == pytest.approx(0.01, abs=0.002)  # shift 1: uniform steps
     assert (shifted >= 990).double().mean() == pytest.approx(0.0735, abs=0.005)
     assert (shifted < 100).double().mean() == pytest.approx(0.0082, abs=0.002)
+
+
+def test_adaln_blocks_start_as_the_identity_and_then_carry_the_step_and_labels():
+    torch.manual_seed(0)
+    cfg = ModelConfig(**{**TINY.to_dict(), "layers": 2, "num_content": 3, "num_style": 2})
+    assert cfg.conditioning == "adaln"
+    model = Denoiser(cfg).eval()
+    x = torch.randn(1, 16, 263)
+    with torch.no_grad():
+        at = [model(x, torch.tensor([t]), torch.tensor([c]), torch.tensor([c % 2])) for t, c in ((5, 0), (900, 2))]
+        torch.testing.assert_close(at[0], at[1])  # zero modulations: the condition is not yet used
+        h = model.in_conv(x.transpose(1, 2)).transpose(1, 2) + model.pos[1:17]
+        plain = model.out_conv(model.norm(h).transpose(1, 2)).transpose(1, 2)
+        torch.testing.assert_close(at[0], plain)  # and every block is the identity
+        for block in model.blocks:
+            torch.nn.init.normal_(block.modulation.weight, std=0.1)
+        steps = [model(x, torch.tensor([t])) for t in (5, 900)]
+        labels = [model(x, torch.tensor([5]), torch.tensor([c]), torch.tensor([0])) for c in (1, 2)]
+    assert (steps[0] - steps[1]).abs().max() > 1e-3 and (labels[0] - labels[1]).abs().max() > 1e-3
+    with pytest.raises(ValueError, match="unknown conditioning 'film'"):
+        Denoiser(ModelConfig(**{**TINY.to_dict(), "conditioning": "film"}))
+
+
+def test_token_conditioning_still_loads_files_that_predate_the_field(tmp_path):
+    token = Denoiser(ModelConfig(**{**TINY.to_dict(), "conditioning": "token"})).eval()
+    cfg = token.cfg.to_dict()
+    del cfg["conditioning"]
+    from dno.prior import Prior, load_prior
+
+    prior = Prior(token, torch.zeros(263), torch.ones(263), torch.zeros(22, 3).numpy(), [], [])
+    prior.save(tmp_path / "p.pt", half=False)
+    ck = torch.load(tmp_path / "p.pt", weights_only=False)
+    ck["model_config"] = cfg
+    torch.save(ck, tmp_path / "p.pt")
+    loaded = load_prior(tmp_path / "p.pt")
+    assert loaded.model.cfg.conditioning == "token"
+    x, t = torch.randn(1, 8, 263), torch.tensor([300])
+    torch.testing.assert_close(loaded.model(x, t), token(x, t))
