@@ -65,18 +65,13 @@ class TrainConfig:
     # `ddim_timesteps(shift=)` spaces sampling), so the low-SNR steps where a sample picks its mode
     # are trained more often. 1: uniform over the 1,000 steps.
     train_step_shift: float = 1.0
-    # > 0: diffusion steps are drawn uniformly below this step only: a low-noise expert, fine-tuned
-    # to refine what a general prior's chain has laid out above it (`Prior.expert_below`).
-    t_max: int = 0
 
 
 def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torch.Tensor, style: torch.Tensor,
            cfg: TrainConfig, gen: torch.Generator) -> dict[str, torch.Tensor]:
     """Loss terms for one batch x0 (B, F, 263) of normalised features."""
     b = x0.shape[0]
-    if cfg.t_max > 0:
-        t = torch.randint(0, min(cfg.t_max, NUM_TRAIN_STEPS), (b,), generator=gen)
-    elif cfg.train_step_shift > 1:
+    if cfg.train_step_shift > 1:
         t = shifted_steps(torch.rand(b, generator=gen, dtype=torch.float64), cfg.train_step_shift)
     else:
         t = torch.randint(0, NUM_TRAIN_STEPS, (b,), generator=gen)

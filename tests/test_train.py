@@ -223,20 +223,3 @@ def test_a_fine_tunes_ema_starts_at_the_init_and_moves_by_one_minus_decay(cache,
     for k, v in tuned.model.state_dict().items():
         assert torch.allclose(resumed.model.state_dict()[k], 0.9 * v + 0.1 * state["model"][k], atol=1e-6), k
 
-
-def test_t_max_draws_the_training_steps_below_it_only():
-    from dno.train import TrainConfig, losses
-    from tests.tiny import tiny_prior
-
-    prior, seen = tiny_prior(), []
-
-    def recording(x, t, content=None, style=None):
-        seen.append(t.clone())
-        return prior.model(x, t)
-
-    recording.cfg = prior.model.cfg
-    x0 = torch.randn(64, 24, 263, generator=torch.Generator().manual_seed(1))
-    none = torch.zeros(64, dtype=torch.long)
-    losses(recording, prior, x0, none, none, TrainConfig(t_max=300), torch.Generator().manual_seed(2))
-    losses(recording, prior, x0, none, none, TrainConfig(), torch.Generator().manual_seed(2))
-    assert int(seen[0].max()) < 300 and int(seen[1].max()) >= 300
