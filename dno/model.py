@@ -44,10 +44,15 @@ class ModelConfig:
     # through. Tried at width 192 and dropped: F must then predict the noise, 263 numbers per
     # frame, through 192-wide tokens, and the samples kept their noise (see the model card).
     output: str = "x0"
-    conditioning: str = "adaln"  # see the module docstring; files without the field are "token"
+    conditioning: str = "token"  # or "adaln": see the module docstring
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict) -> ModelConfig:
+        """A saved config; files from before a field have that field's old behaviour."""
+        return ModelConfig(**{"output": "x0", "conditioning": "token", **d})
 
 
 def sinusoid(positions: torch.Tensor, dim: int) -> torch.Tensor:

@@ -121,8 +121,7 @@ def load_prior(path: Path | str | None = None) -> Prior:
     if not path.exists():
         raise FileNotFoundError(f"no prior at {path}; train one with `python -m dno.train` or pass --ckpt")
     ck = torch.load(path, map_location="cpu", weights_only=False)
-    # Files from before these fields: x0 output, the condition as a leading token.
-    model = Denoiser(ModelConfig(**{"output": "x0", "conditioning": "token", **ck["model_config"]}))
+    model = Denoiser(ModelConfig.from_dict(ck["model_config"]))
     weights = ck["ema"] if "ema" in ck else ck["model"]
     model.load_state_dict({k: v.float() for k, v in weights.items()})
     model.eval().requires_grad_(False)

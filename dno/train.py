@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from dno.data import CACHE, Takes, WindowSampler, load_takes
 from dno.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample, shifted_steps
-from dno.model import Denoiser, ModelConfig
+from dno.model import CONDITIONINGS, Denoiser, ModelConfig
 from dno.prior import Prior, feature_stats, load_prior
 from dno.representation import SLICES
 from dno.skeleton import FOOT_JOINTS
@@ -48,6 +48,9 @@ class TrainConfig:
     w_vel: float = 1.0
     w_acc: float = 1.0
     w_foot: float = 1.0
+    # The height of the feet (ankles and toes) in units of vel_unit (1 cm): a lifted toe is a few
+    # centimetres, which the position term (5 cm units, all joints) hardly sees.
+    w_foot_y: float = 0.0
     max_frames: int = 196
     stop_at: int = 0  # > 0: end the run at this step (the lr schedule still spans `steps`)
     # > 0: Min-SNR-γ weighting (Hang et al. 2023; for x0 prediction the weight is min(SNR_t, γ), here
@@ -97,6 +100,9 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     contact = prior.denormalize(x0)[:, :-1, SLICES["contact"]] > 0.5  # (B, F-1, 4)
     foot_vel = vp[:, :, list(FOOT_JOINTS)]  # (B, F-1, 4, 3)
     out["foot"] = cfg.w_foot * weighted(foot_vel.square().sum(-1) * contact, w_geo) / cfg.vel_unit**2
+    if cfg.w_foot_y > 0:
+        feet = list(FOOT_JOINTS)
+        out["foot_y"] = cfg.w_foot_y * mse(jp[..., feet, 1], jt[..., feet, 1]) / cfg.vel_unit**2
     out["total"] = sum(out.values())
     return out
 
@@ -149,7 +155,8 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
     # A fine-tune's EMA starts from averaged weights, so it does not warm up; the checkpoint keeps
     # that (checkpoints from before the flag: whether --init is given again).
     fine_tune = state.get("fine_tune", init is not None) if state else init is not None
-    ema = Denoiser(init.model.cfg if init else mcfg)
+    # The architecture: a resumed run's own, else the init's, else mcfg.
+    ema = Denoiser(ModelConfig.from_dict(state["model_config"]) if state else init.model.cfg if init else mcfg)
     if state:
         mean, std = state["mean"].numpy(), state["std"].numpy()
     elif init:
@@ -214,6 +221,8 @@ def main(argv: list[str] | None = None) -> None:
                     help="start a new run from this prior's weights (a fine-tuning phase; ignored when resuming)")
     ap.add_argument("--tiny", action="store_true", help="a tiny model for smoke tests")
     ap.add_argument("--unconditional", action="store_true", help="no content/style labels")
+    ap.add_argument("--conditioning", choices=CONDITIONINGS, default=ModelConfig.conditioning,
+                    help="how the step and labels reach the transformer (dno.model; a new run only)")
     ap.add_argument("--cond-drop", type=float, default=ModelConfig.cond_drop,
                     help="classifier-free dropout probability of the labels (the unconditional model's share)")
     for f in fields(TrainConfig):
@@ -224,7 +233,8 @@ def main(argv: list[str] | None = None) -> None:
     labels = {} if args.unconditional else {"num_content": len(takes.content_names),
                                              "num_style": len(takes.style_names)}
     base = TINY if args.tiny else ModelConfig()
-    mcfg = ModelConfig(**{**base.to_dict(), **labels, "max_frames": cfg.max_frames, "cond_drop": args.cond_drop})
+    mcfg = ModelConfig(**{**base.to_dict(), **labels, "max_frames": cfg.max_frames, "cond_drop": args.cond_drop,
+                          "conditioning": args.conditioning})
     # OMP_NUM_THREADS, when set, wins (two runs side by side on 2 cores: 1 thread each).
     world = int(os.environ.get("WORLD_SIZE", "1"))
     threads = int(os.environ.get("OMP_NUM_THREADS") or 0) or (os.cpu_count() or 2) // world

@@ -121,8 +121,7 @@ def test_shifted_steps_move_training_toward_low_snr():
 
 def test_adaln_blocks_start_as_the_identity_and_then_carry_the_step_and_labels():
     torch.manual_seed(0)
-    cfg = ModelConfig(**{**TINY.to_dict(), "layers": 2, "num_content": 3, "num_style": 2})
-    assert cfg.conditioning == "adaln"
+    cfg = ModelConfig(**{**TINY.to_dict(), "layers": 2, "num_content": 3, "num_style": 2, "conditioning": "adaln"})
     model = Denoiser(cfg).eval()
     x = torch.randn(1, 16, 263)
     with torch.no_grad():
