@@ -9,9 +9,7 @@ from dno.prior import Prior, feature_stats
 from dno.representation import joints_to_features
 from tests import synth
 
-# "token" conditioning: a random adaLN model ignores its step (zero modulations), and the DNO
-# regression values below were fixed with this one.
-TINY = ModelConfig(width=32, layers=1, heads=2, ff=64, dropout=0.0, max_frames=64, conditioning="token")
+TINY = ModelConfig(width=32, layers=1, heads=2, ff=64, dropout=0.0, max_frames=64)
 
 
 def tiny_prior(seed: int = 0) -> Prior:
