@@ -3,7 +3,7 @@
 Tokens: one per frame (input projection of the 263 normalised features, after a small temporal
 convolution). The diffusion step and the optional content/style labels make one condition vector,
 which reaches the transformer in one of two ways (`ModelConfig.conditioning`):
-- "token" (MDM, and the priors shipped until 2026-12-15): a leading token the frames attend to;
+- "token" (MDM, and the shipped prior): a leading token the frames attend to;
 - "adaln" (DiT's adaLN-Zero, Peebles & Xie 2023): every block's layer norms are scaled and shifted,
   and its residual branches gated, by linear maps of the condition, zero at initialisation so each
   block starts as the identity. Every frame sees the step directly in every layer; DiT found it

@@ -98,10 +98,10 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     out["vel"] = cfg.w_vel * mse(vp, vt) / cfg.vel_unit**2
     out["acc"] = cfg.w_acc * mse(vp[:, 1:] - vp[:, :-1], vt[:, 1:] - vt[:, :-1]) / cfg.acc_unit**2
     contact = prior.denormalize(x0)[:, :-1, SLICES["contact"]] > 0.5  # (B, F-1, 4)
-    foot_vel = vp[:, :, list(FOOT_JOINTS)]  # (B, F-1, 4, 3)
+    feet = list(FOOT_JOINTS)
+    foot_vel = vp[:, :, feet]  # (B, F-1, 4, 3)
     out["foot"] = cfg.w_foot * weighted(foot_vel.square().sum(-1) * contact, w_geo) / cfg.vel_unit**2
     if cfg.w_foot_y > 0:
-        feet = list(FOOT_JOINTS)
         out["foot_y"] = cfg.w_foot_y * mse(jp[..., feet, 1], jt[..., feet, 1]) / cfg.vel_unit**2
     out["total"] = sum(out.values())
     return out

@@ -224,7 +224,6 @@ def test_a_fine_tunes_ema_starts_at_the_init_and_moves_by_one_minus_decay(cache,
         assert torch.allclose(resumed.model.state_dict()[k], 0.9 * v + 0.1 * state["model"][k], atol=1e-6), k
 
 
-
 def test_a_resumed_run_keeps_its_own_architecture(cache, tmp_path):
     takes = load_takes("train", cache)
     adaln = ModelConfig(**{**TINY.to_dict(), "num_content": 2, "num_style": 1, "conditioning": "adaln"})
@@ -241,22 +240,20 @@ def test_foot_height_term_is_the_feet_heights_error_in_centimetres():
     from dno.train import TrainConfig, losses
     from tests.tiny import tiny_prior
 
-    prior = tiny_prior()
+    prior, preds = tiny_prior(), []
+
+    def recording(x, t, content=None, style=None):  # the model, keeping the prediction it makes
+        preds.append(prior.model(x, t, content, style))
+        return preds[-1]
+
+    recording.cfg = prior.model.cfg
     x0 = torch.randn(1, 24, 263, generator=torch.Generator().manual_seed(1))
     none = torch.zeros(1, dtype=torch.long)
-    off = losses(prior.model, prior, x0, none, none, TrainConfig(), torch.Generator().manual_seed(5))
-    on = losses(prior.model, prior, x0, none, none, TrainConfig(w_foot_y=2.0), torch.Generator().manual_seed(5))
+    off = losses(recording, prior, x0, none, none, TrainConfig(), torch.Generator().manual_seed(5))
+    on = losses(recording, prior, x0, none, none, TrainConfig(w_foot_y=2.0), torch.Generator().manual_seed(5))
     assert "foot_y" not in off and on["pos"] == off["pos"]
-    # the same prediction: rebuild it from the same seeded draw
-    gen = torch.Generator().manual_seed(5)
-    t = torch.randint(0, 1000, (1,), generator=gen)
-    noise = torch.randn(x0.shape, generator=gen)
-    torch.rand(1, generator=gen)  # the label-dropout draw
-    from dno.diffusion import q_sample
-
-    with torch.no_grad():
-        pred = prior.model(q_sample(x0, t, noise), t, none, none)
+    torch.testing.assert_close(preds[0], preds[1])  # the same draw, the same prediction
     feet = list(FOOT_JOINTS)
-    err = (prior.to_joints(pred)[..., feet, 1] - prior.to_joints(x0)[..., feet, 1]).square().mean()
+    err = (prior.to_joints(preds[1])[..., feet, 1] - prior.to_joints(x0)[..., feet, 1]).square().mean()
     assert float(on["foot_y"]) == pytest.approx(2.0 * float(err) / 0.01**2, rel=1e-5)
     assert float(on["total"]) == pytest.approx(float(off["total"]) + float(on["foot_y"]), rel=1e-5)
