@@ -41,9 +41,13 @@ from dno.skeleton import MIRROR_PERM
 
 ROOT = Path(__file__).resolve().parent.parent
 CACHE_DIR = ROOT / "cache"
-KEYS = ("fid_k", "fid_g", "foot_skating", "jitter", "bone_len_std_cm", "nn_dist")
+KEYS = ("fid_k", "fid_g", "foot_skating", "jitter", "bone_len_std_cm", "nn_dist", "locomotion",
+        "locomotion_skating", "planted_toe_speed")
 UNITS = {"fid_k": "", "fid_g": "", "foot_skating": "ratio of transitions", "jitter": "m/s^3",
-         "bone_len_std_cm": "cm", "nn_dist": "m (mean per-joint distance, root-relative, facing +Z)"}
+         "bone_len_std_cm": "cm", "nn_dist": "m (mean per-joint distance, root-relative, facing +Z)",
+         "locomotion": "ratio of transitions with the root faster than 1 m/s",
+         "locomotion_skating": "foot skating ratio of those transitions",
+         "planted_toe_speed": "m/s, the slower toe's mean speed in those transitions"}
 Sampler = Callable[[int, int], np.ndarray]  # (n, seed) -> joints (n, F, 22, 3)
 
 
@@ -84,9 +88,9 @@ def mirror(joints: np.ndarray) -> np.ndarray:
 
 
 def motion_figures(windows: np.ndarray) -> dict[str, float]:
-    """Foot skating, jitter and bone-length std of windows (N, F, 22, 3)."""
+    """Foot skating, jitter, bone-length std and the feet in locomotion of windows (N, F, 22, 3)."""
     return {"foot_skating": metrics.foot_skating_ratio(windows), "jitter": metrics.jitter(windows),
-            "bone_len_std_cm": metrics.bone_length_std_cm(windows)}
+            "bone_len_std_cm": metrics.bone_length_std_cm(windows), **metrics.locomotion_figures(windows)}
 
 
 def sample_figures(samples: np.ndarray, ref: Reference) -> dict[str, float]:

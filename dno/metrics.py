@@ -27,6 +27,7 @@ SKATE_HEIGHT = 0.05  # m: a foot below this in two consecutive frames is in cont
 SKATE_SPEED = 0.5  # m/s: contact with horizontal speed (and its 5-frame average) above this skates
 SKATE_WINDOW = 5  # frames of the moving average
 TOE_JOINTS = ((10,), (11,))  # the DNO paper's foot points: left and right foot (toe) joints
+LOCOMOTION_SPEED = 1.0  # m/s: a transition whose root moves faster than this over the floor is locomotion
 KINETIC_WINDOW = 2  # ± frames of the velocity / acceleration smoothing (AIST++ uses 2)
 
 
@@ -68,6 +69,27 @@ def foot_skating_frames(joints: np.ndarray, feet: tuple[tuple[int, ...], ...] = 
 def foot_skating_ratio(joints: np.ndarray, feet: tuple[tuple[int, ...], ...] = TOE_JOINTS) -> float:
     """Fraction of transitions, over all motions of (N, F, 22, 3), in which either foot skates."""
     return float(foot_skating_frames(joints, feet).mean())
+
+
+def locomotion_figures(joints: np.ndarray, fps: float = FPS) -> dict[str, float]:
+    """How the feet carry the body where it travels, over the transitions of joints (N, F, 22, 3).
+
+    locomotion: the fraction of transitions whose root (pelvis) moves faster than LOCOMOTION_SPEED
+    over the floor. Over those transitions: locomotion_skating, their foot skating ratio, and
+    planted_toe_speed, the mean horizontal speed (m/s) of the slower toe. A walk or a run always has
+    a foot nearly still on the floor (real walking: a few cm/s); a walk that glides moves both feet
+    at about the root's speed. NaN when no transition travels.
+    """
+    x = as_batch(joints)
+    root = np.linalg.norm(np.diff(x[:, :, 0, [0, 2]], axis=1), axis=-1) * fps  # (N, F-1)
+    moving = root > LOCOMOTION_SPEED
+    if not moving.any():
+        return {"locomotion": 0.0, "locomotion_skating": float("nan"), "planted_toe_speed": float("nan")}
+    toes = [j for side in TOE_JOINTS for j in side]
+    speed = np.linalg.norm(np.diff(x[:, :, toes][..., [0, 2]], axis=1), axis=-1) * fps  # (N, F-1, 2)
+    skating = foot_skating_frames(x, fps=fps)
+    return {"locomotion": float(moving.mean()), "locomotion_skating": float(skating[moving].mean()),
+            "planted_toe_speed": float(speed.min(-1)[moving].mean())}
 
 
 def jitter(joints: np.ndarray, fps: float = FPS) -> float:

@@ -56,6 +56,22 @@ def test_no_skating_when_lifted_slow_or_still():
     assert metrics.foot_skating_ratio(moving([0.0, 0.0, 0.0])) == 0.0
 
 
+def test_locomotion_figures_tell_a_planted_foot_from_a_glide():
+    pose = standing_pose()
+    still = np.repeat(pose[None], 40, axis=0)
+    assert metrics.locomotion_figures(still)["locomotion"] == 0.0
+    assert np.isnan(metrics.locomotion_figures(still)["planted_toe_speed"])
+    glide = moving([1.5, 0.0, 0.0])  # the whole body slides at 1.5 m/s, feet on the floor
+    figures = metrics.locomotion_figures(glide)
+    assert figures["locomotion"] == 1.0 and figures["locomotion_skating"] == 1.0
+    assert figures["planted_toe_speed"] == pytest.approx(1.5)
+    step = glide.copy()  # the same travel with the left toe planted for the first 20 frames
+    step[:20, 10] = step[0, 10]
+    figures = metrics.locomotion_figures(step)
+    assert figures["locomotion"] == 1.0
+    assert figures["planted_toe_speed"] == pytest.approx(1.5 * (len(step) - 20) / (len(step) - 1))
+
+
 def test_static_pose_has_no_jitter():
     assert metrics.jitter(moving([0.0, 0.0, 0.0])) == 0.0
     assert metrics.jitter(moving([1.0, 0.0, 2.0])) == pytest.approx(0.0, abs=1e-9)
