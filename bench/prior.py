@@ -220,9 +220,11 @@ def time_fwd_bwd(model, frames: int = 120, warmup: int = 10, iters: int = 50) ->
 def print_table(result: dict) -> None:
     rows = [("samples", result["samples"]), ("  ± seeds", result["samples_std"]), ("real", result["real"]),
             ("floor", result["floor"]), ("val halves", result["floor_val_halves"])]
-    print(f"{'':10}" + "".join(f"{k:>16}" for k in KEYS))
+    widths = [max(16, len(k) + 2) for k in KEYS]
+    print(f"{'':10}" + "".join(f"{k:>{w}}" for k, w in zip(KEYS, widths, strict=True)))
     for name, row in rows:
-        print(f"{name:10}" + "".join(f"{row[k]:>16.4g}" if k in row else f"{'':>16}" for k in KEYS))
+        print(f"{name:10}" + "".join(f"{row[k]:>{w}.4g}" if k in row else " " * w
+                                     for k, w in zip(KEYS, widths, strict=True)))
     print(f"fwd+bwd at 120 frames: {result['fwd_bwd_ms_120']:.2f} ms; sets: {result['counts']}")
 
 

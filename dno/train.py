@@ -225,6 +225,9 @@ def main(argv: list[str] | None = None) -> None:
                     help="how the step and labels reach the transformer (dno.model; a new run only)")
     ap.add_argument("--cond-drop", type=float, default=ModelConfig.cond_drop,
                     help="classifier-free dropout probability of the labels (the unconditional model's share)")
+    for name in ("width", "layers", "heads", "ff"):
+        ap.add_argument(f"--{name}", type=int, default=None, help=f"the denoiser's {name} (a new run only; default: "
+                        f"{getattr(ModelConfig, name)}, the shipped size)")
     for f in fields(TrainConfig):
         ap.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
     args = ap.parse_args(argv)
@@ -233,8 +236,9 @@ def main(argv: list[str] | None = None) -> None:
     labels = {} if args.unconditional else {"num_content": len(takes.content_names),
                                              "num_style": len(takes.style_names)}
     base = TINY if args.tiny else ModelConfig()
-    mcfg = ModelConfig(**{**base.to_dict(), **labels, "max_frames": cfg.max_frames, "cond_drop": args.cond_drop,
-                          "conditioning": args.conditioning})
+    size = {k: getattr(args, k) for k in ("width", "layers", "heads", "ff") if getattr(args, k) is not None}
+    mcfg = ModelConfig(**{**base.to_dict(), **labels, **size, "max_frames": cfg.max_frames,
+                          "cond_drop": args.cond_drop, "conditioning": args.conditioning})
     # OMP_NUM_THREADS, when set, wins (two runs side by side on 2 cores: 1 thread each).
     world = int(os.environ.get("WORLD_SIZE", "1"))
     threads = int(os.environ.get("OMP_NUM_THREADS") or 0) or (os.cpu_count() or 2) // world

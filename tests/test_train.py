@@ -93,18 +93,20 @@ def test_min_snr_weights_are_one_at_low_noise_and_fall_with_the_snr():
     assert float(floored[2]) == pytest.approx(max(float(w[2]), 0.2))
 
 
-def test_cond_drop_timestep_shift_and_thread_settings_reach_the_run(cache, tmp_path, monkeypatch):
+def test_cond_drop_timestep_shift_size_and_thread_settings_reach_the_run(cache, tmp_path, monkeypatch):
     from dno.train import main
 
     threads = torch.get_num_threads()
     monkeypatch.setenv("OMP_NUM_THREADS", "1")  # two runs side by side: the variable wins
     torch.set_num_threads(2)
     main(["--tiny", "--cache", str(cache), "--run-dir", str(tmp_path / "run"), "--steps", "2", "--batch", "2",
-          "--warmup", "1", "--cond-drop", "0.5", "--timestep-shift", "8", "--export", str(tmp_path / "p.pt")])
+          "--warmup", "1", "--cond-drop", "0.5", "--timestep-shift", "8", "--width", "24", "--layers", "3",
+          "--export", str(tmp_path / "p.pt")])
     used = torch.get_num_threads()
     torch.set_num_threads(threads)
     prior = load_prior(tmp_path / "p.pt")
     assert prior.model.cfg.cond_drop == 0.5 and prior.timestep_shift == 8.0 and used == 1
+    assert (prior.model.cfg.width, prior.model.cfg.layers) == (24, 3)
 
 
 def test_torchrun_two_processes(cache, tmp_path):
