@@ -12,7 +12,7 @@ import argparse
 import hashlib
 import re
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -98,6 +98,15 @@ class Takes:
 
     def lengths(self) -> np.ndarray:
         return np.array([len(f) for f in self.features])
+
+    def only(self, contents: list[str]) -> Takes:
+        """The takes whose content label is one of `contents` (e.g. a walking-only specialist's data)."""
+        unknown = sorted(set(contents) - set(self.content_names))
+        if unknown:
+            raise ValueError(f"unknown content {', '.join(unknown)}; choose from: {', '.join(self.content_names)}")
+        keep = [i for i, c in enumerate(self.content) if self.content_names[c - 1] in contents]
+        return replace(self, features=[self.features[i] for i in keep], content=self.content[keep],
+                       style=self.style[keep], names=[self.names[i] for i in keep])
 
 
 def build_cache(data_dir: Path = DEFAULT_DATA, cache: Path = CACHE) -> None:

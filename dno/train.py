@@ -225,6 +225,8 @@ def main(argv: list[str] | None = None) -> None:
                     help="how the step and labels reach the transformer (dno.model; a new run only)")
     ap.add_argument("--cond-drop", type=float, default=ModelConfig.cond_drop,
                     help="classifier-free dropout probability of the labels (the unconditional model's share)")
+    ap.add_argument("--contents", nargs="+", default=None,
+                    help="train on the takes of these content labels only (e.g. walk: a specialist, for diagnosis)")
     for name in ("width", "layers", "heads", "ff"):
         ap.add_argument(f"--{name}", type=int, default=None, help=f"the denoiser's {name} (a new run only; default: "
                         f"{getattr(ModelConfig, name)}, the shipped size)")
@@ -233,6 +235,8 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     cfg = TrainConfig(**{f.name: getattr(args, f.name) for f in fields(TrainConfig)})
     takes = load_takes("train", args.cache)
+    if args.contents:
+        takes = takes.only(args.contents)
     labels = {} if args.unconditional else {"num_content": len(takes.content_names),
                                              "num_style": len(takes.style_names)}
     base = TINY if args.tiny else ModelConfig()

@@ -36,6 +36,16 @@ def test_takes_split_and_padding(cache):
     assert padded.shape == (40, 263) and padded[0, 0] == 0.0 and padded[5:35].min() == 1.0
 
 
+def test_takes_of_some_contents_only(cache):
+    takes = load_takes("train", cache)
+    walks = takes.only(["walk"])
+    assert len(walks.features) == 4 and set(walks.content) == {1}
+    assert walks.names == [n for n, c in zip(takes.names, takes.content, strict=True) if c == 1]
+    assert len(takes.only(["walk", "wave"]).features) == 8
+    with pytest.raises(ValueError, match="choose from: walk, wave"):
+        takes.only(["moonwalk"])
+
+
 def test_sampler_batches_have_one_length_within_bounds(cache):
     sampler = WindowSampler(load_takes("train", cache), seed=0)
     for _ in range(20):
