@@ -44,6 +44,11 @@ def as_batch(joints: np.ndarray, name: str = "joints") -> np.ndarray:
 
 # --- foot skating, jitter, errors -------------------------------------------------------------
 
+def _horizontal_speed(points: np.ndarray, fps: float) -> np.ndarray:
+    """Speed over the floor (m/s) of points (N, F, ..., 3) over each transition → (N, F - 1, ...)."""
+    return np.linalg.norm(np.diff(points[..., [0, 2]], axis=1), axis=-1) * fps
+
+
 def foot_skating_frames(joints: np.ndarray, feet: tuple[tuple[int, ...], ...] = TOE_JOINTS,
                         fps: float = FPS) -> np.ndarray:
     """Skating flags (N, F - 1) of the transitions t → t + 1 of joints (N, F, 22, 3).
@@ -58,7 +63,7 @@ def foot_skating_frames(joints: np.ndarray, feet: tuple[tuple[int, ...], ...] = 
     x = as_batch(joints)
     points = [j for side in feet for j in side]
     p = x[:, :, points]  # (N, F, P, 3)
-    speed = np.linalg.norm(np.diff(p[..., [0, 2]], axis=1), axis=-1) * fps  # (N, F-1, P)
+    speed = _horizontal_speed(p, fps)  # (N, F-1, P)
     average = uniform_filter1d(speed, size=SKATE_WINDOW, axis=1, mode="constant")
     low = p[..., 1] < SKATE_HEIGHT
     contact = low[:, :-1] & low[:, 1:]
@@ -81,12 +86,12 @@ def locomotion_figures(joints: np.ndarray, fps: float = FPS) -> dict[str, float]
     at about the root's speed. NaN when no transition travels.
     """
     x = as_batch(joints)
-    root = np.linalg.norm(np.diff(x[:, :, 0, [0, 2]], axis=1), axis=-1) * fps  # (N, F-1)
+    root = _horizontal_speed(x[:, :, 0], fps)  # (N, F-1)
     moving = root > LOCOMOTION_SPEED
     if not moving.any():
         return {"locomotion": 0.0, "locomotion_skating": float("nan"), "planted_toe_speed": float("nan")}
     toes = [j for side in TOE_JOINTS for j in side]
-    speed = np.linalg.norm(np.diff(x[:, :, toes][..., [0, 2]], axis=1), axis=-1) * fps  # (N, F-1, 2)
+    speed = _horizontal_speed(x[:, :, toes], fps)  # (N, F-1, 2)
     skating = foot_skating_frames(x, fps=fps)
     return {"locomotion": float(moving.mean()), "locomotion_skating": float(skating[moving].mean()),
             "planted_toe_speed": float(speed.min(-1)[moving].mean())}

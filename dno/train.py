@@ -208,6 +208,7 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
 
 
 TINY = ModelConfig(width=32, layers=1, heads=2, ff=64, dropout=0.0)
+SIZE_FIELDS = ("width", "layers", "heads", "ff")  # the ModelConfig fields --width etc. set
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -227,7 +228,7 @@ def main(argv: list[str] | None = None) -> None:
                     help="classifier-free dropout probability of the labels (the unconditional model's share)")
     ap.add_argument("--contents", nargs="+", default=None,
                     help="train on the takes of these content labels only (e.g. walk: a specialist, for diagnosis)")
-    for name in ("width", "layers", "heads", "ff"):
+    for name in SIZE_FIELDS:
         ap.add_argument(f"--{name}", type=int, default=None, help=f"the denoiser's {name} (a new run only; default: "
                         f"{getattr(ModelConfig, name)}, the shipped size)")
     for f in fields(TrainConfig):
@@ -240,7 +241,7 @@ def main(argv: list[str] | None = None) -> None:
     labels = {} if args.unconditional else {"num_content": len(takes.content_names),
                                              "num_style": len(takes.style_names)}
     base = TINY if args.tiny else ModelConfig()
-    size = {k: getattr(args, k) for k in ("width", "layers", "heads", "ff") if getattr(args, k) is not None}
+    size = {k: getattr(args, k) for k in SIZE_FIELDS if getattr(args, k) is not None}
     mcfg = ModelConfig(**{**base.to_dict(), **labels, **size, "max_frames": cfg.max_frames,
                           "cond_drop": args.cond_drop, "conditioning": args.conditioning})
     # OMP_NUM_THREADS, when set, wins (two runs side by side on 2 cores: 1 thread each).

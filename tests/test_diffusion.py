@@ -7,8 +7,7 @@ from hypothesis import strategies as st
 
 from dno.diffusion import ALPHA_BAR, ddim_invert, ddim_sample, ddim_timesteps, q_sample
 from dno.model import Denoiser, ModelConfig
-
-TINY = ModelConfig(width=32, layers=1, heads=2, ff=64, dropout=0.0)
+from dno.train import TINY
 
 
 def test_schedule_shape_and_monotone():

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import torch
 
-from dno.model import Denoiser, ModelConfig
+from dno.model import Denoiser
 from dno.prior import Prior, feature_stats
 from dno.representation import joints_to_features
+from dno.train import TINY as TINY_TRAIN
 from tests import synth
 
-TINY = ModelConfig(width=32, layers=1, heads=2, ff=64, dropout=0.0, max_frames=64)
+TINY = replace(TINY_TRAIN, max_frames=64)  # dno.train's smoke-test size
 
 
 def tiny_prior(seed: int = 0) -> Prior:
