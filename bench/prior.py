@@ -5,9 +5,10 @@
 
 Real windows come from DIR through the project's own BVH pipeline (`dno.data.windows_from_files`,
 cached under cache/), on `dno.data.split_files`' train / validation split. Rows:
-- samples: N prior samples per seed. FID_k / FID_g against the validation windows; nn_dist is the
-  median distance of each sample to its nearest training window (mirrored copies included,
-  since training mirrors). With --seeds > 1 the figures are means over seeds, with their std and
+- samples: N prior samples per seed, as `Prior.sample` gives them (with its foot locking when the
+  prior has it on; then `samples_chain` scores the same seeds' chain output without it). FID_k /
+  FID_g against the validation windows; nn_dist is the median distance of each sample to its
+  nearest training window (mirrored copies included, since training mirrors). With --seeds > 1 the figures are means over seeds, with their std and
   per-seed values beside them.
 - real: the validation windows. FIDs against the training windows; nn_dist of validation windows
   to the training windows, i.e. what unseen real motion scores (samples should not be nearer).
@@ -185,13 +186,13 @@ def load_real(data_dir: Path, frames: int, stride: int) -> RealSet:
                    cached_windows(val[1::2], frames, stride))
 
 
-def prior_sampler(prior, frames: int, ddim_steps: int | None, batch: int) -> Sampler:
+def prior_sampler(prior, frames: int, ddim_steps: int | None, batch: int, foot_lock: bool | None = None) -> Sampler:
     """A Sampler drawing from `prior.sample` in batches; batch b of seed s uses seed 1000 s + b."""
     from tqdm import tqdm
 
     def sample(n: int, seed: int) -> np.ndarray:
         sizes = [min(batch, n - lo) for lo in range(0, n, batch)]
-        parts = [prior.sample(size, frames, seed=1000 * seed + b, ddim_steps=ddim_steps)
+        parts = [prior.sample(size, frames, seed=1000 * seed + b, ddim_steps=ddim_steps, foot_lock=foot_lock)
                  for b, size in enumerate(tqdm(sizes, desc=f"sample seed {seed}", unit="batch"))]
         return np.concatenate(parts)
 
@@ -218,7 +219,10 @@ def time_fwd_bwd(model, frames: int = 120, warmup: int = 10, iters: int = 50) ->
 
 
 def print_table(result: dict) -> None:
-    rows = [("samples", result["samples"]), ("  ± seeds", result["samples_std"]), ("real", result["real"]),
+    rows = [("samples", result["samples"]), ("  ± seeds", result["samples_std"])]
+    if "samples_chain" in result:
+        rows += [("  chain", result["samples_chain"]), ("  ± seeds", result["samples_chain_std"])]
+    rows += [("real", result["real"]),
             ("floor", result["floor"]), ("val halves", result["floor_val_halves"])]
     widths = [max(16, len(k) + 2) for k in KEYS]
     print(f"{'':10}" + "".join(f"{k:>{w}}" for k, w in zip(KEYS, widths, strict=True)))
@@ -238,6 +242,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--ddim-steps", type=int, default=None, help="default: the prior's own setting")
     ap.add_argument("--timestep-shift", type=float, default=None,
                     help="DDIM spacing shift of the samples (default: the prior's own setting)")
+    ap.add_argument("--no-foot-lock", action="store_true",
+                    help="score the chain's samples only, without the prior's foot locking (dno.footlock)")
     ap.add_argument("--frames", type=int, default=120, help="window length (frames at 20 fps)")
     ap.add_argument("--stride", type=int, default=10, help="frames between real windows")
     ap.add_argument("--batch", type=int, default=64, help="samples per sampling batch")
@@ -253,14 +259,21 @@ def main(argv: list[str] | None = None) -> None:
     prior = load_prior(args.ckpt)
     if args.timestep_shift is not None:
         prior.timestep_shift = args.timestep_shift
+    if args.no_foot_lock:
+        prior.foot_lock = False
     real = load_real(args.data, args.frames, args.stride)
     sampler = prior_sampler(prior, args.frames, args.ddim_steps, args.batch)
     result = evaluate(real, sampler, args.n, args.seeds)
+    if prior.foot_lock:  # the same seeds without the locking: what the chain itself gives
+        unlocked = prior_sampler(prior, args.frames, args.ddim_steps, args.batch, foot_lock=False)
+        chain = evaluate(real, unlocked, args.n, args.seeds)
+        result["samples_chain"], result["samples_chain_std"] = chain["samples"], chain["samples_std"]
+        result["samples_chain_per_seed"] = chain["samples_per_seed"]
     result["fwd_bwd_ms_120"] = time_fwd_bwd(prior.model, 120)
     # Other jobs on the 2 cores slow the timing down; the load average says how busy they were.
     result["config"] = {"ckpt": str(args.ckpt or "assets/prior.pt"), "frames": args.frames, "stride": args.stride,
-                        "ddim_steps": args.ddim_steps or prior.ddim_steps,
-                        "timestep_shift": prior.timestep_shift, "data": str(args.data),
+                        "ddim_steps": args.ddim_steps or prior.sample_steps or prior.ddim_steps,
+                        "timestep_shift": prior.timestep_shift, "foot_lock": prior.foot_lock, "data": str(args.data),
                         "load_avg_1min_at_timing": os.getloadavg()[0]}
     print_table(result)
     args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -6,7 +6,7 @@ map DNO optimises through; `Prior.to_joints` turns normalised features into join
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,15 +19,31 @@ from dno.representation import FEATURE_DIM, SLICES, features_to_joints
 ASSET = Path(__file__).resolve().parent.parent / "assets" / "prior.pt"
 
 
-def feature_stats(features: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+# HumanML3D's `feat_bias` groups: their std is divided by the bias, so in normalised space the root
+# motion and the foot contacts are that many times larger than the pose features: they weigh bias²
+# more in the feature loss and stay visible under bias² times more noise (a higher SNR).
+BIAS_GROUPS = ("root_rot_vel", "root_lin_vel", "root_y", "contact")
+
+
+def bias_scale(feat_bias: float) -> np.ndarray:
+    """(263,) divisor of the std: feat_bias on BIAS_GROUPS, 1 elsewhere."""
+    scale = np.ones(FEATURE_DIM, dtype=np.float32)
+    for name in BIAS_GROUPS:
+        scale[SLICES[name]] = feat_bias
+    return scale
+
+
+def feature_stats(features: list[np.ndarray], feat_bias: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Mean and std (263,) over all frames; std is averaged within each feature group (as
-    HumanML3D does) so that near-constant coordinates are not blown up by normalisation."""
+    HumanML3D does) so that near-constant coordinates are not blown up by normalisation, and
+    divided by `feat_bias` on BIAS_GROUPS (HumanML3D uses 5; 1: none)."""
     allf = np.concatenate(features).astype(np.float64)
     mean, std = allf.mean(0), allf.std(0)
     for name, s in SLICES.items():
         if name not in ("root_rot_vel", "root_y"):
             std[s] = std[s].mean()
-    return mean.astype(np.float32), np.maximum(std, 1e-3).astype(np.float32)
+    std = np.maximum(std, 1e-3) / bias_scale(feat_bias)
+    return mean.astype(np.float32), std.astype(np.float32)
 
 
 @dataclass
@@ -44,6 +60,13 @@ class Prior:
     # steps at the low SNR where a sample drawn from noise picks its mode. `decode`, the map DNO
     # optimises through (and dno.optimize, editing), stays evenly spaced: there z is optimised.
     timestep_shift: float = 1.0
+    # DDIM steps of `sample` (0: ddim_steps). A sample from noise gains from more steps where it picks
+    # its mode, while DNO, which back-propagates through every step, keeps ddim_steps.
+    sample_steps: int = 0
+    # `sample` ends with `dno.footlock.lock_feet` on the contacts the model predicts: its walks glide
+    # (the chain's feet slide under a travelling body), and two-bone leg IK holds each foot in
+    # contact on one spot. `sample_features`, `decode` and everything DNO does see the chain alone.
+    foot_lock: bool = False
 
     def normalize(self, feats: torch.Tensor) -> torch.Tensor:
         return (feats - self.mean) / self.std
@@ -77,8 +100,9 @@ class Prior:
         return ddim_sample(self.denoiser(**cond), z, ddim_timesteps(steps or self.ddim_steps))
 
     def sampling_timesteps(self, steps: int | None = None) -> list[int]:
-        """The DDIM steps of drawing a sample from noise (default: the prior's own count), with its shift."""
-        return ddim_timesteps(steps or self.ddim_steps, shift=self.timestep_shift)
+        """The DDIM steps of drawing a sample from noise (default: the prior's own sample_steps, else
+        ddim_steps), with its shift."""
+        return ddim_timesteps(steps or self.sample_steps or self.ddim_steps, shift=self.timestep_shift)
 
     def label(self, content: str | None, style: str | None) -> dict:
         out = {}
@@ -90,9 +114,23 @@ class Prior:
         return out
 
     def sample(self, n: int, frames: int, seed: int = 0, ddim_steps: int | None = None,
-               content: str | None = None, style: str | None = None, guidance: float = 2.0) -> np.ndarray:
-        """n motions of `frames` frames → joints (n, frames, 22, 3) float32 (seeded)."""
-        return self.to_joints(self.sample_features(n, frames, seed, ddim_steps, content, style, guidance)).numpy()
+               content: str | None = None, style: str | None = None, guidance: float = 2.0,
+               foot_lock: bool | None = None) -> np.ndarray:
+        """n motions of `frames` frames → joints (n, frames, 22, 3) float32 (seeded); the feet locked
+        when foot_lock (default: the prior's own setting)."""
+        x = self.sample_features(n, frames, seed, ddim_steps, content, style, guidance)
+        return self.joints_of(x, self.foot_lock if foot_lock is None else foot_lock)
+
+    def joints_of(self, x: torch.Tensor, foot_lock: bool) -> np.ndarray:
+        """Normalised features (n, F, 263) → joints (n, F, 22, 3) float32, the feet locked on the
+        features' own contacts when foot_lock."""
+        from dno.footlock import lock_feet
+
+        with torch.no_grad():
+            joints = self.to_joints(x).numpy()
+            if not foot_lock:
+                return joints
+            return lock_feet(joints, self.denormalize(x)[..., SLICES["contact"]].numpy()).astype(np.float32)
 
     def sample_features(self, n: int, frames: int, seed: int = 0, ddim_steps: int | None = None,
                         content: str | None = None, style: str | None = None, guidance: float = 2.0) -> torch.Tensor:
@@ -109,7 +147,23 @@ class Prior:
         torch.save({"model_config": self.model.cfg.to_dict(), "model": state, "mean": self.mean, "std": self.std,
                     "offsets": self.offsets, "content_names": self.content_names, "style_names": self.style_names,
                     "ddim_steps": self.ddim_steps, "timestep_shift": self.timestep_shift,
+                    "sample_steps": self.sample_steps, "foot_lock": self.foot_lock,
                     "info": self.info or {}}, path)
+
+
+def rescaled(prior: Prior, factor: np.ndarray) -> Prior:
+    """The same denoiser on features normalised with std / factor (263,): its input convolution
+    takes x / factor and its output convolution gives x0 * factor, so a clean input maps to the
+    same motion. Noise then weighs differently per feature: a fine-tune adapts to that."""
+    import copy
+
+    k = torch.as_tensor(factor, dtype=torch.float32)
+    model = copy.deepcopy(prior.model)
+    with torch.no_grad():
+        model.in_conv.weight.div_(k[None, :, None])
+        model.out_conv.weight.mul_(k[:, None, None])
+        model.out_conv.bias.mul_(k)
+    return replace(prior, model=model, mean=prior.mean.clone(), std=prior.std / k)
 
 
 def load_prior(path: Path | str | None = None) -> Prior:
@@ -127,4 +181,5 @@ def load_prior(path: Path | str | None = None) -> Prior:
     model.eval().requires_grad_(False)
     return Prior(model, ck["mean"].float(), ck["std"].float(), np.asarray(ck["offsets"]), list(ck["content_names"]),
                  list(ck["style_names"]), int(ck.get("ddim_steps", 10)), ck.get("info"),
-                 float(ck.get("timestep_shift", 1.0)))
+                 float(ck.get("timestep_shift", 1.0)), int(ck.get("sample_steps", 0)),
+                 bool(ck.get("foot_lock", False)))

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from dno.prior import Prior, load_prior  # noqa: F401  (re-exported for scripts and benchmarks)
+from dno.representation import joints_to_features
 from dno.skeleton import FPS, JOINT_NAMES, PARENTS, ik
 
 
@@ -29,14 +30,18 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--ddim-steps", type=int, default=None, help="default: the prior's own")
     ap.add_argument("--guidance", type=float, default=2.0, help="classifier-free guidance scale")
+    ap.add_argument("--no-foot-lock", action="store_true", help="the chain's joints as they are (see dno.footlock)")
     ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default assets/prior.pt)")
     ap.add_argument("--out", type=Path, default=Path("out/samples"))
     args = ap.parse_args(argv)
     prior = load_prior(args.ckpt)
     feats = prior.sample_features(args.n, args.frames, args.seed, args.ddim_steps, args.content, args.style,
                                   args.guidance)
-    joints = prior.to_joints(feats).numpy()
-    raw = prior.denormalize(feats).numpy()
+    locked = prior.foot_lock and not args.no_foot_lock
+    joints = prior.joints_of(feats, locked)
+    # the features of what is written: the chain's own, or those of the locked joints
+    raw = (np.stack([joints_to_features(j, prior.offsets) for j in joints]) if locked
+           else prior.denormalize(feats).numpy())
     args.out.mkdir(parents=True, exist_ok=True)
     for i in range(args.n):
         stem = args.out / f"sample_{args.seed}_{i:02d}"

@@ -23,7 +23,7 @@ from tqdm import tqdm
 from dno.data import CACHE, Takes, WindowSampler, load_takes
 from dno.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample, shifted_steps
 from dno.model import CONDITIONINGS, Denoiser, ModelConfig
-from dno.prior import Prior, feature_stats, load_prior
+from dno.prior import Prior, bias_scale, feature_stats, load_prior, rescaled
 from dno.representation import SLICES
 from dno.skeleton import FOOT_JOINTS
 
@@ -138,11 +138,13 @@ def _save(path: Path, model, ema, opt, step: int, cfg: TrainConfig, prior: Prior
 
 
 def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress: bool = True,
-          init: Prior | None = None) -> Prior:
+          init: Prior | None = None, feat_bias: float = 1.0) -> Prior:
     """Train (or resume) in `run`; returns the EMA prior. Distributed when WORLD_SIZE > 1.
 
     `init`: a fresh run starts from these weights (model and EMA) and statistics, with a new
     optimiser and step 0: a fine-tuning phase. A run that has a checkpoint resumes it instead.
+    `feat_bias`: a new run's normalisation (`dno.prior.feature_stats`); with `init`, the init's
+    statistics and weights are rescaled to it (`dno.prior.rescaled`) from the bias they had.
     """
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
@@ -160,10 +162,12 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
     if state:
         mean, std = state["mean"].numpy(), state["std"].numpy()
     elif init:
+        if feat_bias != 1.0:
+            init = rescaled(init, bias_scale(feat_bias))
         ema.load_state_dict(init.model.state_dict())
         mean, std = init.mean.numpy(), init.std.numpy()
     else:
-        mean, std = feature_stats(takes.features)
+        mean, std = feature_stats(takes.features, feat_bias)
     prior = Prior(ema, torch.from_numpy(mean), torch.from_numpy(std), takes.offsets, takes.content_names,
                   takes.style_names)
     model = copy.deepcopy(ema)
@@ -217,9 +221,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--export", type=Path, default=None, help="write the EMA prior (fp16) here when done")
     ap.add_argument("--timestep-shift", type=float, default=1.0,
                     help="DDIM spacing shift the exported prior samples with (dno.diffusion.ddim_timesteps)")
+    ap.add_argument("--sample-steps", type=int, default=0,
+                    help="DDIM steps the exported prior samples with (0: its ddim_steps, which DNO uses)")
+    ap.add_argument("--foot-lock", action="store_true",
+                    help="the exported prior's samples end with foot locking (dno.footlock)")
     ap.add_argument("--cache", type=Path, default=CACHE, help="preprocessed takes (python -m dno.data --build)")
     ap.add_argument("--init", type=Path, default=None,
                     help="start a new run from this prior's weights (a fine-tuning phase; ignored when resuming)")
+    ap.add_argument("--feat-bias", type=float, default=1.0,
+                    help="divide the std of the root and foot-contact features by this (HumanML3D: 5); with "
+                         "--init, relative to the init's own normalisation (a new run only)")
     ap.add_argument("--tiny", action="store_true", help="a tiny model for smoke tests")
     ap.add_argument("--unconditional", action="store_true", help="no content/style labels")
     ap.add_argument("--conditioning", choices=CONDITIONINGS, default=ModelConfig.conditioning,
@@ -249,9 +260,11 @@ def main(argv: list[str] | None = None) -> None:
     threads = int(os.environ.get("OMP_NUM_THREADS") or 0) or (os.cpu_count() or 2) // world
     torch.set_num_threads(max(1, threads))
     init = load_prior(args.init) if args.init else None
-    prior = train(args.run_dir, cfg, mcfg, takes, init=init)
+    prior = train(args.run_dir, cfg, mcfg, takes, init=init, feat_bias=args.feat_bias)
     if args.export and int(os.environ.get("RANK", "0")) == 0:
         prior.timestep_shift = args.timestep_shift
+        prior.sample_steps = args.sample_steps
+        prior.foot_lock = args.foot_lock
         prior.save(args.export)
         print(f"wrote {args.export}")
     if dist.is_initialized():

@@ -218,6 +218,11 @@ def test_sampling_uses_the_priors_timestep_shift_and_decode_stays_even(cache, tm
         even = ddim_sample(loaded.model, z, ddim_timesteps(4))
         assert torch.equal(loaded.sample_features(2, 40, seed=5, ddim_steps=4), shifted)
         assert torch.equal(loaded.decode(z, 4), even) and not torch.equal(shifted, even)
+    loaded.sample_steps = 6  # sampling's own step count; decode keeps ddim_steps
+    loaded.save(tmp_path / "q.pt", half=False)
+    again = load_prior(tmp_path / "q.pt")
+    assert again.sample_steps == 6 and again.sampling_timesteps() == ddim_timesteps(6, shift=8.0)
+    assert again.sampling_timesteps(4) == [999, 953, 865, 0] and again.ddim_steps == loaded.ddim_steps
 
 
 def test_a_fine_tunes_ema_starts_at_the_init_and_moves_by_one_minus_decay(cache, tmp_path):
@@ -269,3 +274,32 @@ def test_foot_height_term_is_the_feet_heights_error_in_centimetres():
     err = (prior.to_joints(preds[1])[..., feet, 1] - prior.to_joints(x0)[..., feet, 1]).square().mean()
     assert float(on["foot_y"]) == pytest.approx(2.0 * float(err) / 0.01**2, rel=1e-5)
     assert float(on["total"]) == pytest.approx(float(off["total"]) + float(on["foot_y"]), rel=1e-5)
+
+
+def test_feat_bias_divides_the_root_and_contact_std_only():
+    from dno.prior import BIAS_GROUPS, feature_stats
+    from dno.representation import SLICES
+
+    rng = np.random.default_rng(0)
+    feats = [rng.normal(size=(50, 263)).astype(np.float32) for _ in range(2)]
+    _, plain = feature_stats(feats)
+    _, biased = feature_stats(feats, feat_bias=5.0)
+    ratio = plain / biased
+    biased_cols = np.zeros(263, dtype=bool)
+    for name in BIAS_GROUPS:
+        biased_cols[SLICES[name]] = True
+    assert np.allclose(ratio[biased_cols], 5.0) and np.allclose(ratio[~biased_cols], 1.0)
+
+
+def test_a_rescaled_prior_maps_the_same_motion_to_the_same_x0():
+    from dno.prior import bias_scale, rescaled
+    from tests.tiny import tiny_prior
+
+    prior = tiny_prior(3)
+    new = rescaled(prior, bias_scale(5.0))
+    feats = prior.denormalize(torch.randn(2, 40, 263))
+    t = torch.tensor([0, 0])
+    old_x0 = prior.denormalize(prior.model(prior.normalize(feats), t))
+    new_x0 = new.denormalize(new.model(new.normalize(feats), t))
+    assert torch.allclose(old_x0, new_x0, atol=1e-4)
+    assert torch.equal(prior.std / new.std == 5.0, torch.as_tensor(bias_scale(5.0)) == 5.0)
