@@ -8,8 +8,8 @@ cached under cache/), on `dno.data.split_files`' train / validation split. Rows:
 - samples: N prior samples per seed, as `Prior.sample` gives them (with its foot locking when the
   prior has it on; then `samples_chain` scores the same seeds' chain output without it). FID_k /
   FID_g against the validation windows; nn_dist is the median distance of each sample to its
-  nearest training window (mirrored copies included, since training mirrors). With --seeds > 1 the figures are means over seeds, with their std and
-  per-seed values beside them.
+  nearest training window (mirrored copies included, since training mirrors). With --seeds > 1
+  the figures are means over seeds, with their std and per-seed values beside them.
 - real: the validation windows. FIDs against the training windows; nn_dist of validation windows
   to the training windows, i.e. what unseen real motion scores (samples should not be nearer).
 - floor: real vs real under the samples' own protocol: n training windows drawn at random (a
