@@ -150,6 +150,34 @@ def test_sample_cli_writes_bvh_and_npy(cache, tmp_path):
         sample_main(["--ckpt", str(tmp_path / "p.pt"), "--content", "moonwalk", "--out", str(tmp_path / "x")])
 
 
+def test_a_foot_locking_prior_writes_locked_joints_with_their_own_features(cache, tmp_path):
+    from dno.footlock import lock_feet
+    from dno.representation import SLICES, canonical_frame, features_to_joints_np
+    from dno.sample import main as sample_main
+
+    takes = load_takes("train", cache)
+    prior = train(tmp_path / "run", TrainConfig(steps=5, batch=4, warmup=2), TINY, takes, progress=False)
+    prior.foot_lock = True
+    prior.save(tmp_path / "p.pt", half=False)
+    loaded = load_prior(tmp_path / "p.pt")
+    assert loaded.foot_lock
+    x = loaded.sample_features(2, 48, seed=0, ddim_steps=3)
+    chain = loaded.to_joints(x).numpy()
+    expected = lock_feet(chain, loaded.denormalize(x)[..., SLICES["contact"]].numpy())
+    assert np.allclose(loaded.sample(2, 48, seed=0, ddim_steps=3), expected, atol=1e-6)
+    assert np.array_equal(loaded.sample(2, 48, seed=0, ddim_steps=3, foot_lock=False), chain)
+    args = ["--n", "2", "--frames", "48", "--ckpt", str(tmp_path / "p.pt"), "--ddim-steps", "3"]
+    sample_main([*args, "--out", str(tmp_path / "locked")])
+    sample_main([*args, "--no-foot-lock", "--out", str(tmp_path / "chain")])
+    for out, want in (("locked", expected), ("chain", chain)):
+        joints = np.load(tmp_path / out / "sample_0_01_joints.npy")
+        feats = np.load(tmp_path / out / "sample_0_01_features.npy")
+        assert np.allclose(joints, want[1], atol=1e-5)
+        # the features are those joints' (placed as features place a motion: frame 0 at the origin, facing +Z)
+        placed = joints if out == "chain" else canonical_frame(joints)
+        assert np.abs(features_to_joints_np(feats) - placed).max() < 1e-3
+
+
 def test_exported_bvh_reimports_to_the_same_joints(tmp_path):
     from dno.retarget import canonicalize, load_motion
     from dno.sample import write_motion_bvh
