@@ -20,7 +20,7 @@ cached under cache/), on `dno.data.split_files`' train / validation split. Rows:
 Every FID normalises features by the training windows' mean and std (one fixed scale for all rows:
 kinetic energies are heavy-tailed, and a small reference set's std would make the figures incomparable).
 fwd_bwd_ms_120 is the median time of one denoiser forward + backward (to the input; the prior's
-parameters are frozen, as in DNO) at 120 frames, batch 1, 2 threads, after warm-up.
+parameters are frozen, as in DNO) at 120 frames, batch 1, 2 threads, after warm-up, before any sampling.
 FIDs grow as sets shrink, so the JSON also records every set's size.
 """
 
@@ -261,6 +261,8 @@ def main(argv: list[str] | None = None) -> None:
         prior.timestep_shift = args.timestep_shift
     if args.no_foot_lock:
         prior.foot_lock = False
+    # Timed first, before the benchmark's own sampling has kept both cores busy for minutes.
+    fwd_bwd_ms, load_at_timing = time_fwd_bwd(prior.model, 120), os.getloadavg()[0]
     real = load_real(args.data, args.frames, args.stride)
     sampler = prior_sampler(prior, args.frames, args.ddim_steps, args.batch)
     result = evaluate(real, sampler, args.n, args.seeds)
@@ -269,12 +271,12 @@ def main(argv: list[str] | None = None) -> None:
         chain = evaluate(real, unlocked, args.n, args.seeds)
         result["samples_chain"], result["samples_chain_std"] = chain["samples"], chain["samples_std"]
         result["samples_chain_per_seed"] = chain["samples_per_seed"]
-    result["fwd_bwd_ms_120"] = time_fwd_bwd(prior.model, 120)
+    result["fwd_bwd_ms_120"] = fwd_bwd_ms
     # Other jobs on the 2 cores slow the timing down; the load average says how busy they were.
     result["config"] = {"ckpt": str(args.ckpt or "assets/prior.pt"), "frames": args.frames, "stride": args.stride,
                         "ddim_steps": args.ddim_steps or prior.sample_steps or prior.ddim_steps,
                         "timestep_shift": prior.timestep_shift, "foot_lock": prior.foot_lock, "data": str(args.data),
-                        "load_avg_1min_at_timing": os.getloadavg()[0]}
+                        "load_avg_1min_at_timing": load_at_timing}
     print_table(result)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=1))
