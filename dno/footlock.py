@@ -134,28 +134,29 @@ def lock_motion(joints: np.ndarray, contacts: np.ndarray, blend: int = BLEND, si
     columns = {j: i for i, j in enumerate(FOOT_JOINTS)}
     legs = []
     for leg in LEGS:
-        toe = leg[3]
+        hip, knee, ankle, toe = leg
         flags = np.asarray(contacts[:, columns[toe]], dtype=bool) & (out[:, toe, 1] < MAX_CONTACT_HEIGHT)
         runs = contact_runs(flags)
-        if runs:
-            legs.append((leg, runs, anchors_of(out[:, toe], runs)))
+        if runs:  # bone lengths (F,) of thigh and shank: moving the body or the knee keeps them
+            bones = (np.linalg.norm(out[:, knee] - out[:, hip], axis=-1),
+                     np.linalg.norm(out[:, ankle] - out[:, knee], axis=-1))
+            legs.append((leg, runs, anchors_of(out[:, toe], runs), bones))
     if not legs:
         return out.astype(np.asarray(joints).dtype)
     if body_shift > 0:
         push = np.zeros((len(out), 3))
-        for (hip, knee, ankle, toe), runs, anchors in legs:
+        for (hip, _, ankle, toe), runs, anchors, (l1, l2) in legs:
             delta = _corrections(out[:, toe], runs, anchors, blend, sigma, max_shift)
-            reach = REACH * _leg_length(out, hip, knee, ankle)
-            push += (1 - _reachable(out[:, hip], out[:, ankle], delta, reach))[:, None] * delta
+            push += (1 - _reachable(out[:, hip], out[:, ankle], delta, REACH * (l1 + l2)))[:, None] * delta
         push = gaussian_filter1d(push, ROOT_SIGMA, axis=0, mode="nearest")
         size = np.linalg.norm(push, axis=-1, keepdims=True)
         push *= np.minimum(1.0, body_shift / np.maximum(size, 1e-12))
         out += push[:, None, :]
-    for (hip, knee, ankle, toe), runs, anchors in legs:
+    for (hip, knee, ankle, toe), runs, anchors, bones in legs:
         delta = _corrections(out[:, toe], runs, anchors, blend, sigma, max_shift)
         moved = np.abs(delta).sum(-1) > 0
         h, k, a = (out[moved, j] for j in (hip, knee, ankle))
-        l1, l2 = np.linalg.norm(k - h, axis=-1), np.linalg.norm(a - k, axis=-1)
+        l1, l2 = (b[moved] for b in bones)
         reach = REACH * (l1 + l2)
         d = delta[moved] * _reachable(h, a, delta[moved], reach)[:, None]
         if sigma > 0:  # the share of each correction that fits changes fast: smooth it, then fit again
@@ -165,11 +166,6 @@ def lock_motion(joints: np.ndarray, contacts: np.ndarray, blend: int = BLEND, si
         out[moved, ankle] += d
         out[moved, toe] += d
     return out.astype(np.asarray(joints).dtype)
-
-
-def _leg_length(joints: np.ndarray, hip: int, knee: int, ankle: int) -> np.ndarray:
-    return (np.linalg.norm(joints[:, knee] - joints[:, hip], axis=-1)
-            + np.linalg.norm(joints[:, ankle] - joints[:, knee], axis=-1))
 
 
 def lock_feet(joints: np.ndarray, contacts: np.ndarray, blend: int = BLEND, sigma: float = SIGMA,
