@@ -49,7 +49,7 @@ UNITS = {"fid_k": "", "fid_g": "", "foot_skating": "ratio of transitions", "jitt
          "locomotion": "ratio of transitions with the root faster than 1 m/s",
          "locomotion_skating": "foot skating ratio of those transitions",
          "planted_toe_speed": "m/s, the slower toe's mean speed in those transitions"}
-Sampler = Callable[[int, int], np.ndarray]  # (n, seed) -> joints (n, F, 22, 3)
+Sampler = Callable[[int, int], np.ndarray | dict[str, np.ndarray]]  # (n, seed) -> joints (n, F, 22, 3), or named sets
 
 
 @dataclass(frozen=True)
@@ -123,19 +123,29 @@ def real_figures(real: RealSet, ref: Reference, n: int, seeds: int) -> tuple[dic
 
 
 def evaluate(real: RealSet, sampler: Sampler, n: int, seeds: int) -> dict:
-    """The benchmark's figures (without timing) for `seeds` sample sets of n windows each."""
+    """The benchmark's figures (without timing) for `seeds` sample sets of n windows each.
+
+    A sampler that returns several named sets per seed (a dict, e.g. {"samples": ...,
+    "samples_chain": ...}) has each scored against the same reference: rows NAME, NAME_std and
+    NAME_per_seed for every name.
+    """
     ref = Reference.of(real)
-    per_seed = []
+    per_seed: dict[str, list[dict]] = {}
     for seed in range(seeds):
-        samples = sampler(n, seed)
-        per_seed.append(sample_figures(samples, ref))
-        print(f"seed {seed}: " + ", ".join(f"{k} {v:.4g}" for k, v in per_seed[-1].items()), flush=True)
-    table = np.array([[row[k] for k in KEYS] for row in per_seed])
+        drawn = sampler(n, seed)
+        for name, samples in (drawn.items() if isinstance(drawn, dict) else [("samples", drawn)]):
+            per_seed.setdefault(name, []).append(sample_figures(samples, ref))
+            print(f"{name} seed {seed}: " + ", ".join(f"{k} {v:.4g}" for k, v in per_seed[name][-1].items()),
+                  flush=True)
+    result = {}
+    for name, rows in per_seed.items():
+        table = np.array([[row[k] for k in KEYS] for row in rows])
+        result[name] = dict(zip(KEYS, map(float, table.mean(0)), strict=True))
+        result[f"{name}_std"] = dict(zip(KEYS, map(float, table.std(0)), strict=True))
+        result[f"{name}_per_seed"] = rows
     real_row, floor, halves = real_figures(real, ref, n, seeds)
     return {
-        "samples": dict(zip(KEYS, map(float, table.mean(0)), strict=True)),
-        "samples_std": dict(zip(KEYS, map(float, table.std(0)), strict=True)),
-        "samples_per_seed": per_seed,
+        **result,
         "real": real_row,
         "floor": floor,
         "floor_val_halves": halves,
@@ -186,15 +196,20 @@ def load_real(data_dir: Path, frames: int, stride: int) -> RealSet:
                    cached_windows(val[1::2], frames, stride))
 
 
-def prior_sampler(prior, frames: int, ddim_steps: int | None, batch: int, foot_lock: bool | None = None) -> Sampler:
-    """A Sampler drawing from `prior.sample` in batches; batch b of seed s uses seed 1000 s + b."""
+def prior_sampler(prior, frames: int, ddim_steps: int | None, batch: int) -> Sampler:
+    """A Sampler drawing from the prior as `prior.sample` does, in batches; batch b of seed s uses
+    seed 1000 s + b. When the prior locks feet, each seed also gives the same chain outputs unlocked
+    ("samples_chain"), so the chain runs once for both."""
     from tqdm import tqdm
 
-    def sample(n: int, seed: int) -> np.ndarray:
+    def sample(n: int, seed: int) -> np.ndarray | dict[str, np.ndarray]:
         sizes = [min(batch, n - lo) for lo in range(0, n, batch)]
-        parts = [prior.sample(size, frames, seed=1000 * seed + b, ddim_steps=ddim_steps, foot_lock=foot_lock)
+        feats = [prior.sample_features(size, frames, seed=1000 * seed + b, ddim_steps=ddim_steps)
                  for b, size in enumerate(tqdm(sizes, desc=f"sample seed {seed}", unit="batch"))]
-        return np.concatenate(parts)
+        locked = np.concatenate([prior.joints_of(x, prior.foot_lock) for x in feats])
+        if not prior.foot_lock:
+            return locked
+        return {"samples": locked, "samples_chain": np.concatenate([prior.joints_of(x, False) for x in feats])}
 
     return sample
 
@@ -266,11 +281,6 @@ def main(argv: list[str] | None = None) -> None:
     real = load_real(args.data, args.frames, args.stride)
     sampler = prior_sampler(prior, args.frames, args.ddim_steps, args.batch)
     result = evaluate(real, sampler, args.n, args.seeds)
-    if prior.foot_lock:  # the same seeds without the locking: what the chain itself gives
-        unlocked = prior_sampler(prior, args.frames, args.ddim_steps, args.batch, foot_lock=False)
-        chain = evaluate(real, unlocked, args.n, args.seeds)
-        result["samples_chain"], result["samples_chain_std"] = chain["samples"], chain["samples_std"]
-        result["samples_chain_per_seed"] = chain["samples_per_seed"]
     result["fwd_bwd_ms_120"] = fwd_bwd_ms
     # Other jobs on the 2 cores slow the timing down; the load average says how busy they were.
     result["config"] = {"ckpt": str(args.ckpt or "assets/prior.pt"), "frames": args.frames, "stride": args.stride,

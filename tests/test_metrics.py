@@ -203,6 +203,11 @@ def test_bench_prior_plumbing_on_synthetic_windows():
         assert all(np.isfinite(v) for v in result[row].values())
     assert set(result["floor"]) == {"fid_k", "fid_g"} and len(result["samples_per_seed"]) == 2
     assert result["counts"]["nn_reference"] == 80
+    both = bench.evaluate(real, lambda n, seed: {"samples": wobbly(seed=100 + seed, n=n, frames=40),
+                                                 "samples_chain": real.train[:n]}, n=16, seeds=2)
+    assert both["samples"] == result["samples"] and both["samples_per_seed"] == result["samples_per_seed"]
+    assert len(both["samples_chain_per_seed"]) == 2 and set(both["samples_chain_std"]) == set(bench.KEYS)
+    assert both["samples_chain"]["nn_dist"] == pytest.approx(0.0, abs=1e-5)
     copies = bench.evaluate(real, lambda n, seed: real.train[:n], n=16, seeds=1)
     assert copies["samples"]["nn_dist"] == pytest.approx(0.0, abs=1e-5)
     assert copies["real"]["nn_dist"] > 0.01
