@@ -6,7 +6,7 @@
                                                the whole editor UI rendered without a display
     python main.py --headless --open FILE [--frame N] [--size 1280x720] --screenshot OUT.png
     python main.py --headless --open FILE --frames A:B [--size WxH] --video OUT.mp4
-    python main.py --sample [sampling options] samples from the prior (python -m dno.sample); also
+    python main.py --sample [sampling options] samples from the prior (python -m dno.prior.sample); also
                                                what runs when there is no display
 
 FILE is a BVH (.bvh / .bvh.gz), a joints .npy (F, 22, 3) or (22, 3), or a features .npy (F, 263).
@@ -48,9 +48,9 @@ def load_joints(path: Path) -> np.ndarray:
         raise SystemExit(f"error: {path} does not exist")
     if name.endswith((".bvh", ".bvh.gz")):
         try:
-            from dno.retarget import load_motion
+            from dno.motion.retarget import load_motion
         except ImportError as exc:
-            raise SystemExit(f"error: reading BVH needs dno.retarget, which could not be imported ({exc})") from exc
+            raise SystemExit(f"error: reading BVH needs dno.motion.retarget, which could not be imported ({exc})") from exc
         return np.asarray(load_motion(path), dtype=np.float32)
     if not name.endswith(".npy"):
         raise SystemExit(f"error: {path} is neither .bvh, .bvh.gz nor .npy")
@@ -61,9 +61,9 @@ def load_joints(path: Path) -> np.ndarray:
         return data.astype(np.float32)
     if data.ndim == 2 and data.shape[1] == 263:
         try:
-            from dno.representation import features_to_joints_np
+            from dno.motion.representation import features_to_joints_np
         except ImportError as exc:
-            raise SystemExit(f"error: reading features needs dno.representation ({exc})") from exc
+            raise SystemExit(f"error: reading features needs dno.motion.representation ({exc})") from exc
         return features_to_joints_np(data)
     raise SystemExit(f"error: {path} holds an array of shape {data.shape}; expected joints (F, 22, 3), "
                      "one pose (22, 3) or features (F, 263)")
@@ -79,7 +79,7 @@ def _frame_range(spec: tuple[int | None, int | None], count: int) -> range:
 
 def headless(args: argparse.Namespace) -> int:
     """Render a screenshot and/or a playback video of a motion file without a display."""
-    from dno import skeleton as sk
+    from dno.motion import skeleton as sk
     from render import HeadlessRenderer, HeadlessUnavailable, mannequin, save_png
     from render.playback import PlaybackStyle, facing_yaw, motion_scene, portrait_camera
 
@@ -120,7 +120,7 @@ def write_video(hr, joints: np.ndarray, frames: range, figure, style, path: Path
     """Encode the played frames as H.264 MP4 with imageio's ffmpeg."""
     import imageio.v2 as imageio
 
-    from dno import skeleton as sk
+    from dno.motion import skeleton as sk
     from render.playback import facing_yaw, playback_scenes, portrait_camera
 
     first = joints[frames[0]]
@@ -183,9 +183,9 @@ def editor(path: Path | None, prior: Path | None, rest: list[str]) -> int:
     else:
         reason = "no display (DISPLAY and WAYLAND_DISPLAY are unset)"
     print(f"DNO Studio: {reason}, so the editor window cannot open. Running the headless job instead: "
-          "sampling motions from the prior (python -m dno.sample) into out/samples/. For a picture of the "
+          "sampling motions from the prior (python -m dno.prior.sample) into out/samples/. For a picture of the "
           "editor without a display: python main.py --headless --ui --screenshot editor.png", file=sys.stderr)
-    from dno.sample import main as sample_main
+    from dno.prior.sample import main as sample_main
 
     sample_main(rest if path is None else [])
     return 0
@@ -194,7 +194,7 @@ def editor(path: Path | None, prior: Path | None, rest: list[str]) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description="DNO Studio", epilog="`python main.py [FILE]` opens the editor; "
                                      "with --sample (or without a display) the remaining options go to "
-                                     "`python -m dno.sample`.")
+                                     "`python -m dno.prior.sample`.")
     parser.add_argument("--headless", action="store_true", help="render without a window (EGL)")
     parser.add_argument("--open", type=Path, help="a motion: .bvh, .bvh.gz, joints .npy or features .npy")
     parser.add_argument("--frame", type=int, default=0, help="frame for --screenshot (negative counts from the end)")
@@ -223,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     wants_editor, path = editor_file(rest)
     if wants_editor and not args.sample:
         return editor(path or args.open, args.prior, [])
-    from dno.sample import main as sample_main
+    from dno.prior.sample import main as sample_main
 
     sample_main(rest)
     return 0

@@ -86,7 +86,7 @@ class HeadlessStudio:
         return vp.origin[0] + uvw[0] / vp.scale[0], vp.origin[1] + uvw[1] / vp.scale[1]
 
     def joint_xy(self, joint: str | int) -> tuple[float, float]:
-        from dno.skeleton import JOINT_NAMES
+        from dno.motion.skeleton import JOINT_NAMES
 
         j = JOINT_NAMES.index(joint) if isinstance(joint, str) else int(joint)
         return self.world_xy(self.state.pose[j])

@@ -46,7 +46,7 @@ def default_prior() -> Path:
         log.warning("%s is missing; using the training checkpoint %s", SHIPPED_PRIOR, TRAINING_CHECKPOINT)
         return TRAINING_CHECKPOINT
     raise FileNotFoundError(f"no prior: neither {SHIPPED_PRIOR} nor {TRAINING_CHECKPOINT} exists; train one with "
-                            f"`python -m dno.train` or pass --prior FILE")
+                            f"`python -m dno.prior.train` or pass --prior FILE")
 
 
 def open_default(session, motion: DefaultMotion = DEFAULT_MOTION) -> None:

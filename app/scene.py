@@ -8,7 +8,7 @@ import numpy as np
 
 from app.state import AppState
 from app.viewport import OBSTACLE_HEIGHT_M, obstacles
-from dno.skeleton import JOINT_NAMES, PARENTS
+from dno.motion.skeleton import JOINT_NAMES, PARENTS
 from render import (
     Figure,
     HandleState,

@@ -51,7 +51,7 @@ class SmokeDriver:
         return []
 
     def _drag(self, studio) -> list[list]:
-        from dno.skeleton import JOINT_NAMES
+        from dno.motion.skeleton import JOINT_NAMES
 
         state, vp = studio.state, studio.viewport
         u, v, _ = state.camera.project(state.pose[JOINT_NAMES.index(self.joint)], vp.px)

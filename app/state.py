@@ -16,7 +16,7 @@ from app.host import Host
 from render import Camera
 
 log = logging.getLogger(__name__)
-FPS = 20  # the motion frame rate (dno.skeleton.FPS)
+FPS = 20  # the motion frame rate (dno.motion.skeleton.FPS)
 
 
 @dataclass

@@ -26,11 +26,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dno import tasks
-from dno.criteria import JointTarget, RootPath
-from dno.model import Denoiser, ModelConfig
-from dno.optimize import DNO, DNOConfig
-from dno.prior import Prior, load_prior
+from dno.optim import tasks
+from dno.optim.criteria import JointTarget, RootPath
+from dno.optim.optimize import DNO, DNOConfig
+from dno.prior.model import Denoiser, ModelConfig
+from dno.prior.prior import Prior, load_prior
 
 REFERENCE = ModelConfig(width=512, layers=8, heads=4, ff=1024, dropout=0.0, max_frames=196)
 FRAMES = 120
@@ -182,7 +182,7 @@ def main(argv: list[str] | None = None) -> None:
     print({k2: result[k2] for k2 in ("ms_per_step", "reference_ms_per_step", "ms_per_step_by_ddim")}, flush=True)
     skip = set(args.skip.split(","))
     if "converge" not in skip:
-        from dno.evaluate import load_clips
+        from dno.evaluation.evaluate import load_clips
 
         clips, _ = load_clips(args.data, FRAMES, args.clips, 0)
         result["steps_to_converge"] = steps_to_converge(prior, clips, k)

@@ -32,9 +32,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dno import metrics
-from dno.criteria import JointTarget
-from dno.optimize import DNO, DNOConfig
+from dno.evaluation import metrics
+from dno.optim.criteria import JointTarget
+from dno.optim.optimize import DNO, DNOConfig
 from editing import EditConfig, Session, Settings
 from editing.engine import decode_motion, with_detail
 from editing.files import prepare_joints
@@ -48,7 +48,7 @@ CACHE = Path(__file__).resolve().parent.parent / "cache"
 def load_clips(data: Path, n: int, seed: int) -> np.ndarray:
     """n validation windows (n, 120, 22, 3) of DIR, in the prior's placement."""
     from bench.prior import cached_windows
-    from dno.data import split_files
+    from dno.prior.data import split_files
 
     paths = sorted(list(data.rglob("*.bvh")) + list(data.rglob("*.bvh.gz")))
     if not paths:

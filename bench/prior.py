@@ -3,8 +3,8 @@
     python -m bench.prior --data DIR --n 256 --json OUT [--ckpt assets/prior.pt] [--seeds 3]
                           [--ddim-steps K] [--timestep-shift S] [--frames 120] [--stride 10]
 
-Real windows come from DIR through the project's own BVH pipeline (`dno.data.windows_from_files`,
-cached under cache/), on `dno.data.split_files`' train / validation split. Rows:
+Real windows come from DIR through the project's own BVH pipeline (`dno.prior.data.windows_from_files`,
+cached under cache/), on `dno.prior.data.split_files`' train / validation split. Rows:
 - samples: N prior samples per seed, as `Prior.sample` gives them (with its foot locking when the
   prior has it on; then `samples_chain` scores the same seeds' chain output without it). FID_k /
   FID_g against the validation windows; nn_dist is the median distance of each sample to its
@@ -37,8 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dno import metrics
-from dno.skeleton import MIRROR_PERM
+from dno.evaluation import metrics
+from dno.motion.skeleton import MIRROR_PERM
 
 ROOT = Path(__file__).resolve().parent.parent
 CACHE_DIR = ROOT / "cache"
@@ -169,8 +169,8 @@ def _cache_key(paths: list[Path], frames: int, stride: int) -> str:
 
 
 def cached_windows(paths: list[Path], frames: int, stride: int, cache_dir: Path = CACHE_DIR) -> np.ndarray:
-    """`dno.data.windows_from_files`, memoised on disk (keyed by the files, skeleton and sizes)."""
-    from dno.data import windows_from_files
+    """`dno.prior.data.windows_from_files`, memoised on disk (keyed by the files, skeleton and sizes)."""
+    from dno.prior.data import windows_from_files
 
     path = cache_dir / f"bench_windows_{_cache_key(paths, frames, stride)}.npy"
     if path.exists():
@@ -183,7 +183,7 @@ def cached_windows(paths: list[Path], frames: int, stride: int, cache_dir: Path 
 
 def load_real(data_dir: Path, frames: int, stride: int) -> RealSet:
     """Training and validation windows of DIR; the validation takes alternate between halves."""
-    from dno.data import split_files
+    from dno.prior.data import split_files
 
     paths = sorted(list(data_dir.rglob("*.bvh")) + list(data_dir.rglob("*.bvh.gz")))
     if not paths:
@@ -218,7 +218,7 @@ def time_fwd_bwd(model, frames: int = 120, warmup: int = 10, iters: int = 50) ->
     """Median ms of model(x (1, frames, 263), t (1,)) followed by backward to x, on 2 threads."""
     import torch
 
-    from dno.representation import FEATURE_DIM
+    from dno.motion.representation import FEATURE_DIM
 
     torch.set_num_threads(2)
     x = torch.randn(1, frames, FEATURE_DIM, requires_grad=True)
@@ -258,7 +258,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--timestep-shift", type=float, default=None,
                     help="DDIM spacing shift of the samples (default: the prior's own setting)")
     ap.add_argument("--no-foot-lock", action="store_true",
-                    help="score the chain's samples only, without the prior's foot locking (dno.footlock)")
+                    help="score the chain's samples only, without the prior's foot locking (dno.motion.footlock)")
     ap.add_argument("--frames", type=int, default=120, help="window length (frames at 20 fps)")
     ap.add_argument("--stride", type=int, default=10, help="frames between real windows")
     ap.add_argument("--batch", type=int, default=64, help="samples per sampling batch")
@@ -268,7 +268,7 @@ def main(argv: list[str] | None = None) -> None:
 
     import torch
 
-    from dno.prior import load_prior
+    from dno.prior.prior import load_prior
 
     torch.set_num_threads(2)
     prior = load_prior(args.ckpt)

@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from dno.criteria import Criterion, JointTarget, KeyframePose, Obstacles, RootPath
-from dno.skeleton import JOINT_NAMES, NUM_JOINTS
+from dno.motion.skeleton import JOINT_NAMES, NUM_JOINTS
+from dno.optim.criteria import Criterion, JointTarget, KeyframePose, Obstacles, RootPath
 from editing.motion import EditError
 
 KINDS = ("drag", "pin", "path", "obstacle", "keyframe")

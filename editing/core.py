@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dno.optimize import StepInfo
+from dno.optim.optimize import StepInfo
 from editing.constraints import Constraint
 from editing.engine import Problem, Run, decode_motion, with_detail
 from editing.history import Entry, History, latent_array

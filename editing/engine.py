@@ -17,11 +17,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from dno.criteria import ContentPreservation, Criterion
-from dno.diffusion import ddim_sample, ddim_timesteps
-from dno.gauss_newton import Residuals, gn_step, jacobian, same_rows
-from dno.optimize import DNO, DNOConfig, StepInfo
-from dno.representation import joints_to_features
+from dno.motion.representation import joints_to_features
+from dno.optim.criteria import ContentPreservation, Criterion
+from dno.optim.gauss_newton import Residuals, gn_step, jacobian, same_rows
+from dno.optim.optimize import DNO, DNOConfig, StepInfo
+from dno.prior.diffusion import ddim_sample, ddim_timesteps
 from editing.constraints import Constraint
 from editing.motion import Detail, EditError, Motion, Settings
 from editing.solver import edit_residuals

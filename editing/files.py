@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dno.representation import FEATURE_DIM, canonical_frame, features_to_joints_np
-from dno.skeleton import NUM_JOINTS
+from dno.motion.representation import FEATURE_DIM, canonical_frame, features_to_joints_np
+from dno.motion.skeleton import NUM_JOINTS
 from editing.constraints import Constraint
 from editing.history import Entry
 from editing.motion import Detail, EditError, Motion, Settings
@@ -105,10 +105,10 @@ def _npy_joints(path: Path) -> np.ndarray:
 
 
 def _bvh_joints(path: Path, offsets: np.ndarray, skeleton: str | None) -> np.ndarray:
-    """BVH → joints via dno.retarget. A file already on the 22 t2m joints (DNO Studio's own export)
+    """BVH → joints via dno.motion.retarget. A file already on the 22 t2m joints (DNO Studio's own export)
     keeps its joint positions; other skeletons are retargeted onto `offsets`."""
-    from dno.bvh import read_bvh
-    from dno.retarget import detect_skeleton, retarget
+    from dno.motion.bvh import read_bvh
+    from dno.motion.retarget import detect_skeleton, retarget
 
     try:
         bvh = read_bvh(path)
@@ -164,8 +164,8 @@ def export_bvh(path: str | Path, motion: Motion, offsets: np.ndarray, unit: str 
     rig, whose positions are off by the bone-length error (up to ~16 cm at the wrists with the
     shipped prior, measured).
     """
-    from dno.bvh import write_bvh
-    from dno.skeleton import FPS, JOINT_NAMES, PARENTS, ik
+    from dno.motion.bvh import write_bvh
+    from dno.motion.skeleton import FPS, JOINT_NAMES, PARENTS, ik
 
     joints = motion.joints.astype(np.float64)
     rotations = ik(joints, offsets)
@@ -182,7 +182,7 @@ def _write_exact_bvh(path: Path, joints: np.ndarray, rotations: np.ndarray, offs
 
     from scipy.spatial.transform import Rotation
 
-    from dno.skeleton import FPS, JOINT_NAMES, PARENTS
+    from dno.motion.skeleton import FPS, JOINT_NAMES, PARENTS
 
     scale = {"m": 1.0, "cm": 100.0}.get(unit)
     if scale is None:

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dno.representation import FEATURE_DIM
+from dno.motion.representation import FEATURE_DIM
 from editing.constraints import Constraint
 from editing.motion import Settings, readonly
 

@@ -11,8 +11,8 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
-from dno.representation import FEATURE_DIM
-from dno.skeleton import FPS, JOINT_NAMES, NUM_JOINTS
+from dno.motion.representation import FEATURE_DIM
+from dno.motion.skeleton import FPS, JOINT_NAMES, NUM_JOINTS
 
 
 class EditError(ValueError):

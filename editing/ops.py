@@ -12,11 +12,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from dno import tasks
-from dno.criteria import Jerk
-from dno.gauss_newton import keyframe_rows
-from dno.optimize import DNOConfig
-from dno.skeleton import NUM_JOINTS
+from dno.motion.skeleton import NUM_JOINTS
+from dno.optim import tasks
+from dno.optim.criteria import Jerk
+from dno.optim.gauss_newton import keyframe_rows
+from dno.optim.optimize import DNOConfig
 from editing import constraints as cons
 from editing.constraints import Constraint
 from editing.core import Core
@@ -196,7 +196,7 @@ def inbetween(core: Core, epoch: int, start: np.ndarray | None, end: np.ndarray 
     keys = (cons.keyframe(0, start), cons.keyframe(frames - 1, end))
     settings = _job_settings(settings, edit)
     polish = keyframe_rows(np.array([0, frames - 1]), np.stack([start, end]))  # both key poses
-    criterion = constraint_criterion(keys, frames) + Jerk(weight=tasks.INBETWEEN_JERK)  # as dno.tasks.inbetween
+    criterion = constraint_criterion(keys, frames) + Jerk(weight=tasks.INBETWEEN_JERK)  # as dno.optim.tasks.inbetween
     problem = task_problem(settings, criterion, worst_stop(keys, frames), seed, polish,
                            lambda_decorr=tasks.SPARSE_DECORR)
     _run_task(core, epoch, f"in-between ({frames} frames)", frames, problem, keys, settings, seed)

@@ -40,7 +40,7 @@ Listener = Callable[[Event], None]
 
 
 class Session:
-    """An editing session on one prior. prior: a `dno.prior.Prior` or a path (default assets/prior.pt).
+    """An editing session on one prior. prior: a `dno.prior.prior.Prior` or a path (default assets/prior.pt).
 
     autosave: True (beside the project, or in editing.autosave.autosave_dir() while untitled), a
     path, or False. threads: torch threads of the worker (default 1: it leaves the other core to the
@@ -51,7 +51,7 @@ class Session:
 
     def __init__(self, prior=None, *, settings: Settings | None = None, autosave: bool | str | Path = True,
                  history_bytes: int = DEFAULT_LIMIT_BYTES, threads: int | None = 1, gate: Gate | None = None):
-        from dno.prior import Prior, load_prior
+        from dno.prior.prior import Prior, load_prior
 
         self.prior = prior if isinstance(prior, Prior) else load_prior(prior)
         self.settings = settings or Settings()

@@ -1,6 +1,6 @@
 """Latent inverse kinematics for edits: the point residuals a drag, pin or path becomes, plus pelvis
 anchors at frames outside the edit so the root path there stays where it was. The Gauss-Newton
-steps on them are dno.gauss_newton's; editing.engine.Run runs them first and falls back to DNO
+steps on them are dno.optim.gauss_newton's; editing.engine.Run runs them first and falls back to DNO
 steps when they do not converge.
 """
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dno.gauss_newton import Residuals
+from dno.optim.gauss_newton import Residuals
 from editing.constraints import Constraint
 
 ANCHOR_GAP = 21  # anchor frames sit this far outside the edit (content is judged > 20 frames away)

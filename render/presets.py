@@ -1,7 +1,7 @@
 """A mannequin-like figure for skeletons whose joints carry HumanML3D / SMPL names.
 
 Keyed by joint name, so render/ stays independent of any particular skeleton module: the caller
-passes its joint names (e.g. `dno.skeleton.JOINT_NAMES`). Unknown names get a plain capsule.
+passes its joint names (e.g. `dno.motion.skeleton.JOINT_NAMES`). Unknown names get a plain capsule.
 """
 
 from __future__ import annotations

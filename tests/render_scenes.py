@@ -1,7 +1,7 @@
 """Fixed, synthetic scenes for the renderer's golden images, probes and benchmark.
 
 The motion is built with numpy only: plausible HumanML3D rest offsets and a procedural walk cycle
-through `dno.skeleton.fk` (numpy-only), so no data files or torch are needed.
+through `dno.motion.skeleton.fk` (numpy-only), so no data files or torch are needed.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from dno import skeleton as sk
+from dno.motion import skeleton as sk
 from render import (
     Camera,
     HandleState,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dno.skeleton import FRAME_JOINTS, NUM_JOINTS, REST_DIRECTIONS, fk
+from dno.motion.skeleton import FRAME_JOINTS, NUM_JOINTS, REST_DIRECTIONS, fk
 
 
 def offsets() -> np.ndarray:

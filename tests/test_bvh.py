@@ -1,4 +1,4 @@
-"""BVH reading, kinematics and writing (dno.bvh)."""
+"""BVH reading, kinematics and writing (dno.motion.bvh)."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from dno.bvh import Bvh, BvhError, parse_bvh, read_bvh, write_bvh
-from dno.skeleton import JOINT_NAMES, PARENTS
+from dno.motion.bvh import Bvh, BvhError, parse_bvh, read_bvh, write_bvh
+from dno.motion.skeleton import JOINT_NAMES, PARENTS
 
 # A hip with 6 channels, a knee with 3 (Z Y X) and an End Site. Line numbers matter below.
 TINY = """HIERARCHY

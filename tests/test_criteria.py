@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from dno import criteria as C
+from dno.optim import criteria as C
 from tests import synth
 
 F = 30
@@ -183,7 +183,7 @@ def test_content_preservation_can_hold_the_root_everywhere(motion):
 
 
 def test_jerk_is_zero_for_constant_acceleration_and_exact_for_a_cubic():
-    from dno.criteria import Jerk
+    from dno.optim.criteria import Jerk
 
     t = torch.arange(10, dtype=torch.float64)
     quad = (0.01 * t**2)[None, :, None, None].expand(1, 10, 22, 3)

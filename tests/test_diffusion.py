@@ -5,9 +5,9 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dno.diffusion import ALPHA_BAR, ddim_invert, ddim_sample, ddim_timesteps, q_sample
-from dno.model import Denoiser, ModelConfig
-from dno.train import TINY
+from dno.prior.diffusion import ALPHA_BAR, ddim_invert, ddim_sample, ddim_timesteps, q_sample
+from dno.prior.model import Denoiser, ModelConfig
+from dno.prior.train import TINY
 
 
 def test_schedule_shape_and_monotone():
@@ -109,7 +109,7 @@ def test_v_output_passes_the_input_through_scaled_by_the_signal_level():
 
 
 def test_shifted_steps_move_training_toward_low_snr():
-    from dno.diffusion import shifted_steps
+    from dno.prior.diffusion import shifted_steps
 
     u = torch.rand(200_000, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     even, shifted = shifted_steps(u, 1.0), shifted_steps(u, 8.0)
@@ -142,7 +142,7 @@ def test_token_conditioning_still_loads_files_that_predate_the_field(tmp_path):
     token = Denoiser(ModelConfig(**{**TINY.to_dict(), "conditioning": "token"})).eval()
     cfg = token.cfg.to_dict()
     del cfg["conditioning"]
-    from dno.prior import Prior, load_prior
+    from dno.prior.prior import Prior, load_prior
 
     prior = Prior(token, torch.zeros(263), torch.ones(263), torch.zeros(22, 3).numpy(), [], [])
     prior.save(tmp_path / "p.pt", half=False)

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from dno.bvh import read_bvh
-from dno.criteria import JointTarget, Obstacles
-from dno.representation import canonical_frame
-from dno.skeleton import NUM_JOINTS, fk
+from dno.motion.bvh import read_bvh
+from dno.motion.representation import canonical_frame
+from dno.motion.skeleton import NUM_JOINTS, fk
+from dno.optim.criteria import JointTarget, Obstacles
 from editing import constraints as cons
 from editing import files
 from editing.history import Entry, History
@@ -132,7 +132,7 @@ def test_project_round_trip_and_damaged_projects(tmp_path):
 
 def _on_skeleton(frames: int, offsets: np.ndarray, seed: int = 0) -> np.ndarray:
     """A motion exactly on `offsets`: FK of the IK of a synthetic motion."""
-    from dno.skeleton import ik
+    from dno.motion.skeleton import ik
 
     j = synth.motion(frames, seed)
     return fk(ik(j, offsets), j[:, 0], offsets).astype(np.float32)
@@ -140,7 +140,7 @@ def _on_skeleton(frames: int, offsets: np.ndarray, seed: int = 0) -> np.ndarray:
 
 def _wobbly(frames: int, offsets: np.ndarray) -> np.ndarray:
     """A motion whose bones change length from frame to frame by up to ±10 %, as decoded motions' do."""
-    from dno.skeleton import PARENTS, ik
+    from dno.motion.skeleton import PARENTS, ik
 
     j = synth.motion(frames, 1)
     local = ik(j, offsets)
@@ -183,7 +183,7 @@ def test_read_motion_accepts_features_and_joints_npy(tmp_path):
     offsets = synth.offsets()
     joints = _on_skeleton(30, offsets)
     np.save(tmp_path / "j.npy", joints)
-    from dno.representation import joints_to_features
+    from dno.motion.representation import joints_to_features
 
     np.save(tmp_path / "f.npy", joints_to_features(joints, offsets))
     a = files.read_motion(tmp_path / "j.npy", offsets, 196)

@@ -1,11 +1,11 @@
-"""Foot locking (dno.footlock): contact runs, planted toes, unchanged bones and heights, the reach limit."""
+"""Foot locking (dno.motion.footlock): contact runs, planted toes, unchanged bones and heights, the reach limit."""
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dno.footlock import LEGS, REACH, contact_runs, lock_feet
-from dno.metrics import bone_lengths
-from dno.skeleton import fk
+from dno.evaluation.metrics import bone_lengths
+from dno.motion.footlock import LEGS, REACH, contact_runs, lock_feet
+from dno.motion.skeleton import fk
 from tests import synth
 
 

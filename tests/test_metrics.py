@@ -1,14 +1,14 @@
-"""Exact values of dno.metrics on synthetic motions."""
+"""Exact values of dno.evaluation.metrics on synthetic motions."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from dno import metrics
-from dno.skeleton import FPS, MIRROR_PERM, NUM_JOINTS, REST_DIRECTIONS, fk
+from dno.evaluation import metrics
+from dno.motion.skeleton import FPS, MIRROR_PERM, NUM_JOINTS, REST_DIRECTIONS, fk
 
-# Plausible bone lengths (m) for the rest directions of dno.skeleton; index = joint.
+# Plausible bone lengths (m) for the rest directions of dno.motion.skeleton; index = joint.
 _LENGTHS = np.array([0, .1, .1, .12, .4, .4, .14, .4, .4, .06, .12, .12, .2, .08, .08, .12, .12, .12,
                      .27, .27, .25, .25])
 

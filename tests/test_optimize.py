@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from dno.criteria import Criterion, JointTarget
-from dno.optimize import DNO, DNOConfig, decorrelation, lr_at, normalize_per_sample
+from dno.optim.criteria import Criterion, JointTarget
+from dno.optim.optimize import DNO, DNOConfig, decorrelation, lr_at, normalize_per_sample
 from tests.tiny import tiny_prior
 
 F = 32

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from dno import skeleton as sk
+from dno.motion import skeleton as sk
 from render import HeadlessUnavailable, create_headless_context
 from tests.render_scenes import OFFSETS, walk
 
@@ -75,7 +75,7 @@ def test_video_of_a_frame_range(walk_npy, tmp_path):
 
 
 def test_screenshot_of_a_bvh(tmp_path):
-    from dno.bvh import write_bvh
+    from dno.motion.bvh import write_bvh
 
     motion = walk(12)
     rotations = sk.ik(motion, OFFSETS)
@@ -87,7 +87,7 @@ def test_screenshot_of_a_bvh(tmp_path):
 
 
 def test_screenshot_of_a_features_npy(tmp_path):
-    from dno.representation import joints_to_features
+    from dno.motion.representation import joints_to_features
 
     features = joints_to_features(walk(16), OFFSETS)
     path = tmp_path / "features.npy"

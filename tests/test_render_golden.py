@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from dno import skeleton as sk
+from dno.motion import skeleton as sk
 from render import (
     Camera,
     HandleState,

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dno import skeleton as sk
+from dno.motion import skeleton as sk
 from render import Camera, HandleState, Obstacle, Ray, Scene, mannequin, pick_joint, ray_camera_plane, ray_ground
 from render import instances as inst
 from render.playback import facing_yaw, motion_scene, portrait_camera

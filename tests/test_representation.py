@@ -1,7 +1,7 @@
 import numpy as np
 import torch
 
-from dno.representation import (
+from dno.motion.representation import (
     FEATURE_DIM,
     SLICES,
     canonical_frame,

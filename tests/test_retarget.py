@@ -1,4 +1,4 @@
-"""Retargeting BVH skeletons to the 22 t2m joints (dno.retarget)."""
+"""Retargeting BVH skeletons to the 22 t2m joints (dno.motion.retarget)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from dno.bvh import read_bvh, write_bvh
-from dno.retarget import (
+from dno.motion.bvh import read_bvh, write_bvh
+from dno.motion.retarget import (
     BANDAI_MAP,
     CMU_MAP,
     UNITS,
@@ -24,7 +24,7 @@ from dno.retarget import (
     resample,
     retarget,
 )
-from dno.skeleton import JOINT_NAMES, PARENTS, REST_DIRECTIONS, fk
+from dno.motion.skeleton import JOINT_NAMES, PARENTS, REST_DIRECTIONS, fk
 
 BANDAI = Path(__file__).resolve().parents[1].parent / "shared" / "mocap" / "bandai"
 LENGTHS = [0, .1, .1, .1, .4, .4, .12, .4, .4, .05, .12, .12, .2, .08, .08, .1, .1, .1, .26, .26, .25, .25]

@@ -2,7 +2,7 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
-from dno import skeleton as sk
+from dno.motion import skeleton as sk
 from tests import synth
 
 

@@ -1,11 +1,11 @@
-"""The latent Gauss-Newton pieces (dno.gauss_newton) and the rows of edits (editing.solver), on exact small cases."""
+"""The latent Gauss-Newton pieces (dno.optim.gauss_newton) and the rows of edits (editing.solver), on exact small cases."""
 
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-from dno.gauss_newton import Residuals, broyden, jacobian, keyframe_rows, lm_step, reach_limited, solve_points
+from dno.optim.gauss_newton import Residuals, broyden, jacobian, keyframe_rows, lm_step, reach_limited, solve_points
 from editing import constraints as cons
 from editing.solver import edit_residuals, point_rows
 

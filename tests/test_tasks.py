@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from dno import baselines, tasks
-from dno.criteria import Jerk, JointTarget
-from dno.optimize import DNOConfig
-from dno.representation import canonical_frame
+from dno.motion.representation import canonical_frame
+from dno.optim import baselines, tasks
+from dno.optim.criteria import Jerk, JointTarget
+from dno.optim.optimize import DNOConfig
 from tests import synth
 from tests.tiny import tiny_prior
 

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from dno.data import WindowSampler, load_takes, pad_short, write_cache
-from dno.model import ModelConfig
-from dno.prior import load_prior
-from dno.representation import joints_to_features
-from dno.train import TINY, TrainConfig, train
+from dno.motion.representation import joints_to_features
+from dno.prior.data import WindowSampler, load_takes, pad_short, write_cache
+from dno.prior.model import ModelConfig
+from dno.prior.prior import load_prior
+from dno.prior.train import TINY, TrainConfig, train
 from tests import synth
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -75,7 +75,7 @@ def test_short_training_run_loss_falls_and_resumes(cache, tmp_path):
 
 
 def test_stop_at_ends_the_run_early_on_the_schedule_of_steps_and_resumes_from_there(cache, tmp_path):
-    from dno.train import _lr
+    from dno.prior.train import _lr
 
     takes = load_takes("train", cache)
     mcfg = ModelConfig(**{**TINY.to_dict(), "num_content": 2, "num_style": 1})
@@ -89,8 +89,8 @@ def test_stop_at_ends_the_run_early_on_the_schedule_of_steps_and_resumes_from_th
 
 
 def test_min_snr_weights_are_one_at_low_noise_and_fall_with_the_snr():
-    from dno.diffusion import ALPHA_BAR
-    from dno.train import snr_weights
+    from dno.prior.diffusion import ALPHA_BAR
+    from dno.prior.train import snr_weights
 
     t = torch.tensor([0, 100, 500, 900, 999])
     assert torch.equal(snr_weights(t, 0.0), torch.ones(5))
@@ -104,7 +104,7 @@ def test_min_snr_weights_are_one_at_low_noise_and_fall_with_the_snr():
 
 
 def test_cond_drop_timestep_shift_size_and_thread_settings_reach_the_run(cache, tmp_path, monkeypatch):
-    from dno.train import main
+    from dno.prior.train import main
 
     threads = torch.get_num_threads()
     monkeypatch.setenv("OMP_NUM_THREADS", "1")  # two runs side by side: the variable wins
@@ -122,7 +122,7 @@ def test_cond_drop_timestep_shift_size_and_thread_settings_reach_the_run(cache, 
 def test_torchrun_two_processes(cache, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
-           "-m", "dno.train", "--tiny", "--cache", str(cache), "--run-dir", str(tmp_path / "ddp"), "--steps", "6",
+           "-m", "dno.prior.train", "--tiny", "--cache", str(cache), "--run-dir", str(tmp_path / "ddp"), "--steps", "6",
            "--batch", "4", "--warmup", "2", "--save-every", "3", "--export", str(tmp_path / "ddp.pt")]
     out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stderr[-2000:]
@@ -131,8 +131,8 @@ def test_torchrun_two_processes(cache, tmp_path):
 
 
 def test_sample_cli_writes_bvh_and_npy(cache, tmp_path):
-    from dno.retarget import load_motion
-    from dno.sample import main as sample_main
+    from dno.motion.retarget import load_motion
+    from dno.prior.sample import main as sample_main
 
     takes = load_takes("train", cache)
     mcfg = ModelConfig(**{**TINY.to_dict(), "num_content": 2, "num_style": 1})
@@ -151,9 +151,9 @@ def test_sample_cli_writes_bvh_and_npy(cache, tmp_path):
 
 
 def test_a_foot_locking_prior_writes_locked_joints_with_their_own_features(cache, tmp_path):
-    from dno.footlock import lock_feet
-    from dno.representation import SLICES, canonical_frame, features_to_joints_np
-    from dno.sample import main as sample_main
+    from dno.motion.footlock import lock_feet
+    from dno.motion.representation import SLICES, canonical_frame, features_to_joints_np
+    from dno.prior.sample import main as sample_main
 
     takes = load_takes("train", cache)
     prior = train(tmp_path / "run", TrainConfig(steps=5, batch=4, warmup=2), TINY, takes, progress=False)
@@ -179,8 +179,8 @@ def test_a_foot_locking_prior_writes_locked_joints_with_their_own_features(cache
 
 
 def test_exported_bvh_reimports_to_the_same_joints(tmp_path):
-    from dno.retarget import canonicalize, load_motion
-    from dno.sample import write_motion_bvh
+    from dno.motion.retarget import canonicalize, load_motion
+    from dno.prior.sample import write_motion_bvh
 
     joints = canonicalize(synth.motion(60, seed=5))
     write_motion_bvh(tmp_path / "m.bvh", joints, synth.offsets())
@@ -189,8 +189,8 @@ def test_exported_bvh_reimports_to_the_same_joints(tmp_path):
 
 
 def test_geo_signal_power_scales_the_geometric_terms_by_the_signal_level_and_leaves_the_feature_term():
-    from dno.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS
-    from dno.train import TrainConfig, losses
+    from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS
+    from dno.prior.train import TrainConfig, losses
     from tests.tiny import tiny_prior
 
     prior = tiny_prior()
@@ -231,7 +231,7 @@ def test_init_starts_a_new_run_from_a_prior_and_resume_wins_over_it(cache, tmp_p
 
 
 def test_sampling_uses_the_priors_timestep_shift_and_decode_stays_even(cache, tmp_path):
-    from dno.diffusion import ddim_sample, ddim_timesteps
+    from dno.prior.diffusion import ddim_sample, ddim_timesteps
 
     takes = load_takes("train", cache)
     prior = train(tmp_path / "run", TrainConfig(steps=3, batch=4, warmup=1, save_every=100), TINY, takes,
@@ -281,8 +281,8 @@ def test_a_resumed_run_keeps_its_own_architecture(cache, tmp_path):
 
 
 def test_foot_height_term_is_the_feet_heights_error_in_centimetres():
-    from dno.skeleton import FOOT_JOINTS
-    from dno.train import TrainConfig, losses
+    from dno.motion.skeleton import FOOT_JOINTS
+    from dno.prior.train import TrainConfig, losses
     from tests.tiny import tiny_prior
 
     prior, preds = tiny_prior(), []
@@ -305,8 +305,8 @@ def test_foot_height_term_is_the_feet_heights_error_in_centimetres():
 
 
 def test_feat_bias_divides_the_root_and_contact_std_only():
-    from dno.prior import BIAS_GROUPS, feature_stats
-    from dno.representation import SLICES
+    from dno.motion.representation import SLICES
+    from dno.prior.prior import BIAS_GROUPS, feature_stats
 
     rng = np.random.default_rng(0)
     feats = [rng.normal(size=(50, 263)).astype(np.float32) for _ in range(2)]
@@ -320,7 +320,7 @@ def test_feat_bias_divides_the_root_and_contact_std_only():
 
 
 def test_a_rescaled_prior_maps_the_same_motion_to_the_same_x0():
-    from dno.prior import bias_scale, rescaled
+    from dno.prior.prior import bias_scale, rescaled
     from tests.tiny import tiny_prior
 
     prior = tiny_prior(3)

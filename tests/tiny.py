@@ -6,13 +6,13 @@ from dataclasses import replace
 
 import torch
 
-from dno.model import Denoiser
-from dno.prior import Prior, feature_stats
-from dno.representation import joints_to_features
-from dno.train import TINY as TINY_TRAIN
+from dno.motion.representation import joints_to_features
+from dno.prior.model import Denoiser
+from dno.prior.prior import Prior, feature_stats
+from dno.prior.train import TINY as TINY_TRAIN
 from tests import synth
 
-TINY = replace(TINY_TRAIN, max_frames=64)  # dno.train's smoke-test size
+TINY = replace(TINY_TRAIN, max_frames=64)  # dno.prior.train's smoke-test size
 
 
 def tiny_prior(seed: int = 0) -> Prior:

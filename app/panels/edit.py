@@ -8,7 +8,7 @@ from app import theme
 from app.panels.common import heading, tip
 from app.shortcuts import shortcut, toggle_pin
 from app.state import AppState
-from dno.skeleton import JOINT_NAMES
+from dno.motion.skeleton import JOINT_NAMES
 
 
 def constraint_frame(c) -> int | None:

@@ -229,6 +229,6 @@ def overlay(state: AppState, origin: tuple[float, float], size: tuple[int, int])
 
 
 def _joint_name(j: int) -> str:
-    from dno.skeleton import JOINT_NAMES
+    from dno.motion.skeleton import JOINT_NAMES
 
     return JOINT_NAMES[j]

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch.utils.checkpoint import checkpoint
 
-from dno.diffusion import ddim_sample, ddim_timesteps
+from dno.prior.diffusion import ddim_sample, ddim_timesteps
 
 ADAM_BETAS = (0.9, 0.999)
 ADAM_EPS = 1e-8
@@ -142,8 +142,8 @@ class DNOResult:
 class DNO:
     """The optimiser state around one latent batch.
 
-    prior: a `dno.prior.Prior` (its `model`, `to_joints`). criterion: anything with
-    `loss(joints (B, F, 22, 3), features (B, F, 263)) -> (B,)` (see dno.criteria); it always sees
+    prior: a `dno.prior.prior.Prior` (its `model`, `to_joints`). criterion: anything with
+    `loss(joints (B, F, 22, 3), features (B, F, 263)) -> (B,)` (see dno.optim.criteria); it always sees
     batches of B, one trial at a time. z_init (B, F, 263). z_start (default z_init) anchors the
     λ_cont term. stop: the criterion `cfg.tol` is checked against (default: `criterion`).
     """

@@ -1,6 +1,6 @@
 """The training set: Bandai takes → canonical joints → HumanML3D features, split, cached, windowed.
 
-`python -m dno.data --build [--data DIR]` parses every take once, derives the canonical skeleton
+`python -m dno.prior.data --build [--data DIR]` parses every take once, derives the canonical skeleton
 from the training takes (assets/skeleton.json), and writes a cache outside git (cache/). Takes are
 kept whole in the cache; windows of 40-196 frames are cut at training time, so short takes count.
 Mirrored copies (left/right swapped) double the data.
@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dno.representation import SLICES, canonical_frame, joints_to_features, mirror_joints
-from dno.skeleton import Skeleton, derive_offsets, to_canonical
+from dno.motion.representation import SLICES, canonical_frame, joints_to_features, mirror_joints
+from dno.motion.skeleton import Skeleton, derive_offsets, to_canonical
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_DATA = ROOT.parent / "shared" / "mocap" / "bandai"
 CACHE = ROOT / "cache" / "bandai_v1.npz"
 MIN_FRAMES, MAX_FRAMES = 40, 196
@@ -65,7 +65,7 @@ def load_raw(paths: list[Path]) -> list[np.ndarray]:
     """Joints (F, 22, 3) of each take at 20 fps, floor at 0, facing +Z; not yet canonical."""
     from tqdm import tqdm
 
-    from dno.retarget import load_motion
+    from dno.motion.retarget import load_motion
 
     return [load_motion(p, canonical=False) for p in tqdm(paths, desc="parse BVH", unit="take")]
 
@@ -156,7 +156,7 @@ def pad_short(features: np.ndarray, min_frames: int = MIN_FRAMES) -> np.ndarray:
 def load_takes(split: str, cache: Path = CACHE) -> Takes:
     """The cached takes of 'train' or 'val' (mirrored copies included); short takes padded."""
     if not cache.exists():
-        raise FileNotFoundError(f"{cache} is missing; run `python -m dno.data --build` first")
+        raise FileNotFoundError(f"{cache} is missing; run `python -m dno.prior.data --build` first")
     z = np.load(cache)
     keep = np.flatnonzero(z["is_train"] == (split == "train"))
     offsets = z["offsets"] if "offsets" in z else Skeleton.load().offsets

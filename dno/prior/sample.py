@@ -1,4 +1,4 @@
-"""Sample motions from the prior: `python -m dno.sample --n 8 --frames 120 [--content walk
+"""Sample motions from the prior: `python -m dno.prior.sample --n 8 --frames 120 [--content walk
 --style elderly] --out DIR` writes, per sample, a BVH of the 22-joint skeleton and .npy files of
 joints (F, 22, 3) and features (F, 263)."""
 
@@ -9,14 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
-from dno.prior import Prior, load_prior  # noqa: F401  (re-exported for scripts and benchmarks)
-from dno.representation import joints_to_features
-from dno.skeleton import FPS, JOINT_NAMES, PARENTS, ik
+from dno.motion.representation import joints_to_features
+from dno.motion.skeleton import FPS, JOINT_NAMES, PARENTS, ik
+from dno.prior.prior import Prior, load_prior  # noqa: F401  (re-exported for scripts and benchmarks)
 
 
 def write_motion_bvh(path: Path, joints: np.ndarray, offsets: np.ndarray) -> None:
     """Joints (F, 22, 3) on the canonical skeleton → BVH with rotations from IK."""
-    from dno.bvh import write_bvh
+    from dno.motion.bvh import write_bvh
 
     write_bvh(path, list(JOINT_NAMES), list(PARENTS), offsets, joints[:, 0], ik(joints, offsets), 1.0 / FPS)
 
@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--ddim-steps", type=int, default=None, help="default: the prior's own")
     ap.add_argument("--guidance", type=float, default=2.0, help="classifier-free guidance scale")
-    ap.add_argument("--no-foot-lock", action="store_true", help="the chain's joints as they are (see dno.footlock)")
+    ap.add_argument("--no-foot-lock", action="store_true", help="the chain's joints as they are (see dno.motion.footlock)")
     ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default assets/prior.pt)")
     ap.add_argument("--out", type=Path, default=Path("out/samples"))
     args = ap.parse_args(argv)

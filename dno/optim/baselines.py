@@ -15,10 +15,10 @@ import numpy as np
 import torch
 from scipy.ndimage import gaussian_filter1d
 
-from dno.criteria import Criterion
-from dno.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, ddim_sample, ddim_timesteps, q_sample
-from dno.representation import joints_to_features
-from dno.skeleton import PARENTS
+from dno.motion.representation import joints_to_features
+from dno.motion.skeleton import PARENTS
+from dno.optim.criteria import Criterion
+from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, ddim_sample, ddim_timesteps, q_sample
 
 
 def _guide(prior, criterion: Criterion, x0: torch.Tensor, scale: float, iters: int, normalize: bool) -> torch.Tensor:

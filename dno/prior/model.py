@@ -20,8 +20,8 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
-from dno.diffusion import ALPHA_BAR
-from dno.representation import FEATURE_DIM
+from dno.motion.representation import FEATURE_DIM
+from dno.prior.diffusion import ALPHA_BAR
 
 OUTPUTS = ("v", "x0")
 CONDITIONINGS = ("adaln", "token")

@@ -1,4 +1,4 @@
-"""Train the motion prior: `python -m dno.train [--run-dir runs/prior] [--steps N] [--tiny]`.
+"""Train the motion prior: `python -m dno.prior.train [--run-dir runs/prior] [--steps N] [--tiny]`.
 
 x0-prediction with a feature MSE plus geometric losses on the recovered joints (positions,
 velocities, accelerations, foot contact), each expressed in a unit where it matters (see
@@ -20,12 +20,12 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from dno.data import CACHE, Takes, WindowSampler, load_takes
-from dno.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample, shifted_steps
-from dno.model import CONDITIONINGS, Denoiser, ModelConfig
-from dno.prior import Prior, bias_scale, feature_stats, load_prior, rescaled
-from dno.representation import SLICES
-from dno.skeleton import FOOT_JOINTS
+from dno.motion.representation import SLICES
+from dno.motion.skeleton import FOOT_JOINTS
+from dno.prior.data import CACHE, Takes, WindowSampler, load_takes
+from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample, shifted_steps
+from dno.prior.model import CONDITIONINGS, Denoiser, ModelConfig
+from dno.prior.prior import Prior, bias_scale, feature_stats, load_prior, rescaled
 
 
 @dataclass(frozen=True)
@@ -143,8 +143,8 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
 
     `init`: a fresh run starts from these weights (model and EMA) and statistics, with a new
     optimiser and step 0: a fine-tuning phase. A run that has a checkpoint resumes it instead.
-    `feat_bias`: a new run's normalisation (`dno.prior.feature_stats`); with `init`, the init's
-    statistics and weights are rescaled to it (`dno.prior.rescaled`) from the bias they had.
+    `feat_bias`: a new run's normalisation (`dno.prior.prior.feature_stats`); with `init`, the init's
+    statistics and weights are rescaled to it (`dno.prior.prior.rescaled`) from the bias they had.
     """
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
@@ -220,12 +220,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--run-dir", type=Path, default=Path("runs/prior"), help="run folder (resumes from last.pt)")
     ap.add_argument("--export", type=Path, default=None, help="write the EMA prior (fp16) here when done")
     ap.add_argument("--timestep-shift", type=float, default=1.0,
-                    help="DDIM spacing shift the exported prior samples with (dno.diffusion.ddim_timesteps)")
+                    help="DDIM spacing shift the exported prior samples with (dno.prior.diffusion.ddim_timesteps)")
     ap.add_argument("--sample-steps", type=int, default=0,
                     help="DDIM steps the exported prior samples with (0: its ddim_steps, which DNO uses)")
     ap.add_argument("--foot-lock", action="store_true",
-                    help="the exported prior's samples end with foot locking (dno.footlock)")
-    ap.add_argument("--cache", type=Path, default=CACHE, help="preprocessed takes (python -m dno.data --build)")
+                    help="the exported prior's samples end with foot locking (dno.motion.footlock)")
+    ap.add_argument("--cache", type=Path, default=CACHE, help="preprocessed takes (python -m dno.prior.data --build)")
     ap.add_argument("--init", type=Path, default=None,
                     help="start a new run from this prior's weights (a fine-tuning phase; ignored when resuming)")
     ap.add_argument("--feat-bias", type=float, default=1.0,
@@ -234,7 +234,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--tiny", action="store_true", help="a tiny model for smoke tests")
     ap.add_argument("--unconditional", action="store_true", help="no content/style labels")
     ap.add_argument("--conditioning", choices=CONDITIONINGS, default=ModelConfig.conditioning,
-                    help="how the step and labels reach the transformer (dno.model; a new run only)")
+                    help="how the step and labels reach the transformer (dno.prior.model; a new run only)")
     ap.add_argument("--cond-drop", type=float, default=ModelConfig.cond_drop,
                     help="classifier-free dropout probability of the labels (the unconditional model's share)")
     ap.add_argument("--contents", nargs="+", default=None,

@@ -17,7 +17,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from dno.skeleton import NUM_JOINTS
+from dno.motion.skeleton import NUM_JOINTS
 
 REGISTRY: dict[str, type[Criterion]] = {}
 AXES = {"xz": (0, 2), "xyz": (0, 1, 2), "xy": (0, 1), "y": (1,)}

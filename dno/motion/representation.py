@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from scipy.ndimage import gaussian_filter1d
 
-from dno.skeleton import FOOT_JOINTS, NUM_JOINTS, ik
+from dno.motion.skeleton import FOOT_JOINTS, NUM_JOINTS, ik
 
 FEATURE_DIM = 263
 SLICES = {
@@ -121,7 +121,7 @@ def features_to_joints_np(features: np.ndarray) -> np.ndarray:
 
 def mirror_joints(joints: np.ndarray) -> np.ndarray:
     """Left/right mirror (x → −x, swap sides) of joints (..., 22, 3)."""
-    from dno.skeleton import MIRROR_PERM
+    from dno.motion.skeleton import MIRROR_PERM
 
     out = joints[..., list(MIRROR_PERM), :].copy()
     out[..., 0] *= -1

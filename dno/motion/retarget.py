@@ -1,13 +1,13 @@
 """From a BVH skeleton to the 22 HumanML3D joints, in metres, 20 fps, canonical placement.
 
 The pipeline (`load_motion` runs all of it, `retarget` all but reading):
-1. global joint positions of the source skeleton (dno.bvh), in file units;
+1. global joint positions of the source skeleton (dno.motion.bvh), in file units;
 2. a joint map: each of the 22 t2m joints is one source joint or a weighted point between several
    (e.g. Bandai's spine3 is the midpoint of Chest and Neck), applied as one (22, J) matrix;
 3. units to metres: detected from the skeleton's size (metres, centimetres, millimetres, inches or
    the CMU/cgspeed unit of 0.0254/0.45 m) unless `scale=` is given;
 4. resampling to 20 fps by linear interpolation of positions;
-5. optionally, the canonical skeleton (`dno.skeleton.to_canonical` with assets/skeleton.json);
+5. optionally, the canonical skeleton (`dno.motion.skeleton.to_canonical` with assets/skeleton.json);
 6. `canonicalize`: floor at y = 0, first-frame root at the xz origin, first frame facing +Z.
 The source must be Y-up, as the Bandai and CMU/cgspeed files are.
 """
@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dno.bvh import Bvh, read_bvh
-from dno.skeleton import FPS, JOINT_NAMES, Skeleton, to_canonical
+from dno.motion.bvh import Bvh, read_bvh
+from dno.motion.skeleton import FPS, JOINT_NAMES, Skeleton, to_canonical
 
 # A t2m joint is a source joint name, or a weighted point ((name, weight), ...) with weights summing to 1.
 JointSpec = str | tuple[tuple[str, float], ...]
@@ -54,7 +54,7 @@ CMU_MAP: dict[str, JointSpec] = {
     "left_collar": (("LeftShoulder", 0.5), ("LeftArm", 0.5)),
     "right_collar": (("RightShoulder", 0.5), ("RightArm", 0.5)),
 }
-# Files this project writes (dno.bvh.write_bvh with dno.skeleton.JOINT_NAMES).
+# Files this project writes (dno.motion.bvh.write_bvh with dno.motion.skeleton.JOINT_NAMES).
 T2M_MAP: dict[str, JointSpec] = {name: name for name in JOINT_NAMES}
 MAPS: dict[str, dict[str, JointSpec]] = {"bandai": BANDAI_MAP, "cmu": CMU_MAP, "t2m": T2M_MAP}
 
@@ -91,14 +91,14 @@ def detect_skeleton(names: Sequence[str]) -> str:
     known = "; ".join(f"{m} (missing {', '.join(_missing(names, jm)[:6])})" for m, jm in MAPS.items())
     raise ValueError(f"the BVH joints ({', '.join(names[:10])}{', ...' if len(names) > 10 else ''}) match no "
                      f"built-in skeleton map: {known}. Pass joint_map={{t2m joint name: source joint name "
-                     f"or ((name, weight), ...)}} for all 22 names in dno.skeleton.JOINT_NAMES")
+                     f"or ((name, weight), ...)}} for all 22 names in dno.motion.skeleton.JOINT_NAMES")
 
 
 def map_matrix(names: Sequence[str], joint_map: JointMap) -> np.ndarray:
     """(22, J) weights: t2m joints = W @ source joints. Raises ValueError naming what is missing."""
     absent = sorted(set(JOINT_NAMES) - set(joint_map))
     if absent:
-        raise ValueError(f"joint_map lacks the t2m joints {absent}; map all 22 names in dno.skeleton.JOINT_NAMES")
+        raise ValueError(f"joint_map lacks the t2m joints {absent}; map all 22 names in dno.motion.skeleton.JOINT_NAMES")
     index = {_key(n): j for j, n in enumerate(names)}
     missing = _missing(names, joint_map)
     if missing:

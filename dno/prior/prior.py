@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dno.diffusion import ddim_sample, ddim_timesteps
-from dno.model import Denoiser, ModelConfig
-from dno.representation import FEATURE_DIM, SLICES, features_to_joints
+from dno.motion.representation import FEATURE_DIM, SLICES, features_to_joints
+from dno.prior.diffusion import ddim_sample, ddim_timesteps
+from dno.prior.model import Denoiser, ModelConfig
 
-ASSET = Path(__file__).resolve().parent.parent / "assets" / "prior.pt"
+ASSET = Path(__file__).resolve().parents[2] / "assets" / "prior.pt"
 
 
 # HumanML3D's `feat_bias` groups: their std is divided by the bias, so in normalised space the root
@@ -56,14 +56,14 @@ class Prior:
     style_names: list[str]
     ddim_steps: int = 10
     info: dict | None = None
-    # The DDIM spacing of `sample` (`dno.diffusion.ddim_timesteps`' shift): > 1 spends more of the
+    # The DDIM spacing of `sample` (`dno.prior.diffusion.ddim_timesteps`' shift): > 1 spends more of the
     # steps at the low SNR where a sample drawn from noise picks its mode. `decode`, the map DNO
-    # optimises through (and dno.optimize, editing), stays evenly spaced: there z is optimised.
+    # optimises through (and dno.optim.optimize, editing), stays evenly spaced: there z is optimised.
     timestep_shift: float = 1.0
     # DDIM steps of `sample` (0: ddim_steps). A sample from noise gains from more steps where it picks
     # its mode, while DNO, which back-propagates through every step, keeps ddim_steps.
     sample_steps: int = 0
-    # `sample` ends with `dno.footlock.lock_feet` on the contacts the model predicts: its walks glide
+    # `sample` ends with `dno.motion.footlock.lock_feet` on the contacts the model predicts: its walks glide
     # (the chain's feet slide under a travelling body), and two-bone leg IK holds each foot in
     # contact on one spot. `sample_features`, `decode` and everything DNO does see the chain alone.
     foot_lock: bool = False
@@ -124,7 +124,7 @@ class Prior:
     def joints_of(self, x: torch.Tensor, foot_lock: bool) -> np.ndarray:
         """Normalised features (n, F, 263) → joints (n, F, 22, 3) float32, the feet locked on the
         features' own contacts when foot_lock."""
-        from dno.footlock import lock_feet
+        from dno.motion.footlock import lock_feet
 
         with torch.no_grad():
             joints = self.to_joints(x).numpy()
@@ -173,7 +173,7 @@ def load_prior(path: Path | str | None = None) -> Prior:
     """
     path = Path(path or ASSET)
     if not path.exists():
-        raise FileNotFoundError(f"no prior at {path}; train one with `python -m dno.train` or pass --ckpt")
+        raise FileNotFoundError(f"no prior at {path}; train one with `python -m dno.prior.train` or pass --ckpt")
     ck = torch.load(path, map_location="cpu", weights_only=False)
     model = Denoiser(ModelConfig.from_dict(ck["model_config"]))
     weights = ck["ema"] if "ema" in ck else ck["model"]

@@ -2,7 +2,7 @@
 
 Every builder returns a `Task`; `solve(prior, task)` runs it. Joints are (B, F, 22, 3) metres in
 the prior's canonical placement (frame 0's pelvis at the xz origin facing +Z, as
-`dno.representation.features_to_joints` decodes every latent), e.g. `dno.data.windows_from_files`.
+`dno.motion.representation.features_to_joints` decodes every latent), e.g. `dno.prior.data.windows_from_files`.
 Defaults follow the paper (Karunratanakul et al. 2024, sec. 4-5 and appendix B): lr 0.05, 50
 warm-up steps, cosine decay, λ_decorr 1e3; ~300 steps for edits, 500 for refinement-like tasks,
 1000 for blending.
@@ -16,11 +16,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from dno.criteria import ContentPreservation, Criterion, Jerk, JointTarget, KeyframePose, Obstacles, RootPath
-from dno.diffusion import ddim_invert, ddim_timesteps
-from dno.optimize import DNO, DNOConfig, DNOResult, StepInfo
-from dno.representation import FEATURE_DIM, heading, joints_to_features
-from dno.skeleton import NUM_JOINTS
+from dno.motion.representation import FEATURE_DIM, heading, joints_to_features
+from dno.motion.skeleton import NUM_JOINTS
+from dno.optim.criteria import ContentPreservation, Criterion, Jerk, JointTarget, KeyframePose, Obstacles, RootPath
+from dno.optim.optimize import DNO, DNOConfig, DNOResult, StepInfo
+from dno.prior.diffusion import ddim_invert, ddim_timesteps
 
 JOINT_SETS: dict[int, tuple[int, ...]] = {
     6: (0, 10, 11, 15, 20, 21),  # pelvis, feet, head, wrists
@@ -73,10 +73,10 @@ def solve(prior, task: Task, callback: Callable[[StepInfo], bool | None] | None 
 
 
 def point_rows(criterion: Criterion, sample: int = 0, max_rows: int = 400):
-    """The Gauss-Newton rows (dno.gauss_newton.Residuals) of a point criterion for one sample: every
+    """The Gauss-Newton rows (dno.optim.gauss_newton.Residuals) of a point criterion for one sample: every
     joint and axis of a KeyframePose (global, not relative), or the masked entries of a JointTarget;
     None for other criteria or more than max_rows rows."""
-    from dno.gauss_newton import Residuals, keyframe_rows
+    from dno.optim.gauss_newton import Residuals, keyframe_rows
 
     if isinstance(criterion, KeyframePose) and not criterion.relative:
         poses = criterion.poses if criterion.poses.ndim == 3 else criterion.poses[sample]
@@ -92,10 +92,10 @@ def point_rows(criterion: Criterion, sample: int = 0, max_rows: int = 400):
 
 
 def polish(prior, task: Task, result: DNOResult, iterations: int = 8, denoiser=None) -> DNOResult:
-    """Gauss-Newton steps (dno.gauss_newton.solve_points) on the task's point constraints after DNO:
+    """Gauss-Newton steps (dno.optim.gauss_newton.solve_points) on the task's point constraints after DNO:
     DNO finds the motion, these steps pin its key poses or targets down (not in the paper). Samples
     whose criterion has no point rows are left as they are."""
-    from dno.gauss_newton import solve_points
+    from dno.optim.gauss_newton import solve_points
 
     crit = task.stop or task.criterion
     dno = DNO(prior, crit, result.z[:1], task.cfg, denoiser=denoiser)
@@ -214,7 +214,7 @@ def inbetween(start: np.ndarray, end: np.ndarray, frames: int, hold: int = 1, se
 
 
 def _turn(v: np.ndarray, phi: float) -> np.ndarray:
-    """Rotate points v (..., 3) about +Y by phi (the heading convention of dno.representation)."""
+    """Rotate points v (..., 3) about +Y by phi (the heading convention of dno.motion.representation)."""
     c, s = np.cos(phi), np.sin(phi)
     return np.stack([v[..., 0] * c + v[..., 2] * s, v[..., 1], -v[..., 0] * s + v[..., 2] * c], axis=-1)
 

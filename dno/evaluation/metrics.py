@@ -1,7 +1,7 @@
 """Motion quality metrics that need no trained evaluator (numpy / scipy only).
 
 Every function takes joints (N, F, 22, 3) or a single motion (F, 22, 3), in metres, Y up, 20 fps,
-on the 22-joint t2m skeleton of `dno.skeleton`.
+on the 22-joint t2m skeleton of `dno.motion.skeleton`.
 
 - `foot_skating_ratio`: the DNO / GMD definition (see its docstring for the joints used).
 - `jitter`: mean norm of the third finite difference × fps³ (m/s³).
@@ -21,7 +21,7 @@ import numpy as np
 from scipy import linalg
 from scipy.ndimage import uniform_filter1d
 
-from dno.skeleton import FPS, MIRROR_PERM, NUM_JOINTS, PARENTS
+from dno.motion.skeleton import FPS, MIRROR_PERM, NUM_JOINTS, PARENTS
 
 SKATE_HEIGHT = 0.05  # m: a foot below this in two consecutive frames is in contact
 SKATE_SPEED = 0.5  # m/s: contact with horizontal speed (and its 5-frame average) above this skates

@@ -48,7 +48,7 @@ PRIMARY_CHILD = {0: 3, 1: 4, 2: 5, 3: 6, 4: 7, 5: 8, 6: 9, 7: 10, 8: 11, 9: 12, 
 # Joints whose rotation is a full frame: (primary child, (left child, right child)).
 FRAME_JOINTS = {0: (3, (1, 2)), 9: (12, (13, 14))}
 
-_ASSET = Path(__file__).resolve().parent.parent / "assets" / "skeleton.json"
+_ASSET = Path(__file__).resolve().parents[2] / "assets" / "skeleton.json"
 
 
 def children(j: int) -> list[int]:
@@ -73,7 +73,7 @@ class Skeleton:
     @staticmethod
     def load(path: Path = _ASSET) -> Skeleton:
         if not path.exists():
-            raise FileNotFoundError(f"{path} is missing; run `python -m dno.data --build` to derive it")
+            raise FileNotFoundError(f"{path} is missing; run `python -m dno.prior.data --build` to derive it")
         return Skeleton(np.asarray(json.loads(path.read_text())["offsets"], dtype=np.float64))
 
 

@@ -1,10 +1,10 @@
 """Evaluate DNO and the baselines on the paper's tasks, on validation clips read from BVH.
 
-    python -m dno.evaluate --task {refinement,completion,inbetween,blend,edit} [--joints 6|8|10]
+    python -m dno.evaluation.evaluate --task {refinement,completion,inbetween,blend,edit} [--joints 6|8|10]
         [--noise 0.05] --methods dno,lgd,sdedit,raw,smooth,noprior --data DIR --clips N --seed S
         --json OUT [--ckpt FILE] [--ddim-steps K] [--steps N] [--lr LR] [--warmup W]
 
-Clips are `--frames`-frame windows of the validation takes of DIR (`dno.data.split_files`), through
+Clips are `--frames`-frame windows of the validation takes of DIR (`dno.prior.data.split_files`), through
 the project's BVH pipeline. Columns (the paper's): MPJPE (cm) on the observed joints against the
 ground truth (refinement: the clean clip; completion: the observed joints; in-betweening: the
 key poses; blending: the targets outside the transition window; edit: all joints against the
@@ -17,7 +17,7 @@ A method that does not apply to a task (e.g. SDEdit without a full input motion)
 "dnofoot" (not in the paper) is DNO with `FootSkating + Grounded` (weight --foot-weight each) added
 to the criterion: no sliding foot in contact, and some foot on the floor (not hovering) at every frame.
 "dnogn" (not in the paper) is DNO followed by --gn-iterations Gauss-Newton steps on the task's point
-constraints (key poses, sparse joint targets; `dno.tasks.polish`), where it has any.
+constraints (key poses, sparse joint targets; `dno.optim.tasks.polish`), where it has any.
 """
 
 from __future__ import annotations
@@ -33,9 +33,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from dno import baselines, metrics, tasks
-from dno.criteria import Criterion, FootSkating, Grounded, JointTarget, RootPath
-from dno.skeleton import NUM_JOINTS, fk
+from dno.evaluation import metrics
+from dno.motion.skeleton import NUM_JOINTS, fk
+from dno.optim import baselines, tasks
+from dno.optim.criteria import Criterion, FootSkating, Grounded, JointTarget, RootPath
 
 TASKS = ("refinement", "completion", "inbetween", "blend", "edit")
 METHODS = ("dno", "dnofoot", "dnogn", "lgd", "sdedit", "raw", "smooth", "noprior")
@@ -57,7 +58,7 @@ class Problem:
 def load_clips(data: Path, frames: int, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """(n validation clips (n, frames, 22, 3), training windows (M, frames, 22, 3) for FID)."""
     from bench.prior import cached_windows  # the benchmark's shared on-disk window cache
-    from dno.data import split_files
+    from dno.prior.data import split_files
 
     paths = sorted(list(data.rglob("*.bvh")) + list(data.rglob("*.bvh.gz")))
     if not paths:
@@ -280,7 +281,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> None:
     args = parse(argv)
-    from dno.prior import load_prior
+    from dno.prior.prior import load_prior
 
     torch.set_num_threads(args.threads)
     prior = load_prior(args.ckpt)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from dno.skeleton import FOOT_JOINTS
+from dno.motion.skeleton import FOOT_JOINTS
 
 LEGS = ((1, 4, 7, 10), (2, 5, 8, 11))  # (hip, knee, ankle, toe) of the left and right leg
 CONTACT_THRESHOLD = 0.5  # a contact feature above this is a contact

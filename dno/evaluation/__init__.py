@@ -1,0 +1,1 @@
+"""Evaluation: motion metrics (FID, skating, jitter, ...) and the paper's task evaluation."""
