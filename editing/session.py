@@ -33,6 +33,7 @@ from editing.autosave import Autosaver
 from editing.core import Core, Event, Snapshot
 from editing.history import DEFAULT_LIMIT_BYTES, History, latent_array
 from editing.motion import EditError, Motion, Settings, joint_index
+from editing.rig import Rig, rig_of
 from editing.worker import Command, Gate, Worker
 
 log = logging.getLogger(__name__)
@@ -62,6 +63,7 @@ class Session:
         self._errors: list[EditError] = []
         self._obstacles = itertools.count(1)
         self._prior_id: str | None = None
+        self._rig: Rig | None = None
         fixed = Path(autosave) if isinstance(autosave, (str, Path)) else None
         self._autosaver = Autosaver(fixed) if autosave else None
         self._recovered: Path | None = None
@@ -119,6 +121,13 @@ class Session:
             raise
         numbers = [int(c.id.split(":")[1]) for e in proj.entries for c in e.constraints if c.kind == "obstacle"]
         self._obstacles = itertools.count(max(numbers, default=0) + 1)
+
+    @property
+    def rig(self) -> Rig:
+        """The skeleton, frame rate, window length and label names this session edits with."""
+        if self._rig is None:
+            self._rig = rig_of(self.prior)
+        return self._rig
 
     @property
     def prior_id(self) -> str:
