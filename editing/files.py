@@ -16,7 +16,6 @@ import json
 import os
 import tempfile
 import tokenize
-import warnings
 import zipfile
 import zlib
 from collections.abc import Callable
@@ -178,49 +177,18 @@ def export_bvh(path: str | Path, motion: Motion, offsets: np.ndarray, unit: str 
 def _write_exact_bvh(path: Path, joints: np.ndarray, rotations: np.ndarray, offsets: np.ndarray, unit: str) -> None:
     """BVH with 6 channels on every joint: translation t_j = G_parent^T (p_j - p_parent) and the local
     rotation (ZYX Euler), so that FK gives back joints (F, 22, 3) exactly."""
-    import gzip
-
-    from scipy.spatial.transform import Rotation
-
+    from dno.motion.bvh import write_bvh
     from dno.motion.skeleton import FPS, JOINT_NAMES, PARENTS
 
-    scale = {"m": 1.0, "cm": 100.0}.get(unit)
-    if scale is None:
+    if unit not in ("m", "cm"):
         raise EditError(f"unit must be 'm' or 'cm', got {unit!r}")
     glob = [rotations[:, 0]]
     for j in range(1, len(PARENTS)):
         glob.append(glob[PARENTS[j]] @ rotations[:, j])
-    kids = [[c for c, p in enumerate(PARENTS) if p == j] for j in range(len(PARENTS))]
-    lines, order = ["HIERARCHY"], []
-
-    def joint(j: int, depth: int) -> None:
-        pad = "  " * depth
-        order.append(j)
-        lines.extend([f"{pad}{'ROOT' if j == 0 else 'JOINT'} {JOINT_NAMES[j]}", pad + "{",
-                      f"{pad}  OFFSET " + " ".join(f"{v * scale:.6f}" for v in offsets[j]),
-                      f"{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"])
-        if not kids[j]:
-            end = offsets[j] * 0.25 * scale
-            lines.extend([f"{pad}  End Site", pad + "  {", f"{pad}    OFFSET {end[0]:.6f} {end[1]:.6f} {end[2]:.6f}",
-                          pad + "  }"])
-        for c in kids[j]:
-            joint(c, depth + 1)
-        lines.append(pad + "}")
-
-    joint(0, 0)
-    cols = []
-    for j in order:
-        p = PARENTS[j]
-        t = joints[:, 0] if j == 0 else np.einsum("fji,fj->fi", glob[p], joints[:, j] - joints[:, p])
-        with warnings.catch_warnings():  # at gimbal lock scipy picks one of the equivalent angle sets
-            warnings.simplefilter("ignore", UserWarning)
-            cols += [t * scale, Rotation.from_matrix(rotations[:, j]).as_euler("ZYX", degrees=True)]
-    values = np.concatenate(cols, axis=1)
-    lines += ["MOTION", f"Frames: {len(values)}", f"Frame Time: {1.0 / FPS:.8f}"]
-    body = "\n".join(lines) + "\n" + "\n".join(" ".join(f"{v:.6f}" for v in row) for row in values) + "\n"
-    opener = gzip.open if path.suffix == ".gz" else open
-    with opener(path, "wt") as f:
-        f.write(body)
+    translations = np.stack([joints[:, 0]] + [np.einsum("fji,fj->fi", glob[p], joints[:, j] - joints[:, p])
+                                              for j, p in enumerate(PARENTS) if j > 0], axis=1)
+    write_bvh(path, JOINT_NAMES, PARENTS, offsets, joints[:, 0], rotations, 1.0 / FPS, unit=unit,
+              translations=translations)
 
 
 def export_npy(path: str | Path, motion: Motion, features: bool = False) -> Path:

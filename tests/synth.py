@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dno.motion.skeleton import FRAME_JOINTS, NUM_JOINTS, REST_DIRECTIONS, fk
+from dno.motion.skeleton import FRAME_JOINTS, NUM_JOINTS, REST_DIRECTIONS, fk, ik
 
 
 def offsets() -> np.ndarray:
@@ -34,3 +34,14 @@ def motion(frames: int = 60, seed: int = 0, speed: float = 1.0) -> np.ndarray:
     joints = fk(rots, root, offsets())
     joints[..., 1] -= joints[..., 1].min()
     return joints
+
+
+def still(frames: int = 40, seed: int = 0) -> np.ndarray:
+    """Joints (frames, 22, 3) float32: frame 0 of `motion(seed=seed)` held still."""
+    return np.repeat(motion(1, seed)[:1], frames, axis=0).astype(np.float32)
+
+
+def on_skeleton(frames: int, offsets: np.ndarray, seed: int = 0) -> np.ndarray:
+    """Joints (frames, 22, 3) float32 exactly on `offsets` (22, 3): FK of the IK of `motion(frames, seed)`."""
+    joints = motion(frames, seed)
+    return fk(ik(joints, offsets), joints[:, 0], offsets).astype(np.float32)

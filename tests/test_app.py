@@ -16,7 +16,6 @@ from app.headless import HeadlessStudio
 from app.host import DefaultMotion, Host
 from app.panels import files
 from render import HeadlessUnavailable, Palette, create_headless_context
-from tests.test_session import tiny_session
 
 F = 40
 SIZE = (1100, 640)
@@ -34,9 +33,8 @@ def gl():
 
 
 @pytest.fixture
-def hs(gl, tmp_path, monkeypatch):
-    monkeypatch.setenv("DNO_STUDIO_CONFIG", str(tmp_path / "config"))
-    session = tiny_session()
+def hs(gl, project_paths, tiny_session):
+    session = tiny_session()  # recent files and autosaves go to project_paths, under tmp_path
     host = Host.ready(session, default=DefaultMotion(seed=1, frames=F, content=None))
     studio = HeadlessStudio(host, SIZE, ctx=gl)
     studio.settle()
@@ -310,7 +308,7 @@ def test_open_a_bvh_drag_draw_a_path_undo_both_play_and_export(hs, tmp_path):
     assert (tmp_path / "result.bvh").read_text().startswith("HIERARCHY")
 
 
-def test_a_high_dpi_framebuffer_keeps_picking_and_drawing_in_window_coordinates(gl):
+def test_a_high_dpi_framebuffer_keeps_picking_and_drawing_in_window_coordinates(gl, tiny_session):
     session = tiny_session()
     host = Host.ready(session, default=DefaultMotion(seed=1, frames=F, content=None))
     with HeadlessStudio(host, (900, 560), ctx=gl, scale=2.0) as hs:

@@ -15,8 +15,6 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from tests.tiny import tiny_prior
-
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -40,14 +38,12 @@ def xvfb():
     proc.wait(10)
 
 
-def test_the_window_opens_drags_a_joint_and_saves_a_screenshot(xvfb, tmp_path):
-    prior = tmp_path / "tiny.pt"
-    tiny_prior().save(prior)
+def test_the_window_opens_drags_a_joint_and_saves_a_screenshot(xvfb, tmp_path, tiny_prior_file):
     out = tmp_path / "window.png"
     env = {**os.environ, "DISPLAY": xvfb, "PYTHONPATH": str(ROOT), "DNO_STUDIO_CONFIG": str(tmp_path / "cfg"),
            "DNO_STUDIO_AUTOSAVE": str(tmp_path / "autosave")}
     env.pop("WAYLAND_DISPLAY", None)
-    run = subprocess.run([sys.executable, "-m", "app.smoke", "--prior", str(prior), "--out", str(out)],
+    run = subprocess.run([sys.executable, "-m", "app.smoke", "--prior", str(tiny_prior_file), "--out", str(out)],
                          env=env, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-4000:]
     result = json.loads(run.stdout.strip().splitlines()[-1])

@@ -11,7 +11,7 @@ import torch
 
 from dno.motion.bvh import read_bvh
 from dno.motion.representation import canonical_frame
-from dno.motion.skeleton import NUM_JOINTS, fk
+from dno.motion.skeleton import NUM_JOINTS
 from dno.optim.criteria import JointTarget, Obstacles
 from editing import constraints as cons
 from editing import files
@@ -130,14 +130,6 @@ def test_project_round_trip_and_damaged_projects(tmp_path):
         files.load_project(tmp_path / "other.dno")
 
 
-def _on_skeleton(frames: int, offsets: np.ndarray, seed: int = 0) -> np.ndarray:
-    """A motion exactly on `offsets`: FK of the IK of a synthetic motion."""
-    from dno.motion.skeleton import ik
-
-    j = synth.motion(frames, seed)
-    return fk(ik(j, offsets), j[:, 0], offsets).astype(np.float32)
-
-
 def _wobbly(frames: int, offsets: np.ndarray) -> np.ndarray:
     """A motion whose bones change length from frame to frame by up to ±10 %, as decoded motions' do."""
     from dno.motion.skeleton import PARENTS, ik
@@ -156,7 +148,7 @@ def _wobbly(frames: int, offsets: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("exact", [True, False])
 def test_exported_bvh_reimports_to_the_same_joints_within_1cm(tmp_path, exact):
     offsets = synth.offsets()
-    joints = _wobbly(40, offsets) if exact else _on_skeleton(40, offsets)  # a classic rig needs true bones
+    joints = _wobbly(40, offsets) if exact else synth.on_skeleton(40, offsets)  # a classic rig needs true bones
     motion = Motion(joints, np.zeros((40, 263)))
     path = files.export_bvh(tmp_path / "out.bvh", motion, offsets, exact=exact)
     raw = read_bvh(path)
@@ -181,7 +173,7 @@ def test_a_classic_rig_export_of_wobbly_bones_is_off_which_is_why_exact_is_the_d
 
 def test_read_motion_accepts_features_and_joints_npy(tmp_path):
     offsets = synth.offsets()
-    joints = _on_skeleton(30, offsets)
+    joints = synth.on_skeleton(30, offsets)
     np.save(tmp_path / "j.npy", joints)
     from dno.motion.representation import joints_to_features
 
@@ -197,12 +189,11 @@ def test_read_motion_accepts_features_and_joints_npy(tmp_path):
         files.read_motion(tmp_path / "cm.npy", offsets, 196)
 
 
-def test_a_windowed_run_changes_only_the_latent_frames_near_the_edit():
+def test_a_windowed_run_changes_only_the_latent_frames_near_the_edit(tiny_prior):
     from editing.engine import Run, decode_motion, edit_problem
     from editing.motion import EditConfig
-    from tests.tiny import tiny_prior
 
-    prior = tiny_prior()
+    prior = tiny_prior
     settings = Settings(ddim_steps=2, edit=EditConfig(window=3, tol_cm=0.0, max_steps=4))
     z = np.random.default_rng(0).normal(size=(F, 263)).astype(np.float32)
     motion = decode_motion(prior, z, settings)

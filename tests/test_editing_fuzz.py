@@ -17,8 +17,6 @@ from editing import EditError
 from editing.files import export_bvh, read_motion
 from editing.motion import Motion
 from tests import synth
-from tests.test_editing import _on_skeleton
-from tests.test_session import tiny_session
 
 OFFSETS = synth.offsets()
 GARBAGE = ("nan", "inf", "-inf", "1e309", "-", "{", "}", "JOINT", "ROOT", "End", "Site", "", "x", "9" * 40, "-1",
@@ -27,7 +25,7 @@ GARBAGE = ("nan", "inf", "-inf", "1e309", "-", "{", "}", "JOINT", "ROOT", "End",
 
 def _valid_bvh() -> str:
     with tempfile.TemporaryDirectory() as d:
-        path = export_bvh(Path(d) / "ok.bvh", Motion(_on_skeleton(12, OFFSETS), np.zeros((12, 263))), OFFSETS)
+        path = export_bvh(Path(d) / "ok.bvh", Motion(synth.on_skeleton(12, OFFSETS), np.zeros((12, 263))), OFFSETS)
         return path.read_text()
 
 
@@ -92,13 +90,13 @@ def broken_npy(draw) -> bytes:
         dtype = draw(st.sampled_from(("complex64", "U3", "bool", "datetime64[s]", "S2")))
         np.save(buf, np.zeros((10, 22, 3), dtype))
     elif kind == "values":
-        a = _on_skeleton(10, OFFSETS)
+        a = synth.on_skeleton(10, OFFSETS)
         a[draw(st.integers(0, 9))] = draw(st.sampled_from((np.nan, np.inf, 1e30, 0.0)))
         np.save(buf, a * draw(st.sampled_from((1.0, 100.0, 1e-3))))
     elif kind == "pickle":
         np.save(buf, np.array([{"joints": 1}], dtype=object), allow_pickle=True)
     else:
-        np.save(buf, _on_skeleton(10, OFFSETS))
+        np.save(buf, synth.on_skeleton(10, OFFSETS))
         raw = buf.getvalue()
         if kind == "truncate":
             return raw[: draw(st.integers(0, len(raw) - 1))]
@@ -115,7 +113,7 @@ def test_broken_npy_files_give_clear_errors(tmp_path, data):
     _check(path)
 
 
-def test_a_session_refuses_broken_files_and_carries_on(tmp_path):
+def test_a_session_refuses_broken_files_and_carries_on(tmp_path, tiny_session):
     s = tiny_session()
     s.generate(seed=1, frames=12)
     s.wait()

@@ -13,15 +13,14 @@ import torch
 
 from dno.optim.criteria import Criterion, JointTarget
 from dno.optim.optimize import DNO, DNOConfig, decorrelation, lr_at, normalize_per_sample
-from tests.tiny import tiny_prior
 
 F = 32
 
 
 @pytest.fixture(scope="module")
-def prior():
+def prior(tiny_prior):
     torch.set_num_threads(1)
-    return tiny_prior(0)
+    return tiny_prior
 
 
 def _z(batch: int = 2, seed: int = 0) -> torch.Tensor:

@@ -11,46 +11,32 @@ import threading
 import numpy as np
 import pytest
 
-from editing import EditConfig, EditError, Session, Settings
+from editing import EditError, Session
 from editing.engine import decode_motion
 from editing.worker import Gate
-from tests.tiny import tiny_prior
 
 F = 16
-STEPS = 3  # run length per target in these tests (tolerance 0: runs always take all steps)
-_PRIOR = tiny_prior()
-
-
-def tiny_session(gate: Gate | None = None, **kw) -> Session:
-    """A session on the tiny prior: 2 DDIM steps, 3-step runs, no early stop, no autosave unless asked."""
-    edit = EditConfig(max_steps=STEPS, tol_cm=0.0, task_steps=STEPS, fit_steps=STEPS)
-    kw.setdefault("autosave", False)
-    return Session(_PRIOR, settings=Settings(ddim_steps=2, edit=edit), threads=1, gate=gate, **kw)
-
-
-def allow(s: Session, n: int) -> None:
-    s.gate.allow(n, s._worker.idle)
 
 
 @pytest.fixture
-def session():
+def session(tiny_session):
+    """A tiny session (tests/conftest.py) holding a generated 16-frame motion; closed by tiny_session."""
     s = tiny_session()
     s.generate(seed=3, frames=F)
     s.wait()
-    yield s
-    s.close()
+    return s
 
 
 def test_generate_commits_one_entry_with_the_decoded_motion(session):
     snap = session.snapshot()
     assert snap.labels == ("generate motion (seed 3, 16 frames)",) and snap.index == 0 and not snap.busy
     assert snap.motion.joints.shape == (F, 22, 3) and snap.preview is None
-    again = decode_motion(_PRIOR, session.history.current.z, session.history.current.settings)
+    again = decode_motion(session.prior, session.history.current.z, session.history.current.settings)
     # another torch thread count sums in another order: equal to float32 rounding, not bit for bit
     assert np.allclose(again.joints, snap.motion.joints, atol=1e-5)
 
 
-def test_a_drag_streams_steps_to_listeners_and_commits_once(session):
+def test_a_drag_streams_steps_to_listeners_and_commits_once(session, tiny_session):
     seen, done = [], threading.Event()
 
     def listen(e):
@@ -63,7 +49,7 @@ def test_a_drag_streams_steps_to_listeners_and_commits_once(session):
     session.wait()
     assert done.is_set() and cid == "drag:right_wrist@8"
     kinds = [k for k, _, _ in seen]
-    assert kinds.count("commit") == 1 and kinds.count("step") == STEPS + 1  # the start, then each step
+    assert kinds.count("commit") == 1 and kinds.count("step") == tiny_session.RUN_STEPS + 1  # the start, then each step
     assert [s for k, s, i in seen if k == "step" and i] == [1, 2, 3]
     entry = session.history.current
     assert entry.label == "drag right_wrist @ 8" and entry.info["reason"] == "steps"
@@ -88,49 +74,50 @@ def test_undo_restores_a_latent_whose_motion_equals_what_was_shown_at_commit(ses
     assert np.array_equal(session.motion.joints, shown[serials[2]]) and session.snapshot().index == 2
 
 
-def test_drag_updates_on_the_same_handle_coalesce_into_one_run():
+def test_drag_updates_on_the_same_handle_coalesce_into_one_run(tiny_session):
     s = tiny_session(Gate())
     s.generate(seed=1, frames=F)
-    allow(s, 1)
+    tiny_session.allow(s, 1)
     s.drag("right_wrist", 8, (0.3, 1.2, 0.2))
-    allow(s, 2)  # the command and one step
+    tiny_session.allow(s, 2)  # the command and one step
     s.drag("right_wrist", 8, (0.4, 1.2, 0.2))  # the mouse moved on
     s.drag("right_wrist", 8, (0.5, 1.1, 0.2))
-    allow(s, 2 + STEPS - 1)  # both updates fold in; the budget restarts at each, so not done yet
+    # both updates fold in; the budget restarts at each, so not done yet
+    tiny_session.allow(s, 2 + tiny_session.RUN_STEPS - 1)
     assert s.snapshot().busy and len(s.history.entries) == 1
-    allow(s, 1)
+    tiny_session.allow(s, 1)
     assert len(s.history.entries) == 2 and not s.snapshot().busy
     (c,) = s.history.current.constraints
     assert c.get("to") == (0.5, 1.1, 0.2)
     s.close()
 
 
-def test_a_different_edit_supersedes_the_running_one_and_both_are_kept():
+def test_a_different_edit_supersedes_the_running_one_and_both_are_kept(tiny_session):
     s = tiny_session(Gate())
     s.generate(seed=1, frames=F)
     s.drag("right_wrist", 8, (0.3, 1.2, 0.2))
-    allow(s, 3)  # generate, start the drag, one step
+    tiny_session.allow(s, 3)  # generate, start the drag, one step
     s.drag("left_foot", 2, (0.1, 0.0, 0.1))
-    allow(s, 1)
+    tiny_session.allow(s, 1)
     assert s.history.labels()[1:] == ["drag right_wrist @ 8"] and s.history.current.info["reason"] == "superseded"
-    allow(s, 100)
+    tiny_session.allow(s, 100)
     assert s.history.labels()[1:] == ["drag right_wrist @ 8", "drag left_foot @ 2"]
     assert [c.id for c in s.history.current.constraints] == ["drag:right_wrist@8", "drag:left_foot@2"]
     s.close()
 
 
-def test_cancel_drops_the_running_edit_and_the_queue_leaving_the_committed_state():
+def test_cancel_drops_the_running_edit_and_the_queue_leaving_the_committed_state(tiny_session):
     s = tiny_session(Gate())
     s.generate(seed=1, frames=F)
-    allow(s, 1)
+    tiny_session.allow(s, 1)
     before = s.motion.joints
     s.drag("right_wrist", 8, (0.3, 1.2, 0.2))
-    allow(s, 2)
+    tiny_session.allow(s, 2)
     assert s.snapshot().preview is not None
     s.undo()
     s.drag("head", 3, (0.0, 1.7, 0.3))
     assert s.cancel() == 2
-    allow(s, 100)
+    tiny_session.allow(s, 100)
     snap = s.snapshot()
     assert len(s.history.entries) == 1 and snap.preview is None and not snap.busy
     assert np.array_equal(snap.motion.joints, before) and snap.constraints == ()
@@ -185,7 +172,7 @@ def test_pins_keyframes_toggles_and_removal(session):
     assert c.get("center") == (0.4, 0.3) and c.get("radius") == 0.2
 
 
-def test_whole_motion_tasks_run_to_the_end_before_the_next_command(session):
+def test_whole_motion_tasks_run_to_the_end_before_the_next_command(session, tiny_session):
     session.configure(task_gn_iterations=8)
     session.inbetween(frames=12)
     session.drag("head", 3, (0.0, 1.6, 0.2))  # queued behind the task, not superseding it
@@ -194,7 +181,8 @@ def test_whole_motion_tasks_run_to_the_end_before_the_next_command(session):
     assert [e.label for e in entries[1:]] == ["in-between (12 frames)", "drag head @ 3"]
     # the DNO steps, then Gauss-Newton steps on the key poses (at most task_gn_iterations, fewer if stuck)
     assert entries[1].info["reason"] == "steps"
-    assert STEPS < entries[1].info["steps"] <= STEPS + 8
+    steps = tiny_session.RUN_STEPS
+    assert steps < entries[1].info["steps"] <= steps + 8
     assert [c.id for c in entries[1].constraints] == ["key@0", "key@11"]
     session.complete(["pelvis", "head"])
     session.refine()
@@ -203,7 +191,7 @@ def test_whole_motion_tasks_run_to_the_end_before_the_next_command(session):
     assert session.motion.frames == 20 and len(session.history.entries) == 6
 
 
-def test_import_save_open_and_export(session, tmp_path):
+def test_import_save_open_and_export(session, tmp_path, tiny_session, tiny_prior_of):
     session.export_bvh(tmp_path / "m.bvh")
     session.export_npy(tmp_path / "m.npy")
     session.export_npy(tmp_path / "f.npy", features=True)
@@ -213,13 +201,14 @@ def test_import_save_open_and_export(session, tmp_path):
     assert np.load(tmp_path / "m.npy").shape == (F, 22, 3) and np.load(tmp_path / "f.npy").shape == (F, 263)
     session.import_motion(tmp_path / "m.npy")
     session.wait()
-    assert session.history.current.label == "import m.npy" and session.history.current.info["steps"] == STEPS
-    s2 = Session.open(tmp_path / "p.dno", _PRIOR, threads=1, autosave=False)
+    current = session.history.current
+    assert current.label == "import m.npy" and current.info["steps"] == tiny_session.RUN_STEPS
+    s2 = Session.open(tmp_path / "p.dno", session.prior, threads=1, autosave=False)
     s2.wait()
     assert s2.snapshot().labels == session.snapshot().labels[:1]
     assert np.array_equal(s2.history.current.z, session.history.entries[0].z)
     s2.close()
-    other = tiny_prior(seed=5)
+    other = tiny_prior_of(5)
     s3 = Session.open(tmp_path / "p.dno", other, threads=1, autosave=False)
     with pytest.raises(EditError, match="made with prior"):
         s3.wait()
@@ -283,7 +272,7 @@ def test_set_weight_reoptimises_an_enabled_constraint_and_is_one_undo_step(sessi
         session.wait()
 
 
-def test_an_import_keeps_what_the_fit_misses_so_it_shows_and_edits_the_captured_motion(tmp_path):
+def test_an_import_keeps_what_the_fit_misses_so_it_shows_and_edits_the_captured_motion(tmp_path, tiny_session):
     from editing.files import prepare_joints
     from tests import synth
 
@@ -303,7 +292,7 @@ def test_an_import_keeps_what_the_fit_misses_so_it_shows_and_edits_the_captured_
     s.undo()
     s.wait()
     np.testing.assert_allclose(s.motion.joints, joints, atol=1e-5)
-    s2 = Session.open(tmp_path / "p.dno", _PRIOR, threads=1, autosave=False)
+    s2 = Session.open(tmp_path / "p.dno", s.prior, threads=1, autosave=False)
     s2.wait()
     assert s2.history.current.settings.detail == entry.settings.detail
     np.testing.assert_array_equal(s2.motion.joints, shown)  # the project restores the edited motion bit for bit
@@ -321,7 +310,7 @@ def test_an_import_keeps_what_the_fit_misses_so_it_shows_and_edits_the_captured_
     s.close()
 
 
-def test_a_project_with_damaged_detail_offsets_is_refused_with_a_clear_error(tmp_path):
+def test_a_project_with_damaged_detail_offsets_is_refused_with_a_clear_error(tmp_path, tiny_session):
     import zipfile
 
     from editing.files import load_project, prepare_joints

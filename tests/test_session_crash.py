@@ -13,16 +13,14 @@ from pathlib import Path
 import numpy as np
 
 from editing import Session, find_recoverable
-from tests.tiny import tiny_prior
 
 ROOT = Path(__file__).resolve().parent.parent
 
 CHILD = textwrap.dedent("""
     import json, sys, threading, time
     from editing import EditConfig, Session, Settings
-    from tests.tiny import tiny_prior
 
-    s = Session(tiny_prior(), settings=Settings(ddim_steps=2, edit=EditConfig(max_steps=3, tol_cm=0.0)), threads=1)
+    s = Session(sys.argv[2], settings=Settings(ddim_steps=2, edit=EditConfig(max_steps=3, tol_cm=0.0)), threads=1)
     s.generate(seed=2, frames=12)
     for k in range(int(sys.argv[1])):
         s.drag("right_wrist", 5, (0.1 * k, 1.1, 0.2))
@@ -38,13 +36,14 @@ CHILD = textwrap.dedent("""
 """)
 
 
-def _run_and_kill(tmp_path: Path, commits: int) -> dict:
-    """Start the child, wait until its last edit streams, SIGKILL it; returns its last committed state."""
+def _run_and_kill(tmp_path: Path, prior_file: Path, commits: int) -> dict:
+    """Start the child on the prior saved at `prior_file`, wait until its last edit streams, SIGKILL it;
+    returns its last committed state."""
     script = tmp_path / "child.py"
     script.write_text(CHILD)
     env = {**os.environ, "PYTHONPATH": str(ROOT), "DNO_STUDIO_AUTOSAVE": str(tmp_path / "autosave")}
-    child = subprocess.Popen([sys.executable, str(script), str(commits)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True)
+    child = subprocess.Popen([sys.executable, str(script), str(commits), str(prior_file)], cwd=ROOT, env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         lines = [child.stdout.readline() for _ in range(commits + 1)]
         assert lines[-1].strip() == "editing", child.stderr.read() if child.poll() is not None else lines
@@ -59,11 +58,12 @@ def _run_and_kill(tmp_path: Path, commits: int) -> dict:
     return json.loads(lines[-2])
 
 
-def test_a_killed_session_is_recovered_from_its_autosave_with_every_committed_edit(tmp_path):
-    last = _run_and_kill(tmp_path, commits=3)
+def test_a_killed_session_is_recovered_from_its_autosave_with_every_committed_edit(tmp_path, tiny_prior,
+                                                                                   tiny_prior_file):
+    last = _run_and_kill(tmp_path, tiny_prior_file, commits=3)
     found = find_recoverable(tmp_path / "autosave")
     assert len(found) == 1 and list(found[0].labels) == last["labels"] and found[0].project is None
-    s = Session.recover(found[0].path, tiny_prior(), threads=1, autosave=tmp_path / "recovered.dno.autosave")
+    s = Session.recover(found[0].path, tiny_prior, threads=1, autosave=tmp_path / "recovered.dno.autosave")
     s.wait()
     assert list(s.snapshot().labels) == last["labels"] and len(last["labels"]) == 4
     assert np.array_equal(s.history.current.z, np.asarray(last["z"], np.float32))  # the very latent

@@ -19,7 +19,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from editing.worker import Gate
-from tests.test_session import STEPS, allow, tiny_session
 
 JOINTS = ("right_wrist", "left_foot")
 FRAMES = (2, 9)
@@ -37,6 +36,7 @@ class ModelEntry:
 
 @dataclass
 class Model:
+    steps: int  # the session's run length per target (tiny_session.RUN_STEPS)
     entries: list[ModelEntry] = field(default_factory=lambda: [ModelEntry("generate", (), 0)])
     index: int = 0
     queue: list[tuple] = field(default_factory=list)
@@ -72,10 +72,11 @@ class Model:
         if name == "drag":
             key, to = args
             if self.active and self.active["key"] == key:
-                self.active.update(cons=self._upsert(self.active["cons"], (key, True, to)), left=STEPS, kind="drag")
+                cons = self._upsert(self.active["cons"], (key, True, to))
+                self.active.update(cons=cons, left=self.steps, kind="drag")
                 return
             self._settle()
-            self.active = {"key": key, "kind": "drag", "left": STEPS,
+            self.active = {"key": key, "kind": "drag", "left": self.steps,
                            "cons": self._upsert(current().cons, (key, True, to))}
         elif name == "pin":
             self._settle()
@@ -94,7 +95,7 @@ class Model:
             if c[1]:
                 self._commit("disable", cons, current().token)
             else:
-                self.active = {"key": cid, "kind": "enable", "left": STEPS, "cons": cons}
+                self.active = {"key": cid, "kind": "enable", "left": self.steps, "cons": cons}
         elif name == "undo":
             self._settle()
             self.index = max(0, self.index - 1)
@@ -126,7 +127,7 @@ class Model:
 
 _DRAG = st.tuples(st.just("drag"), st.sampled_from(JOINTS), st.sampled_from(FRAMES),
                  st.tuples(*[st.sampled_from((-0.2, 0.1, 0.4))] * 3))
-_ALLOW = st.tuples(st.just("allow"), st.integers(0, 4 * STEPS))
+_ALLOW = st.tuples(st.just("allow"), st.integers(0, 12))  # up to four 3-step runs' units
 _REDRAG = st.tuples(st.just("redrag"), st.tuples(*[st.sampled_from((-0.1, 0.2, 0.3))] * 3))  # the mouse moves on
 OPS = st.one_of(  # drags and worker progress twice as likely as the rest
     _DRAG, _DRAG, _REDRAG, _ALLOW, _ALLOW,
@@ -161,7 +162,7 @@ def apply(s, model: Model, op: tuple, last: list) -> None:
         s.cancel()
         model.cancel()
     else:
-        allow(s, args[0])
+        s.gate.allow(args[0], s._worker.idle)
         model.allow(args[0])
 
 
@@ -178,9 +179,11 @@ def check(s, model: Model, shown: dict, errors: list) -> None:
     assert np.array_equal(s.snapshot().motion.joints, shown[h.current.serial])
 
 
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# tiny_session is a factory: each example makes (and closes) its own session
+@settings(max_examples=10, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(st.lists(OPS, min_size=100, max_size=100))
-def test_random_operations_match_the_sequential_model(ops):
+def test_random_operations_match_the_sequential_model(tiny_session, ops):
     s = tiny_session(Gate())
     shown, errors = {}, []
 
@@ -192,13 +195,13 @@ def test_random_operations_match_the_sequential_model(ops):
 
     s.add_listener(listen)
     s.generate(seed=0, frames=12)
-    allow(s, 1)
-    model, last = Model(), [(JOINTS[0], FRAMES[0])]
+    tiny_session.allow(s, 1)
+    model, last = Model(steps=tiny_session.RUN_STEPS), [(JOINTS[0], FRAMES[0])]
     try:
         for op in ops:
             apply(s, model, op, last)
             check(s, model, shown, errors)
-        allow(s, 10**6)
+        tiny_session.allow(s, 10**6)
         model.allow(10**6)
         check(s, model, shown, errors)
         assert not s.snapshot().busy and model.active is None and not model.queue

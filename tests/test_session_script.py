@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from editing import EditError
+from dno.motion.bvh import read_bvh
+from dno.motion.skeleton import JOINT_NAMES
+from editing import EditError, Session
 from editing.script import run_script, script_namespace
-from tests.tiny import tiny_prior
 
 SCRIPT = """
 s.configure(max_steps=3, tol_cm=0.0)
@@ -26,26 +27,43 @@ def _script(tmp_path, text: str = SCRIPT):
     return path
 
 
-def test_a_script_drives_a_session_and_its_exports_follow_the_queue(tmp_path):
-    s = run_script(_script(tmp_path), prior=tiny_prior(), autosave=False, threads=1)
+def _bvh_joints(path) -> np.ndarray:
+    """The joint positions (F, 22, 3) in metres a BVH file's skeleton and motion give, in JOINT_NAMES order."""
+    bvh = read_bvh(path)
+    return bvh.global_positions()[:, [bvh.names.index(n) for n in JOINT_NAMES]]
+
+
+def test_a_script_drives_a_session_and_its_exports_follow_the_queue(tmp_path, tiny_prior):
+    s = run_script(_script(tmp_path), prior=tiny_prior, autosave=False, threads=1)
     snap = s.snapshot()
     assert len(snap.labels) == 2 and snap.index == 0  # the drag was undone before the export
-    assert np.array_equal(np.load(tmp_path / "out.npy"), s.motion.joints)
+    exported = np.load(tmp_path / "out.npy")
+    assert exported.shape == (16, 22, 3) and np.array_equal(exported, s.motion.joints)
+    assert np.abs(_bvh_joints(tmp_path / "out.bvh") - exported).max() < 0.01  # metres: the same motion
     assert (tmp_path / "out.bvh").stat().st_mode & 0o777 == 0o644
     assert {"s", "Session", "np", "EditError"} <= set(script_namespace(s))
+    s.redo()
+    s.wait()
+    assert np.abs(s.motion.joints - exported).max() > 0.05  # the dragged motion, which was not exported
     s.close()
 
 
-def test_a_refused_command_in_a_script_is_raised(tmp_path):
+def test_a_refused_command_in_a_script_is_raised(tmp_path, tiny_prior):
     with pytest.raises(EditError, match="no constraint 'drag:x@1'"):
-        run_script(_script(tmp_path, "s.generate(frames=16)\ns.remove_constraint('drag:x@1')\n"), prior=tiny_prior(),
+        run_script(_script(tmp_path, "s.generate(frames=16)\ns.remove_constraint('drag:x@1')\n"), prior=tiny_prior,
                    autosave=False, threads=1)
 
 
-def test_main_headless_script(tmp_path):
+def test_main_headless_script(tmp_path, tiny_prior, tiny_prior_file):
     import main
 
-    prior_file = tmp_path / "tiny.pt"
-    tiny_prior().save(prior_file, half=False)
-    assert main.main(["--headless", "--script", str(_script(tmp_path)), "--prior", str(prior_file)]) == 0
-    assert (tmp_path / "out.bvh").exists()
+    assert main.main(["--headless", "--script", str(_script(tmp_path)), "--prior", str(tiny_prior_file)]) == 0
+    # what the script exported is the generated motion (its drag undone), as a session here generates it
+    with Session(tiny_prior, autosave=False, threads=1) as reference:
+        reference.generate(seed=1, frames=16)
+        reference.wait()
+        expected = reference.motion.joints
+    exported = np.load(tmp_path / "out.npy")
+    assert exported.shape == (16, 22, 3)
+    assert np.abs(exported - expected).max() < 1e-4  # another torch thread count: float32 rounding only
+    assert np.abs(_bvh_joints(tmp_path / "out.bvh") - expected).max() < 0.01

@@ -11,15 +11,14 @@ from dno.optim import baselines, tasks
 from dno.optim.criteria import Jerk, JointTarget
 from dno.optim.optimize import DNOConfig
 from tests import synth
-from tests.tiny import tiny_prior
 
 F = 32
 
 
 @pytest.fixture(scope="module")
-def prior():
+def prior(tiny_prior_of):
     torch.set_num_threads(1)
-    return tiny_prior(1)
+    return tiny_prior_of(1)
 
 
 @pytest.fixture(scope="module")

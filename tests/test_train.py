@@ -188,12 +188,11 @@ def test_exported_bvh_reimports_to_the_same_joints(tmp_path):
     assert np.abs(back - joints).max() < 1e-3  # metres: well inside 1 cm
 
 
-def test_geo_signal_power_scales_the_geometric_terms_by_the_signal_level_and_leaves_the_feature_term():
+def test_geo_signal_power_scales_the_geometric_terms_by_the_signal_level_and_leaves_the_feature_term(tiny_prior):
     from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS
     from dno.prior.train import TrainConfig, losses
-    from tests.tiny import tiny_prior
 
-    prior = tiny_prior()
+    prior = tiny_prior
     x0 = torch.randn(1, 24, 263, generator=torch.Generator().manual_seed(1))
     none = torch.zeros(1, dtype=torch.long)
     flat, faded = (losses(prior.model, prior, x0, none, none, TrainConfig(geo_signal_power=p),
@@ -280,12 +279,11 @@ def test_a_resumed_run_keeps_its_own_architecture(cache, tmp_path):
     assert torch.load(tmp_path / "run" / "last.pt", weights_only=False)["step"] == 4
 
 
-def test_foot_height_term_is_the_feet_heights_error_in_centimetres():
+def test_foot_height_term_is_the_feet_heights_error_in_centimetres(tiny_prior):
     from dno.motion.skeleton import FOOT_JOINTS
     from dno.prior.train import TrainConfig, losses
-    from tests.tiny import tiny_prior
 
-    prior, preds = tiny_prior(), []
+    prior, preds = tiny_prior, []
 
     def recording(x, t, content=None, style=None):  # the model, keeping the prediction it makes
         preds.append(prior.model(x, t, content, style))
@@ -319,11 +317,10 @@ def test_feat_bias_divides_the_root_and_contact_std_only():
     assert np.allclose(ratio[biased_cols], 5.0) and np.allclose(ratio[~biased_cols], 1.0)
 
 
-def test_a_rescaled_prior_maps_the_same_motion_to_the_same_x0():
+def test_a_rescaled_prior_maps_the_same_motion_to_the_same_x0(tiny_prior_of):
     from dno.prior.prior import bias_scale, rescaled
-    from tests.tiny import tiny_prior
 
-    prior = tiny_prior(3)
+    prior = tiny_prior_of(3)
     new = rescaled(prior, bias_scale(5.0))
     feats = prior.denormalize(torch.randn(2, 40, 263))
     t = torch.tensor([0, 0])

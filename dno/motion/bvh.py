@@ -20,7 +20,6 @@ smaller than the glue any of them would need.
 from __future__ import annotations
 
 import gzip
-import io
 import warnings
 import zlib
 from collections.abc import Sequence
@@ -55,6 +54,7 @@ class Bvh:
     frame_time: float
     values: np.ndarray
     end_sites: dict[int, np.ndarray]
+    decimals: int = 6  # digits after the point in the motion rows (the file's precision)
 
     @property
     def num_frames(self) -> int:
@@ -64,51 +64,73 @@ class Bvh:
     def fps(self) -> float:
         return 1.0 / self.frame_time
 
-    def _columns(self) -> list[int]:
-        starts = np.cumsum([0] + [len(c) for c in self.channels])
-        return [int(s) for s in starts[:-1]]
-
     def local_translations(self) -> np.ndarray:
         """(F, J, 3): each joint's translation from its parent, offsets overridden by channels."""
-        t = np.broadcast_to(self.offsets, (self.num_frames,) + self.offsets.shape).copy()
-        for j, (start, chans) in enumerate(zip(self._columns(), self.channels, strict=True)):
-            for k, ch in enumerate(chans):
-                if ch.endswith("position"):
-                    t[:, j, _AXES.index(ch[0])] = self.values[:, start + k]
-        return t
+        return local_translations(self.offsets, self.channels, self.values)
 
     def local_rotations(self) -> np.ndarray:
         """(F, J, 3, 3) local rotation matrices; identity for joints without rotation channels."""
-        rot = np.broadcast_to(np.eye(3), (self.num_frames, len(self.names), 3, 3)).copy()
-        groups: dict[str, list[tuple[int, list[int]]]] = {}
-        for j, (start, chans) in enumerate(zip(self._columns(), self.channels, strict=True)):
-            cols = [start + k for k, ch in enumerate(chans) if ch.endswith("rotation")]
-            if cols:
-                order = "".join(chans[k - start][0] for k in cols)
-                groups.setdefault(order, []).append((j, cols))
-        # One scipy call per distinct order: (F * joints_in_group, n_axes) angles at once.
-        for order, members in groups.items():
-            joints = [j for j, _ in members]
-            angles = np.stack([self.values[:, cols] for _, cols in members], axis=1)
-            mats = Rotation.from_euler(order, angles.reshape(-1, len(order)), degrees=True).as_matrix()
-            rot[:, joints] = mats.reshape(self.num_frames, len(joints), 3, 3)
-        return rot
+        return local_rotations(self.channels, self.values)
 
     def global_transforms(self) -> tuple[np.ndarray, np.ndarray]:
         """Global positions (F, J, 3) in file units and global rotations (F, J, 3, 3)."""
-        t, r = self.local_translations(), self.local_rotations()
-        pos, glob = np.empty_like(t), np.empty_like(r)
-        for j, p in enumerate(self.parents):
-            if p < 0:
-                pos[:, j], glob[:, j] = t[:, j], r[:, j]
-            else:
-                pos[:, j] = pos[:, p] + np.einsum("fik,fk->fi", glob[:, p], t[:, j])
-                glob[:, j] = glob[:, p] @ r[:, j]
-        return pos, glob
+        return forward_kinematics(self.parents, self.local_translations(), self.local_rotations())
 
     def global_positions(self) -> np.ndarray:
         """(F, J, 3) joint positions in file units."""
         return self.global_transforms()[0]
+
+
+def channel_starts(channels: Sequence[Sequence[str]]) -> list[int]:
+    """The first column of each joint's channels in a motion row."""
+    return [int(s) for s in np.cumsum([0] + [len(c) for c in channels])[:-1]]
+
+
+def local_translations(offsets: np.ndarray, channels: Sequence[Sequence[str]], values: np.ndarray) -> np.ndarray:
+    """(F, J, 3) float64: OFFSETs (J, 3), each component replaced by its position channel where the
+    joint has one; values (F, C) are motion rows."""
+    t = np.broadcast_to(np.asarray(offsets, np.float64), (len(values), len(offsets), 3)).copy()
+    for j, (start, chans) in enumerate(zip(channel_starts(channels), channels, strict=True)):
+        for k, ch in enumerate(chans):
+            if ch.endswith("position"):
+                t[:, j, _AXES.index(ch[0])] = values[:, start + k]
+    return t
+
+
+def local_rotations(channels: Sequence[Sequence[str]], values: np.ndarray,
+                    joints: Sequence[int] | None = None) -> np.ndarray:
+    """(F, len(joints), 3, 3) float64 local rotations of `joints` (default all) from motion rows (F, C):
+    each joint's rotation channels, in the order listed, are intrinsic Euler angles in degrees;
+    identity for a joint without rotation channels."""
+    joints = range(len(channels)) if joints is None else joints
+    starts = channel_starts(channels)
+    rot = np.broadcast_to(np.eye(3), (len(values), len(joints), 3, 3)).copy()
+    groups: dict[str, list[tuple[int, list[int]]]] = {}
+    for slot, j in enumerate(joints):
+        cols = [starts[j] + k for k, ch in enumerate(channels[j]) if ch.endswith("rotation")]
+        if cols:
+            groups.setdefault("".join(channels[j][c - starts[j]][0] for c in cols), []).append((slot, cols))
+    # One scipy call per distinct order: (F * joints_in_group, n_axes) angles at once.
+    for order, members in groups.items():
+        slots = [slot for slot, _ in members]
+        angles = np.stack([values[:, cols] for _, cols in members], axis=1).astype(np.float64)
+        mats = Rotation.from_euler(order, angles.reshape(-1, len(order)), degrees=True).as_matrix()
+        rot[:, slots] = mats.reshape(len(values), len(slots), 3, 3)
+    return rot
+
+
+def forward_kinematics(parents: Sequence[int], translations: np.ndarray,
+                       rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Global positions (F, J, 3) and rotations (F, J, 3, 3) from local translations (F, J, 3) and
+    rotations (F, J, 3, 3); parents[j] < j, -1 for a root: p[j] = p[parent] + G[parent] @ t[j]."""
+    pos, glob = np.empty_like(translations), np.empty_like(rotations)
+    for j, p in enumerate(parents):
+        if p < 0:
+            pos[:, j], glob[:, j] = translations[:, j], rotations[:, j]
+        else:
+            pos[:, j] = pos[:, p] + np.einsum("fik,fk->fi", glob[:, p], translations[:, j])
+            glob[:, j] = glob[:, p] @ rotations[:, j]
+    return pos, glob
 
 
 class _Tokens:
@@ -230,7 +252,7 @@ def _next_line(lines: Sequence[str], start: int) -> int:
     return start
 
 
-def _parse_motion(lines: Sequence[str], motion: int, width: int, source: str) -> tuple[float, np.ndarray]:
+def _parse_motion(lines: Sequence[str], motion: int, width: int, source: str) -> tuple[float, np.ndarray, int]:
     """Frames:, Frame Time: and the (F, width) value rows that follow the MOTION line."""
     i_frames = _next_line(lines, motion + 1)
     i_time = _next_line(lines, i_frames + 1)
@@ -241,16 +263,20 @@ def _parse_motion(lines: Sequence[str], motion: int, width: int, source: str) ->
                        f"found {frame_time}; {_FIX}")
     rows = lines[i_time + 1:]
     first = i_time + 2
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # loadtxt warns on empty input; we raise below instead
-            values = np.loadtxt(io.StringIO("\n".join(rows)), dtype=np.float64, ndmin=2, comments=None)
-    except ValueError:
-        raise _locate_bad_row(rows, first, width, source) from None
-    if values.shape[0] == 0:
+    filled = [r for r in rows if r.strip()]
+    if not filled:
         raise BvhError(f"{source}:{first}: the file has no motion rows (zero frames); export at least one frame")
-    if values.shape[1] != width:
+    if width == 0:
+        raise BvhError(f"{source}:{first}: no joint has CHANNELS, so the motion rows say nothing; {_FIX}")
+    try:
+        with warnings.catch_warnings():  # numpy warns (DeprecationWarning) where a token is not a number
+            warnings.simplefilter("error", DeprecationWarning)
+            flat = np.fromstring("\n".join(filled), dtype=np.float64, sep=" ")
+    except (DeprecationWarning, ValueError):
+        raise _locate_bad_row(rows, first, width, source) from None
+    if flat.size != len(filled) * width:
         raise _locate_bad_row(rows, first, width, source)
+    values = flat.reshape(len(filled), width)
     if not np.isfinite(values).all():
         bad = int(np.argwhere(~np.isfinite(values))[0, 0])
         rownum = [i for i, r in enumerate(rows) if r.strip()][bad]
@@ -258,7 +284,13 @@ def _parse_motion(lines: Sequence[str], motion: int, width: int, source: str) ->
     if frames != values.shape[0]:
         warnings.warn(f"{source}:{i_frames + 1}: 'Frames: {frames:g}' but {values.shape[0]} motion rows "
                       f"follow; using the {values.shape[0]} rows present", stacklevel=3)
-    return frame_time, values
+    return frame_time, values, _decimals(filled[0])
+
+
+def _decimals(row: str) -> int:
+    """Digits after the decimal point in a motion row (at most 9): the precision to write it back with."""
+    digits = [len(tok.partition(".")[2]) for tok in row.split() if "e" not in tok.lower()]
+    return int(min(max(digits, default=6), 9))
 
 
 def parse_bvh(text: str, source: str = "<string>") -> Bvh:
@@ -276,9 +308,9 @@ def parse_bvh(text: str, source: str = "<string>") -> Bvh:
             f"unexpected {tok!r} after the root joint closed (an extra '}}'?)"
         raise tk.error(problem, line)
     width = sum(len(c) for c in out["channels"])
-    frame_time, values = _parse_motion(lines, motion, width, source)
+    frame_time, values, decimals = _parse_motion(lines, motion, width, source)
     return Bvh(tuple(out["names"]), tuple(out["parents"]), np.array(out["offsets"], dtype=np.float64),
-               tuple(out["channels"]), float(frame_time), values, out["end_sites"])
+               tuple(out["channels"]), float(frame_time), values, out["end_sites"], decimals)
 
 
 def read_bvh(path: str | Path) -> Bvh:
@@ -296,86 +328,4 @@ def read_bvh(path: str | Path) -> Bvh:
     return parse_bvh(text, str(path))
 
 
-def _euler_degrees(rotations: np.ndarray, order: str) -> np.ndarray:
-    """(F, J, 3, 3) → (F, J, 3) intrinsic Euler angles in degrees, in `order`."""
-    flat = rotations.reshape(-1, 3, 3)
-    with warnings.catch_warnings():
-        # At gimbal lock scipy picks one of the equivalent angle sets; the matrix is still exact.
-        warnings.simplefilter("ignore", UserWarning)
-        angles = Rotation.from_matrix(flat).as_euler(order, degrees=True)
-    return angles.reshape(rotations.shape[:-2] + (3,))
-
-
-def _check_write_args(J: int, parents: Sequence[int], offsets: np.ndarray, root_positions: np.ndarray,
-                      rotations: np.ndarray, frame_time: float, order: str, unit: str) -> None:
-    F = root_positions.shape[0]
-    if len(parents) != J or offsets.shape != (J, 3) or root_positions.shape != (F, 3) \
-            or rotations.shape != (F, J, 3, 3):
-        raise ValueError(f"write_bvh needs names (J,), parents (J,), offsets (J, 3), rotations (F, J, 3, 3), "
-                         f"root_positions (F, 3); got J={J}, {len(parents)} parents, offsets {offsets.shape}, "
-                         f"rotations {rotations.shape}, root_positions {root_positions.shape}")
-    if sorted(order) != list(_AXES):
-        raise ValueError(f"order must be an uppercase permutation of XYZ such as 'ZYX', got {order!r}")
-    if unit not in ("m", "cm"):
-        raise ValueError(f"unit must be 'm' or 'cm', got {unit!r}")
-    if not frame_time > 0:
-        raise ValueError(f"frame_time must be a positive number of seconds, got {frame_time}")
-    if parents[0] != -1 or any(not -1 < p < j for j, p in enumerate(parents) if j > 0):
-        raise ValueError("parents must list the root first (-1) and every parent before its children")
-
-
-def _hierarchy_lines(names: Sequence[str], parents: Sequence[int], offsets: np.ndarray,
-                     order: str) -> tuple[list[str], list[int]]:
-    """The HIERARCHY section's lines and the depth-first joint order in which it lists joints."""
-    kids = [[c for c in range(len(names)) if parents[c] == j] for j in range(len(names))]
-    rot = " ".join(f"{a}rotation" for a in order)
-    lines, dfs = ["HIERARCHY"], []
-    stack: list[tuple[int, int] | str] = [(0, 0)]
-    while stack:  # iterative depth-first walk; a str on the stack is a closing line
-        item = stack.pop()
-        if isinstance(item, str):
-            lines.append(item)
-            continue
-        j, depth = item
-        pad = "  " * depth
-        dfs.append(j)
-        head, chans = (f"ROOT {names[j]}", f"CHANNELS 6 Xposition Yposition Zposition {rot}") if j == 0 \
-            else (f"JOINT {names[j]}", f"CHANNELS 3 {rot}")
-        lines += [pad + head, pad + "{", f"{pad}  OFFSET {_fmt(offsets[j])}", f"{pad}  {chans}"]
-        if not kids[j]:  # an End Site a quarter bone beyond the leaf, so viewers draw its bone
-            lines += [f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {_fmt(offsets[j] * 0.25)}", f"{pad}  }}"]
-        stack.append(pad + "}")
-        stack += [(c, depth + 1) for c in reversed(kids[j])]
-    return lines, dfs
-
-
-def write_bvh(path: str | Path, names: Sequence[str], parents: Sequence[int], offsets: np.ndarray,
-              root_positions: np.ndarray, rotations: np.ndarray, frame_time: float, order: str = "ZYX",
-              unit: str = "m") -> None:
-    """Write a BVH file (gzip-compressed if `path` ends in .gz); `read_bvh` reads it back exactly.
-
-    names (J,), parents (J,) with parents[j] < j and -1 for the root only, offsets (J, 3) in metres,
-    root_positions (F, 3) in metres, rotations (F, J, 3, 3) local, frame_time in seconds; `order` is
-    the intrinsic Euler order written on every joint. `unit="m"` writes metres, which Blender's BVH
-    importer (scale 1.0 by default) brings in at true size; `unit="cm"` writes centimetres for
-    tools that expect them (Maya, MotionBuilder). The root gets 6 channels, the others 3. The file
-    lists joints depth-first, which can differ from the order given (t2m's does).
-    """
-    offsets, root_positions = np.asarray(offsets, np.float64), np.asarray(root_positions, np.float64)
-    rotations = np.asarray(rotations, np.float64)
-    _check_write_args(len(names), parents, offsets, root_positions, rotations, frame_time, order, unit)
-    scale = 100.0 if unit == "cm" else 1.0
-    lines, dfs = _hierarchy_lines(names, parents, offsets * scale, order)
-    angles = _euler_degrees(rotations[:, dfs], order)  # (F, J, 3), joints in file order
-    values = np.concatenate([root_positions * scale, angles.reshape(len(angles), -1)], axis=1)
-    lines += ["MOTION", f"Frames: {len(values)}", f"Frame Time: {frame_time:.8f}"]
-    buf = io.StringIO()
-    np.savetxt(buf, values, fmt="%.6f")
-    path = Path(path)
-    opener = gzip.open if path.suffix == ".gz" else open
-    with opener(path, "wt") as f:
-        f.write("\n".join(lines) + "\n" + buf.getvalue())
-
-
-def _fmt(v: np.ndarray) -> str:
-    return " ".join(f"{x:.6f}" for x in v)
+from dno.motion.bvh_write import write_bvh  # noqa: E402,F401 (the one BVH writer; re-exported)

@@ -1,0 +1,132 @@
+"""Fixtures the tests share: the tiny prior, sessions on it, synthetic motions and temporary project paths.
+
+The tiny prior is a Denoiser of `dno.prior.train.TINY`'s size with seeded random weights and the
+feature statistics of synthetic motions: no trained weights needed, fast on CPU. It is built once
+per seed for the whole test run; tests must not change its attributes (train a prior of their own
+for that, as tests/test_train.py does).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from dno.motion.representation import joints_to_features
+from dno.prior.model import Denoiser
+from dno.prior.prior import Prior, feature_stats
+from dno.prior.train import TINY as TINY_TRAIN
+from tests import synth
+
+TINY = replace(TINY_TRAIN, max_frames=64)  # dno.prior.train's smoke-test size, windows up to 64 frames
+
+
+@functools.cache
+def _tiny_prior(seed: int) -> Prior:
+    """A Denoiser(TINY) with seeded random weights and feature statistics of synthetic motions."""
+    torch.manual_seed(seed)
+    model = Denoiser(TINY).eval().requires_grad_(False)
+    feats = [joints_to_features(synth.motion(60, s), synth.offsets()) for s in range(3)]
+    mean, std = feature_stats(feats)
+    return Prior(model, torch.as_tensor(mean), torch.as_tensor(std), synth.offsets(), [], [], ddim_steps=2)
+
+
+@pytest.fixture(scope="session")
+def tiny_prior_of() -> Callable[[int], Prior]:
+    """`tiny_prior_of(seed)`: the tiny prior with that seed's weights, built once per seed."""
+    return _tiny_prior
+
+
+@pytest.fixture(scope="session")
+def tiny_prior() -> Prior:
+    """The tiny prior of seed 0 (2 DDIM steps)."""
+    return _tiny_prior(0)
+
+
+@pytest.fixture(scope="session")
+def tiny_prior_file(tmp_path_factory, tiny_prior) -> Path:
+    """The seed-0 tiny prior saved in float32 (`Prior.save(half=False)`), for subprocesses and --prior."""
+    path = tmp_path_factory.mktemp("prior") / "tiny.pt"
+    tiny_prior.save(path, half=False)
+    return path
+
+
+class TinySessions:
+    """Makes sessions on the tiny prior: 2 DDIM steps, `RUN_STEPS`-step runs with tolerance 0 (every
+    run takes all its steps), one torch thread, no autosave unless asked. Closes them at teardown."""
+
+    RUN_STEPS = 3  # the run length per target of every edit, task and import fit
+
+    def __init__(self, prior: Prior) -> None:
+        self.prior = prior
+        self._made: list = []
+
+    def __call__(self, gate=None, **kw):
+        from editing import EditConfig, Session, Settings
+
+        steps = self.RUN_STEPS
+        edit = EditConfig(max_steps=steps, tol_cm=0.0, task_steps=steps, fit_steps=steps)
+        kw.setdefault("autosave", False)
+        session = Session(self.prior, settings=Settings(ddim_steps=2, edit=edit), threads=1, gate=gate, **kw)
+        self._made.append(session)
+        return session
+
+    @staticmethod
+    def allow(session, n: int) -> None:
+        """Let a gated session's worker do `n` units of work (a command or a DNO step) and wait for it."""
+        session.gate.allow(n, session._worker.idle)
+
+    def close_all(self) -> None:
+        for session in self._made:
+            session.close()
+        self._made.clear()
+
+
+@pytest.fixture
+def tiny_session(tiny_prior) -> Iterator[TinySessions]:
+    """`tiny_session(gate=None, **session_kwargs)`: a new session on the tiny prior (see TinySessions)."""
+    sessions = TinySessions(tiny_prior)
+    yield sessions
+    sessions.close_all()
+
+
+@pytest.fixture(scope="session")
+def synth_offsets() -> np.ndarray:
+    """The synthetic skeleton's offsets (22, 3) in metres (tests/synth.py)."""
+    return synth.offsets()
+
+
+@pytest.fixture(scope="session")
+def synth_walk() -> np.ndarray:
+    """Joints (60, 22, 3) float32 of a synthetic motion travelling forward at 1 m/s, feet on the floor."""
+    return synth.motion(60, seed=0).astype(np.float32)
+
+
+@pytest.fixture(scope="session")
+def still_pose() -> np.ndarray:
+    """Joints (40, 22, 3) float32: one pose held still, feet on the floor."""
+    return synth.still(40)
+
+
+@dataclass(frozen=True)
+class ProjectPaths:
+    """Where a test's project, autosave folder and editor config live (all under its tmp_path)."""
+
+    project: Path
+    autosave: Path
+    config: Path
+
+
+@pytest.fixture
+def project_paths(tmp_path, monkeypatch) -> ProjectPaths:
+    """Temporary project paths; $DNO_STUDIO_AUTOSAVE and $DNO_STUDIO_CONFIG point into them, so nothing the
+    test does reaches the user's autosave or recent files."""
+    paths = ProjectPaths(tmp_path / "take.dno", tmp_path / "autosave", tmp_path / "config")
+    monkeypatch.setenv("DNO_STUDIO_AUTOSAVE", str(paths.autosave))
+    monkeypatch.setenv("DNO_STUDIO_CONFIG", str(paths.config))
+    return paths
