@@ -82,14 +82,13 @@ class LossTrace:
     total: list[float] = field(default_factory=list)
     criterion: list[float] = field(default_factory=list)
 
-    def add(self, step: int, info) -> None:
-        if self.steps and step <= self.steps[-1]:
+    def add(self, progress) -> None:
+        """Add a step's `Snapshot.last_step` (an editing.StepProgress: plain numbers) once."""
+        if self.steps and progress.step <= self.steps[-1]:
             return
-        row = int(info.best_trial[0]) * len(info.best_trial)  # rows are trial * B + sample; sample 0
-        terms = info.terms
-        self.steps.append(step)
-        self.total.append(float(terms["total"][row]))
-        self.criterion.append(float(terms.get("criterion", terms["total"])[row]))
+        self.steps.append(progress.step)
+        self.total.append(progress.total)
+        self.criterion.append(progress.criterion)
 
 
 TASK_LABELS = ("generate", "import", "in-between", "blend", "complete", "refine", "opened", "recover")
@@ -206,8 +205,8 @@ class AppState:
             self._job_started = time.perf_counter()
             if snap.motion is not None:
                 self.ghost = np.asarray(snap.motion.joints)
-        if snap.busy and snap.info is not None:
-            self.loss.add(snap.step, snap.info)
+        if snap.busy and snap.last_step is not None:
+            self.loss.add(snap.last_step)
         if snap.busy:
             self.result = Result(snap.job, snap.objective_cm, snap.step, time.perf_counter() - self._job_started)
         self._was_busy = snap.busy

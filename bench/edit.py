@@ -36,9 +36,9 @@ from dno.evaluation import metrics
 from dno.optim.criteria import JointTarget
 from dno.optim.optimize import DNO, DNOConfig
 from editing import EditConfig, Session, Settings
-from editing.engine import decode_motion, with_detail
 from editing.files import prepare_joints
 from editing.history import latent_array
+from editing.problems import decode, with_detail
 
 FRAMES = 120
 MARGIN = 20  # content is measured at frames more than this far from the edit
@@ -74,7 +74,7 @@ def fitted_latents(s: Session, clips: np.ndarray) -> tuple[np.ndarray, list[floa
         s.import_motion(clip, label=f"clip {i}")
         s.wait()
         zs.append(s.history.current.z)
-        fitted = decode_motion(s.prior, s.history.current.z, s.history.current.settings.without_detail()).joints
+        fitted = decode(s.prior, s.history.current.z, s.history.current.settings.without_detail()).joints
         errs.append(float(np.linalg.norm(fitted - clip, axis=-1).mean() * 100))
         print(f"fit clip {i}: {errs[-1]:.2f} cm MPJPE after {s.history.current.info.get('steps')} steps", flush=True)
     CACHE.mkdir(exist_ok=True)
@@ -106,14 +106,14 @@ class Timer:
 
     def __call__(self, e) -> None:
         now = time.perf_counter()
-        info = e.snapshot.info
-        if e.kind == "step" and info is not None:
+        step, shown = e.snapshot.last_step, e.snapshot.preview
+        if e.kind == "step" and step is not None:
             if self.first is None:  # the first streamed optimisation step
                 self.first = now - self.t0
             # the first shown motion that differs from the one before the edit (a DNO step shows the
             # latent it started from, a Gauss-Newton step the updated one; rejected tries are not shown)
-            if self.change is None and not info.reverted and info.joints.shape[1] == len(self.original) \
-                    and not np.array_equal(info.joints[0], self.original):
+            if self.change is None and not step.reverted and shown is not None \
+                    and shown.frames == len(self.original) and not np.array_equal(shown.joints, self.original):
                 self.change = now - self.t0
         elif e.kind in ("commit", "error"):
             self.commit = now - self.t0

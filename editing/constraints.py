@@ -119,8 +119,13 @@ class Constraint:
 
     def criterion(self, frames: int) -> Criterion:
         """The DNO criterion of this constraint on a motion of `frames` frames, times its weight."""
+        return self.terms(frames)[0]
+
+    def terms(self, frames: int) -> tuple[Criterion, Criterion]:
+        """(criterion times the weight, stop criterion in plain m²) on a motion of `frames` frames, built once."""
         crit = self._criterion(frames)
-        return replace(crit, weight=crit.weight * self.weight) if self.weight != 1.0 else crit
+        weighted = replace(crit, weight=crit.weight * self.weight) if self.weight != 1.0 else crit
+        return weighted, (replace(crit, weight=1.0) if crit.weight != 1.0 else crit)
 
     def _criterion(self, frames: int) -> Criterion:
         if self.last_frame() >= frames:
@@ -142,7 +147,7 @@ class Constraint:
 
     def stop_criterion(self, frames: int) -> Criterion:
         """What `EditConfig.tol_cm` is checked against: the criterion in plain m² (weight 1)."""
-        return replace(self._criterion(frames), weight=1.0)
+        return self.terms(frames)[1]
 
     def edited_frames(self, joints: np.ndarray) -> list[int]:
         """Frames of the current motion joints (F, 22, 3) that this constraint may change."""

@@ -1,4 +1,5 @@
-"""The session's plain values: `Motion` (what is shown), `EditConfig` / `Settings` (how edits run), errors.
+"""The session's plain values: `EditConfig` / `Settings` (how edits run), `Detail`, errors; `Motion`
+(what is shown) is dno.motion.motion's, re-exported here.
 
 Everything here is immutable and holds numpy arrays only, so the GUI thread can read it without
 touching torch.
@@ -11,44 +12,15 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
-from dno.motion.representation import FEATURE_DIM
-from dno.motion.skeleton import FPS, JOINT_NAMES, NUM_JOINTS
+from dno.motion.motion import Motion, readonly
+from dno.motion.skeleton import JOINT_NAMES, NUM_JOINTS
+from dno.optim.run import Decoding
+
+__all__ = ["Detail", "EditConfig", "EditError", "Motion", "Settings", "joint_index", "readonly"]
 
 
 class EditError(ValueError):
     """An edit, import or file operation that was refused; the session is unchanged."""
-
-
-def readonly(a: np.ndarray, dtype=np.float32) -> np.ndarray:
-    """A read-only copy of `a` as `dtype`."""
-    out = np.array(a, dtype=dtype)
-    out.setflags(write=False)
-    return out
-
-
-@dataclass(frozen=True, eq=False)
-class Motion:
-    """A decoded motion: joints (F, 22, 3) float32 metres, Y up, 20 fps, and the raw HumanML3D
-    features (F, 263) float32 it was recovered from. Both read-only."""
-
-    joints: np.ndarray
-    features: np.ndarray
-
-    def __post_init__(self):
-        object.__setattr__(self, "joints", readonly(self.joints))
-        object.__setattr__(self, "features", readonly(self.features))
-        f = len(self.joints)
-        if self.joints.shape != (f, NUM_JOINTS, 3) or self.features.shape != (f, FEATURE_DIM):
-            raise ValueError(f"Motion needs joints (F, {NUM_JOINTS}, 3) and features (F, {FEATURE_DIM}) with the "
-                             f"same F, got {self.joints.shape} and {self.features.shape}")
-
-    @property
-    def frames(self) -> int:
-        return len(self.joints)
-
-    @property
-    def seconds(self) -> float:
-        return self.frames / FPS
 
 
 def joint_index(joint: str | int) -> int:
@@ -64,13 +36,13 @@ def joint_index(joint: str | int) -> int:
 
 @dataclass(frozen=True)
 class EditConfig:
-    """How an interactive edit's DNO run is set up (see editing.engine).
+    """How an interactive edit's DNO run is set up (see editing.problems).
 
     The paper's settings (300 steps, 50 warm-up steps, cosine decay, 10 DDIM steps) take minutes on
     a CPU; these are tuned for a converged drag inside a second (measured by `python -m bench.edit`).
     """
 
-    solver: str = "gauss-newton"  # point edits start with latent Gauss-Newton steps (editing.solver); "dno": never
+    solver: str = "gauss-newton"  # point edits start with latent Gauss-Newton steps (dno.optim.rows); "dno": never
     gn_iterations: int = 24  # at most this many Gauss-Newton steps per target before DNO steps take over
     gn_damping: float = 1e-3
     gn_reach_cm: float = 10.0  # ... each asking a point to move at most this far (0: the whole way at once)
@@ -175,6 +147,12 @@ class Settings:
             raise EditError(f"the settings refer to detail offsets {digest!r} that the file does not contain")
         return Settings(**{k: v for k, v in d.items() if k in top}, edit=edit,
                         detail=(details or {}).get(digest) if digest is not None else None)
+
+    @property
+    def decoding(self) -> Decoding:
+        """How a latent of this document decodes, as dno.optim.run takes it."""
+        offsets = self.detail.offsets if self.detail is not None else None
+        return Decoding(self.ddim_steps, self.content, self.style, self.guidance, offsets)
 
     def without_detail(self) -> Settings:
         return replace(self, detail=None) if self.detail is not None else self

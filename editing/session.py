@@ -1,4 +1,5 @@
-"""`Session`: the document and the only thing the GUI, the console and scripts talk to.
+"""`Session`: what the GUI, the console and scripts talk to; it checks arguments, queues commands on
+its worker and publishes the document's state.
 
     s = Session.open("walk.bvh")                       # import: inversion + DNO fit, streamed
     s.drag("right_wrist", frame=40, to=(0.3, 1.6, 0.2))
@@ -7,37 +8,38 @@
     s.export_bvh("out.bvh")
 
 Every method returns at once: work goes to one worker thread through a command queue and runs
-in order. Read the state with `snapshot()` (an immutable `Snapshot`, cheap, any thread) or
-`add_listener(fn)` (fn(Event) on the worker thread: keep it short). Arguments are checked on the
-caller's thread where they can be (an `EditError` is raised then and nothing is queued); what can
-only be checked when a command runs is reported by an "error" event, in `snapshot().error`, and
-raised by the next `wait()`. A refused command leaves the session unchanged.
+in order on the `editing.document.Document`. Read the state with `snapshot()` (an immutable
+`Snapshot`, cheap, any thread) or `add_listener(fn)` (fn(Event) on the worker thread: keep it
+short). Arguments are checked on the caller's thread where they can be (an `EditError` is raised
+then and nothing is queued); what can only be checked when a command runs is reported by an
+"error" event, in `snapshot().error`, and raised by the next `wait()`. A refused command leaves the
+session unchanged.
 """
 
 from __future__ import annotations
 
-import itertools
 import logging
-import os
 import threading
-import time
 from collections.abc import Callable, Sequence
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from editing import constraints as cons
-from editing import files, ops
-from editing.autosave import Autosaver
-from editing.core import Core, Event, Snapshot
+from editing import files
+from editing.document import Builder, Document, find
 from editing.history import DEFAULT_LIMIT_BYTES, History, latent_array
-from editing.motion import EditError, Motion, Settings, joint_index
+from editing.motion import EditConfig, EditError, Motion, Settings, joint_index
+from editing.project import ProjectStore
 from editing.rig import Rig, rig_of
+from editing.snapshot import Event, Snapshot
 from editing.worker import Command, Gate, Worker
 
 log = logging.getLogger(__name__)
 Listener = Callable[[Event], None]
+DECODING_FIELDS = ("ddim_steps", "content", "style", "guidance")  # the Settings fields `configure` changes
+EDIT_FIELDS = tuple(f.name for f in fields(EditConfig))
 
 
 class Session:
@@ -45,9 +47,8 @@ class Session:
 
     autosave: True (beside the project, or in editing.autosave.autosave_dir() while untitled), a
     path, or False. threads: torch threads of the worker (default 1: it leaves the other core to the
-    GUI thread, and under load 2 threads were up to 10x slower from oversubscription; None: torch's
-    default). gate: a test hook
-    (editing.worker.Gate) that makes the worker's progress step-by-step controllable.
+    GUI thread; None: torch's default). gate: a test hook (editing.worker.Gate) that makes the
+    worker's progress step-by-step controllable.
     """
 
     def __init__(self, prior=None, *, settings: Settings | None = None, autosave: bool | str | Path = True,
@@ -55,23 +56,15 @@ class Session:
         from dno.prior.prior import Prior, load_prior
 
         self.prior = prior if isinstance(prior, Prior) else load_prior(prior)
-        self.settings = settings or Settings()
-        self.project: Path | None = None
+        self._settings = settings or Settings()
         self._snap = Snapshot()
         self._lock = threading.Lock()
         self._listeners: list[Listener] = []
-        self._errors: list[EditError] = []
-        self._obstacles = itertools.count(1)
-        self._prior_id: str | None = None
         self._rig: Rig | None = None
-        fixed = Path(autosave) if isinstance(autosave, (str, Path)) else None
-        self._autosaver = Autosaver(fixed) if autosave else None
-        self._recovered: Path | None = None
         self.history = History(history_bytes)
-        self._core = Core(self.prior, self.history, self._publish, lambda: self._worker.epoch, self._autosave,
-                          lambda e: self._on_error(None, e))
-        self._worker = Worker(self._core.step, self._core.has_run, self._core.blocks, self._core.drop_run,
-                              self._on_error, gate, threads)
+        self._store = ProjectStore(self.prior, self.history, autosave)
+        self._doc = Document(self.prior, self.history, self._publish, self._store.autosave)
+        self._worker = Worker(self._doc, gate, threads)
         self.gate = gate
 
     # --- opening ------------------------------------------------------------------------------
@@ -91,36 +84,16 @@ class Session:
     def recover(cls, path: str | Path, prior=None, **kw) -> Session:
         """A session on the history of the autosave `path` a crashed session left (see
         editing.find_recoverable); a clean close of this session removes that file."""
-        from editing.autosave import read_meta
-
         path = Path(path)
         s = cls(prior, **kw)
-        meta = read_meta(path)
-        project = Path(meta["project"]) if meta.get("project") else None
-        s._recovered = path
-        s._submit("io", "recover", lambda e: s._load_project(path, False, project))
+        project = s._store.recovery_project(path)
+        s._submit("io", "recover", lambda e: s._store.load(s._doc, path, False, project))
         return s
 
     def open_project(self, path: str | Path, allow_other_prior: bool = False) -> None:
         """Replace this session's history with a project file's (queued)."""
         path = Path(path)
-        self._submit("io", f"open {path.name}", lambda e: self._load_project(path, allow_other_prior, path))
-
-    def _load_project(self, path: Path, allow_other_prior: bool, project: Path | None) -> None:
-        proj = files.load_project(path)
-        if proj.prior_id and proj.prior_id != self.prior_id and not allow_other_prior:
-            raise EditError(f"{path} was made with prior {proj.prior_id}, this session runs prior {self.prior_id}: "
-                            f"its latents would decode to other motions; open it with that prior, or pass "
-                            f"allow_other_prior=True to decode them with this one")
-        self._core.settle()
-        old, self.project = self.project, project  # set first: the autosave after the restore goes beside it
-        try:
-            self._core.replace_history(proj.entries, proj.index)
-        except EditError:
-            self.project = old
-            raise
-        numbers = [int(c.id.split(":")[1]) for e in proj.entries for c in e.constraints if c.kind == "obstacle"]
-        self._obstacles = itertools.count(max(numbers, default=0) + 1)
+        self._submit("io", f"open {path.name}", lambda e: self._store.load(self._doc, path, allow_other_prior, path))
 
     @property
     def rig(self) -> Rig:
@@ -131,9 +104,17 @@ class Session:
 
     @property
     def prior_id(self) -> str:
-        if self._prior_id is None:
-            self._prior_id = files.prior_id(self.prior)
-        return self._prior_id
+        return self._store.prior_id
+
+    @property
+    def project(self) -> Path | None:
+        """The project file this session saves to (None: untitled)."""
+        return self._store.project
+
+    @property
+    def settings(self) -> Settings:
+        """The settings of commands issued from now on; change them with `configure`."""
+        return self._settings
 
     # --- reading the state --------------------------------------------------------------------
 
@@ -182,7 +163,7 @@ class Session:
             cons.check_frame(hold[0], frames, "hold start")
             cons.check_frame(hold[1], frames, "hold end")
         c = cons.drag(j, frame, tuple(float(v) for v in to), hold)
-        self._edit(c.id, f"drag {c.label.split(' ', 1)[1]}", lambda m, cs: c, True)
+        self._edit(c.id, f"drag {c.label.split(' ', 1)[1]}", c, True)
         return c.id
 
     def grab(self, joint: str | int, frame: int, hold: tuple[int, int] | None = None) -> None:
@@ -191,8 +172,8 @@ class Session:
         the first drag update comes sooner. Changes nothing else."""
         j = joint_index(joint)
         cons.check_frame(frame, self._frames_now())
-        edit = self.settings.edit
-        self._submit("grab", f"grab {cons.JOINT_NAMES[j]}", lambda e: ops.grab(self._core, e, j, frame, hold, edit))
+        edit = self._settings.edit
+        self._submit("grab", f"grab {cons.JOINT_NAMES[j]}", lambda e: self._doc.grab(e, j, frame, hold, edit))
 
     def pin(self, joint: str | int, frames: int | tuple[int, int]) -> str:
         """Keep `joint` where it is now over a frame or (first, last) range during later edits."""
@@ -211,13 +192,13 @@ class Session:
         for f in frames:
             cons.check_frame(f, self._frames_now())
         c = cons.root_path(list(frames), [tuple(p) for p in points])
-        self._edit(c.id, "root path", lambda m, cs: c, True)
+        self._edit(c.id, "root path", c, True)
         return c.id
 
     def add_obstacle(self, center: Sequence[float], radius: float) -> str:
         """A circle on the ground (center (x, z), radius m) the pelvis keeps out of. Returns its id."""
-        c = cons.obstacle(next(self._obstacles), tuple(center), radius)
-        self._edit(c.id, "add obstacle", lambda m, cs: c, True)
+        c = cons.obstacle(self._doc.next_obstacle(), tuple(center), radius)
+        self._edit(c.id, "add obstacle", c, True)
         return c.id
 
     def move_obstacle(self, cid: str, center: Sequence[float], radius: float | None = None) -> None:
@@ -227,7 +208,7 @@ class Session:
         cons.obstacle(0, tuple(center), 1.0 if radius is None else radius)  # check the arguments now
 
         def build(m: Motion, current: tuple[cons.Constraint, ...]) -> cons.Constraint:
-            old = ops.find(current, cid)
+            old = find(current, cid)
             return cons.obstacle(int(cid[9:]), tuple(center), old.get("radius") if radius is None else radius)
 
         self._edit(cid, "move obstacle", build, True)
@@ -240,117 +221,108 @@ class Session:
             self._edit(cid, f"keyframe {frame}", lambda m, cs: cons.keyframe(frame, m.joints[frame]), False)
             return cid
         c = cons.keyframe(frame, np.asarray(pose))
-        self._edit(c.id, f"keyframe {frame}", lambda m, cs: c, True)
+        self._edit(c.id, f"keyframe {frame}", c, True)
         return c.id
 
     def remove_constraint(self, cid: str) -> None:
-        self._submit("commit", f"remove {cid}", lambda e: ops.remove(self._core, e, cid))
+        self._submit("commit", f"remove {cid}", lambda e: self._doc.remove(e, cid))
 
     def toggle_constraint(self, cid: str, enabled: bool | None = None) -> None:
         """Flip (or set) a constraint; turning one on optimises for it."""
-        edit = self.settings.edit
-        self._submit("edit", f"toggle {cid}", lambda e: ops.set_enabled(self._core, e, cid, enabled, edit), key=cid)
+        edit = self._settings.edit
+        self._submit("edit", f"toggle {cid}", lambda e: self._doc.set_enabled(e, cid, enabled, edit), key=cid)
 
     def set_weight(self, cid: str, weight: float) -> None:
         """Weigh constraint `cid` against the others and against content preservation (default 1; in
         (0, 100]); an enabled constraint is optimised for again. Gauss-Newton steps meet point
         constraints exactly where they can, so the weight matters where constraints compete."""
         cons.check_weight(weight)
-        edit = self.settings.edit
-        self._submit("edit", f"weight {cid}", lambda e: ops.set_weight(self._core, e, cid, weight, edit), key=cid)
+        edit = self._settings.edit
+        self._submit("edit", f"weight {cid}", lambda e: self._doc.set_weight(e, cid, weight, edit), key=cid)
 
-    def _edit(self, key: str, label: str, factory: ops.Factory, run: bool) -> None:
-        edit = self.settings.edit
-        self._submit("edit", label, lambda e: ops.upsert(self._core, e, key, label, factory, edit, run), key=key)
+    def _edit(self, key: str, label: str, source: cons.Constraint | Builder, run: bool) -> None:
+        edit = self._settings.edit
+        self._submit("edit", label, lambda e: self._doc.upsert(e, key, label, source, run, edit), key=key)
 
     # --- whole-motion tasks -------------------------------------------------------------------
 
     def generate(self, seed: int = 0, frames: int = 120, content: str | None = None, style: str | None = None) -> None:
         """A new motion sampled from the prior (optionally labelled)."""
-        settings = replace(self.settings, content=content, style=style)
-        self._submit("task", "generate", lambda e: ops.generate(self._core, e, seed, frames, settings))
+        settings = replace(self._settings, content=content, style=style)
+        self._submit("task", "generate", lambda e: self._doc.generate(e, seed, frames, settings))
 
     def inbetween(self, start: np.ndarray | None = None, end: np.ndarray | None = None, frames: int | None = None,
                   seed: int = 0) -> None:
         """A new motion from pose `start` (22, 3) to pose `end` over `frames` (defaults: the current motion's)."""
-        edit = self.settings.edit
-        self._submit("task", "in-between", lambda e: ops.inbetween(self._core, e, start, end, frames, seed, edit))
+        edit = self._settings.edit
+        self._submit("task", "in-between", lambda e: self._doc.inbetween(e, start, end, frames, seed, edit))
 
     def blend(self, other: str | Path | np.ndarray, window: int = 10, seed: int = 0) -> None:
         """The current motion followed by `other` (a motion file or joints (F, 22, 3)), blended over `window` frames."""
-        edit = self.settings.edit
-
-        def run(epoch: int) -> None:
-            joints = self._read(other) if isinstance(other, (str, Path)) else np.asarray(other, np.float32)
-            ops.blend(self._core, epoch, joints, window, seed, edit)
-
-        self._submit("task", "blend", run)
+        edit = self._settings.edit
+        joints = self._reader(other) if isinstance(other, (str, Path)) else np.asarray(other, np.float32)
+        self._submit("task", "blend", lambda e: self._doc.blend(e, joints, window, seed, edit))
 
     def complete(self, joints: Sequence[str | int], seed: int = 0) -> None:
         """A new motion that keeps only `joints` of the current one (every frame) and fills in the rest."""
         idx = tuple(sorted({joint_index(j) for j in joints}))
-        edit = self.settings.edit
-        self._submit("task", "complete", lambda e: ops.complete(self._core, e, idx, seed, edit))
+        edit = self._settings.edit
+        self._submit("task", "complete", lambda e: self._doc.complete(e, idx, seed, edit))
 
     def refine(self, seed: int = 0) -> None:
         """Clean up a noisy motion (e.g. a jittery import) through the prior."""
-        edit = self.settings.edit
-        self._submit("task", "refine", lambda e: ops.refine(self._core, e, seed, edit))
+        edit = self._settings.edit
+        self._submit("task", "refine", lambda e: self._doc.refine(e, seed, edit))
 
     def import_motion(self, source: str | Path | np.ndarray, start: int = 0, frames: int | None = None,
                       skeleton: str | None = None, label: str | None = None) -> None:
         """Import frames [start, start + frames) of a .bvh / .bvh.gz / .npy file, or of joints (F, 22, 3)
         metres, as a new history entry: DDIM inversion, then a DNO fit streamed like an edit."""
-        settings, limit = self.settings, self.prior.model.cfg.max_frames
+        settings = self._settings
         if isinstance(source, np.ndarray):
             label = label or "import joints"
-            joints = files.prepare_joints(source, label, limit, start, frames)
-            self._submit("import", label, lambda e: ops.import_joints(self._core, e, joints, label, settings))
-            return
-        path = Path(source)
-        label = label or f"import {path.name}"
-        self._submit("import", label, lambda e: ops.import_joints(
-            self._core, e, self._read(path, start, frames, skeleton), label, settings))
+            joints = files.prepare_joints(source, label, self.prior.model.cfg.max_frames, start, frames)
+        else:
+            label = label or f"import {Path(source).name}"
+            joints = self._reader(source, start, frames, skeleton)
+        self._submit("import", label, lambda e: self._doc.import_joints(e, joints, label, settings))
 
     def load_latent(self, z, label: str = "latent", settings: Settings | None = None) -> None:
         """Make latent z (F, 263) the current motion (a new entry)."""
-        z, settings = latent_array(z), settings or self.settings
-
-        def run(epoch: int) -> None:
-            self._core.settle()
-            self._core.commit(z, (), settings, label)
-
-        self._submit("task", label, run)
-
-    def _read(self, path, start: int = 0, frames: int | None = None, skeleton: str | None = None) -> np.ndarray:
-        return files.read_motion(path, self.prior.offsets, self.prior.model.cfg.max_frames, start, frames, skeleton)
+        z, settings = latent_array(z), settings or self._settings
+        self._submit("task", label, lambda e: self._doc.load_latent(e, z, label, settings))
 
     # --- history, control ---------------------------------------------------------------------
 
     def undo(self) -> None:
-        self._submit("undo", "undo", lambda e: ops.undo(self._core, e))
+        self._submit("undo", "undo", self._doc.undo)
 
     def redo(self) -> None:
-        self._submit("redo", "redo", lambda e: ops.redo(self._core, e))
+        self._submit("redo", "redo", self._doc.redo)
 
     def cancel(self) -> int:
         """Abandon the running optimisation and every queued command; the state stays as committed.
         Returns the number of queued commands dropped."""
         return self._worker.cancel()
 
-    def configure(self, **edit) -> None:
-        """Change EditConfig fields (lr, max_steps, tol_cm, ...) for commands issued from now on."""
-        self.settings = self.settings.with_edit(**edit)
+    def configure(self, **changes) -> None:
+        """Change settings of the commands issued from now on: EditConfig fields (lr, max_steps, tol_cm,
+        ...) and the decoding fields ddim_steps, content, style, guidance."""
+        unknown = sorted(set(changes) - set(DECODING_FIELDS) - set(EDIT_FIELDS))
+        if unknown:
+            raise EditError(f"unknown setting {', '.join(unknown)}; configure takes {', '.join(DECODING_FIELDS)} "
+                            f"and the EditConfig fields {', '.join(EDIT_FIELDS)}")
+        top = {k: v for k, v in changes.items() if k in DECODING_FIELDS}
+        edit = {k: v for k, v in changes.items() if k not in DECODING_FIELDS}
+        self._settings = replace(self._settings, **top).with_edit(**edit)
 
     def wait(self, timeout: float | None = None) -> None:
         """Block until every queued command has run and the autosave is written; raise the first
         EditError of those commands (TimeoutError if not idle within `timeout` s)."""
         if not self._worker.wait(timeout):
             raise TimeoutError(f"the session is still busy after {timeout} s; call wait() again or cancel()")
-        if self._autosaver is not None:
-            self._autosaver.saver.flush(timeout)
-        with self._lock:
-            errors, self._errors = self._errors, []
+        self._store.flush(timeout)
+        errors = self._doc.take_errors()
         if errors:
             more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
             raise EditError(f"{errors[0]}{more}") from errors[0]
@@ -364,34 +336,26 @@ class Session:
             raise EditError("the session has no project file yet; pass save(path)")
         if files.suffix(target) != ".dno":
             target = target.with_name(target.name + ".dno")
-
-        def run(epoch: int) -> None:
-            self._core.settle()
-            files.save_project(target, list(self.history.entries), self.history.index, self.prior_id, self._meta())
-            self.project = target
-
-        self._submit("io", f"save {target.name}", run)
+        self._submit("io", f"save {target.name}", lambda e: self._store.save(self._doc, target))
 
     def export_bvh(self, path: str | Path, unit: str = "m") -> None:
         """Write the current motion as BVH of the 22-joint skeleton (after the queued commands)."""
-        self._submit("io", "export bvh", lambda e: files.export_bvh(path, self._current(), self.prior.offsets, unit))
+        self._submit("io", "export bvh",
+                     lambda e: files.export_bvh(path, self._doc.current_motion(), self.prior.offsets, unit))
 
     def export_npy(self, path: str | Path, features: bool = False) -> None:
         """Write the current motion's joints (F, 22, 3), or raw features (F, 263), as .npy."""
-        self._submit("io", "export npy", lambda e: files.export_npy(path, self._current(), features))
+        self._submit("io", "export npy", lambda e: files.export_npy(path, self._doc.current_motion(), features))
 
-    def _current(self) -> Motion:
-        self._core.settle()
-        self._core.current  # noqa: B018 — raises a clear error when there is no motion
-        return self._core.motion
+    @property
+    def autosave_file(self) -> Path | None:
+        """Where this session autosaves (None before its first commit, or with autosave off)."""
+        return self._store.autosave_file
 
     def close(self, keep_autosave: bool = False) -> None:
         """Stop the worker (cancelling what runs) and remove the autosave: a clean close."""
         self._worker.close()
-        if self._autosaver is not None:
-            self._autosaver.close(remove=not keep_autosave)
-        if not keep_autosave and self._recovered is not None:
-            self._recovered.unlink(missing_ok=True)
+        self._store.close(keep_autosave)
 
     def __enter__(self) -> Session:
         return self
@@ -406,13 +370,14 @@ class Session:
         snap = self.snapshot()
         return snap.motion.frames if snap.motion is not None and self._worker.idle() else None
 
-    def _submit(self, kind: str, label: str, execute: Callable[[int], None], key: str | None = None) -> None:
-        def run(epoch: int) -> None:
-            if kind != "grab" and not (kind == "edit" and key == self._core.gesture):
-                self._core.open_gesture(None)  # anything but a drag of the grabbed handle ends the gesture
-            execute(epoch)
+    def _reader(self, path: str | Path, start: int = 0, frames: int | None = None,
+                skeleton: str | None = None) -> Callable[[], np.ndarray]:
+        """Reading joints (F, 22, 3) from a motion file, done when the command runs."""
+        return lambda: files.read_motion(path, self.prior.offsets, self.prior.model.cfg.max_frames, start, frames,
+                                         skeleton)
 
-        self._worker.submit(Command(kind, label, run, key))
+    def _submit(self, kind: str, label: str, execute: Callable[[int], None], key: str | None = None) -> None:
+        self._worker.submit(Command(kind, label, execute, key))
 
     def _publish(self, event: Event) -> None:
         with self._lock:
@@ -423,26 +388,3 @@ class Session:
                 fn(event)
             except Exception:  # noqa: BLE001 — a listener's bug must not stop the worker
                 log.exception("session listener %r failed on a %s event", fn, event.kind)
-
-    def _on_error(self, cmd: Command | None, e: Exception) -> None:
-        what = cmd.label if cmd is not None else "the running optimisation"
-        err = e if isinstance(e, EditError) else EditError(f"internal error in {what}: {type(e).__name__}: {e}")
-        if self._core.active is not None and cmd is None:
-            self._core.active = None  # a run that raised is abandoned, not committed
-        with self._lock:
-            self._errors.append(err)
-        self._core.fail(str(err))
-
-    def _meta(self) -> dict:
-        return {"pid": os.getpid(), "project": str(self.project) if self.project else None, "saved_at": time.time()}
-
-    def _autosave(self) -> None:
-        """After a commit / undo / redo (worker thread): queue a save of the whole history."""
-        if self._autosaver is not None:
-            self._autosaver.request(self.project, list(self.history.entries), self.history.index, self.prior_id,
-                                    self._meta())
-
-    @property
-    def autosave_file(self) -> Path | None:
-        """Where this session autosaves (None before its first commit, or with autosave off)."""
-        return self._autosaver.file if self._autosaver is not None else None

@@ -17,9 +17,9 @@ import traceback
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
-import torch
-
+from dno.optim.run import set_threads
 from editing.motion import EditError
 
 log = logging.getLogger(__name__)
@@ -27,8 +27,8 @@ log = logging.getLogger(__name__)
 
 @dataclass(eq=False)
 class Command:
-    """A unit of work for the worker. kind: "edit" | "commit" | "task" | "import" | "undo" | "redo" |
-    "io"; key: the constraint id an edit changes (edits with the running edit's key coalesce)."""
+    """A unit of work for the worker. kind: "edit" | "grab" | "commit" | "task" | "import" | "undo" |
+    "redo" | "io"; key: the constraint id an edit changes (the document decides what coalesces)."""
 
     kind: str
     label: str
@@ -87,21 +87,32 @@ class Gate:
             self._permits = 0
 
 
+class Steppable(Protocol):
+    """What the worker runs besides commands (editing.document.Document)."""
+
+    def has_work(self) -> bool:
+        """A run is active and wants steps."""
+
+    def blocks(self) -> bool:
+        """The active run must finish before the next command (tasks, imports)."""
+
+    def step(self, epoch: int, cancelled: Callable[[], bool]) -> None:
+        """One step of the active run; cancelled() tells whether a cancel came since `epoch`."""
+
+    def drop(self, epoch: int) -> None:
+        """Abandon an active run started before `epoch` (a cancel)."""
+
+    def fail(self, what: str | None, error: Exception) -> None:
+        """Report an EditError (or an unexpected exception) of command `what` (None: a run step)."""
+
+
 class Worker:
-    """The thread that owns all torch work of a session.
+    """The thread that owns all torch work of a session: it executes the queued commands and, between
+    them, steps the document's active run."""
 
-    step(epoch): one step of the active run, called when `has_run()` and no command is taken;
-    blocks(): the active run must finish before the next command (tasks, imports); drop_run(epoch):
-    abandon an active run started before `epoch` (cancel); on_error: report an EditError (or an
-    unexpected exception) of a command or step.
-    """
-
-    def __init__(self, step: Callable[[int], None], has_run: Callable[[], bool], blocks: Callable[[], bool],
-                 drop_run: Callable[[int], None],
-                 on_error: Callable[[Command | None, Exception], None], gate: Gate | None = None,
-                 threads: int | None = None, name: str = "dno-session"):
-        self._step, self._has_run, self._blocks = step, has_run, blocks
-        self._drop_run, self._on_error = drop_run, on_error
+    def __init__(self, document: Steppable, gate: Gate | None = None, threads: int | None = None,
+                 name: str = "dno-session"):
+        self._doc = document
         self.gate, self._threads = gate, threads
         self._cv = threading.Condition()
         self._queue: deque[Command] = deque()
@@ -170,10 +181,10 @@ class Worker:
 
     def _loop(self) -> None:
         if self._threads:
-            torch.set_num_threads(self._threads)  # OpenMP thread counts are per calling thread
+            set_threads(self._threads)
         while True:
             with self._cv:
-                while not self._queue and not self._has_run() and not self._stop:
+                while not self._queue and not self._doc.has_work() and not self._stop:
                     self._busy = False
                     self._cv.notify_all()
                     self._cv.wait()
@@ -190,20 +201,20 @@ class Worker:
         """Execute the next command or run step; False when cancellation left nothing to do."""
         cmd = None
         try:
-            self._drop_run(self.epoch)
+            self._doc.drop(self.epoch)
             with self._cv:
                 epoch = self._epoch  # commands in the queue are all of this epoch (cancel empties it)
-                if self._queue and not (self._has_run() and self._blocks()):
+                if self._queue and not (self._doc.has_work() and self._doc.blocks()):
                     cmd = self._queue.popleft()
             if cmd is not None:
                 cmd.execute(epoch)
-            elif cmd is None and self._has_run():
-                self._step(epoch)
+            elif self._doc.has_work():
+                self._doc.step(epoch, lambda: self.epoch != epoch)
             else:
                 return False
         except EditError as e:
-            self._on_error(cmd, e)
+            self._doc.fail(cmd.label if cmd else None, e)
         except Exception as e:  # noqa: BLE001 — the worker must survive a bug in one command and report it
             log.error("unexpected error in %s: %s", cmd.label if cmd else "a DNO step", traceback.format_exc())
-            self._on_error(cmd, e)
+            self._doc.fail(cmd.label if cmd else None, e)
         return True

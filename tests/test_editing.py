@@ -190,15 +190,16 @@ def test_read_motion_accepts_features_and_joints_npy(tmp_path):
 
 
 def test_a_windowed_run_changes_only_the_latent_frames_near_the_edit(tiny_prior):
-    from editing.engine import Run, decode_motion, edit_problem
+    from dno.optim.run import Run
     from editing.motion import EditConfig
+    from editing.problems import decode, plan_edit
 
     prior = tiny_prior
     settings = Settings(ddim_steps=2, edit=EditConfig(window=3, tol_cm=0.0, max_steps=4))
     z = np.random.default_rng(0).normal(size=(F, 263)).astype(np.float32)
-    motion = decode_motion(prior, z, settings)
+    motion = decode(prior, z, settings)
     c = cons.drag(21, 8, tuple(motion.joints[8, 21] + 0.2))
-    run = Run(prior, settings, z, edit_problem(settings, motion, z, (c,), c))
+    run = Run(prior, settings.decoding, z, plan_edit(settings, motion, z, (c,), c).problem)
     for _ in range(4):
         run.step()
     moved = np.abs(run.dno.z[0].numpy() - z).max(axis=1) > 0

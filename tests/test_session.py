@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from editing import EditError, Session
-from editing.engine import decode_motion
+from editing.problems import decode
 from editing.worker import Gate
 
 F = 16
@@ -31,7 +31,7 @@ def test_generate_commits_one_entry_with_the_decoded_motion(session):
     snap = session.snapshot()
     assert snap.labels == ("generate motion (seed 3, 16 frames)",) and snap.index == 0 and not snap.busy
     assert snap.motion.joints.shape == (F, 22, 3) and snap.preview is None
-    again = decode_motion(session.prior, session.history.current.z, session.history.current.settings)
+    again = decode(session.prior, session.history.current.z, session.history.current.settings)
     # another torch thread count sums in another order: equal to float32 rounding, not bit for bit
     assert np.allclose(again.joints, snap.motion.joints, atol=1e-5)
 
@@ -40,7 +40,7 @@ def test_a_drag_streams_steps_to_listeners_and_commits_once(session, tiny_sessio
     seen, done = [], threading.Event()
 
     def listen(e):
-        seen.append((e.kind, e.snapshot.step, e.snapshot.info is not None))
+        seen.append((e.kind, e.snapshot.step, e.snapshot.last_step is not None))
         if e.kind == "commit":
             done.set()
 
@@ -217,16 +217,16 @@ def test_import_save_open_and_export(session, tmp_path, tiny_session, tiny_prior
 
 
 def test_grab_prefetches_the_gauss_newton_jacobian_for_the_drag(session, monkeypatch):
-    import editing.engine as engine
+    import dno.optim.run as run
 
     calls = []
-    real = engine.jacobian
-    monkeypatch.setattr(engine, "jacobian", lambda *a, **k: (calls.append(1), real(*a, **k))[1])
+    real = run.jacobian
+    monkeypatch.setattr(run, "jacobian", lambda *a, **k: (calls.append(1), real(*a, **k))[1])
     session.grab("right_wrist", 8)
     session.wait()
     assert len(calls) == 1 and len(session.history.entries) == 1  # a hint changes nothing
     first = {}
-    session.add_listener(lambda e: first.setdefault("n", len(calls)) if e.snapshot.info is not None else None)
+    session.add_listener(lambda e: first.setdefault("n", len(calls)) if e.snapshot.last_step is not None else None)
     session.drag("right_wrist", 8, (0.3, 1.2, 0.2))
     session.wait()
     assert first["n"] == 1  # the first streamed step used the prefetched Jacobian

@@ -1,7 +1,7 @@
 """Property test: random edit / pin / remove / toggle / undo / redo / cancel / worker-progress sequences
 (10 x 100 = 1,000 operations) leave the session in exactly the state a sequential model predicts.
 
-The model is a plain re-statement of the session's rules (editing.core): an edit on the running
+The model is a plain re-statement of the session's rules (editing.document): an edit on the running
 edit's handle retargets it with a fresh step budget, anything else commits the running edit first;
 pins and removals are recorded without a run; cancel drops the queue and the running edit. A Gate
 lets the worker do exactly n units of work (a command or a DNO step) at a time, so the test also

@@ -1,4 +1,4 @@
-"""The latent Gauss-Newton pieces (dno.optim.gauss_newton) and the rows of edits (editing.solver), on exact small cases."""
+"""The latent Gauss-Newton pieces (dno.optim.gauss_newton) and the rows of edits (dno.optim.rows), on exact small cases."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 import torch
 
 from dno.optim.gauss_newton import Residuals, broyden, jacobian, keyframe_rows, lm_step, reach_limited, solve_points
+from dno.optim.rows import edit_rows, point_rows
 from editing import constraints as cons
-from editing.solver import edit_residuals, point_rows
 
 
 def _res(frames, joints, axes, anchors=0) -> Residuals:
@@ -82,10 +82,13 @@ def test_jacobian_matches_finite_differences_and_the_mask_zeroes_frozen_frames()
 
 
 def test_a_drag_gets_point_rows_and_pelvis_anchors_outside_the_edit():
-    c = cons.drag(21, 40, (0.1, 1.2, 0.3))
-    assert point_rows(c) == [(40, 21, 0, 0.1), (40, 21, 1, 1.2), (40, 21, 2, 0.3)]
+    c = cons.drag(21, 40, (0.1, 1.2, 0.3)).stop_criterion(120)
+    rows = point_rows(c)
+    assert list(zip(rows.frames.tolist(), rows.joints.tolist(), rows.axes.tolist(), strict=True)) == \
+        [(40, 21, 0), (40, 21, 1), (40, 21, 2)]
+    np.testing.assert_array_equal(rows.targets, np.array([0.1, 1.2, 0.3], np.float32))
     ref = np.zeros((120, 22, 3), np.float32)
-    res = edit_residuals(c, (c,), ref, [40])
+    res = edit_rows([c], ref, [40])
     assert res is not None and len(res) - res.anchors == 3
     assert sorted(set(res.frames[3:].tolist())) == [19, 61, 119]  # 21 frames either side, and the last
 

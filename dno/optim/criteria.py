@@ -21,6 +21,7 @@ from dno.motion.skeleton import NUM_JOINTS
 
 REGISTRY: dict[str, type[Criterion]] = {}
 AXES = {"xz": (0, 2), "xyz": (0, 1, 2), "xy": (0, 1), "y": (1,)}
+CONTENT_MARGIN = 20  # frames: an edit's content is judged (and held) farther than this from its frames
 
 
 def _t(a: np.ndarray, like: torch.Tensor) -> torch.Tensor:

@@ -10,7 +10,7 @@ is the smallest latent change that zeroes the linearised residuals; it reaches a
 steps where normalised-gradient DNO takes tens or hundreds. J comes from one forward pass and R
 backward passes; Broyden's rank-one updates keep it usable along the path without recomputing it,
 and `reach_limited` keeps each step inside the region where the chain is close to linear.
-`solve_points` runs such steps after (or instead of) DNO; editing.engine.Run streams them.
+`solve_points` runs such steps after (or instead of) DNO; dno.optim.run.Run streams them.
 """
 
 from __future__ import annotations

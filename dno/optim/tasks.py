@@ -20,6 +20,7 @@ from dno.motion.representation import FEATURE_DIM, heading, joints_to_features
 from dno.motion.skeleton import NUM_JOINTS
 from dno.optim.criteria import ContentPreservation, Criterion, Jerk, JointTarget, KeyframePose, Obstacles, RootPath
 from dno.optim.optimize import DNO, DNOConfig, DNOResult, StepInfo
+from dno.optim.rows import point_rows
 from dno.prior.diffusion import ddim_invert, ddim_timesteps
 
 JOINT_SETS: dict[int, tuple[int, ...]] = {
@@ -72,36 +73,17 @@ def solve(prior, task: Task, callback: Callable[[StepInfo], bool | None] | None 
     return DNO(prior, task.criterion, task.z_init, task.cfg, z_start=task.z_start, stop=task.stop).run(callback)
 
 
-def point_rows(criterion: Criterion, sample: int = 0, max_rows: int = 400):
-    """The Gauss-Newton rows (dno.optim.gauss_newton.Residuals) of a point criterion for one sample: every
-    joint and axis of a KeyframePose (global, not relative), or the masked entries of a JointTarget;
-    None for other criteria or more than max_rows rows."""
-    from dno.optim.gauss_newton import Residuals, keyframe_rows
-
-    if isinstance(criterion, KeyframePose) and not criterion.relative:
-        poses = criterion.poses if criterion.poses.ndim == 3 else criterion.poses[sample]
-        rows = keyframe_rows(criterion.frames, poses)
-    elif isinstance(criterion, JointTarget):
-        mask = criterion.mask if criterion.mask.ndim == 3 else criterion.mask[sample]
-        target = criterion.target if criterion.target.ndim == 3 else criterion.target[sample]
-        f, j, a = np.nonzero(mask)
-        rows = Residuals(f.astype(np.int64), j.astype(np.int64), a.astype(np.int64), target[f, j, a].astype(np.float32))
-    else:
-        return None
-    return rows if 0 < len(rows) <= max_rows else None
-
-
 def polish(prior, task: Task, result: DNOResult, iterations: int = 8, denoiser=None) -> DNOResult:
     """Gauss-Newton steps (dno.optim.gauss_newton.solve_points) on the task's point constraints after DNO:
     DNO finds the motion, these steps pin its key poses or targets down (not in the paper). Samples
-    whose criterion has no point rows are left as they are."""
+    whose criterion has no point rows, or is a root path (measured without), are left as they are."""
     from dno.optim.gauss_newton import solve_points
 
     crit = task.stop or task.criterion
     dno = DNO(prior, crit, result.z[:1], task.cfg, denoiser=denoiser)
     zs = []
     for b in range(len(result.z)):
-        rows = point_rows(crit, b)
+        rows = None if isinstance(crit, RootPath) else point_rows(crit, b)
         z = result.z[b : b + 1]
         if rows is not None and iterations > 0:
             z = solve_points(lambda zz: prior.to_joints(dno.decode(zz)), z, rows, iterations).z

@@ -1,0 +1,224 @@
+"""The editor's words in dno's terms: a document's Settings as a `Decoding`, its constraints as the
+criteria, rows and `Problem` of a streamed run (dno.optim.run), and the whole-motion tasks'.
+
+An edit's problem is the sum of the enabled constraints' criteria plus content preservation of the
+motion the edit started from (its ground-relative pose and root path, released around the frames
+of the constraint that changed); it stops when the worst enabled constraint is within
+`EditConfig.tol_cm`. Each constraint's criteria are built once (`EditPlan`): a moved drag target
+rebuilds only its own.
+"""
+
+from __future__ import annotations
+
+import functools
+import operator
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from dno.motion.skeleton import NUM_JOINTS
+from dno.optim import tasks
+from dno.optim.criteria import ContentPreservation, Criterion, Jerk
+from dno.optim.gauss_newton import Residuals, keyframe_rows
+from dno.optim.optimize import DNOConfig
+from dno.optim.rows import edit_rows
+from dno.optim.run import DecodeError, Problem, Worst, decode_motion, detail_offsets, window_mask
+from editing import constraints as cons
+from editing.constraints import Constraint
+from editing.motion import Detail, EditError, Motion, Settings
+
+Terms = tuple[Criterion, Criterion]  # (criterion times its weight, stop criterion) of one constraint
+
+
+@contextmanager
+def refused():
+    """Report a latent that does not decode as an EditError (the session's refusal)."""
+    try:
+        yield
+    except DecodeError as e:
+        raise EditError(str(e)) from e
+
+
+def decode(prior, z: np.ndarray, settings: Settings) -> Motion:
+    """Latent z (F, 263) → its Motion under `settings`."""
+    with refused():
+        return decode_motion(prior, z, settings.decoding)
+
+
+def with_detail(prior, z: np.ndarray, settings: Settings, joints: np.ndarray) -> Settings:
+    """Settings whose detail offsets make latent z decode exactly to joints (F, 22, 3)."""
+    plain = settings.without_detail()
+    with refused():
+        return replace(plain, detail=Detail(detail_offsets(prior, z, plain.decoding, joints)))
+
+
+def _sum(criteria: list[Criterion]) -> Criterion | None:
+    return functools.reduce(operator.add, criteria) if criteria else None
+
+
+def constraint_criterion(constraints: tuple[Constraint, ...], frames: int) -> Criterion | None:
+    """The sum of the enabled constraints' criteria (None when there are none)."""
+    return _sum([c.criterion(frames) for c in constraints if c.enabled])
+
+
+def worst_stop(constraints: tuple[Constraint, ...], frames: int) -> Criterion | None:
+    """The stop criterion of a constraint set: the worst enabled constraint (None when none)."""
+    stops = tuple(c.stop_criterion(frames) for c in constraints if c.enabled)
+    return Worst(stops) if stops else None
+
+
+def _gauss_newton_rows(changed: Constraint, constraints: tuple[Constraint, ...], terms: dict[str, Terms],
+                       reference: np.ndarray, edited: list[int], anchors: bool) -> Residuals | None:
+    """The point rows of a drag or path edit and the other enabled point constraints; None for other
+    edits, or when a keyframe is enabled (leave the run to DNO)."""
+    if changed.kind not in ("drag", "path"):
+        return None
+    others = [c for c in constraints if c.enabled and c.id != changed.id and c.kind != "obstacle"]
+    if any(c.kind == "keyframe" for c in others):
+        return None
+    return edit_rows([terms[c.id][1] for c in (changed, *others)], reference, edited, anchors)
+
+
+@dataclass(frozen=True, eq=False)
+class EditPlan:
+    """An edit's problem and what it was built from: the start motion (F, 22, 3 joints) and latent, the
+    constraints, the one that changed, each enabled constraint's `Terms` by id, the frames the change
+    edits and the content term around them."""
+
+    settings: Settings
+    motion: Motion
+    z: np.ndarray
+    constraints: tuple[Constraint, ...]
+    changed: Constraint
+    terms: dict[str, Terms]
+    edited: tuple[int, ...]
+    content: Criterion | None
+    problem: Problem
+
+    def retarget(self, changed: Constraint, terms: Terms) -> EditPlan:
+        """The plan after `changed` (the same id) moved: only its own terms and rows are rebuilt while it
+        edits the same frames."""
+        constraints = upsert(self.constraints, changed)
+        if tuple(changed.edited_frames(self.motion.joints)) != self.edited:
+            return plan_edit(self.settings, self.motion, self.z, constraints, changed, terms)
+        return _assemble(self.settings, self.motion, self.z, constraints, changed, {**self.terms, changed.id: terms},
+                         self.edited, self.content)
+
+
+def upsert(current: tuple[Constraint, ...], c: Constraint) -> tuple[Constraint, ...]:
+    """`current` with `c` in place of the constraint of its id, or added at the end."""
+    ids = [x.id for x in current]
+    return tuple(c if x.id == c.id else x for x in current) if c.id in ids else current + (c,)
+
+
+def plan_edit(settings: Settings, motion: Motion, z: np.ndarray, constraints: tuple[Constraint, ...],
+              changed: Constraint, changed_terms: Terms | None = None) -> EditPlan:
+    """An interactive edit of `motion` (decoded from z) after `changed` (whose terms may be given)
+    joined or changed `constraints`."""
+    cfg, frames = settings.edit, motion.frames
+    terms = {c.id: c.terms(frames) for c in constraints if c.enabled and c.id != changed.id}
+    terms[changed.id] = changed_terms or changed.terms(frames)
+    edited = tuple(changed.edited_frames(motion.joints))
+    content = None
+    if cfg.content_weight > 0:
+        hold = cfg.hold_root and changed.kind in ("drag", "pin", "keyframe")
+        content = ContentPreservation.around(motion.joints, list(edited), cfg.ramp, hold_root=hold,
+                                             pose_weight=cfg.content_weight, root_weight=cfg.content_weight)
+    return _assemble(settings, motion, z, constraints, changed, terms, edited, content)
+
+
+def _assemble(settings: Settings, motion: Motion, z: np.ndarray, constraints: tuple[Constraint, ...],
+              changed: Constraint, terms: dict[str, Terms], edited: tuple[int, ...],
+              content: Criterion | None) -> EditPlan:
+    cfg, enabled = settings.edit, [c for c in constraints if c.enabled]
+    target = _sum([terms[c.id][0] for c in enabled])
+    if target is None:
+        raise EditError("there is no enabled constraint to optimise for")
+    criterion = target + content if content is not None else target
+    dno_cfg = DNOConfig(steps=10**6, lr=cfg.lr, warmup=cfg.warmup, cosine=False, lambda_decorr=cfg.lambda_decorr,
+                        lambda_cont=cfg.lambda_cont, ddim_steps=settings.ddim_steps, optimizer=cfg.optimizer,
+                        momentum=cfg.momentum)
+    residuals = _gauss_newton_rows(changed, constraints, terms, motion.joints, list(edited), cfg.gn_anchors) \
+        if cfg.solver == "gauss-newton" else None
+    problem = Problem(criterion, Worst(tuple(terms[c.id][1] for c in enabled)), (cfg.tol_cm / 100.0) ** 2,
+                      cfg.max_steps, dno_cfg, z, window_mask(motion.frames, list(edited), cfg.window), residuals,
+                      cfg.gn_iterations, cfg.gn_damping, cfg.anchor_tol_cm / 100.0, cfg.gn_reach_cm / 100.0,
+                      cfg.gn_threads)
+    return EditPlan(settings, motion, z, constraints, changed, terms, edited, content, problem)
+
+
+# --- whole-motion tasks and imports ---------------------------------------------------------
+
+def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | None, seed: int,
+                 polish: Residuals | None = None, lambda_decorr: float = 1e3) -> Problem:
+    """A whole-motion task from a fresh latent: the paper's cosine schedule over `task_steps`, with a
+    short warm-up; then, if the stop is not met and the task has point rows (`polish`, e.g. key
+    poses), up to `task_gn_iterations` Gauss-Newton steps on them."""
+    cfg = settings.edit
+    dno_cfg = DNOConfig(steps=cfg.task_steps, lr=cfg.task_lr, warmup=min(10, cfg.task_steps // 10),
+                        lambda_decorr=lambda_decorr, ddim_steps=settings.ddim_steps, seed=seed)
+    tol = (cfg.tol_cm / 100.0) ** 2 if stop is not None else 0.0
+    return Problem(criterion, stop, tol, cfg.task_steps, dno_cfg, gn_reach=cfg.gn_reach_cm / 100.0,
+                   gn_threads=cfg.gn_threads, gn_damping=cfg.gn_damping, polish=polish,
+                   polish_iterations=cfg.task_gn_iterations)
+
+
+def inbetween_problem(settings: Settings, start: np.ndarray, end: np.ndarray, frames: int,
+                      seed: int) -> tuple[Problem, tuple[Constraint, ...]]:
+    """Keyframe poses (22, 3) at the first and last of `frames`, with a Jerk term as
+    dno.optim.tasks.inbetween's; Gauss-Newton polish rows on both key poses. Returns (problem, keys)."""
+    keys = (cons.keyframe(0, start), cons.keyframe(frames - 1, end))
+    polish = keyframe_rows(np.array([0, frames - 1]), np.stack([start, end]))
+    criterion = constraint_criterion(keys, frames) + Jerk(weight=tasks.INBETWEEN_JERK)
+    problem = task_problem(settings, criterion, worst_stop(keys, frames), seed, polish,
+                           lambda_decorr=tasks.SPARSE_DECORR)
+    return problem, keys
+
+
+def blend_problem(settings: Settings, joints: np.ndarray, other: np.ndarray, window: int, seed: int) -> Problem:
+    """joints (F, 22, 3) followed by other (F', 22, 3) placed where it ends, over a `window`-frame transition."""
+    task, _ = tasks.blend(joints[None], other[None], window=window, seed=seed)
+    return task_problem(settings, task.criterion, task.stop, seed, lambda_decorr=task.cfg.lambda_decorr)
+
+
+def complete_problem(settings: Settings, joints: np.ndarray, keep: tuple[int, ...], seed: int) -> Problem:
+    """Dense targets on the joints `keep` of joints (F, 22, 3), every frame; the rest is the prior's."""
+    observed = np.zeros((1, len(joints), NUM_JOINTS), bool)
+    observed[:, :, list(keep)] = True
+    target = tasks.dense_target(joints[None], observed)
+    return task_problem(settings, target, target, seed)
+
+
+def refine_problem(settings: Settings, joints: np.ndarray, seed: int) -> Problem:
+    """Dense targets on every joint of joints (F, 22, 3): the prior cleans up what they leave open."""
+    return task_problem(settings, tasks.refinement(joints[None]).criterion, None, seed)
+
+
+def import_problem(settings: Settings, joints: np.ndarray) -> Problem:
+    """A dense DNO fit to every joint of joints (F, 22, 3), `EditConfig.fit_steps` steps."""
+    cfg = settings.edit
+    target = tasks.dense_target(joints[None], np.ones((1, len(joints), NUM_JOINTS), bool))
+    dno_cfg = DNOConfig(steps=cfg.fit_steps, lr=0.05, warmup=min(10, cfg.fit_steps), ddim_steps=settings.ddim_steps)
+    return Problem(target, target, (cfg.fit_tol_cm / 100.0) ** 2, cfg.fit_steps, dno_cfg)
+
+
+def random_latent(frames: int, seed: int) -> np.ndarray:
+    """The seeded standard normal latent (F, 263) of a task or a generated motion."""
+    return tasks.random_latent(1, frames, seed)[0].numpy()
+
+
+def fit_start(prior, joints: np.ndarray, settings: Settings) -> np.ndarray:
+    """The start latent (F, 263) of an import's fit: DDIM inversion of joints (F, 22, 3), or a seeded
+    standard normal latent, whichever decodes closer (with 1-2 DDIM steps the inversion is nearly
+    zero, far from the prior's inputs)."""
+    inverted = tasks.invert(prior, joints[None], settings.ddim_steps)[0].numpy()
+    noise = random_latent(len(joints), 0)
+
+    def error(z: np.ndarray) -> float:
+        try:
+            return float(np.linalg.norm(decode(prior, z, settings).joints - joints, axis=-1).mean())
+        except EditError:  # decodes to a non-finite motion
+            return np.inf
+
+    return min((inverted, noise), key=error)
