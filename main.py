@@ -42,31 +42,16 @@ def parse_frames(text: str) -> tuple[int | None, int | None]:
 
 
 def load_joints(path: Path) -> np.ndarray:
-    """Joints (F, 22, 3) float32 from a .bvh / .bvh.gz or a joints / features .npy."""
-    name = path.name.lower()
+    """Joints (F, 22, 3) float32 of a motion file, read as the editor imports it (editing.files)."""
+    from editing import EditError
+    from editing.files import read_joints
+
     if not path.exists():
         raise SystemExit(f"error: {path} does not exist")
-    if name.endswith((".bvh", ".bvh.gz")):
-        try:
-            from dno.motion.retarget import load_motion
-        except ImportError as exc:
-            raise SystemExit(f"error: reading BVH needs dno.motion.retarget, which could not be imported ({exc})") from exc
-        return np.asarray(load_motion(path), dtype=np.float32)
-    if not name.endswith(".npy"):
-        raise SystemExit(f"error: {path} is neither .bvh, .bvh.gz nor .npy")
-    data = np.load(path)
-    if data.ndim == 2 and data.shape == (22, 3):
-        data = data[None]
-    if data.ndim == 3 and data.shape[1:] == (22, 3):
-        return data.astype(np.float32)
-    if data.ndim == 2 and data.shape[1] == 263:
-        try:
-            from dno.motion.representation import features_to_joints_np
-        except ImportError as exc:
-            raise SystemExit(f"error: reading features needs dno.motion.representation ({exc})") from exc
-        return features_to_joints_np(data)
-    raise SystemExit(f"error: {path} holds an array of shape {data.shape}; expected joints (F, 22, 3), "
-                     "one pose (22, 3) or features (F, 263)")
+    try:
+        return read_joints(path)
+    except EditError as exc:
+        raise SystemExit(f"error: {exc}") from exc
 
 
 def _frame_range(spec: tuple[int | None, int | None], count: int) -> range:
@@ -81,7 +66,7 @@ def headless(args: argparse.Namespace) -> int:
     """Render a screenshot and/or a playback video of a motion file without a display."""
     from dno.motion import skeleton as sk
     from render import HeadlessRenderer, HeadlessUnavailable, mannequin, save_png
-    from render.playback import PlaybackStyle, facing_yaw, motion_scene, portrait_camera
+    from render.playback import PlaybackStyle, motion_scene
 
     if args.script is not None:  # run the script on an editing session; render its result if asked
         from editing.script import script_joints
@@ -107,8 +92,7 @@ def headless(args: argparse.Namespace) -> int:
         raise SystemExit(f"error: {exc}") from exc
     with hr:
         if args.screenshot is not None:
-            pose = joints[frame]
-            camera = portrait_camera(pose, facing_yaw(pose, 1, 2))
+            camera = _portrait(joints[frame])
             out = save_png(args.screenshot, hr.render(motion_scene(joints, frame, sk.PARENTS, figure, camera, style)))
             print(f"wrote {out} (frame {frame} of {len(joints)}, {args.size[0]}x{args.size[1]})")
         if args.video is not None:
@@ -116,19 +100,25 @@ def headless(args: argparse.Namespace) -> int:
     return 0
 
 
+def _portrait(pose: np.ndarray, **framing):
+    """render.playback.portrait_camera of a pose (22, 3), facing the way its hips say."""
+    from dno.motion.skeleton import JOINT_NAMES
+    from render.playback import facing_yaw, portrait_camera
+
+    hips = JOINT_NAMES.index("left_hip"), JOINT_NAMES.index("right_hip")
+    return portrait_camera(pose, facing_yaw(pose, *hips), **framing)
+
+
 def write_video(hr, joints: np.ndarray, frames: range, figure, style, path: Path, fps: int) -> None:
-    """Encode the played frames as H.264 MP4 with imageio's ffmpeg."""
-    import imageio.v2 as imageio
-
+    """Encode the played frames as H.264 MP4 (render.Mp4Writer)."""
     from dno.motion import skeleton as sk
-    from render.playback import facing_yaw, playback_scenes, portrait_camera
+    from render import Mp4Writer
+    from render.playback import playback_scenes
 
-    first = joints[frames[0]]
-    camera = portrait_camera(first, facing_yaw(first, 1, 2), turn_deg=60.0, margin=2.2)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with imageio.get_writer(path, fps=fps, codec="libx264", quality=8, macro_block_size=2) as writer:
+    camera = _portrait(joints[frames[0]], turn_deg=60.0, margin=2.2)
+    with Mp4Writer(path, fps) as video:
         for scene in playback_scenes(joints, frames, sk.PARENTS, figure, camera, style):
-            writer.append_data(hr.render(scene))
+            video.append(hr.render(scene))
     print(f"wrote {path} ({len(frames)} frames at {fps} fps)")
 
 

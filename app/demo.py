@@ -16,9 +16,14 @@ from app.host import Host
 from render import save_png
 
 
+def root_xz(joints: np.ndarray) -> np.ndarray:
+    """The root's ground position (F, 2) of joints (F, J, 3): joint 0, as a rig's parents come first."""
+    return joints[:, 0, [0, 2]]
+
+
 def go_to_frame(hs: HeadlessStudio, frame: int, look: bool = True) -> None:
     """Stop playback at `frame` and (look) aim the camera at the pose there, as the F key does."""
-    from app.viewport import frame_character
+    from app.viewport_controller import frame_character
 
     hs.state.playing = False
     hs.state.set_frame(frame)
@@ -57,9 +62,9 @@ def ground_stroke(hs: HeadlessStudio, points: np.ndarray, steps_per_segment: int
 
 def draw_curve(hs: HeadlessStudio, length_m: float = 2.5, bend: float = 0.8) -> None:
     """Draw a curved root path with the path tool, starting under the character."""
-    joints = hs.state.joints
-    start = joints[0, 0, [0, 2]]
-    heading = joints[-1, 0, [0, 2]] - start
+    root = root_xz(hs.state.joints)
+    start = root[0]
+    heading = root[-1] - start
     heading = heading / (np.linalg.norm(heading) + 1e-9) if np.linalg.norm(heading) > 0.2 else np.array([0.0, 1.0])
     side = np.array([heading[1], -heading[0]])
     t = np.linspace(0.0, 1.0, 12)
@@ -105,15 +110,17 @@ def run_demo(hs: HeadlessStudio, demo: str, timeout: float = 600.0) -> None:
     elif demo == "path":
         s.frame_motion(s.joints)
         go_to_frame(hs, s.frames // 2, look=False)
-        draw_curve(hs, length_m=float(np.linalg.norm(s.joints[-1, 0, [0, 2]] - s.joints[0, 0, [0, 2]])))
+        root = root_xz(s.joints)
+        draw_curve(hs, length_m=float(np.linalg.norm(root[-1] - root[0])))
         hs.settle(timeout)
         s.view.onion, s.view.onion_count, s.view.onion_step = True, 4, 12
     elif demo == "obstacle":
         s.frame_motion(s.joints)
         go_to_frame(hs, s.frames // 2, look=False)
-        walk = s.joints[-1, 0, [0, 2]] - s.joints[0, 0, [0, 2]]
+        root = root_xz(s.joints)
+        walk = root[-1] - root[0]
         side = np.array([walk[1], -walk[0]]) / (np.linalg.norm(walk) + 1e-9)
-        mid = s.joints[s.frames // 2, 0, [0, 2]] + 0.12 * side
+        mid = root[s.frames // 2] + 0.12 * side
         place_obstacle(hs, (float(mid[0]), float(mid[1])), 0.35)
         hs.settle(timeout)
         s.view.onion, s.view.onion_count, s.view.onion_step = True, 4, 12

@@ -90,8 +90,7 @@ def feed(events: Iterable[Event], io: imgui.IO | None = None) -> None:
 
 
 # ---- glfw key codes -> imgui keys ----------------------------------------------------------------
-# glfw codes are stable (they are the USB-HID-like values of glfw3.h), so the table is written out
-# here instead of importing glfw, which must not be loaded before a display is known to exist.
+# glfw3.h's key codes are stable, so they are written out: glfw must not load before a display is known.
 
 _GLFW_SPECIAL = {
     32: "space", 39: "apostrophe", 44: "comma", 45: "minus", 46: "period", 47: "slash", 59: "semicolon",

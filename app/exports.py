@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from app.scene import build_scene
-from app.state import FPS, AppState
+from app.state import AppState
 from render import OffscreenTarget, Renderer, save_png
+from render.video import Mp4Writer
 
 EXPORT_SIZE = (1280, 720)
 
@@ -45,16 +46,13 @@ class VideoExport:
     PER_STEP = 3
 
     def __init__(self, renderer: Renderer, state: AppState, path: Path, size: tuple[int, int] = EXPORT_SIZE) -> None:
-        import imageio.v2 as imageio
-
         self.renderer, self.state, self.path = renderer, state, Path(path)
         first, last = state.edit_frames()
         self.frames = list(range(first, last + 1))
         self.done = 0
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         with renderer.ctx:
             self.target = OffscreenTarget(renderer.ctx, size)
-        self.writer = imageio.get_writer(self.path, fps=FPS, codec="libx264", quality=8, macro_block_size=8)
+        self.writer: Mp4Writer | None = Mp4Writer(self.path, state.rig.fps)
 
     @property
     def progress(self) -> float:
@@ -64,7 +62,7 @@ class VideoExport:
         """Render and write the next few frames; returns True when finished (and closed)."""
         with self.renderer.ctx:
             for f in self.frames[self.done:self.done + self.PER_STEP]:
-                self.writer.append_data(render_frame(self.renderer, self.target, self.state, f))
+                self.writer.append(render_frame(self.renderer, self.target, self.state, f))
                 self.done += 1
         if self.done >= len(self.frames):
             self.close()

@@ -20,22 +20,20 @@ import numpy as np
 from app.events import Event, MouseMove
 from app.host import Host
 from app.studio import Studio
-from render import OffscreenTarget, create_headless_context
+from render.offscreen import OffscreenSurface
 
 
-class HeadlessStudio:
+class HeadlessStudio(OffscreenSurface):
     """A Studio drawing into an offscreen target: `size` logical pixels, `scale` framebuffer pixels
     per logical pixel (2 acts like a high-DPI display whose window coordinates are logical)."""
 
     def __init__(self, host: Host, size: tuple[int, int] = (1280, 720), ctx: moderngl.Context | None = None,
                  scale: float = 1.0) -> None:
-        self._own_ctx = ctx is None
-        self.ctx = ctx or create_headless_context()
         self.size = (int(size[0]), int(size[1]))
         self.scale = float(scale)
         self.host = host
+        super().__init__((round(self.size[0] * scale), round(self.size[1] * scale)), ctx)
         with self.ctx:
-            self.target = OffscreenTarget(self.ctx, (round(self.size[0] * scale), round(self.size[1] * scale)))
             self.studio = Studio(self.ctx, host)
         self.dt = 1.0 / 60.0
 
@@ -73,10 +71,6 @@ class HeadlessStudio:
                 time.sleep(0.01)
         raise TimeoutError(f"the session is still busy after {timeout} s")
 
-    def read_rgb(self) -> np.ndarray:
-        with self.ctx:
-            return self.target.read_rgb()
-
     # --- where things are on screen -------------------------------------------------------------
 
     def world_xy(self, point: np.ndarray) -> tuple[float, float]:
@@ -86,9 +80,7 @@ class HeadlessStudio:
         return vp.origin[0] + uvw[0] / vp.scale[0], vp.origin[1] + uvw[1] / vp.scale[1]
 
     def joint_xy(self, joint: str | int) -> tuple[float, float]:
-        from dno.motion.skeleton import JOINT_NAMES
-
-        j = JOINT_NAMES.index(joint) if isinstance(joint, str) else int(joint)
+        j = self.state.rig.index(joint) if isinstance(joint, str) else int(joint)
         return self.world_xy(self.state.pose[j])
 
     def viewport_centre(self) -> tuple[float, float]:
@@ -100,17 +92,5 @@ class HeadlessStudio:
         for _ in range(frames):
             self.frame([MouseMove(x, y)])
 
-    # --- lifecycle ------------------------------------------------------------------------------
-
-    def release(self) -> None:
-        with self.ctx:
-            self.studio.release()
-            self.target.release()
-        if self._own_ctx:
-            self.ctx.release()
-
-    def __enter__(self) -> HeadlessStudio:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.release()
+    def _release_drawers(self) -> None:
+        self.studio.release()

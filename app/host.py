@@ -19,11 +19,7 @@ SHIPPED_PRIOR = ROOT / "assets" / "prior.pt"
 TRAINING_CHECKPOINT = ROOT / "runs" / "prior" / "last.pt"
 
 
-# Torch threads of the editor's DNO worker. The GUI thread and the software rasteriser need a core
-# of their own; on a 2-core machine two torch threads then oversubscribe it, and OpenMP's waiting
-# makes every step many times slower (measured: 40 tiny-prior steps 3.6 s with 1 thread, 116 s with
-# 2, while another job kept both cores busy).
-EDITOR_THREADS = 1
+EDITOR_THREADS = 1  # torch threads of the editor's worker: the GUI and rasteriser need a core (docs/EDITOR.md)
 
 
 @dataclass(frozen=True)
@@ -51,9 +47,9 @@ def default_prior() -> Path:
 
 def open_default(session, motion: DefaultMotion = DEFAULT_MOTION) -> None:
     """Queue the default motion on `session` (unlabelled if the prior does not know the label)."""
-    prior = session.prior
-    content = motion.content if motion.content in prior.content_names else None
-    session.generate(seed=motion.seed, frames=min(motion.frames, prior.model.cfg.max_frames), content=content)
+    rig = session.rig
+    content = motion.content if motion.content in rig.contents else None
+    session.generate(seed=motion.seed, frames=min(motion.frames, rig.max_frames), content=content)
 
 
 class Host:

@@ -3,31 +3,24 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from functools import lru_cache
 
 import numpy as np
 
 from app.state import AppState
-from app.viewport import OBSTACLE_HEIGHT_M, obstacles
-from dno.motion.skeleton import JOINT_NAMES, PARENTS
-from render import (
-    Figure,
-    HandleState,
-    Obstacle,
-    Palette,
-    Polyline,
-    PoseLayer,
-    Scene,
-    TargetMarker,
-    mannequin,
-    motion_path,
-    onion_skins,
-    root_trajectory,
-    target_path,
-)
+from app.viewport_controller import OBSTACLE_HEIGHT_M, obstacles
+from render import Figure, HandleState, Obstacle, Palette, Polyline, PoseLayer, Scene, TargetMarker, mannequin
+from render.scene import motion_path, onion_skins, root_trajectory, target_path
 
-FIGURE: Figure = mannequin(JOINT_NAMES, PARENTS)
 PALETTE = Palette()
 MOTION_PATH_REACH = 30  # frames either side of the playhead
+MOTION_PATH_JOINTS = ("left_wrist", "right_wrist")  # traced besides the selected joint
+
+
+@lru_cache(maxsize=4)
+def figure(rig) -> Figure:
+    """The mannequin of an `editing.rig.Rig` (built once per rig)."""
+    return mannequin(rig.joint_names, rig.parents)
 
 
 def _covers(c, frame: int) -> bool:
@@ -36,8 +29,8 @@ def _covers(c, frame: int) -> bool:
 
 
 def handle_states(state: AppState, frame: int) -> np.ndarray:
-    """(22,) HandleState per joint: pinned, then selected, then hovered win over normal."""
-    states = np.full(len(PARENTS), int(HandleState.NORMAL), dtype=np.int32)
+    """(J,) HandleState per joint: pinned, then selected, then hovered win over normal."""
+    states = np.full(len(state.rig.parents), int(HandleState.NORMAL), dtype=np.int32)
     for c in state.snap.constraints if state.snap is not None else ():
         if c.kind == "pin" and _covers(c, frame):
             states[c.get("joint")] = int(HandleState.PINNED)
@@ -64,7 +57,10 @@ def lines(state: AppState, joints: np.ndarray, frame: int) -> tuple:
             out.append(target_path(np.asarray(c.get("points"), dtype=np.float64)))
     if state.view.motion_paths and len(joints) > 1:
         span = range(max(0, frame - MOTION_PATH_REACH), min(len(joints), frame + MOTION_PATH_REACH + 1))
-        for j in sorted({state.selected if state.selected is not None else 21, 20, 21}):
+        traced = {state.rig.index(name) for name in MOTION_PATH_JOINTS}
+        if state.selected is not None:
+            traced.add(state.selected)
+        for j in sorted(traced):
             out.append(motion_path(joints, j, span, frame))
     if state.draft_path is not None and len(state.draft_path) > 1:
         out.append(target_path(state.draft_path, colour=PALETTE.handle_hovered))
@@ -92,7 +88,7 @@ def build_scene(state: AppState, px_scale: float = 1.0) -> Scene:
     framebuffer scale); pixel sizes (handles, lines) scale by it, so they look the same on screen."""
     joints = state.joints
     if joints is None:
-        return Scene(PARENTS, camera=state.camera, figure=FIGURE, obstacles=scene_obstacles(state))
+        return Scene((), camera=state.camera, obstacles=scene_obstacles(state))
     frame = state.frame
     pose = joints[frame].astype(np.float64)
     ghost = None
@@ -104,7 +100,8 @@ def build_scene(state: AppState, px_scale: float = 1.0) -> Scene:
     if state.view.onion:
         k, step = state.view.onion_count, state.view.onion_step
         onion = onion_skins(joints, frame, tuple(o * step for o in range(-k, k + 1) if o != 0), PALETTE)
-    return Scene(PARENTS, camera=state.camera, pose=pose, figure=FIGURE, ghost=ghost, onion_skins=onion,
+    rig = state.rig
+    return Scene(rig.parents, camera=state.camera, pose=pose, figure=figure(rig), ghost=ghost, onion_skins=onion,
                  handle_states=handle_states(state, frame) if state.view.handles else None,
                  handle_px=6.5 * px_scale, targets=targets(state, frame),
                  polylines=_scaled(lines(state, joints, frame), px_scale),

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from imgui_bundle import imgui
 
 from app.state import AppState
-from app.viewport import frame_character
+from app.viewport_controller import frame_character
 
 K = imgui.Key
 

@@ -51,10 +51,8 @@ class SmokeDriver:
         return []
 
     def _drag(self, studio) -> list[list]:
-        from dno.motion.skeleton import JOINT_NAMES
-
         state, vp = studio.state, studio.viewport
-        u, v, _ = state.camera.project(state.pose[JOINT_NAMES.index(self.joint)], vp.px)
+        u, v, _ = state.camera.project(state.pose[state.rig.index(self.joint)], vp.px)
         x, y = vp.origin[0] + u / vp.scale[0], vp.origin[1] + v / vp.scale[1]
         self.result["press"] = [x, y]
         return ev.drag((x, y), (x + self.delta[0], y + self.delta[1]), steps=8) + [[], []]

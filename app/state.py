@@ -16,7 +16,6 @@ from app.host import Host
 from render import Camera
 
 log = logging.getLogger(__name__)
-FPS = 20  # the motion frame rate (dno.motion.skeleton.FPS)
 
 
 @dataclass
@@ -152,6 +151,11 @@ class AppState:
     def session(self):
         return self.host.session
 
+    @property
+    def rig(self):
+        """The session's `editing.rig.Rig` (joint names, parents, fps, ...); None while it loads."""
+        return None if self.session is None else self.session.rig
+
     def act(self, what: str, fn: Callable, *args, **kw):
         """Call a session method; a refused command becomes a dismissable message, never a crash.
         Returns what the method returned (None if it failed; `failed` tells which)."""
@@ -222,6 +226,11 @@ class AppState:
     def frame(self) -> int:
         return min(max(int(math.floor(self.playhead + 1e-6)), 0), max(self.frames - 1, 0))
 
+    @property
+    def seconds(self) -> float:
+        """The current frame's time (s) at the rig's frame rate; 0 while the session loads."""
+        return self.frame / self.rig.fps if self.rig is not None else 0.0
+
     def set_frame(self, frame: float) -> None:
         self.playhead = float(min(max(frame, 0), max(self.frames - 1, 0)))
 
@@ -229,7 +238,7 @@ class AppState:
         """Move the playhead by dt seconds of playback."""
         if not self.playing or self.frames < 2:
             return
-        p = self.playhead + dt * FPS * self.speed
+        p = self.playhead + dt * self.rig.fps * self.speed
         lo, hi = self.range if self.range is not None else (0, self.frames - 1)
         if p > hi:
             if self.loop:

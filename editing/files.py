@@ -93,17 +93,19 @@ def _npy_joints(path: Path) -> np.ndarray:
         raise EditError(f"{path}: expected a numeric array, got {getattr(a, 'dtype', type(a))}")
     if a.ndim in (3, 4) and a.shape[0] == 1 and a.shape[-1] in (3, FEATURE_DIM):
         a = a[0]
+    if a.shape == (NUM_JOINTS, 3):  # one pose: a motion of one frame
+        a = a[None]
     if a.ndim == 2 and a.shape[1] == FEATURE_DIM:
         if not np.all(np.isfinite(a)):
             raise EditError(f"{path}: the features contain non-finite values; fix the file")
         return features_to_joints_np(a.astype(np.float32))
     if a.ndim == 3 and a.shape[1:] == (NUM_JOINTS, 3):
         return a.astype(np.float32)
-    raise EditError(f"{path}: a motion .npy holds HumanML3D features (F, {FEATURE_DIM}) or joints "
-                    f"(F, {NUM_JOINTS}, 3), got shape {a.shape}")
+    raise EditError(f"{path}: a motion .npy holds an array of shape {a.shape}; expected joints (F, {NUM_JOINTS}, 3), "
+                    f"one pose ({NUM_JOINTS}, 3) or HumanML3D features (F, {FEATURE_DIM})")
 
 
-def _bvh_joints(path: Path, offsets: np.ndarray, skeleton: str | None) -> np.ndarray:
+def _bvh_joints(path: Path, offsets: np.ndarray | None, skeleton: str | None) -> np.ndarray:
     """BVH → joints via dno.motion.retarget. A file already on the 22 t2m joints (DNO Studio's own export)
     keeps its joint positions; other skeletons are retargeted onto `offsets`."""
     from dno.motion.bvh import read_bvh
@@ -119,19 +121,25 @@ def _bvh_joints(path: Path, offsets: np.ndarray, skeleton: str | None) -> np.nda
         raise EditError(f"cannot import {path}: {e}") from e
 
 
-def read_motion(path: str | Path, offsets: np.ndarray, max_frames: int, start: int = 0, frames: int | None = None,
-                skeleton: str | None = None) -> np.ndarray:
-    """A motion file → joints (F, 22, 3) float32 in the prior's placement (frame 0's pelvis over the
-    origin facing +Z), frames [start, start + frames) at 20 fps. BVH is retargeted onto `offsets`
-    (the prior's skeleton; `skeleton` picks a joint map, default detected)."""
+def read_joints(path: str | Path, offsets: np.ndarray | None = None, skeleton: str | None = None) -> np.ndarray:
+    """A motion file → all its joints (F, 22, 3) float32 at 20 fps, where the file puts them (a .npy
+    pose (22, 3) is one frame). BVH is retargeted onto `offsets` (22, 3) (default: the shipped
+    skeleton; `skeleton` picks a joint map, default detected)."""
     path = Path(path)
     kind = suffix(path)
     if kind not in MOTION_SUFFIXES:
-        raise EditError(f"{path}: unknown motion format {kind!r}; import {', '.join(MOTION_SUFFIXES)}")
+        raise EditError(f"{path}: unknown motion format {kind!r}: it is neither {', '.join(MOTION_SUFFIXES[:-1])} "
+                        f"nor {MOTION_SUFFIXES[-1]}; save the motion as one of those")
     if not path.is_file():
         raise EditError(f"{path}: no such file")
-    joints = _npy_joints(path) if kind == ".npy" else _bvh_joints(path, offsets, skeleton)
-    return prepare_joints(joints, str(path), max_frames, start, frames)
+    return _npy_joints(path) if kind == ".npy" else _bvh_joints(path, offsets, skeleton)
+
+
+def read_motion(path: str | Path, offsets: np.ndarray, max_frames: int, start: int = 0, frames: int | None = None,
+                skeleton: str | None = None) -> np.ndarray:
+    """A motion file → joints (F, 22, 3) float32 in the prior's placement (frame 0's pelvis over the
+    origin facing +Z), frames [start, start + frames) at 20 fps; see read_joints, prepare_joints."""
+    return prepare_joints(read_joints(path, offsets, skeleton), str(path), max_frames, start, frames)
 
 
 def prepare_joints(joints: np.ndarray, source: str, max_frames: int, start: int = 0,

@@ -42,9 +42,10 @@ from render.scene import (
     root_trajectory,
     target_path,
 )
+from render.video import Mp4Writer
 
 __all__ = [
-    "RGBA", "Camera", "Figure", "HandleState", "HeadlessRenderer", "HeadlessUnavailable", "Obstacle",
+    "RGBA", "Camera", "Figure", "HandleState", "HeadlessRenderer", "HeadlessUnavailable", "Mp4Writer", "Obstacle",
     "OffscreenTarget", "Palette", "Polyline", "PoseLayer", "Ray", "Renderer", "Scene", "TargetMarker",
     "create_headless_context", "hex_rgba", "mannequin", "motion_path", "onion_skins", "pick_joint",
     "ray_camera_plane", "ray_ground", "ray_plane", "root_trajectory", "save_png", "target_path",

@@ -29,14 +29,17 @@ def create_headless_context() -> moderngl.Context:
 class OffscreenTarget:
     """An offscreen colour + depth framebuffer of `size` (width, height), read back as RGB.
 
-    It has one sample per pixel: the Renderer keeps its own MSAA buffer for what needs it.
+    It has one sample per pixel: the Renderer keeps its own MSAA buffer for what needs it. With
+    texture=True the colour attachment is a texture (linear filtering), so a GUI can show it.
     """
 
-    def __init__(self, ctx: moderngl.Context, size: tuple[int, int]) -> None:
+    def __init__(self, ctx: moderngl.Context, size: tuple[int, int], texture: bool = False) -> None:
         self.ctx, self.size = ctx, (int(size[0]), int(size[1]))
-        self._colour = ctx.renderbuffer(self.size, 4)
-        self._depth = ctx.depth_renderbuffer(self.size)
-        self.framebuffer = ctx.framebuffer(color_attachments=[self._colour], depth_attachment=self._depth)
+        self.colour = ctx.texture(self.size, 4) if texture else ctx.renderbuffer(self.size, 4)
+        if texture:
+            self.colour.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self.depth = ctx.depth_renderbuffer(self.size)
+        self.framebuffer = ctx.framebuffer(color_attachments=[self.colour], depth_attachment=self.depth)
 
     def read_rgb(self) -> np.ndarray:
         """The framebuffer as (H, W, 3) uint8, top row first."""
@@ -44,7 +47,7 @@ class OffscreenTarget:
         return np.frombuffer(raw, dtype=np.uint8).reshape(self.size[1], self.size[0], 3)[::-1].copy()
 
     def release(self) -> None:
-        for obj in (self.framebuffer, self._colour, self._depth):
+        for obj in (self.framebuffer, self.colour, self.depth):
             obj.release()
 
 
@@ -56,7 +59,39 @@ def save_png(path: str | Path, rgb: np.ndarray) -> Path:
     return path
 
 
-class HeadlessRenderer:
+class OffscreenSurface:
+    """A headless context (its own, or a borrowed `ctx`) and an offscreen target of `size`, released
+    together; what draws into it (`_release_drawers`) is the subclass's. A context manager."""
+
+    def __init__(self, size: tuple[int, int], ctx: moderngl.Context | None = None) -> None:
+        self._own_ctx = ctx is None
+        self.ctx = ctx if ctx is not None else create_headless_context()
+        with self.ctx:
+            self.target = OffscreenTarget(self.ctx, size)
+
+    def read_rgb(self) -> np.ndarray:
+        """The target as (H, W, 3) uint8, top row first."""
+        with self.ctx:
+            return self.target.read_rgb()
+
+    def _release_drawers(self) -> None:
+        """Release the GL objects of what draws into the target (the context is current)."""
+
+    def release(self) -> None:
+        with self.ctx:
+            self._release_drawers()
+            self.target.release()
+        if self._own_ctx:
+            self.ctx.release()
+
+    def __enter__(self) -> OffscreenSurface:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+class HeadlessRenderer(OffscreenSurface):
     """Context + renderer + offscreen target in one object, for scripts, tests and benchmarks.
 
     >>> with HeadlessRenderer((1280, 720)) as hr:
@@ -64,10 +99,8 @@ class HeadlessRenderer:
     """
 
     def __init__(self, size: tuple[int, int], samples: int = 4, ctx: moderngl.Context | None = None) -> None:
-        self._own_ctx = ctx is None
-        self.ctx = ctx if ctx is not None else create_headless_context()
+        super().__init__(size, ctx)
         self.renderer = Renderer(self.ctx, samples)
-        self.target = OffscreenTarget(self.ctx, size)
 
     @property
     def size(self) -> tuple[int, int]:
@@ -84,15 +117,5 @@ class HeadlessRenderer:
             self.renderer.render(scene, self.target.framebuffer, self.size)
             return self.target.read_rgb()
 
-    def release(self) -> None:
-        with self.ctx:
-            self.renderer.release()
-            self.target.release()
-        if self._own_ctx:
-            self.ctx.release()
-
-    def __enter__(self) -> HeadlessRenderer:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.release()
+    def _release_drawers(self) -> None:
+        self.renderer.release()

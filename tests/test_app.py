@@ -261,7 +261,7 @@ def test_task_alternatives_are_history_entries_to_choose_from(hs):
     hs.settle()
     assert hs.state.snap.labels[1:] == tuple(f"generate motion (seed {k}, {F} frames)" for k in (5, 6, 7))
     assert f.alternatives.first == 1 and f.alternatives.seeds == [5, 6, 7]
-    from app.panels.edit import go_to
+    from app.panels.document import go_to
 
     go_to(hs.state, 2)  # choose seed 6
     hs.settle()

@@ -14,7 +14,9 @@ from app.console import Console
 from app.events import from_glfw_key
 from app.host import Host
 from app.state import AppState
-from app.viewport import Pointer, ViewportController, resample
+from app.viewport_controller import Pointer, ViewportController, resample
+from dno.motion.skeleton import FPS, JOINT_NAMES, PARENTS
+from editing.rig import Rig
 from render import Camera, ray_camera_plane
 
 SIZE = (800, 600)
@@ -25,6 +27,7 @@ class Recorder:
     """Stands in for editing.Session: records the edit calls the controller makes."""
 
     calls: list = field(default_factory=list)
+    rig: Rig = Rig(tuple(JOINT_NAMES), tuple(PARENTS), FPS, 196, (), ())
 
     def __getattr__(self, name):
         return lambda *a, **k: self.calls.append((name, a, k))

@@ -8,7 +8,6 @@ from app import theme
 from app.panels.common import heading, tip
 from app.shortcuts import shortcut, toggle_pin
 from app.state import AppState
-from dno.motion.skeleton import JOINT_NAMES
 
 
 def constraint_frame(c) -> int | None:
@@ -24,7 +23,7 @@ def constraint_frame(c) -> int | None:
 
 def selection(state: AppState) -> None:
     heading("Selection")
-    names = ["(none)"] + list(JOINT_NAMES)
+    names = ["(none)"] + (list(state.rig.joint_names) if state.rig is not None else [])
     current = 0 if state.selected is None else state.selected + 1
     imgui.set_next_item_width(-1)
     changed, current = imgui.combo("##joint", current, names)

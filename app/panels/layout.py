@@ -6,7 +6,7 @@ from __future__ import annotations
 from imgui_bundle import imgui
 
 from app import shortcuts
-from app.panels import edit, files, menus, optimizer, tasks, timeline
+from app.panels import document, files, menus, optimizer, tasks, timeline
 from app.panels.common import guarded, window
 
 DOCK = "DNOStudioDock"
@@ -42,9 +42,9 @@ def draw(studio, first: bool) -> None:
     window(state, "Viewport", studio.viewport.draw, _VIEWPORT_FLAGS)
     imgui.pop_style_var()
     window(state, "Timeline", timeline.draw)
-    window(state, "Document", edit.document)
+    window(state, "Document", document.document)
     window(state, "Console", studio.console_panel.draw)
-    window(state, "History", edit.history, focus=studio.frames == 1 and studio.first_layout)
+    window(state, "History", document.history, focus=studio.frames == 1 and studio.first_layout)
     window(state, "Tasks", tasks.draw)
     window(state, "Optimizer", optimizer.draw, focus=first)
     guarded(state, "the file dialog", lambda: files.draw(studio))

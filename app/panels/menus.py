@@ -8,10 +8,10 @@ from pathlib import Path
 from imgui_bundle import imgui
 
 from app import theme
-from app.panels import edit, files
+from app.panels import document, files
 from app.shortcuts import BINDINGS, shortcut
 from app.state import AppState
-from app.viewport import frame_character
+from app.viewport_controller import frame_character
 
 
 def main_menu(studio) -> None:
@@ -80,7 +80,7 @@ def edit_menu(state: AppState) -> None:
     if imgui.begin_menu("History", snap is not None and bool(snap.labels)):
         for i, label in enumerate(snap.labels):
             if imgui.menu_item(f"{i + 1}. {label}", "", i == snap.index)[0] and i != snap.index:
-                edit.go_to(state, i)
+                document.go_to(state, i)
         imgui.end_menu()
     imgui.separator()
     busy = snap is not None and snap.busy

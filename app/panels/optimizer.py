@@ -3,7 +3,7 @@ optimisation (ImPlot), cancel, and the objective error of the last one."""
 
 from __future__ import annotations
 
-from dataclasses import fields, replace
+from dataclasses import dataclass, fields
 
 import numpy as np
 from imgui_bundle import imgui, implot
@@ -59,6 +59,48 @@ def loss_plot(state: AppState) -> None:
         implot.end_plot()
 
 
+@dataclass(frozen=True)
+class Slider:
+    """A settings slider: an int slider without `fmt`, a float one with it."""
+
+    field: str  # the Settings / EditConfig field it sets through Session.configure
+    label: str
+    lo: float
+    hi: float
+    fmt: str = ""
+    log: bool = False  # a logarithmic scale
+    hint: str = ""
+
+    def draw(self, value: float) -> tuple[bool, float]:
+        if self.fmt:
+            flags = imgui.SliderFlags_.logarithmic if self.log else 0
+            changed, value = imgui.slider_float(self.label, value, self.lo, self.hi, self.fmt, flags)
+        else:
+            changed, value = imgui.slider_int(self.label, value, int(self.lo), int(self.hi))
+        if self.hint:
+            tip(self.hint)
+        return changed, value
+
+
+EDIT_SLIDERS = (
+    Slider("max_steps", "Max steps", 1, 300,
+           hint="Steps a drag gets per target (a moving target gives the run this many again)"),
+    Slider("lr", "Learning rate", 0.005, 0.5, "%.3f", log=True),
+    Slider("tol_cm", "Tolerance cm", 0.0, 10.0, "%.1f", hint="A run stops once the edited constraint is this close"),
+    Slider("lambda_cont", "lambda cont", 0.0, 10.0, "%.3f",
+           hint="Penalty on |z - z_start|: keeps the latent near where the edit started"),
+    Slider("lambda_decorr", "lambda decorr", 0.0, 1e4, "%.0f", log=True,
+           hint="Decorrelation of the noise latent (keeps z Gaussian-like)"),
+    Slider("content_weight", "Content", 0.0, 10.0, "%.2f",
+           hint="Weight of content preservation away from the edit (pose and root path)"),
+)
+WINDOW_SLIDER = Slider("window", "Window frames", 0, 60,
+                       hint="Only latent frames this close to the edit change (0: the whole latent)")
+DDIM_SLIDER = Slider("ddim_steps", "DDIM steps", 1, 20,
+                     hint="The DDIM chain new motions are made with (generate, import). A latent keeps the chain "
+                          "it was made with, so edits of the current motion keep its own.")
+
+
 def settings(state: AppState) -> None:
     """Edit settings: they apply to edits issued from now on (session.configure)."""
     session = state.session
@@ -66,37 +108,16 @@ def settings(state: AppState) -> None:
     heading("Settings (next edits)")
     imgui.push_item_width(-110)
     changed = {}
-    c, v = imgui.slider_int("Max steps", cfg.max_steps, 1, 300)
-    if c:
-        changed["max_steps"] = v
-    tip("Steps a drag gets per target (a moving target gives the run this many again)")
-    c, v = imgui.slider_float("Learning rate", cfg.lr, 0.005, 0.5, "%.3f", imgui.SliderFlags_.logarithmic)
-    if c:
-        changed["lr"] = v
-    c, v = imgui.slider_float("Tolerance cm", cfg.tol_cm, 0.0, 10.0, "%.1f")
-    if c:
-        changed["tol_cm"] = v
-    tip("A run stops once the edited constraint is this close")
-    c, v = imgui.slider_float("lambda cont", cfg.lambda_cont, 0.0, 10.0, "%.3f")
-    if c:
-        changed["lambda_cont"] = v
-    tip("Penalty on |z - z_start|: keeps the latent near where the edit started")
-    c, v = imgui.slider_float("lambda decorr", cfg.lambda_decorr, 0.0, 1e4, "%.0f", imgui.SliderFlags_.logarithmic)
-    if c:
-        changed["lambda_decorr"] = v
-    tip("Decorrelation of the noise latent (keeps z Gaussian-like)")
-    c, v = imgui.slider_float("Content", cfg.content_weight, 0.0, 10.0, "%.2f")
-    if c:
-        changed["content_weight"] = v
-    tip("Weight of content preservation away from the edit (pose and root path)")
+    for slider in EDIT_SLIDERS:
+        c, v = slider.draw(getattr(cfg, slider.field))
+        if c:
+            changed[slider.field] = v
     changed.update(solver_options(cfg))
     if changed:
         state.act("optimizer settings", session.configure, **changed)
-    c, v = imgui.slider_int("DDIM steps", session.settings.ddim_steps, 1, 20)
+    c, v = DDIM_SLIDER.draw(session.settings.ddim_steps)
     if c:
-        state.act("DDIM steps", _set_ddim_steps, state, v)
-    tip("The DDIM chain new motions are made with (generate, import). A latent keeps the chain it was made "
-        "with, so edits of the current motion keep its own.")
+        state.act("DDIM steps", session.configure, ddim_steps=int(v))  # Settings validates the range
     imgui.pop_item_width()
 
 
@@ -119,13 +140,7 @@ def solver_options(cfg) -> dict:
             changed["hold_root"] = v
         tip("Joint drags, pins and keyframes keep the whole pelvis path (no walking off)")
     if "window" in names:
-        c, v = imgui.slider_int("Window frames", cfg.window, 0, 60)
+        c, v = WINDOW_SLIDER.draw(cfg.window)
         if c:
             changed["window"] = v
-        tip("Only latent frames this close to the edit change (0: the whole latent)")
     return changed
-
-
-def _set_ddim_steps(state: AppState, steps: int) -> None:
-    session = state.session
-    session.settings = replace(session.settings, ddim_steps=int(steps))  # Settings validates the range

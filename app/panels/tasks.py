@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from imgui_bundle import imgui
 
 from app.panels.common import heading, tip
-from app.panels.edit import go_to
+from app.panels.document import go_to
 from app.state import AppState
 
 JOINT_GROUPS = {
@@ -35,7 +35,7 @@ class Alternatives:
 
 @dataclass
 class TaskForm:
-    content: int = 0  # 0 = none, else index + 1 into the prior's content names
+    content: int = 0  # 0 = none, else index + 1 into the rig's content labels
     style: int = 0
     frames: int = 120
     seed: int = 0
@@ -83,16 +83,16 @@ def _run(state: AppState, f: TaskForm, task: str, call) -> None:
 
 
 def generate(state: AppState, f: TaskForm) -> None:
-    prior = state.session.prior
+    rig = state.rig
     heading("Generate")
     imgui.push_item_width(-90)
-    _, f.content = imgui.combo("Content", f.content, ["(any)"] + list(prior.content_names))
-    _, f.style = imgui.combo("Style", f.style, ["(any)"] + list(prior.style_names))
-    f.frames = min(f.frames, int(prior.model.cfg.max_frames))
-    _, f.frames = imgui.slider_int("Frames", f.frames, 20, int(prior.model.cfg.max_frames))
+    _, f.content = imgui.combo("Content", f.content, ["(any)"] + list(rig.contents))
+    _, f.style = imgui.combo("Style", f.style, ["(any)"] + list(rig.styles))
+    f.frames = min(f.frames, rig.max_frames)
+    _, f.frames = imgui.slider_int("Frames", f.frames, 20, rig.max_frames)
     imgui.pop_item_width()
-    content = prior.content_names[f.content - 1] if f.content else None
-    style = prior.style_names[f.style - 1] if f.style else None
+    content = rig.contents[f.content - 1] if f.content else None
+    style = rig.styles[f.style - 1] if f.style else None
     if imgui.button("Generate", (-1, 0)):
         _run(state, f, "generate", lambda seed: state.session.generate(seed, f.frames, content, style))
     tip("A new motion sampled from the prior (a new history entry)")

@@ -8,7 +8,7 @@ from imgui_bundle import imgui
 from app import theme
 from app.panels.common import tip
 from app.shortcuts import shortcut, toggle_play
-from app.state import FPS, AppState
+from app.state import AppState
 
 STRIP_PX = 64.0  # at most; less when the panel is short
 MIN_STRIP_PX = 30.0
@@ -52,7 +52,7 @@ def transport(state: AppState) -> None:
     imgui.set_next_item_width(110)
     _, state.speed = imgui.slider_float("Speed", state.speed, 0.1, 2.0, "%.2fx")
     imgui.same_line(0, 16)
-    imgui.text(f"Frame {state.frame:3d} / {max(n - 1, 0)}   {state.frame / FPS:5.2f} s")
+    imgui.text(f"Frame {state.frame:3d} / {max(n - 1, 0)}   {state.seconds:5.2f} s")
     imgui.same_line(0, 16)
     range_controls(state)
 

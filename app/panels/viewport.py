@@ -1,5 +1,5 @@
 """The Viewport panel: a tool bar, the 3D view (rendered into a texture ImGui shows as an image),
-the mouse handling of app.viewport over it, and a status overlay."""
+the mouse handling of app.viewport_controller over it, and a status overlay."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from app.imgui_gl import ImGuiRenderer
 from app.scene import build_scene
 from app.shortcuts import shortcut, toggle_pin
 from app.state import AppState
-from app.viewport import Pointer, ViewportController, frame_character
-from render import Renderer, sync
+from app.viewport_controller import Pointer, ViewportController, frame_character
+from render import OffscreenTarget, Renderer, sync
 
 TOOLS = (("drag", "Drag"), ("path", "Path"), ("obstacle", "Obstacle"))
 TOOL_HINTS = {
@@ -24,37 +24,11 @@ TOOL_HINTS = {
     "path": "Press and drag on the ground to draw the root path over the selected frames (right-drag orbits).",
     "obstacle": "Click the ground to place an obstacle and drag to size it; drag an obstacle to move it.",
 }
-# While the view changes continuously (orbiting, dragging, playing, a run streaming) it renders at
-# this share of its size and is scaled up; when it settles it renders once more at full size.
-# A software rasteriser's cost grows with the pixels it shades (see bench.app).
-INTERACTIVE_SCALE = 0.7
-SETTLE_S = 0.25
-# While an optimisation streams, a new step alone re-renders the 3D view at most this often: the
-# worker shares the CPU with the renderer, and every render it is spared goes to the edit (a
-# change the user makes, a camera move or a new frame, still renders at once).
-STREAM_INTERVAL_S = 1 / 30
+INTERACTIVE_SCALE = 0.7  # the share of its size a changing view renders at: llvmpipe pays per pixel
+SETTLE_S = 0.25  # still this long, the view renders once more at full size
+STREAM_INTERVAL_S = 1 / 30  # a streamed step alone re-renders at most this often: the worker gets the CPU
 _BUTTONS = (imgui.ButtonFlags_.mouse_button_left | imgui.ButtonFlags_.mouse_button_right
             | imgui.ButtonFlags_.mouse_button_middle)
-
-
-class ViewTarget:
-    """A colour texture + depth buffer the scene is rendered into; recreated when the size changes."""
-
-    def __init__(self, ctx: moderngl.Context, size: tuple[int, int]) -> None:
-        self.size = size
-        self.colour = ctx.texture(size, 4)
-        self.colour.filter = (moderngl.LINEAR, moderngl.LINEAR)
-        self.depth = ctx.depth_renderbuffer(size)
-        self.framebuffer = ctx.framebuffer(color_attachments=[self.colour], depth_attachment=self.depth)
-
-    def read_rgb(self) -> np.ndarray:
-        """(H, W, 3) uint8, top row first."""
-        raw = self.framebuffer.read(components=3, alignment=1)
-        return np.frombuffer(raw, dtype=np.uint8).reshape(self.size[1], self.size[0], 3)[::-1].copy()
-
-    def release(self) -> None:
-        for obj in (self.framebuffer, self.colour, self.depth):
-            obj.release()
 
 
 class ViewportPanel:
@@ -65,8 +39,8 @@ class ViewportPanel:
         self.controller = ViewportController()
         self.gizmo = Gizmo()
         self._gizmo_hot = False  # the gizmo had the mouse last frame
-        self.targets: dict[tuple[int, int], ViewTarget] = {}  # full size and the interactive one
-        self.target: ViewTarget | None = None  # the one shown
+        self.targets: dict[tuple[int, int], OffscreenTarget] = {}  # full size and the interactive one
+        self.target: OffscreenTarget | None = None  # the one shown
         self.px = (16, 16)  # the viewport's size in framebuffer pixels: projections and picking use it
         self.origin = (0.0, 0.0)  # where the image was drawn (logical px), for tests and screenshots
         self.scale = (1.0, 1.0)
@@ -75,12 +49,12 @@ class ViewportPanel:
         self._rendered_at = 0.0
         self._camera, self._camera_moved = None, 0.0
 
-    def _ensure(self, size: tuple[int, int], full: tuple[int, int]) -> ViewTarget:
+    def _ensure(self, size: tuple[int, int], full: tuple[int, int]) -> OffscreenTarget:
         if size not in self.targets:
             for key in [k for k in self.targets if k not in (size, full)]:  # a resize: drop the old sizes
                 self.gui.textures.pop(self.targets[key].colour.glo, None)
                 self.targets.pop(key).release()
-            self.targets[size] = ViewTarget(self.ctx, size)
+            self.targets[size] = OffscreenTarget(self.ctx, size, texture=True)
             self.gui.register(self.targets[size].colour)
         t = self.targets[size]
         t.colour.filter = (moderngl.NEAREST, moderngl.NEAREST) if size == full else (moderngl.LINEAR, moderngl.LINEAR)
@@ -155,7 +129,7 @@ def scene_key(state: AppState, size: tuple[int, int]) -> tuple[tuple, int | None
 def follow(state: AppState) -> None:
     pose = state.pose
     if state.view.follow and pose is not None:
-        root = pose[0]
+        root = pose[0]  # joint 0 is the root (a rig lists parents first)
         state.camera = state.camera.follow(np.array([root[0], 0.0, root[2]]), smoothing=0.8)
 
 
@@ -216,7 +190,7 @@ def overlay(state: AppState, origin: tuple[float, float], size: tuple[int, int])
         width = imgui.calc_text_size(text).x
         _text(dl, (x + (size[0] - width) / 2, y + size[1] / 2), text, theme.BAD if host.error else theme.MUTED)
         return
-    joint = f"  -  {_joint_name(state.selected)}" if state.selected is not None else ""
+    joint = f"  -  {state.rig.joint_names[state.selected]}" if state.selected is not None else ""
     _text(dl, (x + 10, y + 8), f"frame {state.frame} / {max(state.frames - 1, 0)}   {state.tool} tool{joint}")
     snap = state.snap
     if snap is not None and snap.busy:
@@ -227,8 +201,3 @@ def overlay(state: AppState, origin: tuple[float, float], size: tuple[int, int])
         _text(dl, (x + 10, y + size[1] - line - 6),
               f"{r.job}: {r.objective_cm:.2f} cm after {r.steps} steps ({r.seconds:.1f} s)", theme.MUTED)
 
-
-def _joint_name(j: int) -> str:
-    from dno.motion.skeleton import JOINT_NAMES
-
-    return JOINT_NAMES[j]
