@@ -50,8 +50,7 @@ class EditConfig:
     gn_anchors: bool = True  # Gauss-Newton rows also hold the pelvis ground position outside the edit
     anchor_tol_cm: float = 3.0  # ... to within this when a Gauss-Newton run stops
     lr: float = 0.05  # DNO steps: constant after a short warm-up, no decay
-    warmup: int = 5  # DNO steps of linear lr warm-up: Adam's first step is lr on every latent entry
-    # (a sign step), so without one the first DNO step after Gauss-Newton threw a 3 cm drag off to 50 cm
+    warmup: int = 5  # DNO steps of linear lr warm-up: Adam's first step is a sign step (docs/EDIT_SETTINGS.md)
     optimizer: str = "adam"  # "adam" (the paper's) or "sgd" (heavy ball along the normalised gradient)
     momentum: float = 0.9  # sgd only
     max_steps: int = 40  # per target: a coalesced target update gives the run this many steps again
@@ -64,10 +63,7 @@ class EditConfig:
     window: int = 15  # > 0: only latent frames within this many frames of the edit change (0: the whole latent)
     task_steps: int = 300  # whole-motion tasks (generate-by-task, in-between, blend, complete, refine)
     task_lr: float = 0.05
-    # in-between: Gauss-Newton steps on the key poses after the DNO steps (0: none). Off by default:
-    # on real clips the linearised chain could remove only ~30% of the last 3 cm (the key poses lie
-    # partly off what the latent reaches), at ~2 s per 132-row Jacobian.
-    task_gn_iterations: int = 0
+    task_gn_iterations: int = 0  # in-between: Gauss-Newton steps on the key poses after DNO (docs/EDIT_SETTINGS.md)
     fit_steps: int = 150  # import: DNO fit after inversion
     fit_tol_cm: float = 1.0
     keep_detail: bool = True  # imports keep what the fit misses as offsets on every decoded motion (Detail)
@@ -114,9 +110,8 @@ class Settings:
 
     ddim_steps: the DDIM chain a latent is decoded with (a latent only means its motion under the
     chain it was made for). content / style: optional labels of the prior; guidance: their
-    classifier-free guidance scale. 1.0 (the labelled model alone) by default: a guided decode calls
-    the denoiser twice per DDIM step and bends the latent → motion map, so person-paced drags of a
-    walk took a median 1.1 s to converge after the release at 2.0 and 0.07 s at 1.0.
+    classifier-free guidance scale; 1.0 (the labelled model alone) by default, as guidance slows drags
+    (docs/EDIT_SETTINGS.md).
     detail: offsets added to every decoded motion of an imported document (see `Detail`), or None.
     """
 

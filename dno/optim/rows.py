@@ -42,8 +42,8 @@ def point_rows(criterion: Criterion, sample: int = 0, max_rows: int = 400) -> Re
 
 def anchor_frames(frames: int, edited: list[int], gap: int = ANCHOR_GAP, last: bool = True) -> list[int]:
     """Frames `gap` before the first and after the last edited frame, and the last frame (`last`), that
-    lie inside the motion and outside the edit (frame 0 is always at the origin: no anchor). The last
-    frame matters: without it the p95 root drift of bench.edit's drags rose from 1.4 to 4.8 cm."""
+    lie inside the motion and outside the edit (frame 0 is always at the origin: no anchor); the last
+    frame holds the root path's end (docs/EDIT_SETTINGS.md)."""
     lo, hi = min(edited), max(edited)
     cands = {lo - gap, hi + gap} | ({frames - 1} if last else set())
     return sorted(f for f in cands if 0 < f < frames and max(lo - f, f - hi) >= gap)
