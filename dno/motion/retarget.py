@@ -14,49 +14,24 @@ The source must be Y-up, as the Bandai and CMU/cgspeed files are.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from dno.motion.bvh import Bvh, read_bvh
+from dno.motion.joint_map import (  # noqa: F401 (re-exported: the maps' old home)
+    BANDAI_MAP,
+    CMU_MAP,
+    MAPS,
+    T2M_MAP,
+    JointMap,
+    JointMapError,
+    JointSpec,
+    detect_skeleton,
+    map_matrix,
+)
 from dno.motion.skeleton import FPS, JOINT_NAMES, Skeleton, to_canonical
-
-# A t2m joint is a source joint name, or a weighted point ((name, weight), ...) with weights summing to 1.
-JointSpec = str | tuple[tuple[str, float], ...]
-JointMap = Mapping[str, JointSpec]
-
-
-def _sided(left: str, right: str, table: Mapping[str, str]) -> dict[str, JointSpec]:
-    """Expand {t2m suffix: source pattern with {s}} for both sides."""
-    out: dict[str, JointSpec] = {}
-    for part, pattern in table.items():
-        out[f"left_{part}"] = pattern.format(s=left)
-        out[f"right_{part}"] = pattern.format(s=right)
-    return out
-
-
-BANDAI_MAP: dict[str, JointSpec] = {
-    "pelvis": "Hips", "spine1": "Spine", "spine2": "Chest", "spine3": (("Chest", 0.5), ("Neck", 0.5)),
-    "neck": "Neck", "head": "Head",
-    **_sided("L", "R", {"hip": "UpperLeg_{s}", "knee": "LowerLeg_{s}", "ankle": "Foot_{s}", "foot": "Toes_{s}",
-                        "collar": "Shoulder_{s}", "shoulder": "UpperArm_{s}", "elbow": "LowerArm_{s}",
-                        "wrist": "Hand_{s}"}),
-}
-# CMU / cgspeed: LeftShoulder sits on Spine1 (zero OFFSET) and Neck on Spine1 too, so the collars
-# are put halfway out to the shoulder and spine3 a quarter of the way from Spine1 up to Neck1.
-# After `to_canonical` only bone directions matter, so these placements are not critical.
-CMU_MAP: dict[str, JointSpec] = {
-    "pelvis": "Hips", "spine1": "Spine", "spine2": "Spine1", "spine3": (("Spine1", 0.75), ("Neck1", 0.25)),
-    "neck": "Neck1", "head": "Head",
-    **_sided("Left", "Right", {"hip": "{s}UpLeg", "knee": "{s}Leg", "ankle": "{s}Foot", "foot": "{s}ToeBase",
-                               "shoulder": "{s}Arm", "elbow": "{s}ForeArm", "wrist": "{s}Hand"}),
-    "left_collar": (("LeftShoulder", 0.5), ("LeftArm", 0.5)),
-    "right_collar": (("RightShoulder", 0.5), ("RightArm", 0.5)),
-}
-# Files this project writes (dno.motion.bvh.write_bvh with dno.motion.skeleton.JOINT_NAMES).
-T2M_MAP: dict[str, JointSpec] = {name: name for name in JOINT_NAMES}
-MAPS: dict[str, dict[str, JointSpec]] = {"bandai": BANDAI_MAP, "cmu": CMU_MAP, "t2m": T2M_MAP}
 
 # Metres per file unit, tried in this order when detecting.
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
@@ -65,52 +40,6 @@ _TYPICAL_CHAIN_M = 1.3
 _SPINE = (0, 3, 6, 9, 12, 15)
 _LEGS = ((1, 4, 7), (2, 5, 8))
 FACE_JOINTS = (1, 2, 16, 17)  # left hip, right hip, left shoulder, right shoulder
-
-
-def _key(name: str) -> str:
-    """Joint names compare case-insensitively and without a namespace prefix ("mixamorig:Hips")."""
-    return name.rsplit(":", 1)[-1].lower()
-
-
-def _sources(spec: JointSpec) -> tuple[tuple[str, float], ...]:
-    return ((spec, 1.0),) if isinstance(spec, str) else tuple(spec)
-
-
-def _missing(names: Sequence[str], joint_map: JointMap) -> list[str]:
-    """Source joints that `joint_map` uses and `names` lacks."""
-    have = {_key(n) for n in names}
-    need = {src for spec in joint_map.values() for src, _ in _sources(spec)}
-    return sorted(s for s in need if _key(s) not in have)
-
-
-def detect_skeleton(names: Sequence[str]) -> str:
-    """The name of the first built-in map (`MAPS`) whose source joints all appear in `names`."""
-    for map_name, joint_map in MAPS.items():
-        if not _missing(names, joint_map):
-            return map_name
-    known = "; ".join(f"{m} (missing {', '.join(_missing(names, jm)[:6])})" for m, jm in MAPS.items())
-    raise ValueError(f"the BVH joints ({', '.join(names[:10])}{', ...' if len(names) > 10 else ''}) match no "
-                     f"built-in skeleton map: {known}. Pass joint_map={{t2m joint name: source joint name "
-                     f"or ((name, weight), ...)}} for all 22 names in dno.motion.skeleton.JOINT_NAMES")
-
-
-def map_matrix(names: Sequence[str], joint_map: JointMap) -> np.ndarray:
-    """(22, J) weights: t2m joints = W @ source joints. Raises ValueError naming what is missing."""
-    absent = sorted(set(JOINT_NAMES) - set(joint_map))
-    if absent:
-        raise ValueError(f"joint_map lacks the t2m joints {absent}; map all 22 names in dno.motion.skeleton.JOINT_NAMES")
-    index = {_key(n): j for j, n in enumerate(names)}
-    missing = _missing(names, joint_map)
-    if missing:
-        raise ValueError(f"joint_map refers to {missing}, which the BVH does not have (it has {list(names)})")
-    w = np.zeros((len(JOINT_NAMES), len(names)))
-    for t, name in enumerate(JOINT_NAMES):
-        for src, weight in _sources(joint_map[name]):
-            w[t, index[_key(src)]] += weight
-    if not np.allclose(w.sum(1), 1.0):
-        bad = [JOINT_NAMES[t] for t in np.flatnonzero(~np.isclose(w.sum(1), 1.0))]
-        raise ValueError(f"the weights of {bad} in joint_map do not sum to 1")
-    return w
 
 
 def chain_length(joints: np.ndarray) -> float:
@@ -134,16 +63,27 @@ def detect_scale(joints: np.ndarray) -> tuple[float, str]:
     return UNITS[unit], unit
 
 
+def snap_fps(fps: float) -> float:
+    """A frame rate from a Frame Time printed rounded (0.0333333 → 30.0): the nearest integer rate
+    if within 0.1 %."""
+    return float(round(fps)) if abs(fps - round(fps)) < 1e-3 * fps else float(fps)
+
+
+def resample_grid(num_frames: int, src_fps: float, fps: float = FPS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where `fps` frames fall among `num_frames` source frames over the same time span: source
+    frames i0 (F',), i1 = i0 + 1 (clamped) and the weight w (F',) of i1 for linear interpolation."""
+    src_fps = snap_fps(src_fps)
+    n = int(np.floor((num_frames - 1) * fps / src_fps + 1e-6)) + 1
+    t = np.arange(n) * (src_fps / fps)  # positions in source frames
+    i0 = np.minimum(np.floor(t + 1e-9).astype(int), num_frames - 1)
+    i1 = np.minimum(i0 + 1, num_frames - 1)
+    return i0, i1, np.clip(t - i0, 0.0, 1.0)
+
+
 def resample(joints: np.ndarray, src_fps: float, fps: float = FPS) -> np.ndarray:
     """Linear resampling of joints (F, ..., 3) from src_fps to fps, over the same time span."""
-    # Frame Time is often printed rounded (0.0333333): snap to the nearest integer rate.
-    if abs(src_fps - round(src_fps)) < 1e-3 * src_fps:
-        src_fps = float(round(src_fps))
-    n = int(np.floor((joints.shape[0] - 1) * fps / src_fps + 1e-6)) + 1
-    t = np.arange(n) * (src_fps / fps)  # positions in source frames
-    i0 = np.minimum(np.floor(t).astype(int), joints.shape[0] - 1)
-    i1 = np.minimum(i0 + 1, joints.shape[0] - 1)
-    w = (t - i0).reshape((-1,) + (1,) * (joints.ndim - 1))
+    i0, i1, w = resample_grid(joints.shape[0], src_fps, fps)
+    w = w.reshape((-1,) + (1,) * (joints.ndim - 1))
     return joints[i0] * (1 - w) + joints[i1] * w
 
 
