@@ -26,8 +26,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from dno.evaluation import metrics
+from dno.motion.skeleton import CM_PER_M, JOINT_NAMES
 from dno.optim import tasks
-from dno.optim.criteria import JointTarget, RootPath
+from dno.optim.criteria import CONTENT_MARGIN, JointTarget, RootPath
 from dno.optim.optimize import DNO, DNOConfig
 from dno.prior.model import Denoiser, ModelConfig
 from dno.prior.prior import Prior, load_prior
@@ -35,12 +37,13 @@ from dno.prior.prior import Prior, load_prior
 REFERENCE = ModelConfig(width=512, layers=8, heads=4, ff=1024, dropout=0.0, max_frames=196)
 FRAMES = 120
 DRAG_CM = 15.0
+WRIST = JOINT_NAMES.index("right_wrist")
 
 
 def ms_per_step(prior: Prior, ddim_steps: int, frames: int = FRAMES, warmup: int = 3, iters: int = 10) -> float:
     """Median ms of one DNO step on a single-joint target, batch 1."""
     z = tasks.random_latent(1, frames, 0)
-    crit = JointTarget.at(frames, [(frames // 2, 21, (0.3, 1.5, 0.3))])
+    crit = JointTarget.at(frames, [(frames // 2, WRIST, (0.3, 1.5, 0.3))])
     dno = DNO(prior, crit, z, DNOConfig(steps=10_000, warmup=0, ddim_steps=ddim_steps))
     times = []
     for i in range(warmup + iters):
@@ -64,7 +67,8 @@ def drag_problem(prior: Prior, seed: int, ddim_steps: int) -> tuple[torch.Tensor
         joints = prior.to_joints(prior.decode(z, ddim_steps)).numpy()
     d = np.random.default_rng(seed).normal(size=3)
     f = FRAMES // 2
-    target = JointTarget.at(FRAMES, [(f, 21, tuple(joints[0, f, 21] + DRAG_CM / 100 * d / np.linalg.norm(d)))])
+    step = DRAG_CM / CM_PER_M * d / np.linalg.norm(d)
+    target = JointTarget.at(FRAMES, [(f, WRIST, tuple(joints[0, f, WRIST] + step))])
     return z, target, [f]
 
 
@@ -77,16 +81,12 @@ def one_drag(prior: Prior, seed: int, ddim_steps: int, lr: float, warmup: int, m
     stamps: list[float] = []
     start = time.perf_counter()
     res = dno.run(lambda info: stamps.append(time.perf_counter()))
-    err = float(np.sqrt(target.loss(torch.as_tensor(res.joints), None).item())) * 100
+    err = float(np.sqrt(target.loss(torch.as_tensor(res.joints), None).item())) * CM_PER_M
     before = task.criterion.terms[1].reference  # (1, F, 22, 3): the content term's reference, the motion before
-    far = np.abs(np.arange(FRAMES) - frames[0]) > 20
-    ground = np.array([1.0, 0.0, 1.0], np.float32)
-    rel = lambda j: j - j[:, :, :1] * ground  # noqa: E731
-    content = np.linalg.norm(rel(res.joints)[:, far] - rel(before)[:, far], axis=-1).mean() * 100
-    drift = np.linalg.norm((res.joints[:, far, 0] - before[:, far, 0])[..., [0, 2]], axis=-1).mean() * 100
+    content, drift = metrics.content_displacement_cm(res.joints, before, frames, CONTENT_MARGIN)
     return {"steps": res.steps, "seconds": stamps[-1] - start, "first_ms": (stamps[0] - start) * 1e3,
-            "converged": res.reason == "tol", "error_cm": err, "content_cm": float(content),
-            "root_drift_cm": float(drift)}
+            "converged": res.reason == "tol", "error_cm": err, "content_cm": content,
+            "root_drift_cm": drift}
 
 
 def drag_sweep(prior: Prior, drags: int, grid: list[tuple[int, float, int]], max_steps: int = 150) -> list[dict]:
@@ -121,7 +121,7 @@ def _recorded(prior: Prior, task: tasks.Task) -> tuple[list[float], list[float]]
     def record(info):
         crit.append(float(info.terms["criterion"].mean()))
         if info.stop_loss is not None:
-            stop.append(float(np.sqrt(np.maximum(info.stop_loss, 0)).mean() * 100))
+            stop.append(float(np.sqrt(np.maximum(info.stop_loss, 0)).mean() * CM_PER_M))
 
     tasks.solve(prior, task, record)
     return crit, stop

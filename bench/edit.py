@@ -13,7 +13,7 @@ captured clip exactly (`EditConfig.keep_detail`; --keep-detail 0 edits the plain
 "original" is the captured motion.
 Reported per kind: median and p95 time from the call to the commit, time to the first streamed
 DNO step, iterations, objective error (RMS over the constraint's points), content displacement
-(root-relative joints at frames more than 20 from the edit) and root drift (pelvis xz there) against
+(root-relative joints at frames more than CONTENT_MARGIN from the edit) and root drift (pelvis xz there) against
 the motion before the edit, and foot skating / jitter of the results; "original" gives the same of
 the motions before editing. ms_per_step is one DNO step of the edit settings, reference_ms_per_step
 one of the paper's (10 DDIM steps, Adam), both on a 120-frame latent in this process.
@@ -33,27 +33,23 @@ import numpy as np
 import torch
 
 from dno.evaluation import metrics
-from dno.optim.criteria import JointTarget
+from dno.motion.representation import FEATURE_DIM
+from dno.motion.skeleton import CM_PER_M, JOINT_NAMES
+from dno.optim.criteria import CONTENT_MARGIN, JointTarget
 from dno.optim.optimize import DNO, DNOConfig
+from dno.prior.data import cached_windows, list_takes, split_files
 from editing import EditConfig, Session, Settings
 from editing.files import prepare_joints
 from editing.history import latent_array
 from editing.problems import decode, with_detail
 
 FRAMES = 120
-MARGIN = 20  # content is measured at frames more than this far from the edit
 CACHE = Path(__file__).resolve().parent.parent / "cache"
 
 
 def load_clips(data: Path, n: int, seed: int) -> np.ndarray:
     """n validation windows (n, 120, 22, 3) of DIR, in the prior's placement."""
-    from bench.prior import cached_windows
-    from dno.prior.data import split_files
-
-    paths = sorted(list(data.rglob("*.bvh")) + list(data.rglob("*.bvh.gz")))
-    if not paths:
-        raise SystemExit(f"no .bvh or .bvh.gz files under {data}; pass --data DIR")
-    val = cached_windows(split_files(paths)["val"], FRAMES, 10)
+    val = cached_windows(split_files(list_takes(data, recursive=True))["val"], FRAMES, 10)
     if len(val) < n:
         raise SystemExit(f"only {len(val)} validation windows of {FRAMES} frames in {data}; lower --clips")
     idx = np.sort(np.random.default_rng(seed).choice(len(val), n, replace=False))
@@ -75,7 +71,7 @@ def fitted_latents(s: Session, clips: np.ndarray) -> tuple[np.ndarray, list[floa
         s.wait()
         zs.append(s.history.current.z)
         fitted = decode(s.prior, s.history.current.z, s.history.current.settings.without_detail()).joints
-        errs.append(float(np.linalg.norm(fitted - clip, axis=-1).mean() * 100))
+        errs.append(float(np.linalg.norm(fitted - clip, axis=-1).mean() * CM_PER_M))
         print(f"fit clip {i}: {errs[-1]:.2f} cm MPJPE after {s.history.current.info.get('steps')} steps", flush=True)
     CACHE.mkdir(exist_ok=True)
     np.savez(path, z=np.stack(zs), fit_cm=np.array(errs))
@@ -120,17 +116,6 @@ class Timer:
             self.done.set()
 
 
-def content(edited: np.ndarray, original: np.ndarray, frames: list[int]) -> tuple[float, float]:
-    """(mean root-relative joint displacement, mean pelvis xz displacement) in cm at frames more than
-    MARGIN from every edited frame."""
-    far = np.all(np.abs(np.arange(len(edited))[:, None] - np.asarray(frames)[None]) > MARGIN, axis=1)
-    ground = np.array([1.0, 0.0, 1.0])
-    rel = lambda j: j - j[:, :1] * ground  # noqa: E731
-    pose = np.linalg.norm(rel(edited)[far] - rel(original)[far], axis=-1).mean() * 100
-    root = np.linalg.norm((edited[far, 0] - original[far, 0])[:, [0, 2]], axis=-1).mean() * 100
-    return float(pose), float(root)
-
-
 def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, rng: np.random.Generator,
           grab: bool = True) -> dict:
     """One scripted edit of latent z (the clip's import) through the session; its figures."""
@@ -141,7 +126,7 @@ def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, 
     if kind == "drag":
         d = rng.normal(size=3)
         joint = "right_wrist" if rng.random() < 0.5 else "left_wrist"
-        target = original[frame, 21 if joint == "right_wrist" else 20] + 0.15 * d / np.linalg.norm(d)
+        target = original[frame, JOINT_NAMES.index(joint)] + 0.15 * d / np.linalg.norm(d)
         if grab:  # as the GUI does on mouse-down, before the first move
             s.grab(joint, frame)
             s.wait()
@@ -160,7 +145,8 @@ def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, 
     timer.done.wait()
     s.wait()
     edited, info = s.motion.joints, s.history.current.info
-    pose, root = content(edited, original if kind != "inbetween" else clip, frames)
+    before = original if kind != "inbetween" else clip
+    pose, root = metrics.content_displacement_cm(edited, before, frames, CONTENT_MARGIN)
     return {"seconds": timer.commit, "first_ms": (timer.first or np.nan) * 1000,
             "change_ms": (timer.change or np.nan) * 1000, "steps": info.get("steps", 0),
             "objective_cm": info.get("objective_cm", np.nan), "content_cm": pose, "root_drift_cm": root,
@@ -186,8 +172,9 @@ def summary(rows: list[dict], tol_cm: float) -> dict:
 
 def ms_per_step(prior, cfg: DNOConfig, steps: int) -> float:
     """Median wall time (ms) of one DNO step of `cfg` on a 120-frame latent (after one warm-up step)."""
-    z = torch.randn(1, FRAMES, 263, generator=torch.Generator().manual_seed(0))
-    dno = DNO(prior, JointTarget.at(FRAMES, [(60, 21, (0.3, 1.2, 0.3))]), z, cfg)
+    z = torch.randn(1, FRAMES, FEATURE_DIM, generator=torch.Generator().manual_seed(0))
+    wrist = JOINT_NAMES.index("right_wrist")
+    dno = DNO(prior, JointTarget.at(FRAMES, [(60, wrist, (0.3, 1.2, 0.3))]), z, cfg)
     dno.step()
     times = []
     for _ in range(steps):

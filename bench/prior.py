@@ -3,8 +3,8 @@
     python -m bench.prior --data DIR --n 256 --json OUT [--ckpt assets/prior.pt] [--seeds 3]
                           [--ddim-steps K] [--timestep-shift S] [--frames 120] [--stride 10]
 
-Real windows come from DIR through the project's own BVH pipeline (`dno.prior.data.windows_from_files`,
-cached under cache/), on `dno.prior.data.split_files`' train / validation split. Rows:
+Real windows come from DIR through the project's own BVH pipeline (`dno.prior.data.cached_windows`,
+under cache/), on `dno.prior.data.split_files`' train / validation split. Rows:
 - samples: N prior samples per seed, as `Prior.sample` gives them (with its foot locking when the
   prior has it on; then `samples_chain` scores the same seeds' chain output without it). FID_k /
   FID_g against the validation windows; nn_dist is the median distance of each sample to its
@@ -27,7 +27,6 @@ FIDs grow as sets shrink, so the JSON also records every set's size.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import time
@@ -38,10 +37,9 @@ from pathlib import Path
 import numpy as np
 
 from dno.evaluation import metrics
-from dno.motion.skeleton import MIRROR_PERM
+from dno.motion.representation import mirror_joints
+from dno.prior.data import cached_windows, list_takes, split_files
 
-ROOT = Path(__file__).resolve().parent.parent
-CACHE_DIR = ROOT / "cache"
 KEYS = ("fid_k", "fid_g", "foot_skating", "jitter", "bone_len_std_cm", "nn_dist", "locomotion",
         "locomotion_skating", "planted_toe_speed")
 UNITS = {"fid_k": "", "fid_g": "", "foot_skating": "ratio of transitions", "jitter": "m/s^3",
@@ -80,12 +78,7 @@ class Reference:
         val = real.val
         return Reference(metrics.kinetic_features(val), metrics.geometric_features(val),
                          metrics.kinetic_features(real.train), metrics.geometric_features(real.train),
-                         np.concatenate([real.train, mirror(real.train)]))
-
-
-def mirror(joints: np.ndarray) -> np.ndarray:
-    """Left/right mirror image (x → -x, sides swapped) of joints (..., 22, 3)."""
-    return joints[..., list(MIRROR_PERM), :] * np.array([-1.0, 1.0, 1.0], dtype=joints.dtype)
+                         np.concatenate([real.train, mirror_joints(real.train)]))
 
 
 def motion_figures(windows: np.ndarray) -> dict[str, float]:
@@ -158,37 +151,9 @@ def evaluate(real: RealSet, sampler: Sampler, n: int, seeds: int) -> dict:
 
 # --- real data, the prior, timing --------------------------------------------------------------
 
-def _cache_key(paths: list[Path], frames: int, stride: int) -> str:
-    h = hashlib.sha1(f"{frames}/{stride}".encode())
-    skeleton = ROOT / "assets" / "skeleton.json"
-    if skeleton.exists():
-        h.update(skeleton.read_bytes())
-    for p in paths:
-        h.update(f"{p.name}:{p.stat().st_size}:{p.stat().st_mtime_ns}".encode())
-    return h.hexdigest()[:16]
-
-
-def cached_windows(paths: list[Path], frames: int, stride: int, cache_dir: Path = CACHE_DIR) -> np.ndarray:
-    """`dno.prior.data.windows_from_files`, memoised on disk (keyed by the files, skeleton and sizes)."""
-    from dno.prior.data import windows_from_files
-
-    path = cache_dir / f"bench_windows_{_cache_key(paths, frames, stride)}.npy"
-    if path.exists():
-        return np.load(path)
-    windows = windows_from_files(paths, frames, stride)
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    np.save(path, windows)
-    return windows
-
-
 def load_real(data_dir: Path, frames: int, stride: int) -> RealSet:
     """Training and validation windows of DIR; the validation takes alternate between halves."""
-    from dno.prior.data import split_files
-
-    paths = sorted(list(data_dir.rglob("*.bvh")) + list(data_dir.rglob("*.bvh.gz")))
-    if not paths:
-        raise FileNotFoundError(f"no .bvh or .bvh.gz files under {data_dir}; pass --data DIR")
-    split = split_files(paths)
+    split = split_files(list_takes(data_dir, recursive=True))
     val = split["val"]
     if len(val) < 2:
         raise ValueError(f"only {len(val)} validation takes in {data_dir}; the benchmark needs at least 2")
@@ -196,15 +161,16 @@ def load_real(data_dir: Path, frames: int, stride: int) -> RealSet:
                    cached_windows(val[1::2], frames, stride))
 
 
-def prior_sampler(prior, frames: int, ddim_steps: int | None, batch: int) -> Sampler:
+def prior_sampler(prior, frames: int, ddim_steps: int | None, batch: int, student: bool = False) -> Sampler:
     """A Sampler drawing from the prior as `prior.sample` does, in batches; batch b of seed s uses
     seed 1000 s + b. When the prior locks feet, each seed also gives the same chain outputs unlocked
-    ("samples_chain"), so the chain runs once for both."""
+    ("samples_chain"), so the chain runs once for both. student: the same latents through the
+    prior's one-call student instead of its sampling chain."""
     from tqdm import tqdm
 
     def sample(n: int, seed: int) -> np.ndarray | dict[str, np.ndarray]:
         sizes = [min(batch, n - lo) for lo in range(0, n, batch)]
-        feats = [prior.sample_features(size, frames, seed=1000 * seed + b, ddim_steps=ddim_steps)
+        feats = [prior.sample_features(size, frames, seed=1000 * seed + b, ddim_steps=ddim_steps, student=student)
                  for b, size in enumerate(tqdm(sizes, desc=f"sample seed {seed}", unit="batch"))]
         locked = np.concatenate([prior.joints_of(x, prior.foot_lock) for x in feats])
         if not prior.foot_lock:
@@ -212,6 +178,22 @@ def prior_sampler(prior, frames: int, ddim_steps: int | None, batch: int) -> Sam
         return {"samples": locked, "samples_chain": np.concatenate([prior.joints_of(x, False) for x in feats])}
 
     return sample
+
+
+def time_decode(prior, frames: int = 120, ddim_steps: int | None = None, student: bool = False,
+                iters: int = 10) -> float:
+    """Median ms of one decode without gradients, z (1, frames, 263) → x0: the sampling chain, or the
+    student's one call; on 2 threads, after 2 warm-up calls."""
+    import torch
+
+    torch.set_num_threads(2)
+    times = []
+    for i in range(2 + iters):
+        start = time.perf_counter()
+        prior.sample_features(1, frames, seed=i, ddim_steps=ddim_steps, student=student)
+        if i >= 2:
+            times.append((time.perf_counter() - start) * 1e3)
+    return float(np.median(times))
 
 
 def time_fwd_bwd(model, frames: int = 120, warmup: int = 10, iters: int = 50) -> float:
@@ -259,6 +241,9 @@ def main(argv: list[str] | None = None) -> None:
                     help="DDIM spacing shift of the samples (default: the prior's own setting)")
     ap.add_argument("--no-foot-lock", action="store_true",
                     help="score the chain's samples only, without the prior's foot locking (dno.motion.footlock)")
+    ap.add_argument("--student", nargs="?", const="", default=None, metavar="PATH",
+                    help="score the one-call student (dno.prior.distill) on the same latents: the prior file's "
+                         "own, or PATH's (a distillation snapshot student_*.pt or a run's last.pt)")
     ap.add_argument("--frames", type=int, default=120, help="window length (frames at 20 fps)")
     ap.add_argument("--stride", type=int, default=10, help="frames between real windows")
     ap.add_argument("--batch", type=int, default=64, help="samples per sampling batch")
@@ -276,16 +261,26 @@ def main(argv: list[str] | None = None) -> None:
         prior.timestep_shift = args.timestep_shift
     if args.no_foot_lock:
         prior.foot_lock = False
+    if args.student:
+        from dno.prior.distill import attach_student
+
+        attach_student(prior, args.student)
+    student = args.student is not None
+    if student and prior.student is None:
+        ap.error(f"{args.ckpt or 'assets/prior.pt'} carries no student; pass --student PATH")
     # Timed first, before the benchmark's own sampling has kept both cores busy for minutes.
-    fwd_bwd_ms, load_at_timing = time_fwd_bwd(prior.model, 120), os.getloadavg()[0]
+    fwd_bwd_ms, load_at_timing = time_fwd_bwd(prior.student if student else prior.model, 120), os.getloadavg()[0]
+    decode_ms = time_decode(prior, 120, args.ddim_steps, student)
     real = load_real(args.data, args.frames, args.stride)
-    sampler = prior_sampler(prior, args.frames, args.ddim_steps, args.batch)
+    sampler = prior_sampler(prior, args.frames, args.ddim_steps, args.batch, student)
     result = evaluate(real, sampler, args.n, args.seeds)
     result["fwd_bwd_ms_120"] = fwd_bwd_ms
+    result["decode_ms_120"] = decode_ms  # one sample's decode: the sampling chain, or the student's call
     # Other jobs on the 2 cores slow the timing down; the load average says how busy they were.
     result["config"] = {"ckpt": str(args.ckpt or "assets/prior.pt"), "frames": args.frames, "stride": args.stride,
-                        "ddim_steps": args.ddim_steps or prior.sample_steps or prior.ddim_steps,
+                        "ddim_steps": 1 if student else args.ddim_steps or prior.sample_steps or prior.ddim_steps,
                         "timestep_shift": prior.timestep_shift, "foot_lock": prior.foot_lock, "data": str(args.data),
+                        "student": args.student if student else None,
                         "load_avg_1min_at_timing": load_at_timing}
     print_table(result)
     args.json.parent.mkdir(parents=True, exist_ok=True)

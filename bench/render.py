@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.scenes import full_scene
 from render import HeadlessRenderer
-from tests.render_scenes import full_scene
 
 
 def _percentile(values: list[float], q: float) -> float:

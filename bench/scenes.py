@@ -1,4 +1,4 @@
-"""Fixed, synthetic scenes for the renderer's golden images, probes and benchmark.
+"""Fixed, synthetic scenes: what bench.render times, and the renderer tests' golden images and probes.
 
 The motion is built with numpy only: plausible HumanML3D rest offsets and a procedural walk cycle
 through `dno.motion.skeleton.fk` (numpy-only), so no data files or torch are needed.

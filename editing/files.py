@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dno.motion.representation import FEATURE_DIM, canonical_frame, features_to_joints_np
+from dno.motion.placement import HEADING_SIGMA, canonicalize
+from dno.motion.representation import FEATURE_DIM, features_to_joints_np
 from dno.motion.skeleton import NUM_JOINTS
 from editing.constraints import Constraint
 from editing.history import Entry
@@ -156,7 +157,8 @@ def prepare_joints(joints: np.ndarray, source: str, max_frames: int, start: int 
     if len(joints) > max_frames:
         raise EditError(f"{source}: {len(joints)} frames ({len(joints) / 20:.1f} s at 20 fps); the prior takes at "
                         f"most {max_frames}; import a part with start= and frames=")
-    return canonical_frame(_check_joints(joints.astype(np.float32), source)).astype(np.float32)
+    joints = _check_joints(joints.astype(np.float32), source)
+    return canonicalize(joints, floor=False, sigma=HEADING_SIGMA).astype(np.float32)
 
 
 # --- export ---------------------------------------------------------------------------------

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from dno.motion.bvh import read_bvh
-from dno.motion.representation import canonical_frame
+from dno.motion.placement import HEADING_SIGMA, canonicalize
 from dno.motion.skeleton import NUM_JOINTS
 from dno.optim.criteria import JointTarget, Obstacles
 from editing import constraints as cons
@@ -156,7 +156,7 @@ def test_exported_bvh_reimports_to_the_same_joints_within_1cm(tmp_path, exact):
     positions = raw.global_positions()[:, order]  # what Blender shows: file units are metres
     assert np.abs(positions - joints).max() < 0.01
     back = files.read_motion(path, offsets, 196)  # the session's import: floor at 0, frame 0 canonical
-    expected = canonical_frame(joints - np.array([0, joints[..., 1].min(), 0], np.float32))
+    expected = canonicalize(joints, sigma=HEADING_SIGMA)
     assert back.shape == joints.shape and np.linalg.norm(back - expected, axis=-1).max() < 0.01
     cm = files.export_bvh(tmp_path / "out_cm.bvh.gz", motion, offsets, unit="cm", exact=exact)
     assert np.abs(read_bvh(cm).global_positions()[:, order] / 100.0 - joints).max() < 0.01

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from bench.scenes import OFFSETS, walk
 from dno.motion import skeleton as sk
 from render import HeadlessUnavailable, create_headless_context
-from tests.render_scenes import OFFSETS, walk
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from bench.scenes import FIGURE, front_camera, full_scene, handles_scene, t_pose, t_pose_scene, walk_scene
 from dno.motion import skeleton as sk
 from render import (
     Camera,
@@ -31,7 +32,6 @@ from render import (
     TargetMarker,
     save_png,
 )
-from tests.render_scenes import FIGURE, front_camera, full_scene, handles_scene, t_pose, t_pose_scene, walk_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 GOLDEN = Path(__file__).resolve().parent / "golden"

@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bench.scenes import front_camera, t_pose, walk
 from dno.motion import skeleton as sk
 from render import Camera, HandleState, Obstacle, Ray, Scene, mannequin, pick_joint, ray_camera_plane, ray_ground
 from render import instances as inst
 from render.playback import facing_yaw, motion_scene, portrait_camera
 from render.scene import Palette, motion_path, onion_skins, root_trajectory, target_path
-from tests.render_scenes import front_camera, t_pose, walk
 
 SIZE = (640, 480)
 ROOT = Path(__file__).resolve().parent.parent

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from bench.scenes import full_scene
 from render import HeadlessRenderer, HeadlessUnavailable
-from tests.render_scenes import full_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 SIZE = (320, 180)
@@ -26,7 +26,7 @@ WINDOW_SCRIPT = textwrap.dedent("""
     import numpy as np
     from PIL import Image
     from render import Renderer
-    from tests.render_scenes import full_scene
+    from bench.scenes import full_scene
 
     if not glfw.init():
         sys.exit(3)

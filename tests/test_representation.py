@@ -1,10 +1,10 @@
 import numpy as np
 import torch
 
+from dno.motion.placement import HEADING_SIGMA, canonicalize
 from dno.motion.representation import (
     FEATURE_DIM,
     SLICES,
-    canonical_frame,
     features_to_joints,
     features_to_joints_np,
     joints_to_features,
@@ -20,7 +20,7 @@ def test_round_trip_within_1mm():
         feats = joints_to_features(joints, off)
         assert feats.shape == (80, FEATURE_DIM)
         back = features_to_joints_np(feats)
-        assert np.abs(back - canonical_frame(joints)).max() < 1e-3
+        assert np.abs(back - canonicalize(joints, floor=False, sigma=HEADING_SIGMA)).max() < 1e-3
 
 
 def test_features_are_invariant_to_placement():

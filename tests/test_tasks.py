@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from dno.motion.representation import canonical_frame
+from dno.motion.placement import HEADING_SIGMA, canonicalize
 from dno.optim import baselines, tasks
 from dno.optim.criteria import Jerk, JointTarget
 from dno.optim.optimize import DNOConfig
@@ -23,7 +23,8 @@ def prior(tiny_prior_of):
 
 @pytest.fixture(scope="module")
 def clips() -> np.ndarray:
-    return np.stack([canonical_frame(synth.motion(F, s)) for s in (0, 1)]).astype(np.float32)
+    placed = [canonicalize(synth.motion(F, s), floor=False, sigma=HEADING_SIGMA) for s in (0, 1)]
+    return np.stack(placed).astype(np.float32)
 
 
 def test_refinement_and_completion_masks(clips):

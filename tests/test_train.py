@@ -152,7 +152,8 @@ def test_sample_cli_writes_bvh_and_npy(cache, tmp_path):
 
 def test_a_foot_locking_prior_writes_locked_joints_with_their_own_features(cache, tmp_path):
     from dno.motion.footlock import lock_feet
-    from dno.motion.representation import SLICES, canonical_frame, features_to_joints_np
+    from dno.motion.placement import HEADING_SIGMA, canonicalize
+    from dno.motion.representation import SLICES, features_to_joints_np
     from dno.prior.sample import main as sample_main
 
     takes = load_takes("train", cache)
@@ -174,12 +175,13 @@ def test_a_foot_locking_prior_writes_locked_joints_with_their_own_features(cache
         feats = np.load(tmp_path / out / "sample_0_01_features.npy")
         assert np.allclose(joints, want[1], atol=1e-5)
         # the features are those joints' (placed as features place a motion: frame 0 at the origin, facing +Z)
-        placed = joints if out == "chain" else canonical_frame(joints)
+        placed = joints if out == "chain" else canonicalize(joints, floor=False, sigma=HEADING_SIGMA)
         assert np.abs(features_to_joints_np(feats) - placed).max() < 1e-3
 
 
 def test_exported_bvh_reimports_to_the_same_joints(tmp_path):
-    from dno.motion.retarget import canonicalize, load_motion
+    from dno.motion.placement import canonicalize
+    from dno.motion.retarget import load_motion
     from dno.prior.sample import write_motion_bvh
 
     joints = canonicalize(synth.motion(60, seed=5))

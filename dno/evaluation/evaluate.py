@@ -10,7 +10,7 @@ ground truth (refinement: the clean clip; completion: the observed joints; in-be
 key poses; blending: the targets outside the transition window; edit: all joints against the
 motion before the edit), FID_k against the training windows, foot skating ratio, jitter (m/s³).
 Edit adds objective_cm (distance at the edit target) and content_cm (root-relative joint
-displacement at frames more than 20 from the edit). mpjpe_local_cm is MPJPE with each frame's
+displacement at frames more than CONTENT_MARGIN from the edit). mpjpe_local_cm is MPJPE with each frame's
 pelvis xz removed: the pose error without the drift of the root path, which the representation
 integrates from per-frame velocities. "real" is the ground-truth clips themselves.
 A method that does not apply to a task (e.g. SDEdit without a full input motion) is left out.
@@ -34,13 +34,14 @@ import torch
 from tqdm import tqdm
 
 from dno.evaluation import metrics
-from dno.motion.skeleton import NUM_JOINTS, fk
+from dno.motion.placement import ground_relative
+from dno.motion.skeleton import CM_PER_M, JOINT_NAMES, NUM_JOINTS, fk
 from dno.optim import baselines, tasks
-from dno.optim.criteria import Criterion, FootSkating, Grounded, JointTarget, RootPath
+from dno.optim.criteria import CONTENT_MARGIN, Criterion, FootSkating, Grounded, JointTarget, RootPath
+from dno.prior.data import cached_windows, list_takes, split_files
 
 TASKS = ("refinement", "completion", "inbetween", "blend", "edit")
 METHODS = ("dno", "dnofoot", "dnogn", "lgd", "sdedit", "raw", "smooth", "noprior")
-EDIT_MARGIN = 20  # content is measured at frames more than this far from the edit
 
 
 @dataclass(frozen=True)
@@ -57,13 +58,7 @@ class Problem:
 
 def load_clips(data: Path, frames: int, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """(n validation clips (n, frames, 22, 3), training windows (M, frames, 22, 3) for FID)."""
-    from bench.prior import cached_windows  # the benchmark's shared on-disk window cache
-    from dno.prior.data import split_files
-
-    paths = sorted(list(data.rglob("*.bvh")) + list(data.rglob("*.bvh.gz")))
-    if not paths:
-        raise FileNotFoundError(f"no .bvh or .bvh.gz files under {data}; pass --data DIR")
-    split = split_files(paths)
+    split = split_files(list_takes(data, recursive=True))
     val = cached_windows(split["val"], frames, 10)
     if len(val) < n:
         raise ValueError(f"only {len(val)} validation windows of {frames} frames in {data}; lower --clips")
@@ -74,10 +69,10 @@ def load_clips(data: Path, frames: int, n: int, seed: int) -> tuple[np.ndarray, 
 def _edit_target(clip: np.ndarray, i: int, rng: np.random.Generator) -> tuple[Criterion, int]:
     """Alternately a right-wrist drag (15 cm, random direction) and a pelvis path move (30 cm in xz)
     at the middle frame of clip (F, 22, 3)."""
-    f = len(clip) // 2
+    f, wrist = len(clip) // 2, JOINT_NAMES.index("right_wrist")
     if i % 2 == 0:
         d = rng.normal(size=3)
-        return JointTarget.at(len(clip), [(f, 21, tuple(clip[f, 21] + 0.15 * d / np.linalg.norm(d)))]), f
+        return JointTarget.at(len(clip), [(f, wrist, tuple(clip[f, wrist] + 0.15 * d / np.linalg.norm(d)))]), f
     a = rng.uniform(0, 2 * np.pi)
     return RootPath(np.array([f]), clip[[f], 0][:, [0, 2]] + 0.3 * np.array([[np.cos(a), np.sin(a)]])), f
 
@@ -111,7 +106,7 @@ def build(prior, name: str, clips: np.ndarray, args, offset: int) -> Problem:
         raise ValueError("the edit task runs one clip per batch; use --batch 1")
     (crit, frame), = targets
     kw.pop("seed")
-    t = tasks.edit(prior, fit.z, crit, [frame], tol=(args.edit_tol_cm / 100) ** 2, **kw)
+    t = tasks.edit(prior, fit.z, crit, [frame], tol=(args.edit_tol_cm / CM_PER_M) ** 2, **kw)
     return Problem(t, fit.joints, np.ones((b, f, NUM_JOINTS), bool), fit.joints, crit, (frame,))
 
 
@@ -170,19 +165,11 @@ def run_method(prior, method: str, p: Problem, args) -> dict[str, np.ndarray]:
 
 def edit_figures(p: Problem, joints: np.ndarray) -> dict[str, float]:
     """objective_cm (distance at the target, on its axes) and content_cm (root-relative displacement
-    of all joints at frames more than EDIT_MARGIN from the edit), for one edited clip."""
+    of all joints at frames more than CONTENT_MARGIN from the edit), for one edited clip."""
     j = torch.as_tensor(joints)
-    objective = float(np.sqrt(p.edit.loss(j, None).item() / p.edit.weight)) * 100.0
-    f = joints.shape[1]
-    far = np.abs(np.arange(f)[:, None] - np.array(p.edit_frames)[None]).min(1) > EDIT_MARGIN
-    content = np.linalg.norm(_ground_relative(joints)[:, far] - _ground_relative(p.truth)[:, far], axis=-1)
-    content = content.mean() * 100.0
-    return {"objective_cm": objective, "content_cm": float(content)}
-
-
-def _ground_relative(j: np.ndarray) -> np.ndarray:
-    """Joints (N, F, 22, 3) minus each frame's pelvis x and z: the pose, wherever the body stands."""
-    return j - j[:, :, :1] * np.array([1.0, 0.0, 1.0], np.float32)
+    objective = float(np.sqrt(p.edit.loss(j, None).item() / p.edit.weight)) * CM_PER_M
+    content, _ = metrics.content_displacement_cm(joints, p.truth, p.edit_frames, CONTENT_MARGIN)
+    return {"objective_cm": objective, "content_cm": content}
 
 
 def figures(rows: dict[str, list], truth: list, observed: list, reference: np.ndarray) -> dict[str, dict]:
@@ -193,7 +180,7 @@ def figures(rows: dict[str, list], truth: list, observed: list, reference: np.nd
         motion = np.concatenate([m for m, _ in parts])
         row = {"mpjpe_cm": metrics.mpjpe_cm(motion, gt, mask), "fid_k": metrics.fid_k(motion, reference),
                "foot_skating": metrics.foot_skating_ratio(motion), "jitter": metrics.jitter(motion),
-               "mpjpe_local_cm": metrics.mpjpe_cm(_ground_relative(motion), _ground_relative(gt), mask)}
+               "mpjpe_local_cm": metrics.mpjpe_cm(ground_relative(motion), ground_relative(gt), mask)}
         extras = [e for _, e in parts if e]
         for key in extras[0] if extras else ():
             row[key] = float(np.mean([e[key] for e in extras]))

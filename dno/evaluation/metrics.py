@@ -7,7 +7,7 @@ on the 22-joint t2m skeleton of `dno.motion.skeleton`.
 - `jitter`: mean norm of the third finite difference × fps³ (m/s³).
 - `mpjpe_cm`, `bone_length_error_cm`, `bone_length_std_cm`.
 - `fid_k` / `fid_g`: Frechet distances between Gaussians fitted to per-window kinetic features
-  (AIST++ / Bailando, 66 dims) and geometric Müller-style relational features (`GEOMETRIC_NAMES`).
+  (AIST++ / Bailando, 66 dims) and geometric Müller-style relational features (`dno.evaluation.relations`).
   Both sets are normalised by the *reference* set's mean and std first, as Bailando does.
 - `nn_distance`: per-window distance to the nearest window of a reference set (copy detection).
 """
@@ -15,13 +15,15 @@ on the 22-joint t2m skeleton of `dno.motion.skeleton`.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import linalg
 from scipy.ndimage import uniform_filter1d
 
-from dno.motion.skeleton import FPS, MIRROR_PERM, NUM_JOINTS, PARENTS
+from dno.evaluation.relations import GEOMETRIC_NAMES as GEOMETRIC_NAMES
+from dno.evaluation.relations import relation_fractions
+from dno.motion.placement import ground_relative, heading, rotate_y
+from dno.motion.skeleton import CM_PER_M, FPS, NUM_JOINTS, PARENTS
 
 SKATE_HEIGHT = 0.05  # m: a foot below this in two consecutive frames is in contact
 SKATE_SPEED = 0.5  # m/s: contact with horizontal speed (and its 5-frame average) above this skates
@@ -118,11 +120,22 @@ def mpjpe_cm(pred: np.ndarray, target: np.ndarray, mask: np.ndarray | None = Non
         raise ValueError(f"pred {p.shape} and target {t.shape} must have the same shape")
     err = np.linalg.norm(p - t, axis=-1)  # (N, F, 22)
     if mask is None:
-        return float(err.mean() * 100.0)
+        return float(err.mean() * CM_PER_M)
     m = np.broadcast_to(np.asarray(mask, dtype=bool), err.shape)
     if not m.any():
         raise ValueError("mask selects no joint; pass mask=None to use all joints")
-    return float(err[m].mean() * 100.0)
+    return float(err[m].mean() * CM_PER_M)
+
+
+def content_displacement_cm(edited: np.ndarray, original: np.ndarray, edit_frames, margin: int) -> tuple[float, float]:
+    """How much an edit changed the motion away from it: (mean ground-relative joint displacement, mean
+    pelvis xz displacement) in cm of edited against original, both (N, F, 22, 3) or (F, 22, 3), over the
+    frames more than `margin` from every edited frame (dno.optim.criteria.CONTENT_MARGIN)."""
+    e, o = as_batch(edited, "edited"), as_batch(original, "original")
+    far = np.abs(np.arange(e.shape[1])[:, None] - np.asarray(edit_frames)[None]).min(1) > margin
+    pose = np.linalg.norm(ground_relative(e)[:, far] - ground_relative(o)[:, far], axis=-1).mean()
+    root = np.linalg.norm((e[:, far, 0] - o[:, far, 0])[..., [0, 2]], axis=-1).mean()
+    return float(pose * CM_PER_M), float(root * CM_PER_M)
 
 
 def bone_lengths(joints: np.ndarray) -> np.ndarray:
@@ -143,12 +156,12 @@ def bone_length_error_cm(joints: np.ndarray, reference: np.ndarray) -> float:
         ref = bone_lengths(ref)
         if ref.shape != lengths.shape:
             raise ValueError(f"reference must be (21,) lengths or joints like `joints`, got {np.shape(reference)}")
-    return float(np.abs(lengths - ref).mean() * 100.0)
+    return float(np.abs(lengths - ref).mean() * CM_PER_M)
 
 
 def bone_length_std_cm(joints: np.ndarray) -> float:
     """Std over frames of each bone's length (cm), averaged over the 21 bones and the N motions."""
-    return float(bone_lengths(joints).std(axis=1).mean() * 100.0)
+    return float(bone_lengths(joints).std(axis=1).mean() * CM_PER_M)
 
 
 # --- kinetic features (AIST++ / Bailando FID_k) -----------------------------------------------
@@ -181,126 +194,13 @@ def kinetic_features(joints: np.ndarray, fps: float = FPS) -> np.ndarray:
     return np.stack([horizontal, vertical, expenditure], axis=-1).reshape(len(x), -1)
 
 
-# --- geometric features (Müller-style relations, Bailando FID_g) ------------------------------
-
-@dataclass(frozen=True)
-class Relation:
-    """One boolean relation between joints, evaluated per frame.
-
-    kind: "plane" p's signed distance from the plane (a, b, c), normal (b - a) × (c - a);
-    "along" (p - c)·unit(b - a); "height" / "low" p's height above the frame's lowest joint
-    above / below the threshold; "angle" the angle of (b - a) and (d - c) in (lo, hi) degrees;
-    "vertical" the angle of (b - a) and +Y in (lo, hi); "speed" |v_p|; "move" p's velocity
-    relative to a along unit(b - a); "nmove" p's velocity relative to a along the plane normal
-    of (a, b, c). Lengths are in units of the window's body measures (`unit`: humerus "hl",
-    shoulder width "sw", hip width "hw"), speeds in those units per second.
-    """
-
-    name: str
-    kind: str
-    joints: tuple[int, ...]
-    threshold: float
-    unit: str = "hl"
-    upper: float = 180.0
-
-
-# Thresholds follow Müller et al. / Bailando where their dance-oriented values suit everyday motion;
-# the leg, torso and height ones are set so that each relation holds in some (~3-30 %) of the
-# frames of real Bandai locomotion and gestures, since a relation that never holds measures nothing.
-_LEFT_RELATIONS = (  # each also yields its mirror image on the right side
-    Relation("left hand moves forward", "nmove", (12, 2, 1, 20), 1.8),
-    Relation("left hand above neck", "along", (9, 12, 12, 20), 0.2),
-    Relation("left hand moves up", "move", (3, 9, 20), 1.8),
-    Relation("left elbow bent", "angle", (18, 16, 18, 20), 0.0, "deg", 110.0),
-    Relation("left hand moves away from pelvis", "move", (0, 20, 20), 1.4),
-    Relation("left hand fast", "speed", (20,), 2.5),
-    Relation("left hand low", "low", (20,), 3.0),
-    Relation("left upper arm raised", "angle", (12, 0, 16, 18), 25.0, "deg"),
-    Relation("left foot in front", "plane", (0, 2, 11, 7), 0.38),
-    Relation("left foot off floor", "height", (10,), 0.15),
-    Relation("left foot raised high", "height", (7,), 0.6),
-    Relation("left knee bent", "angle", (4, 1, 4, 7), 0.0, "deg", 130.0),
-    Relation("left foot fast", "speed", (7,), 2.5),
-    Relation("left thigh raised", "angle", (12, 0, 1, 4), 25.0, "deg"),
-)
-_CENTRAL_RELATIONS = (
-    Relation("hands far apart", "along", (16, 17, 20, 21), 2.0, "sw"),
-    Relation("hands move apart", "move", (20, 21, 21), 1.4),
-    Relation("feet far apart", "along", (1, 2, 7, 8), 2.1, "hw"),
-    Relation("pelvis ahead of feet and neck", "plane", (8, 7, 12, 0), 0.2),
-    Relation("torso leaning", "vertical", (0, 12), 10.0, "deg"),
-    Relation("pelvis fast", "speed", (0,), 2.3),
-    Relation("crouching", "low", (0,), 3.3),
-)
-
-
-def _mirror(r: Relation) -> Relation:
-    """The relation on the other side: joints swapped left/right; planes keep their orientation."""
-    j = tuple(MIRROR_PERM[i] for i in r.joints)
-    if r.kind in ("plane", "nmove"):
-        j = (j[0], j[2], j[1]) + j[3:]
-    return replace(r, name=r.name.replace("left", "right"), joints=j)
-
-
-RELATIONS: tuple[Relation, ...] = tuple(
-    x for r in _LEFT_RELATIONS for x in (r, _mirror(r))) + _CENTRAL_RELATIONS
-GEOMETRIC_NAMES: tuple[str, ...] = tuple(r.name for r in RELATIONS)
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
-
-
-def _angle_deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return np.degrees(np.arccos(np.clip((_unit(u) * _unit(v)).sum(-1), -1.0, 1.0)))
-
-
-def _evaluate(r: Relation, cur: np.ndarray, prev: np.ndarray, scale: float | np.ndarray, fps: float) -> np.ndarray:
-    """Flags (N, T) of relation r on frames cur (N, T, 22, 3) with predecessors prev."""
-    p = [cur[:, :, j] for j in r.joints]
-    thr = r.threshold * scale
-    if r.kind in ("angle", "vertical"):
-        u = p[1] - p[0]
-        v = p[3] - p[2] if r.kind == "angle" else np.array([0.0, 1.0, 0.0])
-        angle = _angle_deg(u, v)
-        return (angle > r.threshold) & (angle < r.upper)
-    if r.kind in ("height", "low"):
-        h = p[0][..., 1] - cur[..., 1].min(axis=-1)
-        return h > thr if r.kind == "height" else h < thr
-    if r.kind == "plane":
-        return ((p[3] - p[0]) * _unit(np.cross(p[1] - p[0], p[2] - p[0]))).sum(-1) > thr
-    if r.kind == "along":
-        return ((p[3] - p[2]) * _unit(p[1] - p[0])).sum(-1) > thr
-    if r.kind == "speed":
-        return np.linalg.norm(p[0] - prev[:, :, r.joints[0]], axis=-1) * fps > thr
-    if r.kind not in ("move", "nmove"):
-        raise ValueError(f"unknown relation kind '{r.kind}'")
-    a, mover = r.joints[0], r.joints[-1]
-    v = ((cur[:, :, mover] - cur[:, :, a]) - (prev[:, :, mover] - prev[:, :, a])) * fps
-    direction = p[1] - p[0] if r.kind == "move" else np.cross(p[1] - p[0], p[2] - p[0])
-    return (v * _unit(direction)).sum(-1) > thr
-
-
-def body_measures(joints: np.ndarray) -> dict[str, np.ndarray]:
-    """Median humerus length, shoulder width and hip width (N, 1) in metres of windows (N, F, 22, 3)."""
-    x = as_batch(joints)
-
-    def med(i: int, j: int) -> np.ndarray:
-        return np.median(np.linalg.norm(x[:, :, i] - x[:, :, j], axis=-1), axis=1)[:, None]
-
-    return {"hl": np.maximum((med(16, 18) + med(17, 19)) / 2, 1e-3), "sw": np.maximum(med(16, 17), 1e-3),
-            "hw": np.maximum(med(1, 2), 1e-3), "deg": np.ones((len(x), 1))}
-
-
 def geometric_features(joints: np.ndarray, fps: float = FPS) -> np.ndarray:
     """Per-window geometric features (N, len(RELATIONS)) of joints (N, F, 22, 3), F >= 2: the
-    fraction of frames 1..F-1 in which each relation of `RELATIONS` holds (values in [0, 1])."""
+    fraction of frames 1..F-1 in which each relation of `dno.evaluation.relations.RELATIONS` holds."""
     x = as_batch(joints)
     if x.shape[1] < 2:
         raise ValueError(f"geometric features need at least 2 frames, got {x.shape[1]}")
-    cur, prev = x[:, 1:], x[:, :-1]
-    scale = body_measures(x)
-    return np.stack([_evaluate(r, cur, prev, scale[r.unit], fps).mean(axis=1) for r in RELATIONS], axis=-1)
+    return relation_fractions(x, fps)
 
 
 # --- Frechet distance -------------------------------------------------------------------------
@@ -378,11 +278,8 @@ def canonical_windows(joints: np.ndarray) -> np.ndarray:
     """Windows (N, F, 22, 3) turned about Y so frame 0 faces +Z, with every frame's pelvis moved
     to x = z = 0 (heights kept): the root-relative, facing-canonical pose sequence."""
     x = as_batch(joints)
-    across = (x[:, 0, 2] - x[:, 0, 1]) + (x[:, 0, 17] - x[:, 0, 16])  # right minus left, (N, 3)
-    yaw = np.arctan2(across[:, 2], -across[:, 0])  # heading of forward = up × across
-    c, s = np.cos(-yaw)[:, None, None], np.sin(-yaw)[:, None, None]
-    rel = x - x[:, :, :1] * np.array([1.0, 0.0, 1.0])
-    return np.stack([c * rel[..., 0] + s * rel[..., 2], rel[..., 1], -s * rel[..., 0] + c * rel[..., 2]], -1)
+    yaw = heading(x[:, 0], sigma=0.0)  # (N,) frame 0's own facing of each window
+    return rotate_y(ground_relative(x), -yaw[:, None, None])
 
 
 def nn_distance(samples: np.ndarray, reference: np.ndarray, candidates: int = 32,

@@ -12,42 +12,25 @@ Frame t's velocities lead to frame t + 1; the last frame repeats the one before,
 joints have the same number of frames. `features_to_joints` uses only [0:67] (HumanML3D's
 recover-from-ric path): frame 0 lands at the origin facing +Z.
 
-The heading phi is the yaw of forward = up × across, smoothed over time; R_y(phi) maps +Z to forward.
+The heading phi is `dno.motion.placement.heading` (smoothed over HEADING_SIGMA frames); R_y(phi) maps +Z
+to forward. `canonicalize(j, floor=False, sigma=HEADING_SIGMA)` is the placement the features recover.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch
-from scipy.ndimage import gaussian_filter1d
 
-from dno.motion.skeleton import FOOT_JOINTS, NUM_JOINTS, ik
+from dno.motion.placement import GROUND, ground_relative, heading, rotate_y
+from dno.motion.skeleton import FOOT_JOINTS, MIRROR_PERM, NUM_JOINTS, ik
 
 FEATURE_DIM = 263
 SLICES = {
     "root_rot_vel": slice(0, 1), "root_lin_vel": slice(1, 3), "root_y": slice(3, 4),
     "ric": slice(4, 67), "rot": slice(67, 193), "local_vel": slice(193, 259), "contact": slice(259, 263),
 }
-HEADING_SIGMA = 2.0  # frames; HumanML3D smooths the forward direction before taking the heading
 CONTACT_SPEED = 0.05  # m / frame (1 m/s): a foot slower than this and low counts as in contact
 CONTACT_HEIGHT = 0.08  # m above the lowest point of the motion
-
-
-def heading(joints: np.ndarray, sigma: float = HEADING_SIGMA) -> np.ndarray:
-    """Heading yaw phi (F,) of joints (F, 22, 3): forward = up × ((r_hip - l_hip) + (r_sh - l_sh))."""
-    across = (joints[:, 2] - joints[:, 1]) + (joints[:, 17] - joints[:, 16])
-    forward = np.stack([across[:, 2], np.zeros(len(across)), -across[:, 0]], axis=-1)
-    if sigma > 0 and len(forward) > 1:
-        forward = gaussian_filter1d(forward, sigma, axis=0, mode="nearest")
-    return np.arctan2(forward[:, 0], forward[:, 2])
-
-
-def _rot_y(v, phi):
-    """Rotate vectors v (..., 3) about +Y by angle phi (...,) (numpy or torch)."""
-    lib = torch if isinstance(v, torch.Tensor) else np
-    c, s = lib.cos(phi), lib.sin(phi)
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    return lib.stack([x * c + z * s, y, -x * s + z * c], -1)
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -76,12 +59,11 @@ def joints_to_features(joints: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     phi = heading(joints)
     root = joints[:, 0]
     rot_vel = _wrap(_next(phi))
-    lin_vel = _rot_y(_next(root), -phi)[:, [0, 2]]
-    rel = joints - root[:, None] * np.array([1.0, 0.0, 1.0])
-    ric = _rot_y(rel, -phi[:, None])[:, 1:]
+    lin_vel = rotate_y(_next(root), -phi)[:, [0, 2]]
+    ric = rotate_y(ground_relative(joints), -phi[:, None])[:, 1:]
     local = ik(joints, offsets)[:, 1:]
     rot6d = np.concatenate([local[..., :, 0], local[..., :, 1]], axis=-1)
-    vel = _rot_y(_next(joints), -phi[:, None])
+    vel = rotate_y(_next(joints), -phi[:, None])
     feats = np.concatenate([
         rot_vel[:, None], lin_vel, root[:, 1:2], ric.reshape(len(joints), -1),
         rot6d.reshape(len(joints), -1), vel.reshape(len(joints), -1), foot_contacts(joints),
@@ -95,7 +77,7 @@ def recover_root(features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     phi = torch.cumsum(rot_vel, dim=-1) - rot_vel  # phi[t] = sum of velocities before t
     vel = features[..., 1:3]
     vel3 = torch.stack([vel[..., 0], torch.zeros_like(vel[..., 0]), vel[..., 1]], -1)
-    step = _rot_y(vel3, phi)
+    step = rotate_y(vel3, phi)
     xz = torch.cumsum(step, dim=-2) - step
     root = torch.stack([xz[..., 0], features[..., 3], xz[..., 2]], -1)
     return phi, root
@@ -107,8 +89,8 @@ def features_to_joints(features: torch.Tensor) -> torch.Tensor:
         raise ValueError(f"features must end in {FEATURE_DIM}, got {tuple(features.shape)}")
     phi, root = recover_root(features)
     ric = features[..., SLICES["ric"]].reshape(features.shape[:-1] + (NUM_JOINTS - 1, 3))
-    ric = _rot_y(ric, phi[..., None])
-    ric = ric + (root * root.new_tensor([1.0, 0.0, 1.0]))[..., None, :]
+    ric = rotate_y(ric, phi[..., None])
+    ric = ric + (root * root.new_tensor(GROUND))[..., None, :]
     return torch.cat([root[..., None, :], ric], dim=-2)
 
 
@@ -121,18 +103,7 @@ def features_to_joints_np(features: np.ndarray) -> np.ndarray:
 
 def mirror_joints(joints: np.ndarray) -> np.ndarray:
     """Left/right mirror (x → −x, swap sides) of joints (..., 22, 3)."""
-    from dno.motion.skeleton import MIRROR_PERM
-
     out = joints[..., list(MIRROR_PERM), :].copy()
     out[..., 0] *= -1
     return out
 
-
-def canonical_frame(joints: np.ndarray) -> np.ndarray:
-    """Move joints (F, 22, 3) so frame 0's root is at the xz origin with heading 0 (+Z).
-
-    This is exactly the placement `features_to_joints(joints_to_features(j))` recovers.
-    """
-    phi0 = heading(joints)[0]
-    root0 = joints[0, 0] * np.array([1.0, 0.0, 1.0])
-    return _rot_y(joints - root0, -phi0).astype(joints.dtype)

@@ -8,7 +8,8 @@ The pipeline (`load_motion` runs all of it, `retarget` all but reading):
    the CMU/cgspeed unit of 0.0254/0.45 m) unless `scale=` is given;
 4. resampling to 20 fps by linear interpolation of positions;
 5. optionally, the canonical skeleton (`dno.motion.skeleton.to_canonical` with assets/skeleton.json);
-6. `canonicalize`: floor at y = 0, first-frame root at the xz origin, first frame facing +Z.
+6. `dno.motion.placement.canonicalize`: floor at y = 0, first-frame root at the xz origin, first frame
+   facing +Z.
 The source must be Y-up, as the Bandai and CMU/cgspeed files are.
 """
 
@@ -31,6 +32,7 @@ from dno.motion.joint_map import (  # noqa: F401 (re-exported: the maps' old hom
     detect_skeleton,
     map_matrix,
 )
+from dno.motion.placement import canonicalize
 from dno.motion.skeleton import FPS, JOINT_NAMES, Skeleton, to_canonical
 
 # Metres per file unit, tried in this order when detecting.
@@ -39,7 +41,6 @@ UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "c
 _TYPICAL_CHAIN_M = 1.3
 _SPINE = (0, 3, 6, 9, 12, 15)
 _LEGS = ((1, 4, 7), (2, 5, 8))
-FACE_JOINTS = (1, 2, 16, 17)  # left hip, right hip, left shoulder, right shoulder
 
 
 def chain_length(joints: np.ndarray) -> float:
@@ -85,33 +86,6 @@ def resample(joints: np.ndarray, src_fps: float, fps: float = FPS) -> np.ndarray
     i0, i1, w = resample_grid(joints.shape[0], src_fps, fps)
     w = w.reshape((-1,) + (1,) * (joints.ndim - 1))
     return joints[i0] * (1 - w) + joints[i1] * w
-
-
-def facing_rotation(joints: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation about +Y taking the facing of one pose (22, 3) onto +Z (HumanML3D's definition).
-
-    across = (r_hip - l_hip) + (r_shoulder - l_shoulder); forward = normalize(cross(+Y, across)).
-    """
-    l_hip, r_hip, l_sdr, r_sdr = (joints[i] for i in FACE_JOINTS)
-    across = (r_hip - l_hip) + (r_sdr - l_sdr)
-    forward = np.cross(np.array([0.0, 1.0, 0.0]), across)
-    if np.hypot(forward[0], forward[2]) < 1e-8:
-        raise ValueError("cannot find the facing direction: hips and shoulders are vertically aligned in frame 0")
-    heading = np.arctan2(forward[0], forward[2])
-    c, s = np.cos(-heading), np.sin(-heading)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def canonicalize(joints: np.ndarray) -> np.ndarray:
-    """Joints (F, 22, 3) → (F, 22, 3): floor at y = 0 (min over all joints and frames), frame-0 pelvis
-    at the xz origin, frame 0 facing +Z (so the character's left is +X). Same dtype as the input."""
-    if joints.ndim != 3 or joints.shape[1:] != (len(JOINT_NAMES), 3):
-        raise ValueError(f"canonicalize expects joints (F, 22, 3), got {joints.shape}")
-    out = joints.astype(np.float64)
-    out[..., 1] -= out[..., 1].min()
-    out[..., [0, 2]] -= out[0, 0, [0, 2]]
-    out = out @ facing_rotation(out[0]).T
-    return out.astype(joints.dtype)
 
 
 def _canonical_offsets(offsets: np.ndarray | None) -> np.ndarray:

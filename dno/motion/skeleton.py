@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 FPS = 20
+CM_PER_M = 100.0  # centimetres per metre: figures in cm are `metres * CM_PER_M`, back `cm / CM_PER_M`
 JOINT_NAMES: tuple[str, ...] = (
     "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
     "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
@@ -172,5 +173,6 @@ def ik(joints: np.ndarray, offsets: np.ndarray) -> np.ndarray:
 
 
 def to_canonical(joints: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Retarget joints (..., 22, 3) onto the canonical skeleton: IK, then FK with `offsets`."""
+    """Retarget joints (..., 22, 3) onto the canonical skeleton's bone lengths: IK, then FK with `offsets`
+    (the placement is kept; `dno.motion.placement.canonicalize` moves a motion)."""
     return fk(ik(joints, offsets), joints[..., 0, :], offsets)

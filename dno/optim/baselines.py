@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from scipy.ndimage import gaussian_filter1d
 
-from dno.motion.representation import joints_to_features
+from dno.motion.representation import FEATURE_DIM, joints_to_features
 from dno.motion.skeleton import PARENTS
 from dno.optim.criteria import Criterion
 from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, ddim_sample, ddim_timesteps, q_sample
@@ -97,7 +97,7 @@ def no_prior(criterion: Criterion, init: np.ndarray, bone_lengths: np.ndarray, s
     j = torch.tensor(np.asarray(init, np.float32), requires_grad=True)
     lengths = torch.as_tensor(np.asarray(bone_lengths, np.float32)[1:])
     opt = torch.optim.Adam([j], lr=lr)
-    dummy = torch.zeros(j.shape[0], j.shape[1], 263)
+    dummy = torch.zeros(j.shape[0], j.shape[1], FEATURE_DIM)
     for _ in range(steps):
         acc = j[:, 2:] - 2 * j[:, 1:-1] + j[:, :-2]
         bones = (j[:, :, 1:] - j[:, :, list(PARENTS[1:])]).norm(dim=-1)

@@ -17,7 +17,8 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from dno.motion.skeleton import NUM_JOINTS
+from dno.motion.placement import ground_relative
+from dno.motion.skeleton import FPS, NUM_JOINTS
 
 REGISTRY: dict[str, type[Criterion]] = {}
 AXES = {"xz": (0, 2), "xyz": (0, 1, 2), "xy": (0, 1), "y": (1,)}
@@ -218,13 +219,8 @@ class KeyframePose(Criterion):
         _check_joints(joints)
         pred, ref = joints[:, self.frames.tolist()], _t(self.poses, joints)
         if self.relative:
-            pred, ref = _ground_relative(pred), _ground_relative(ref)
+            pred, ref = ground_relative(pred), ground_relative(ref)
         return self.weight * (pred - ref).square().sum(-1).flatten(1).mean(-1)
-
-
-def _ground_relative(j: torch.Tensor) -> torch.Tensor:
-    """Joints (..., 22, 3) minus the pelvis's x and z (heights kept)."""
-    return j - j[..., :1, :] * j.new_tensor([1.0, 0.0, 1.0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -299,7 +295,7 @@ class Jerk(Criterion):
     """Smooth motion: loss = weight · mean over frames and joints of the squared third difference of the
     joint positions, in (m/s³)² at `fps` (the quantity whose magnitude the jitter metric averages)."""
 
-    fps: float = 20.0
+    fps: float = float(FPS)
     weight: float = 1.0
 
     def loss(self, joints: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
@@ -362,7 +358,7 @@ class ContentPreservation(Criterion):
     def loss(self, joints: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
         _check_joints(joints)
         ref, w = _t(self.reference, joints), _t(self.weights, joints).expand(joints.shape[:-1])
-        pose = (_ground_relative(joints) - _ground_relative(ref)).square().sum(-1)  # (B, F, 22)
+        pose = (ground_relative(joints) - ground_relative(ref)).square().sum(-1)  # (B, F, 22)
         pose = (w * pose).flatten(1).sum(-1) / w.flatten(1).sum(-1).clamp_min(1e-6)
         w0 = w[..., 0]
         root = (joints[..., 0, :] - ref[..., 0, :])[..., [0, 2]].square().sum(-1)  # (B, F)

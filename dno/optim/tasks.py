@@ -16,8 +16,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from dno.motion.representation import FEATURE_DIM, heading, joints_to_features
-from dno.motion.skeleton import NUM_JOINTS
+from dno.motion.placement import GROUND, heading, rotate_y
+from dno.motion.representation import FEATURE_DIM, joints_to_features
+from dno.motion.skeleton import CM_PER_M, NUM_JOINTS
 from dno.optim.criteria import ContentPreservation, Criterion, Jerk, JointTarget, KeyframePose, Obstacles, RootPath
 from dno.optim.optimize import DNO, DNOConfig, DNOResult, StepInfo
 from dno.optim.rows import point_rows
@@ -30,28 +31,13 @@ JOINT_SETS: dict[int, tuple[int, ...]] = {
 }
 
 
-# λ_decorr of the in-betweening task. Our criteria are means over points in m², so a 3 cm key-pose
-# error is ~1e-3 while λ R(z) = 1e3 · 4e-5 = 0.04 for a white latent: the paper's 1e3 made the
-# regulariser outweigh the key poses ~30x. In-betweening on 2 validation clips, 4 DDIM steps, 500
-# steps (MPJPE at the key poses / jitter m/s³): λ 1e3 3.53 cm / 37.3, 300 3.08 / 39.5,
-# 100 2.65 / 43.4, 10 2.32 / 51.5, 0 2.18 / 41.2.
-SPARSE_DECORR = 100.0
-# Weight of a Jerk term in in-betweening (not in the paper). With the key poses alone the frames
-# between follow a 4-step decode, jittering ~1.8x real motion (16 clips, λ 100: 2.91 cm, jitter
-# 48.0 vs 26.7); with jerk 1e-7, 2.995 cm and jitter 21.7. On 2 clips (MPJPE cm / jitter, real
-# 10.9): jerk 0 2.65 / 43.4, 2e-7 2.72 / 13.3, 1e-6 2.95 / 9.5, 4e-6 3.43 / 7.0.
-INBETWEEN_JERK = 1e-7
-# Blending: the same scale argument as SPARSE_DECORR (appendix B's 1e3 outweighs mean-over-points
-# targets) and the same Jerk term as in-betweening. 8 validation clips, 4 DDIM steps (cm at the
-# targets / jitter, real 37.8): λ 1e3 4.01 / 46.7; λ 100 3.07 / 51.9; λ 100 + Jerk 1e-7 3.14 / 30.7;
-# λ 50 + Jerk 3.04 / 30.5; λ 10 + Jerk 3.33 / 29.3; λ 100 + Jerk at 10 DDIM steps 3.37 / 29.7.
+# Our criteria are means over points in m², so the paper's λ_decorr 1e3 outweighed sparse targets
+# ~30x; these settings and their measurements: assets/MODEL_CARD.md, "How the task settings were chosen".
+SPARSE_DECORR = 100.0  # λ_decorr of in-betweening
+INBETWEEN_JERK = 1e-7  # weight of a Jerk term in in-betweening (not in the paper): the frames between jitter without
 BLEND_DECORR = SPARSE_DECORR
 BLEND_JERK = INBETWEEN_JERK
-# The fit is still improving at the paper's 1000 steps (our prior, 4 DDIM steps): 8 clips, 3.14 cm at
-# 1000 steps, 2.64 at 2000; 8 other clips (evaluate --seed 1), 3.16 and 2.81 cm (jitter 0.77x and 0.71x real).
-BLEND_STEPS = 2000
-# In-betweening likewise (16 clips, λ 100 + Jerk 1e-7): 2.995 cm at 500 steps, 2.54 at 1000 (jitter
-# 0.73x real); 16 other clips (evaluate --seed 1) 2.64 cm at 1000 (jitter 0.50x).
+BLEND_STEPS = 2000  # the fit still improves at the paper's 1000
 INBETWEEN_STEPS = 1000
 
 
@@ -195,16 +181,10 @@ def inbetween(start: np.ndarray, end: np.ndarray, frames: int, hold: int = 1, se
                 DNOConfig(steps=steps, ddim_steps=ddim_steps, seed=seed, **cfg), stop=keys, observed=observed)
 
 
-def _turn(v: np.ndarray, phi: float) -> np.ndarray:
-    """Rotate points v (..., 3) about +Y by phi (the heading convention of dno.motion.representation)."""
-    c, s = np.cos(phi), np.sin(phi)
-    return np.stack([v[..., 0] * c + v[..., 2] * s, v[..., 1], -v[..., 0] * s + v[..., 2] * c], axis=-1)
-
-
 def align_after(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Motion b (B, Fb, 22, 3) turned and moved so it starts where and how a (B, Fa, 22, 3) ends."""
-    ground = np.array([1.0, 0.0, 1.0])
-    out = [_turn(bi - bi[0, 0] * ground, heading(ai)[-1] - heading(bi)[0]) + ai[-1, 0] * ground
+    ground = np.array(GROUND)
+    out = [rotate_y(bi - bi[0, 0] * ground, heading(ai)[-1] - heading(bi)[0]) + ai[-1, 0] * ground
            for ai, bi in zip(a, b, strict=True)]
     return np.stack(out).astype(np.float32)
 
@@ -252,7 +232,7 @@ class LatentFit:
 
 
 def _mpjpe_cm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(a - b, axis=-1).mean(axis=(1, 2)) * 100.0
+    return np.linalg.norm(a - b, axis=-1).mean(axis=(1, 2)) * CM_PER_M
 
 
 def fit_latent(prior, joints: np.ndarray, ddim_steps: int = 10, steps: int = 200, lr: float = 0.05,
@@ -267,7 +247,7 @@ def fit_latent(prior, joints: np.ndarray, ddim_steps: int = 10, steps: int = 200
     with torch.no_grad():
         inv = prior.to_joints(prior.decode(z0, ddim_steps)).numpy()
     task = refinement(joints, steps=steps, ddim_steps=ddim_steps, z_init=z0, lr=lr, warmup=warmup,
-                      tol=(tol_cm / 100.0) ** 2, **cfg)
+                      tol=(tol_cm / CM_PER_M) ** 2, **cfg)
     task = replace(task, name="fit")
     res = solve(prior, task, callback)
     return LatentFit(res.z, res.joints, _mpjpe_cm(inv, joints), _mpjpe_cm(res.joints, joints), res.steps)

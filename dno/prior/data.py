@@ -17,12 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from dno.motion.representation import SLICES, canonical_frame, joints_to_features, mirror_joints
+from dno.motion.placement import HEADING_SIGMA, canonicalize
+from dno.motion.representation import SLICES, joints_to_features, mirror_joints
 from dno.motion.skeleton import Skeleton, derive_offsets, to_canonical
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_DATA = ROOT.parent / "shared" / "mocap" / "bandai"
-CACHE = ROOT / "cache" / "bandai_v1.npz"
+CACHE_DIR = ROOT / "cache"
+CACHE = CACHE_DIR / "bandai_v1.npz"
 MIN_FRAMES, MAX_FRAMES = 40, 196
 VAL_EVERY = 8  # one take in 8 of each content goes to validation
 _NAME = re.compile(r"dataset-(\d)_(.+?)_([a-z-]+)_(\d+)\.bvh(\.gz)?$")
@@ -54,8 +56,10 @@ def split_files(paths: list[Path]) -> dict[str, list[Path]]:
     return {k: sorted(v) for k, v in out.items()}
 
 
-def list_takes(data_dir: Path = DEFAULT_DATA) -> list[Path]:
-    paths = sorted(list(data_dir.glob("*.bvh.gz")) + list(data_dir.glob("*.bvh")))
+def list_takes(data_dir: Path = DEFAULT_DATA, recursive: bool = False) -> list[Path]:
+    """The .bvh and .bvh.gz files of data_dir (and its subfolders when recursive), sorted."""
+    glob = data_dir.rglob if recursive else data_dir.glob
+    paths = sorted(list(glob("*.bvh.gz")) + list(glob("*.bvh")))
     if not paths:
         raise FileNotFoundError(f"no .bvh or .bvh.gz files in {data_dir}; pass --data DIR")
     return paths
@@ -78,10 +82,33 @@ def windows_from_files(paths: list[Path], frames: int, stride: int) -> np.ndarra
     for joints in load_raw(paths):
         joints = to_canonical(joints, offsets)
         for s in range(0, len(joints) - frames + 1, stride):
-            out.append(canonical_frame(joints[s : s + frames]))
+            out.append(canonicalize(joints[s : s + frames], floor=False, sigma=HEADING_SIGMA))
     if not out:
         raise ValueError(f"no take in {len(paths)} files has {frames} frames")
     return np.stack(out).astype(np.float32)
+
+
+def _windows_key(paths: list[Path], frames: int, stride: int) -> str:
+    """A hash of the window sizes, the canonical skeleton and each file's name, size and time."""
+    h = hashlib.sha1(f"{frames}/{stride}".encode())
+    skeleton = ROOT / "assets" / "skeleton.json"
+    if skeleton.exists():
+        h.update(skeleton.read_bytes())
+    for p in paths:
+        h.update(f"{p.name}:{p.stat().st_size}:{p.stat().st_mtime_ns}".encode())
+    return h.hexdigest()[:16]
+
+
+def cached_windows(paths: list[Path], frames: int, stride: int, cache_dir: Path = CACHE_DIR) -> np.ndarray:
+    """`windows_from_files`, memoised on disk (keyed by the files, the skeleton and the sizes): the
+    benchmarks' and the evaluation's real windows (N, frames, 22, 3)."""
+    path = cache_dir / f"bench_windows_{_windows_key(paths, frames, stride)}.npy"
+    if path.exists():
+        return np.load(path)
+    windows = windows_from_files(paths, frames, stride)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    np.save(path, windows)
+    return windows
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,7 @@ The model predicts x0. With alpha_bar(t) the cumulative signal level (Nichol & D
     q(x_t | x0) = N(sqrt(ab_t) x0, (1 - ab_t) I)                                   (forward)
     eps_hat     = (x_t - sqrt(ab_t) x0_hat) / sqrt(1 - ab_t)                       (DDIM eq. 9)
     x_prev      = sqrt(ab_prev) x0_hat + sqrt(1 - ab_prev) eps_hat                 (DDIM eq. 12, eta 0)
+`ddim_step` is those two lines; sampling takes it towards x0, inversion (ab_prev → ab_next) towards noise.
 The sampler is one plain differentiable function; callers wrap it in `torch.no_grad()` when they
 do not need gradients (DNO back-propagates through it).
 """
@@ -77,25 +78,36 @@ def shifted_steps(u: torch.Tensor, shift: float) -> torch.Tensor:
     return (LOG_SNR[None] - target[:, None]).abs().argmin(1)
 
 
+def _denoise(model: Denoise, x: torch.Tensor, t: int) -> torch.Tensor:
+    """The model's x0 (B, F, D) for x_t (B, F, D) at training step t."""
+    return model(x, torch.full((x.shape[0],), t, dtype=torch.long, device=x.device))
+
+
+def ddim_step(x_t: torch.Tensor, x0_hat: torch.Tensor, ab_t: torch.Tensor, ab_to: torch.Tensor) -> torch.Tensor:
+    """x_t (B, F, D) at level ab_t moved to level ab_to along the deterministic DDIM path through x0_hat.
+
+    ab_to above ab_t is a sampling step (towards x0), below it an inversion step (towards noise).
+    """
+    eps_hat = (x_t - ab_t.sqrt() * x0_hat) / (1 - ab_t).sqrt()  # DDIM eq. 9, solved for eps
+    return ab_to.sqrt() * x0_hat + (1 - ab_to).sqrt() * eps_hat  # DDIM eq. 12 with sigma_t = 0
+
+
 def ddim_sample(model: Denoise, z: torch.Tensor, timesteps: list[int],
                 callback: Callable[[int, torch.Tensor], None] | None = None) -> torch.Tensor:
     """Deterministic DDIM from the start latent z (B, F, D) at timesteps[0] → x0 (B, F, D).
 
     Differentiable with respect to z; returns the last x0 prediction.
     """
-    ab = ALPHA_BAR.to(z.device)
+    ab = ALPHA_BAR.to(z.device).to(z.dtype)
     x = z
     x0 = z
     for i, t in enumerate(timesteps):
-        tt = torch.full((z.shape[0],), t, dtype=torch.long, device=z.device)
-        x0 = model(x, tt)
+        x0 = _denoise(model, x, t)
         if callback is not None:
             callback(i, x0)
         if i + 1 == len(timesteps):
             break
-        a_t, a_prev = ab[t].to(z.dtype), ab[timesteps[i + 1]].to(z.dtype)
-        eps = (x - a_t.sqrt() * x0) / (1 - a_t).sqrt()
-        x = a_prev.sqrt() * x0 + (1 - a_prev).sqrt() * eps
+        x = ddim_step(x, x0, ab[t], ab[timesteps[i + 1]])
     return x0
 
 
@@ -106,17 +118,12 @@ def ddim_invert(model: Denoise, x0: torch.Tensor, timesteps: list[int]) -> torch
     divides by sqrt(1 - ab_0) ~ 0 and blows up, so the walk starts from x0 noised to the second
     last step directly.
     """
-    ab = ALPHA_BAR.to(x0.device)
+    ab = ALPHA_BAR.to(x0.device).to(x0.dtype)
     steps = list(reversed(timesteps))  # ascending
     if len(steps) == 1:
-        return x0 * ab[steps[0]].to(x0.dtype).sqrt()
+        return x0 * ab[steps[0]].sqrt()
     start = 1 if steps[0] == 0 else 0
-    x = x0 * ab[steps[start]].to(x0.dtype).sqrt()  # deterministic: zero noise at the first level
-    for i in range(start, len(steps) - 1):
-        t, t_next = steps[i], steps[i + 1]
-        tt = torch.full((x0.shape[0],), t, dtype=torch.long, device=x0.device)
-        x0_hat = model(x, tt)
-        a_t, a_next = ab[t].to(x0.dtype), ab[t_next].to(x0.dtype)
-        eps = (x - a_t.sqrt() * x0_hat) / (1 - a_t).sqrt()
-        x = a_next.sqrt() * x0_hat + (1 - a_next).sqrt() * eps
+    x = x0 * ab[steps[start]].sqrt()  # deterministic: zero noise at the first level
+    for t, t_next in zip(steps[start:-1], steps[start + 1:], strict=True):
+        x = ddim_step(x, _denoise(model, x, t), ab[t], ab[t_next])
     return x

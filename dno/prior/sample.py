@@ -30,7 +30,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--ddim-steps", type=int, default=None, help="default: the prior's own")
     ap.add_argument("--guidance", type=float, default=2.0, help="classifier-free guidance scale")
-    ap.add_argument("--no-foot-lock", action="store_true", help="the chain's joints as they are (see dno.motion.footlock)")
+    ap.add_argument("--no-foot-lock", action="store_true",
+                    help="the chain's joints as they are (see dno.motion.footlock)")
     ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default assets/prior.pt)")
     ap.add_argument("--out", type=Path, default=Path("out/samples"))
     args = ap.parse_args(argv)
