@@ -253,8 +253,7 @@ class ImGuiRenderer:
             if tex is None:
                 continue  # a texture released meanwhile: skip rather than draw garbage
             tex.use(0)
-            # User textures (the 3D viewport) are opaque: skip blending, which is what a software
-            # rasteriser pays most for.
+            # user textures (the 3D view) are opaque: no blending, a software rasteriser's dearest cost
             if tex_id in self._atlas_ids:
                 self.ctx.enable(moderngl.BLEND)
             else:

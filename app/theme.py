@@ -37,8 +37,7 @@ def apply(dpi_scale: float = 1.0) -> None:
     """Load the fonts and set the style of the current ImGui context."""
     io = imgui.get_io()
     _fonts.clear()
-    # Glyphs are rasterised 1:1 and snapped to whole pixels, so the renderer can sample the atlas
-    # with NEAREST filtering: a third of the fill cost of LINEAR on a software rasteriser.
+    # glyphs 1:1 on whole pixels, so the atlas samples NEAREST: a third of LINEAR's cost on llvmpipe
     cfg = imgui.ImFontConfig()
     cfg.oversample_h, cfg.oversample_v, cfg.pixel_snap_h = 1, 1, True
     for name, path in (("main", FONT), ("mono", MONO)):

@@ -16,10 +16,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from imgui_bundle import imgui
 
+from app.events import LEFT, MIDDLE, RIGHT
 from app.state import AppState
 from render import pick_joint, ray_camera_plane, ray_ground
 
-LEFT, RIGHT, MIDDLE = 0, 1, 2
 PICK_RADIUS_PX = 12.0
 CLICK_SLOP_PX = 3.0  # a press that moves less than this is a click
 PATH_SPACING_M = 0.02
@@ -163,8 +163,7 @@ class ViewportController:
         anchor = np.asarray(state.pose[joint], dtype=np.float64)
         hit = ray_camera_plane(state.camera, state.camera.pixel_ray(p.u, p.v, p.size), anchor)
         offset = anchor - hit if hit is not None else np.zeros(3)
-        # Mouse-down: the drags that follow become one gesture (one undo entry) and the worker
-        # prepares the optimisation now, so the first streamed update comes sooner.
+        # grab now: the drags that follow are one gesture (one undo entry), and their first update comes sooner
         state.act("grab", state.session.grab, joint, state.frame, _hold(state, state.frame))
         return JointDrag(joint, state.frame, anchor, offset, last=(p.u, p.v))
 

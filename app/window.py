@@ -112,8 +112,7 @@ def _loop(window, ctx, studio, queue: list, driver: Driver | None) -> None:
     last = time.perf_counter()
     n = 0
     while not glfw.window_should_close(window) and not studio.state.quit:
-        # At most 60 frames a second, even where vsync does nothing (Xvfb): the time left is slept,
-        # and that is when the DNO worker thread gets the CPU (and the GIL) it shares with the UI.
+        # at most 60 fps even without vsync (Xvfb): the sleep gives the DNO worker the CPU and the GIL
         time.sleep(max(0.0, FRAME_S - (time.perf_counter() - last)))
         glfw.poll_events() if _animating(studio) or queue or driver else glfw.wait_events_timeout(1 / 30)
         if driver is not None:
