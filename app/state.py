@@ -134,7 +134,7 @@ class AppState:
     snap: object | None = None  # the newest editing.Snapshot
     loss: LossTrace = field(default_factory=LossTrace)
     result: Result | None = None
-    ghost: np.ndarray | None = None  # joints (F, 22, 3) of the motion before the running/last edit
+    ghost: np.ndarray | None = None  # joints (F, J, 3) of the motion before the running/last edit
     draft_path: np.ndarray | None = None  # (N, 3) ground points of a path being drawn
     draft_obstacle: tuple[tuple[float, float], float] | None = None  # ((x, z), radius) being sized
     panels: dict[str, object] = field(default_factory=dict)  # each panel's own form values, by panel
@@ -193,12 +193,12 @@ class AppState:
             self.range = (min(a, motion.frames - 1), min(b, motion.frames - 1))
 
     def frame_pose(self, pose: np.ndarray, room: float = 1.6) -> None:
-        """Aim the camera at a pose (22, 3) with `room` around it, keeping the camera's angles."""
+        """Aim the camera at a pose (J, 3) with `room` around it, keeping the camera's angles."""
         pts = np.concatenate([pose, pose[:1] * np.array([1.0, 0.0, 1.0])])  # and the floor under the root
         self.camera = self.camera.framing(pts, margin=1.3).zoom(room)
 
     def frame_motion(self, joints: np.ndarray) -> None:
-        """Aim the camera at the whole motion (F, 22, 3), keeping its angles: every frame in view."""
+        """Aim the camera at the whole motion (F, J, 3), keeping its angles: every frame in view."""
         pts = joints[:: max(1, len(joints) // 24)].reshape(-1, 3)
         pts = np.concatenate([pts, pts * np.array([1.0, 0.0, 1.0])])  # and the floor under it
         self.camera = self.camera.framing(pts, margin=0.8)  # framing fits a sphere: looser than the box
@@ -255,7 +255,7 @@ class AppState:
 
     @property
     def joints(self) -> np.ndarray | None:
-        """The shown motion's joints (F, 22, 3), or None before there is one."""
+        """The shown motion's joints (F, J, 3) (J = rig.joints), or None before there is one."""
         motion = self.snap.shown if self.snap is not None else None
         return None if motion is None else np.asarray(motion.joints)
 
