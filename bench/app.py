@@ -40,6 +40,7 @@ from app import events as ev
 from app.demo import draw_curve, go_to_frame, place_obstacle
 from app.headless import HeadlessStudio
 from app.host import DEFAULT_MOTION, Host
+from dno.motion.skeleton import CM_PER_M
 from render import sync
 
 
@@ -139,8 +140,8 @@ def follow(hs: HeadlessStudio, timeout: float) -> dict:
         hs.settle(timeout)
         entry = s.session.history.current
         (c,) = [c for c in entry.constraints if c.kind == "drag"] or [None]
-        j = 21 if joint == "right_wrist" else 20
-        moved = float(np.linalg.norm(np.asarray(c.get("to")) - before[j]) * 100) if c is not None else float("nan")
+        j = s.session.rig.index(joint)
+        moved = float(np.linalg.norm(np.asarray(c.get("to")) - before[j]) * CM_PER_M) if c is not None else float("nan")
         rows.append({"frame": frame, "joint": joint, "dragged_cm": round(moved, 2),
                      "after_release_s": round(done - t_release, 3), "from_press_s": round(done - t_press, 3),
                      "objective_cm": entry.info.get("objective_cm"), "steps": entry.info.get("steps")})

@@ -37,6 +37,7 @@ OFFSETS = np.array([
 ])
 STANDING_HEIGHT = 0.93
 FIGURE = mannequin(sk.JOINT_NAMES, sk.PARENTS)
+WRIST = sk.JOINT_NAMES.index("right_wrist")  # the dragged joint of the scenes
 FPS = sk.FPS
 
 
@@ -101,10 +102,9 @@ def front_camera(height: float = 0.9, distance: float = 3.2) -> Camera:
 
 def _states() -> np.ndarray:
     states = np.full(sk.NUM_JOINTS, int(HandleState.NORMAL))
-    states[19] = HandleState.HOVERED   # right elbow
-    states[21] = HandleState.SELECTED  # right wrist
-    states[11] = HandleState.PINNED    # right foot
-    states[0] = HandleState.PINNED     # pelvis
+    for name, state in (("right_elbow", HandleState.HOVERED), ("right_wrist", HandleState.SELECTED),
+                        ("right_foot", HandleState.PINNED), ("pelvis", HandleState.PINNED)):
+        states[sk.JOINT_NAMES.index(name)] = state
     return states
 
 
@@ -146,11 +146,11 @@ def handles_scene() -> Scene:
     motion = walk()
     frame = 24
     pose = motion[frame]
-    target = pose[21] + np.array([-0.1, 0.45, 0.2])
+    target = pose[WRIST] + np.array([-0.1, 0.45, 0.2])
     return Scene(sk.PARENTS, camera=_around(pose, -38, 18, 3.6, height=0.85), pose=pose, figure=FIGURE,
-                 handle_states=_states(), targets=(TargetMarker(21, target),),
+                 handle_states=_states(), targets=(TargetMarker(WRIST, target),),
                  polylines=(root_trajectory(motion), target_path(_detour()),
-                            motion_path(motion, 21, range(frame - 12, frame + 13), frame)),
+                            motion_path(motion, WRIST, range(frame - 12, frame + 13), frame)),
                  obstacles=(OBSTACLE,))
 
 
@@ -161,7 +161,7 @@ def full_scene(frame: int = 30) -> Scene:
     pose = base.pose
     return Scene(sk.PARENTS, camera=base.camera, pose=pose, figure=FIGURE, ghost=base.ghost,
                  onion_skins=base.onion_skins, handle_states=_states(),
-                 targets=(TargetMarker(21, pose[21] + np.array([-0.1, 0.45, 0.2])),),
+                 targets=(TargetMarker(WRIST, pose[WRIST] + np.array([-0.1, 0.45, 0.2])),),
                  polylines=(root_trajectory(motion), target_path(_detour()),
-                            motion_path(motion, 21, range(frame - 12, frame + 13), frame)),
+                            motion_path(motion, WRIST, range(frame - 12, frame + 13), frame)),
                  obstacles=(OBSTACLE,))

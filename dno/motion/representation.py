@@ -27,7 +27,7 @@ from dno.motion.skeleton import FOOT_JOINTS, MIRROR_PERM, NUM_JOINTS, ik
 FEATURE_DIM = 263
 SLICES = {
     "root_rot_vel": slice(0, 1), "root_lin_vel": slice(1, 3), "root_y": slice(3, 4),
-    "ric": slice(4, 67), "rot": slice(67, 193), "local_vel": slice(193, 259), "contact": slice(259, 263),
+    "ric": slice(4, 67), "rot": slice(67, 193), "local_vel": slice(193, 259), "contact": slice(259, FEATURE_DIM),
 }
 CONTACT_SPEED = 0.05  # m / frame (1 m/s): a foot slower than this and low counts as in contact
 CONTACT_HEIGHT = 0.08  # m above the lowest point of the motion

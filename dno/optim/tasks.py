@@ -18,16 +18,17 @@ import torch
 
 from dno.motion.placement import GROUND, heading, rotate_y
 from dno.motion.representation import FEATURE_DIM, joints_to_features
-from dno.motion.skeleton import CM_PER_M, NUM_JOINTS
+from dno.motion.skeleton import CM_PER_M, JOINT_NAMES, NUM_JOINTS
 from dno.optim.criteria import ContentPreservation, Criterion, Jerk, JointTarget, KeyframePose, Obstacles, RootPath
 from dno.optim.optimize import DNO, DNOConfig, DNOResult, StepInfo
 from dno.optim.rows import point_rows
 from dno.prior.diffusion import ddim_invert, ddim_timesteps
 
-JOINT_SETS: dict[int, tuple[int, ...]] = {
-    6: (0, 10, 11, 15, 20, 21),  # pelvis, feet, head, wrists
-    8: (0, 10, 11, 15, 16, 17, 20, 21),  # + shoulders
-    10: (0, 4, 5, 10, 11, 15, 16, 17, 20, 21),  # + knees
+_SPARSE = ("pelvis", "left_foot", "right_foot", "head", "left_wrist", "right_wrist")
+JOINT_SETS: dict[int, tuple[int, ...]] = {  # completion's observed joints, as indices in ascending order
+    n: tuple(sorted(JOINT_NAMES.index(name) for name in names)) for n, names in (
+        (6, _SPARSE), (8, (*_SPARSE, "left_shoulder", "right_shoulder")),
+        (10, (*_SPARSE, "left_shoulder", "right_shoulder", "left_knee", "right_knee")))
 }
 
 

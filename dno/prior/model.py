@@ -40,9 +40,8 @@ class ModelConfig:
     num_style: int = 0
     cond_drop: float = 0.1  # classifier-free dropout probability of the labels during training
     # How the network's output F becomes the x0 estimate. "x0" (the shipped prior): F is x0. "v":
-    # x0 = sqrt(ab_t) x_t - sqrt(1 - ab_t) F (F is -v, Salimans & Ho 2022), so a clean input passes
-    # through. Tried at width 192 and dropped: F must then predict the noise, 263 numbers per
-    # frame, through 192-wide tokens, and the samples kept their noise (see the model card).
+    # x0 = sqrt(ab_t) x_t - sqrt(1 - ab_t) F (F is -v, Salimans & Ho 2022); its samples kept their
+    # noise at this width (assets/MODEL_CARD.md).
     output: str = "x0"
     conditioning: str = "token"  # or "adaln": see the module docstring
 
