@@ -202,3 +202,25 @@ def test_bvh_is_frozen() -> None:
     assert isinstance(bvh, Bvh)
     with pytest.raises(AttributeError):
         bvh.frame_time = 1.0  # type: ignore[misc]
+
+
+def test_rows_of_uneven_length_that_sum_right_are_still_refused() -> None:
+    text = TINY.replace("1 2 3 0 0 0 0 0 0 0 0 0\n", "1 2 3 0 0 0 0 0 0 0 0 0 0\n").replace(
+        "1 2 3 90 0 0 0 0 90 0 0 0", "1 2 3 90 0 0 0 0 90 0 0")
+    with pytest.raises(BvhError, match=rf":{FIRST_ROW_LINE}: motion row has 13 values"):
+        parse_bvh(text)
+
+
+def test_the_files_precision_is_kept_and_written_back(tmp_path) -> None:
+    from dno.motion.bvh_write import write_channels
+
+    bvh = parse_bvh(TINY.replace("1 2 3 90 0 0", "1.25 2.5 3.125 90.0625 0 0"))
+    assert bvh.decimals == 6  # never fewer than 6, whatever the rows show
+    bvh = parse_bvh(TINY.replace("1 2 3 0 0 0", "1.123456789 2 3 0 0 0"))
+    assert bvh.decimals == 9
+    write_channels(tmp_path / "p.bvh", bvh.names, bvh.parents, bvh.offsets, bvh.channels, bvh.end_sites,
+                   bvh.values, bvh.frame_time, bvh.decimals)
+    back = read_bvh(tmp_path / "p.bvh")
+    np.testing.assert_array_equal(back.values, bvh.values)
+    assert back.names == bvh.names and back.channels == bvh.channels
+    np.testing.assert_array_equal(back.end_sites[2], bvh.end_sites[2])

@@ -109,3 +109,20 @@ def test_a_real_take_takes_the_edit_on_its_own_rig(tmp_path) -> None:
     write_take(tmp_path / "out.bvh", apply_edit(take, before, after, view=view))
     got = take_joints(read_take(tmp_path / "out.bvh"), view=view)
     assert np.linalg.norm(got[:, ARM[2]] - after[:, ARM[2]], axis=-1).max() < 0.02  # 2 cm at the wrist
+
+
+def test_a_wrist_moved_alone_is_reached_at_the_rigs_bone_lengths(tmp_path) -> None:
+    write_rig(tmp_path / "src.bvh", "mixamo", frames=61, fps=20, seed=5)
+    take = read_take(tmp_path / "src.bvh")
+    before = take_joints(take)
+    after = before.astype(np.float64).copy()
+    bump = _bump(len(before), 10, 30)
+    toward = 0.35 * (before[:, ARM[0]] - before[:, ARM[2]]) + np.array([0.0, 0.03, 0.0])  # within reach
+    after[:, ARM[2]] += bump[:, None] * toward  # the forearm alone cannot follow: the elbow must bend
+    got = take_joints(apply_edit(take, before, after))
+    reach = np.linalg.norm(got[:, ARM[2]] - after[:, ARM[2]], axis=-1)
+    assert reach.max() < 1e-4
+    elbow_moved = np.linalg.norm(got[:, ARM[1]] - before[:, ARM[1]], axis=-1)
+    assert elbow_moved[20] > 0.01 and elbow_moved[:10].max() == 0.0
+    bones = [np.linalg.norm(j[:, ARM[2]] - j[:, ARM[1]], axis=-1) for j in (got, before)]
+    np.testing.assert_allclose(bones[0], bones[1], atol=1e-5)  # the rig's forearm, not the edit's

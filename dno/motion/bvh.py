@@ -20,6 +20,7 @@ smaller than the glue any of them would need.
 from __future__ import annotations
 
 import gzip
+import re
 import warnings
 import zlib
 from collections.abc import Sequence
@@ -252,8 +253,11 @@ def _next_line(lines: Sequence[str], start: int) -> int:
     return start
 
 
-def _parse_motion(lines: Sequence[str], motion: int, width: int, source: str) -> tuple[float, np.ndarray, int]:
-    """Frames:, Frame Time: and the (F, width) value rows that follow the MOTION line."""
+def _parse_motion(lines: Sequence[str], motion: int, width: int, body: str,
+                  source: str) -> tuple[float, np.ndarray, int]:
+    """Frames:, Frame Time: (in `lines`, after the MOTION line) and the (F, width) value rows of `body`,
+    the text after the Frame Time line. The rows are parsed in one numpy call; only a failed parse
+    splits them into lines to say which one is wrong."""
     i_frames = _next_line(lines, motion + 1)
     i_time = _next_line(lines, i_frames + 1)
     frames = _header_value(lines[i_frames] if i_frames < len(lines) else "", "Frames", i_frames + 1, source)
@@ -261,41 +265,69 @@ def _parse_motion(lines: Sequence[str], motion: int, width: int, source: str) ->
     if not np.isfinite(frame_time) or frame_time <= 0:
         raise BvhError(f"{source}:{i_time + 1}: Frame Time must be a positive number of seconds, "
                        f"found {frame_time}; {_FIX}")
-    rows = lines[i_time + 1:]
     first = i_time + 2
-    filled = [r for r in rows if r.strip()]
-    if not filled:
+    if re.search(r"\S", body) is None:
         raise BvhError(f"{source}:{first}: the file has no motion rows (zero frames); export at least one frame")
     if width == 0:
         raise BvhError(f"{source}:{first}: no joint has CHANNELS, so the motion rows say nothing; {_FIX}")
     try:
         with warnings.catch_warnings():  # numpy warns (DeprecationWarning) where a token is not a number
             warnings.simplefilter("error", DeprecationWarning)
-            flat = np.fromstring("\n".join(filled), dtype=np.float64, sep=" ")
+            flat = np.fromstring(body, dtype=np.float64, sep=" ")
     except (DeprecationWarning, ValueError):
-        raise _locate_bad_row(rows, first, width, source) from None
-    if flat.size != len(filled) * width:
-        raise _locate_bad_row(rows, first, width, source)
-    values = flat.reshape(len(filled), width)
+        raise _locate_bad_row(body.splitlines(), first, width, source) from None
+    ends = _end_rows(body)
+    if flat.size % width or any(len(row.split()) != width for row in ends):  # uneven rows that sum right: ends
+        raise _locate_bad_row(body.splitlines(), first, width, source)
+    values = flat.reshape(-1, width)
     if not np.isfinite(values).all():
         bad = int(np.argwhere(~np.isfinite(values))[0, 0])
-        rownum = [i for i, r in enumerate(rows) if r.strip()][bad]
+        rownum = [i for i, r in enumerate(body.splitlines()) if r.strip()][bad]
         raise BvhError(f"{source}:{first + rownum}: non-finite value (nan/inf) in the motion data; {_FIX}")
     if frames != values.shape[0]:
         warnings.warn(f"{source}:{i_frames + 1}: 'Frames: {frames:g}' but {values.shape[0]} motion rows "
                       f"follow; using the {values.shape[0]} rows present", stacklevel=3)
-    return frame_time, values, _decimals(filled[0])
+    return frame_time, values, _decimals(_head_rows(body) + ends)
 
 
-def _decimals(row: str) -> int:
-    """Digits after the decimal point in a motion row (at most 9): the precision to write it back with."""
-    digits = [len(tok.partition(".")[2]) for tok in row.split() if "e" not in tok.lower()]
-    return int(min(max(digits, default=6), 9))
+def _head_rows(body: str, count: int = 64) -> list[str]:
+    """Up to `count` non-blank rows from the start of the motion text."""
+    return [r for r in body[: 200 * count * 16].splitlines()[:count] if r.strip()]
+
+
+def _end_rows(body: str) -> list[str]:
+    """The first and the last non-blank motion rows."""
+    head = _head_rows(body, 1)
+    tail = [r for r in body[-65536:].splitlines() if r.strip()]
+    return head[:1] + tail[-1:]
+
+
+def _decimals(rows: Sequence[str]) -> int:
+    """Digits to write the motion back with: at least 6, more where sampled rows carry more (at most 9)."""
+    digits = [len(tok.partition(".")[2]) for row in rows for tok in row.split() if "e" not in tok.lower()]
+    return int(min(max(digits + [6]), 9))
+
+
+def _split_header(text: str) -> tuple[list[str], str]:
+    """The lines up to the Frame Time line (the second non-blank line after MOTION) and the text after it.
+    Only the header is split into lines: a 10-minute take's rows stay one string."""
+    found = re.search(r"^[ \t]*MOTION[ \t]*\r?$", text, re.M)
+    if found is None:
+        return text.splitlines(), ""
+    after = text[found.end(): found.end() + 8192].splitlines(keepends=True)
+    seen, used = 0, 0
+    for line in after[1:] if after and not after[0].strip() else after:
+        used += len(line)
+        seen += bool(line.strip())
+        if seen == 2:
+            break
+    cut = found.end() + used + (len(after[0]) if after and not after[0].strip() else 0)
+    return text[:cut].splitlines(), text[cut:]
 
 
 def parse_bvh(text: str, source: str = "<string>") -> Bvh:
     """Parse BVH text. Raises BvhError (a ValueError) naming `source`, the line and the problem."""
-    lines = text.splitlines()
+    lines, body = _split_header(text)
     top = _find_line(lines, "HIERARCHY", 0, source)
     motion = _find_line(lines, "MOTION", top + 1, source)
     tk = _Tokens(lines[top + 1:motion], top + 2, source)
@@ -308,7 +340,7 @@ def parse_bvh(text: str, source: str = "<string>") -> Bvh:
             f"unexpected {tok!r} after the root joint closed (an extra '}}'?)"
         raise tk.error(problem, line)
     width = sum(len(c) for c in out["channels"])
-    frame_time, values, decimals = _parse_motion(lines, motion, width, source)
+    frame_time, values, decimals = _parse_motion(lines, motion, width, body, source)
     return Bvh(tuple(out["names"]), tuple(out["parents"]), np.array(out["offsets"], dtype=np.float64),
                tuple(out["channels"]), float(frame_time), values, out["end_sites"], decimals)
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dno.motion.bvh import forward_kinematics, local_rotations, local_translations, read_bvh
+from dno.motion.bvh import Bvh, forward_kinematics, local_rotations, local_translations, read_bvh
 from dno.motion.bvh_write import write_channels
 from dno.motion.joint_map import JointMap, JointMapError, ancestors, map_matrix, resolve_joint_map
 from dno.motion.retarget import UNITS, resample_grid
@@ -114,10 +114,16 @@ def rest_positions(offsets: np.ndarray, parents: Sequence[int]) -> np.ndarray:
     return pos
 
 
-def detect_unit(offsets: np.ndarray, parents: Sequence[int], end_sites: Mapping[int, np.ndarray],
-                source: str) -> tuple[float, str]:
-    """(metres per unit, unit name) from the rest pose's extent; TakeError asks for unit= if implausible."""
-    rest = rest_positions(offsets, parents)
+def detect_unit(bvh: Bvh, source: str) -> tuple[float, str]:
+    """(metres per unit, unit name) from the extent of the rest pose (every rotation identity) built
+    from frame 0's translations; TakeError asks for unit= if implausible. The root and its children
+    stand at the origin when they have position channels: some files (Bandai's) hold the capture's
+    world position there."""
+    translations = local_translations(bvh.offsets, bvh.channels, bvh.values[:1])[0]
+    for j, chans in enumerate(bvh.channels):
+        if (bvh.parents[j] < 0 or bvh.parents[bvh.parents[j]] < 0) and {"Xposition", "Zposition"} <= set(chans):
+            translations[j] = 0.0
+    rest, end_sites = rest_positions(translations, bvh.parents), bvh.end_sites
     points = np.concatenate([rest, [rest[j] + np.asarray(o) for j, o in end_sites.items()]]) if end_sites else rest
     extent = float(np.ptp(points, axis=0).max())
     if not np.isfinite(extent) or extent <= 0:
@@ -137,10 +143,9 @@ def compact(values: np.ndarray, decimals: int) -> np.ndarray:
     return values
 
 
-def _unit(unit: str | float | None, offsets: np.ndarray, parents: Sequence[int],
-          end_sites: Mapping[int, np.ndarray], source: str) -> tuple[float, str]:
+def _unit(unit: str | float | None, bvh: Bvh, source: str) -> tuple[float, str]:
     if unit is None:
-        return detect_unit(offsets, parents, end_sites, source)
+        return detect_unit(bvh, source)
     if isinstance(unit, str):
         if unit not in UNITS:
             raise TakeError(f"{source}: unknown unit {unit!r}; give one of {', '.join(UNITS)} or metres per unit")
@@ -160,7 +165,7 @@ def read_take(path: str | Path, *, unit: str | float | None = None, asf: str | P
     if not name.endswith((".bvh", ".bvh.gz")):
         raise TakeError(f"{path}: unknown take format; open .bvh, .bvh.gz, .amc or .amc.gz")
     bvh = read_bvh(path)
-    metres, unit_name = _unit(unit, bvh.offsets, bvh.parents, bvh.end_sites, str(path))
+    metres, unit_name = _unit(unit, bvh, str(path))
     return Take(bvh.names, bvh.parents, bvh.offsets, bvh.channels, dict(bvh.end_sites), bvh.frame_time,
                 compact(bvh.values, bvh.decimals), metres, unit_name, bvh.decimals, str(path), "bvh")
 
@@ -222,6 +227,7 @@ def take_joints(take: Take, fps: float = FPS, joint_map: JointMap | str | Path |
     the joints the map uses are computed."""
     view = view or take_view(take, joint_map)
     i0, i1, w = resample_grid(take.num_frames, take.fps, fps)
+    i1 = np.where(w > 0, i1, i0)  # at whole-number rate ratios no second frame is read
     frames, inverse = np.unique(np.concatenate([i0, i1]), return_inverse=True)
     pos = take.global_positions(frames, view.used)  # (F'', U, 3)
     t2m = np.einsum("tu,fuc->ftc", view.weights[:, view.used], pos) * take.metres_per_unit

@@ -8,10 +8,12 @@ child) onto the edited ones (the shortest swing for one child, the best-fit rota
 pelvis' and upper spine's three) is applied at its source joint, as a change of world rotation
 on top of the capture's own, carrying the subtree with it. So no rest pose is involved, twist
 and the joints the prior does not see (fingers, twist bones, End Sites) keep their local
-rotations, and a zero delta changes nothing. The root's position channels take the pelvis'
-remaining offset. Only the changed joints' rotation channels (Euler in each joint's own order,
-the set nearest the capture's angles) and the root's position channels are rewritten, and only
-on touched frames: every other value is the source's, bit for bit.
+rotations, and a zero delta changes nothing. Where the edited limbs' bone lengths differ from the
+rig's (the prior's never match exactly), the elbows and knees are first placed by two-bone IK so
+that wrists and ankles, what an animator drags and pins, land on their targets. The root's
+position channels take the pelvis' remaining offset. Only the changed joints' rotation channels
+(Euler in each joint's own order, the set nearest the capture's angles) and the root's position
+channels are rewritten, and only on touched frames: every other value is the source's, bit for bit.
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ from dno.motion.skeleton import FPS, JOINT_NAMES, PARENTS
 from dno.motion.take import Take, TakeError, TakeView, compact, take_view
 
 _CHUNK = 2048  # native frames solved at once
+_LIMBS = [tuple(JOINT_NAMES.index(f"{side}_{part}") for part in chain) for side in ("left", "right")
+          for chain in (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"))]
 _T2M_CHILDREN = [[c for c, p in enumerate(PARENTS) if p == j] for j in range(len(PARENTS))]
 
 
@@ -73,10 +77,37 @@ def _aim(current: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.einsum("nji,njk,nlk->nil", vt, fix, u)  # V diag(1, 1, d) U^T
 
 
+def _reach(targets: np.ndarray, source: np.ndarray) -> np.ndarray:
+    """targets (N, 22, 3) with each limb's middle joint (elbow, knee) moved so that the limb, at the
+    source's own bone lengths (source (N, 22, 3)), reaches the end target (wrist, ankle) exactly where it
+    can: two-bone IK in the plane of the target limb (its bend as the pole)."""
+    out = targets.copy()
+    for a, b, c in _LIMBS:
+        l1 = np.linalg.norm(source[:, b] - source[:, a], axis=-1)
+        l2 = np.linalg.norm(source[:, c] - source[:, b], axis=-1)
+        d = targets[:, c] - targets[:, a]
+        dist = np.clip(np.linalg.norm(d, axis=-1), np.abs(l1 - l2) + 1e-9, l1 + l2 - 1e-9)
+        along = d / np.linalg.norm(d, axis=-1, keepdims=True).clip(1e-12)
+        pole = targets[:, b] - targets[:, a]
+        pole = pole - (pole * along).sum(-1, keepdims=True) * along
+        size = np.linalg.norm(pole, axis=-1, keepdims=True)
+        if np.any(size < 1e-9):  # a straight target limb: bend the way the source limb bends
+            src = source[:, b] - source[:, a]
+            src = src - (src * along).sum(-1, keepdims=True) * along
+            pole = np.where(size < 1e-9, src, pole)
+            size = np.linalg.norm(pole, axis=-1, keepdims=True)
+        pole = pole / size.clip(1e-12)
+        cos = np.clip((l1**2 + dist**2 - l2**2) / (2 * l1 * dist).clip(1e-12), -1.0, 1.0)
+        sin = np.sqrt(1.0 - cos**2)
+        out[:, b] = targets[:, a] + l1[:, None] * (cos[:, None] * along + sin[:, None] * pole)
+    return out
+
+
 def _solve(take: Take, view: TakeView, frames: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Global rotations (N, J, 3, 3) and the world shift (N, 3) that put the mapped joints of `frames`
     at `targets` (N, 22, 3, file units, the take's world)."""
     pos, glob = take.global_transforms(frames)
+    targets = _reach(targets, np.einsum("tj,njc->ntc", view.weights, pos))
     subtree = [[d for d in range(take.num_joints) if j in ancestors(d, take.parents)] for j in range(take.num_joints)]
     w = view.weights
     for t, source in _drivers(view, take.parents).items():
