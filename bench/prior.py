@@ -161,15 +161,16 @@ def load_real(data_dir: Path, frames: int, stride: int) -> RealSet:
                    cached_windows(val[1::2], frames, stride))
 
 
-def prior_sampler(prior, frames: int, ddim_steps: int | None, batch: int) -> Sampler:
+def prior_sampler(prior, frames: int, ddim_steps: int | None, batch: int, student: bool = False) -> Sampler:
     """A Sampler drawing from the prior as `prior.sample` does, in batches; batch b of seed s uses
     seed 1000 s + b. When the prior locks feet, each seed also gives the same chain outputs unlocked
-    ("samples_chain"), so the chain runs once for both."""
+    ("samples_chain"), so the chain runs once for both. student: the same latents through the
+    prior's one-call student instead of its sampling chain."""
     from tqdm import tqdm
 
     def sample(n: int, seed: int) -> np.ndarray | dict[str, np.ndarray]:
         sizes = [min(batch, n - lo) for lo in range(0, n, batch)]
-        feats = [prior.sample_features(size, frames, seed=1000 * seed + b, ddim_steps=ddim_steps)
+        feats = [prior.sample_features(size, frames, seed=1000 * seed + b, ddim_steps=ddim_steps, student=student)
                  for b, size in enumerate(tqdm(sizes, desc=f"sample seed {seed}", unit="batch"))]
         locked = np.concatenate([prior.joints_of(x, prior.foot_lock) for x in feats])
         if not prior.foot_lock:
@@ -177,6 +178,22 @@ def prior_sampler(prior, frames: int, ddim_steps: int | None, batch: int) -> Sam
         return {"samples": locked, "samples_chain": np.concatenate([prior.joints_of(x, False) for x in feats])}
 
     return sample
+
+
+def time_decode(prior, frames: int = 120, ddim_steps: int | None = None, student: bool = False,
+                iters: int = 10) -> float:
+    """Median ms of one decode without gradients, z (1, frames, 263) → x0: the sampling chain, or the
+    student's one call; on 2 threads, after 2 warm-up calls."""
+    import torch
+
+    torch.set_num_threads(2)
+    times = []
+    for i in range(2 + iters):
+        start = time.perf_counter()
+        prior.sample_features(1, frames, seed=i, ddim_steps=ddim_steps, student=student)
+        if i >= 2:
+            times.append((time.perf_counter() - start) * 1e3)
+    return float(np.median(times))
 
 
 def time_fwd_bwd(model, frames: int = 120, warmup: int = 10, iters: int = 50) -> float:
@@ -224,6 +241,9 @@ def main(argv: list[str] | None = None) -> None:
                     help="DDIM spacing shift of the samples (default: the prior's own setting)")
     ap.add_argument("--no-foot-lock", action="store_true",
                     help="score the chain's samples only, without the prior's foot locking (dno.motion.footlock)")
+    ap.add_argument("--student", nargs="?", const="", default=None, metavar="PATH",
+                    help="score the one-call student (dno.prior.distill) on the same latents: the prior file's "
+                         "own, or PATH's (a distillation snapshot student_*.pt or a run's last.pt)")
     ap.add_argument("--frames", type=int, default=120, help="window length (frames at 20 fps)")
     ap.add_argument("--stride", type=int, default=10, help="frames between real windows")
     ap.add_argument("--batch", type=int, default=64, help="samples per sampling batch")
@@ -241,16 +261,26 @@ def main(argv: list[str] | None = None) -> None:
         prior.timestep_shift = args.timestep_shift
     if args.no_foot_lock:
         prior.foot_lock = False
+    if args.student:
+        from dno.prior.distill import attach_student
+
+        attach_student(prior, args.student)
+    student = args.student is not None
+    if student and prior.student is None:
+        ap.error(f"{args.ckpt or 'assets/prior.pt'} carries no student; pass --student PATH")
     # Timed first, before the benchmark's own sampling has kept both cores busy for minutes.
-    fwd_bwd_ms, load_at_timing = time_fwd_bwd(prior.model, 120), os.getloadavg()[0]
+    fwd_bwd_ms, load_at_timing = time_fwd_bwd(prior.student if student else prior.model, 120), os.getloadavg()[0]
+    decode_ms = time_decode(prior, 120, args.ddim_steps, student)
     real = load_real(args.data, args.frames, args.stride)
-    sampler = prior_sampler(prior, args.frames, args.ddim_steps, args.batch)
+    sampler = prior_sampler(prior, args.frames, args.ddim_steps, args.batch, student)
     result = evaluate(real, sampler, args.n, args.seeds)
     result["fwd_bwd_ms_120"] = fwd_bwd_ms
+    result["decode_ms_120"] = decode_ms  # one sample's decode: the sampling chain, or the student's call
     # Other jobs on the 2 cores slow the timing down; the load average says how busy they were.
     result["config"] = {"ckpt": str(args.ckpt or "assets/prior.pt"), "frames": args.frames, "stride": args.stride,
-                        "ddim_steps": args.ddim_steps or prior.sample_steps or prior.ddim_steps,
+                        "ddim_steps": 1 if student else args.ddim_steps or prior.sample_steps or prior.ddim_steps,
                         "timestep_shift": prior.timestep_shift, "foot_lock": prior.foot_lock, "data": str(args.data),
+                        "student": args.student if student else None,
                         "load_avg_1min_at_timing": load_at_timing}
     print_table(result)
     args.json.parent.mkdir(parents=True, exist_ok=True)

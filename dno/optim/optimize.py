@@ -43,6 +43,7 @@ class DNOConfig:
     lambda_decorr: float = 1e3
     lambda_cont: float = 0.0  # weight of ‖z − z_start‖₂ (content-preserving edits)
     ddim_steps: int = 10
+    student: bool = False  # decode through the prior's one-call student (dno.prior.distill), not ddim_steps of DDIM
     grad_checkpoint: bool = False  # recompute the chain in backward: less memory, ~1 more forward
     normalize_grad: bool = True
     optimizer: str = "adam"  # "adam" (the paper's) or "sgd": heavy-ball descent along the normalised gradient
@@ -155,8 +156,8 @@ class DNO:
             raise ValueError(f"z_init must be (B, F, D), got {tuple(z_init.shape)}")
         cfg = cfg or DNOConfig()
         self.prior, self.criterion, self.cfg, self.stop = prior, criterion, cfg, stop
-        self.denoise = denoiser or prior.model
-        self.timesteps = ddim_timesteps(cfg.ddim_steps)
+        self.denoise = denoiser or (prior.student_denoiser() if cfg.student else prior.model)
+        self.timesteps = [prior.student_t] if cfg.student else ddim_timesteps(cfg.ddim_steps)
         self.batch = z_init.shape[0]
         self.gen = torch.Generator().manual_seed(cfg.seed)
         z0 = z_init.detach().float()

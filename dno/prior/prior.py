@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from dno.motion.representation import FEATURE_DIM, SLICES, features_to_joints
-from dno.prior.diffusion import ddim_sample, ddim_timesteps
+from dno.prior.diffusion import NUM_TRAIN_STEPS, Denoise, ddim_sample, ddim_timesteps
 from dno.prior.model import Denoiser, ModelConfig
 
 ASSET = Path(__file__).resolve().parents[2] / "assets" / "prior.pt"
@@ -46,6 +46,11 @@ def feature_stats(features: list[np.ndarray], feat_bias: float = 1.0) -> tuple[n
     return mean.astype(np.float32), std.astype(np.float32)
 
 
+def label_tensors(batch: int, content: int | None, style: int | None) -> tuple[torch.Tensor, torch.Tensor]:
+    """The label indices (batch,) long of content and style for every sample (None: 0, no label)."""
+    return (torch.full((batch,), content or 0, dtype=torch.long), torch.full((batch,), style or 0, dtype=torch.long))
+
+
 @dataclass
 class Prior:
     model: Denoiser
@@ -67,6 +72,10 @@ class Prior:
     # (the chain's feet slide under a travelling body), and two-bone leg IK holds each foot in
     # contact on one spot. `sample_features`, `decode` and everything DNO does see the chain alone.
     foot_lock: bool = False
+    # A one-call student of the sampler (`dno.prior.distill`): `decode(z, student=True)` and
+    # `sample(..., student=True)` call it once, at diffusion step student_t, instead of a DDIM chain.
+    student: Denoiser | None = None
+    student_t: int = NUM_TRAIN_STEPS - 1
 
     def normalize(self, feats: torch.Tensor) -> torch.Tensor:
         return (feats - self.mean) / self.std
@@ -84,10 +93,7 @@ class Prior:
             return self.model
 
         def guided(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-            b = x.shape[0]
-            c = torch.full((b,), content or 0, dtype=torch.long)
-            s = torch.full((b,), style or 0, dtype=torch.long)
-            cond = self.model(x, t, c, s)
+            cond = self.model(x, t, *label_tensors(x.shape[0], content, style))
             if guidance == 1.0:
                 return cond
             uncond = self.model(x, t)
@@ -95,8 +101,26 @@ class Prior:
 
         return guided
 
-    def decode(self, z: torch.Tensor, steps: int | None = None, **cond) -> torch.Tensor:
-        """Latent z (B, F, 263) → normalised x0 (B, F, 263) by deterministic DDIM."""
+    def student_denoiser(self, content: int | None = None, style: int | None = None) -> Denoise:
+        """The student as an (x, t) → x0 function of label indices; no guidance: the teacher's chain,
+        guided or not, is what it learned, in one call."""
+        if self.student is None:
+            raise ValueError("this prior has no student; distil one with `python -m dno.prior.distill` "
+                             "(--export writes a prior file that carries it)")
+        if content is None and style is None:
+            return self.student
+
+        def labelled(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+            return self.student(x, t, *label_tensors(x.shape[0], content, style))
+
+        return labelled
+
+    def decode(self, z: torch.Tensor, steps: int | None = None, student: bool = False, **cond) -> torch.Tensor:
+        """Latent z (B, F, 263) → normalised x0 (B, F, 263) by deterministic DDIM (`steps` evenly spaced
+        steps), or with `student` by the student's one call (steps and guidance do not apply)."""
+        if student:
+            cond.pop("guidance", None)
+            return ddim_sample(self.student_denoiser(**cond), z, [self.student_t])
         return ddim_sample(self.denoiser(**cond), z, ddim_timesteps(steps or self.ddim_steps))
 
     def sampling_timesteps(self, steps: int | None = None) -> list[int]:
@@ -115,10 +139,10 @@ class Prior:
 
     def sample(self, n: int, frames: int, seed: int = 0, ddim_steps: int | None = None,
                content: str | None = None, style: str | None = None, guidance: float = 2.0,
-               foot_lock: bool | None = None) -> np.ndarray:
+               foot_lock: bool | None = None, student: bool = False) -> np.ndarray:
         """n motions of `frames` frames → joints (n, frames, 22, 3) float32 (seeded); the feet locked
-        when foot_lock (default: the prior's own setting)."""
-        x = self.sample_features(n, frames, seed, ddim_steps, content, style, guidance)
+        when foot_lock (default: the prior's own setting); by the student's one call when student."""
+        x = self.sample_features(n, frames, seed, ddim_steps, content, style, guidance, student)
         return self.joints_of(x, self.foot_lock if foot_lock is None else foot_lock)
 
     def joints_of(self, x: torch.Tensor, foot_lock: bool) -> np.ndarray:
@@ -133,22 +157,46 @@ class Prior:
             return lock_feet(joints, self.denormalize(x)[..., SLICES["contact"]].numpy()).astype(np.float32)
 
     def sample_features(self, n: int, frames: int, seed: int = 0, ddim_steps: int | None = None,
-                        content: str | None = None, style: str | None = None, guidance: float = 2.0) -> torch.Tensor:
-        """Normalised features (n, frames, 263) of n seeded samples."""
+                        content: str | None = None, style: str | None = None, guidance: float = 2.0,
+                        student: bool = False) -> torch.Tensor:
+        """Normalised features (n, frames, 263) of n seeded samples (the same latents with or without
+        the student: it maps each to what the sampler makes of it)."""
         g = torch.Generator().manual_seed(seed)
         z = torch.randn(n, frames, FEATURE_DIM, generator=g)
         cond = self.label(content, style)
-        denoise = self.denoiser(guidance=guidance, **cond) if cond else self.model
         with torch.no_grad():
+            if student:
+                return self.decode(z, student=True, **cond)
+            denoise = self.denoiser(guidance=guidance, **cond) if cond else self.model
             return ddim_sample(denoise, z, self.sampling_timesteps(ddim_steps))
 
     def save(self, path: Path, half: bool = True) -> None:
-        state = {k: (v.half() if half and v.is_floating_point() else v) for k, v in self.model.state_dict().items()}
-        torch.save({"model_config": self.model.cfg.to_dict(), "model": state, "mean": self.mean, "std": self.std,
-                    "offsets": self.offsets, "content_names": self.content_names, "style_names": self.style_names,
+        """The prior file (fp16 weights when half); a student, if any, rides along (`student_state`)."""
+        state = weights_of(self.model, half)
+        student = student_state(self.student, self.student_t, half) if self.student is not None else {}
+        torch.save({**student, "model_config": self.model.cfg.to_dict(), "model": state, "mean": self.mean,
+                    "std": self.std, "offsets": self.offsets, "content_names": self.content_names,
+                    "style_names": self.style_names,
                     "ddim_steps": self.ddim_steps, "timestep_shift": self.timestep_shift,
                     "sample_steps": self.sample_steps, "foot_lock": self.foot_lock,
                     "info": self.info or {}}, path)
+
+
+def weights_of(model: torch.nn.Module, half: bool = True) -> dict[str, torch.Tensor]:
+    """The model's state dict, floating-point tensors in fp16 when half."""
+    return {k: (v.half() if half and v.is_floating_point() else v) for k, v in model.state_dict().items()}
+
+
+def student_state(student: Denoiser, student_t: int, half: bool = True) -> dict:
+    """The entries a prior file (or a distillation snapshot) holds for a student."""
+    return {"student_config": student.cfg.to_dict(), "student": weights_of(student, half), "student_t": student_t}
+
+
+def student_of(state: dict) -> tuple[Denoiser, int]:
+    """The student (float32, eval mode) and its step from `student_state`'s entries."""
+    student = Denoiser(ModelConfig.from_dict(state["student_config"]))
+    student.load_state_dict({k: v.float() for k, v in state["student"].items()})
+    return student.eval().requires_grad_(False), int(state["student_t"])
 
 
 def rescaled(prior: Prior, factor: np.ndarray) -> Prior:
@@ -179,7 +227,10 @@ def load_prior(path: Path | str | None = None) -> Prior:
     weights = ck["ema"] if "ema" in ck else ck["model"]
     model.load_state_dict({k: v.float() for k, v in weights.items()})
     model.eval().requires_grad_(False)
-    return Prior(model, ck["mean"].float(), ck["std"].float(), np.asarray(ck["offsets"]), list(ck["content_names"]),
-                 list(ck["style_names"]), int(ck.get("ddim_steps", 10)), ck.get("info"),
-                 float(ck.get("timestep_shift", 1.0)), int(ck.get("sample_steps", 0)),
-                 bool(ck.get("foot_lock", False)))
+    prior = Prior(model, ck["mean"].float(), ck["std"].float(), np.asarray(ck["offsets"]),
+                  list(ck["content_names"]), list(ck["style_names"]), int(ck.get("ddim_steps", 10)), ck.get("info"),
+                  float(ck.get("timestep_shift", 1.0)), int(ck.get("sample_steps", 0)),
+                  bool(ck.get("foot_lock", False)))
+    if "student" in ck:
+        prior.student, prior.student_t = student_of(ck)
+    return prior

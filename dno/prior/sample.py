@@ -33,11 +33,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--no-foot-lock", action="store_true",
                     help="the chain's joints as they are (see dno.motion.footlock)")
     ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default assets/prior.pt)")
+    ap.add_argument("--student", nargs="?", const="", default=None, metavar="PATH",
+                    help="sample by the one-call student (dno.prior.distill): the prior file's own, or PATH's")
     ap.add_argument("--out", type=Path, default=Path("out/samples"))
     args = ap.parse_args(argv)
     prior = load_prior(args.ckpt)
+    if args.student:
+        from dno.prior.distill import attach_student
+
+        attach_student(prior, args.student)
     feats = prior.sample_features(args.n, args.frames, args.seed, args.ddim_steps, args.content, args.style,
-                                  args.guidance)
+                                  args.guidance, student=args.student is not None)
     locked = prior.foot_lock and not args.no_foot_lock
     joints = prior.joints_of(feats, locked)
     # the features of what is written: the chain's own, or those of the locked joints

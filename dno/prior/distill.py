@@ -1,0 +1,372 @@
+"""Distil the prior's sampler into one denoiser call: `python -m dno.prior.distill --run-dir runs/student`.
+
+The teacher is a prior's own sampler (by default the shipped one: 20 DDIM steps with timestep shift 2,
+unconditional, then foot locking). The student has the teacher's architecture, starts from its
+weights and is called once, at a fixed diffusion step (`student_t`, the noisiest by default), on the
+same latent: student(z) ≈ sampler(z) (direct distillation of a deterministic chain, Luhman & Luhman
+2021). Two phases, both resumable in the run folder:
+1. pairs: seeded latents z through the teacher, cached as chunks `pairs/chunk_K.npz` of one window
+   length each (the chain's output and its foot-locked version, normalised, fp16; z is re-drawn from
+   the chunk's seed). The last `val_chunks` chunks are held out.
+2. train: the prior's loss terms (features, recovered joint positions, velocities, accelerations, foot
+   velocity at the target's contacts, foot height) between student(z) and the target, plus a contact
+   consistency term: a foot the student itself marks in contact does not move. EMA weights, a
+   checkpoint every `save_every` steps (`last.pt`), fp16 EMA snapshots every `snapshot_every` steps,
+   the held-out error in `log.txt`.
+`--export PATH` writes the teacher prior with the student's EMA weights inside (`Prior.student`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dno.motion.representation import FEATURE_DIM, SLICES, joints_to_features
+from dno.motion.skeleton import FOOT_JOINTS
+from dno.prior.diffusion import ddim_sample, ddim_timesteps
+from dno.prior.model import Denoiser
+from dno.prior.prior import Prior, load_prior, student_of, student_state
+from dno.prior.train import TrainConfig
+
+PAIR_SEED = 10**6  # chunk k's latents are drawn with seed PAIR_SEED + k: never bench.prior's seeds (1000 s + b)
+TARGETS = ("locked", "chain")
+
+
+@dataclass(frozen=True)
+class DistillConfig:
+    # pairs
+    pairs: int = 2048  # latents through the teacher, validation chunks included
+    pair_batch: int = 32  # latents per chunk (one window length each)
+    lengths: tuple[int, ...] = (120, 160, 120, 196)  # chunk k has lengths[k % len] frames
+    val_chunks: int = 2  # the last chunks, held out for the validation error
+    teacher_steps: int = 20
+    teacher_shift: float = 2.0
+    labels: bool = False  # each chunk drawn with one random (content, style) and classifier-free guidance
+    guidance: float = 2.0
+    # training
+    target: str = "locked"  # "locked": the sampler's foot-locked output as features; "chain": the chain's own
+    student_t: int = 999  # the diffusion step the student is called at
+    steps: int = 800
+    stop_at: int = 0  # > 0: end at this step (the lr schedule still spans `steps`)
+    batch: int = 32
+    lr: float = 2e-4
+    warmup: int = 50
+    weight_decay: float = 0.01
+    ema: float = 0.995
+    save_every: int = 25
+    snapshot_every: int = 100
+    seed: int = 0
+    # loss terms, in the prior's units (dno.prior.train.TrainConfig)
+    w_pos: float = 1.0
+    w_vel: float = 1.0
+    w_acc: float = 1.0
+    w_foot: float = 1.0
+    w_foot_y: float = 1.0
+    w_contact_still: float = 1.0  # a foot the student marks in contact does not move (1 cm/frame units)
+
+    def __post_init__(self):
+        if self.target not in TARGETS:
+            raise ValueError(f"unknown target '{self.target}'; choose one of {TARGETS}")
+        if self.pairs // self.pair_batch <= self.val_chunks:
+            raise ValueError(f"{self.pairs} pairs in chunks of {self.pair_batch} leave no training chunk "
+                             f"after {self.val_chunks} validation chunks; raise --pairs")
+
+    @property
+    def chunks(self) -> int:
+        return self.pairs // self.pair_batch
+
+
+UNITS = TrainConfig()  # pos_unit, vel_unit, acc_unit
+
+
+# --- phase 1: pairs ------------------------------------------------------------------------------
+
+def latents(seed: int, n: int, frames: int) -> torch.Tensor:
+    """The seeded latents z (n, frames, 263) of one chunk, as `Prior.sample_features` draws them."""
+    return torch.randn(n, frames, FEATURE_DIM, generator=torch.Generator().manual_seed(seed))
+
+
+def chunk_labels(teacher: Prior, cfg: DistillConfig, k: int) -> tuple[int, int]:
+    """(content, style) label indices of chunk k: 0, 0 (none) unless cfg.labels."""
+    if not cfg.labels or not teacher.content_names:
+        return 0, 0
+    rng = np.random.default_rng(PAIR_SEED + k)
+    return int(rng.integers(1, len(teacher.content_names) + 1)), int(rng.integers(1, len(teacher.style_names) + 1))
+
+
+def teacher_chunk(teacher: Prior, cfg: DistillConfig, k: int) -> dict[str, np.ndarray]:
+    """Chunk k: the teacher's chain (n, F, 263) and its foot-locked motion's features, normalised."""
+    frames = cfg.lengths[k % len(cfg.lengths)]
+    z = latents(PAIR_SEED + k, cfg.pair_batch, frames)
+    content, style = chunk_labels(teacher, cfg, k)
+    cond = {"content": content, "style": style} if content else {}
+    denoise = teacher.denoiser(guidance=cfg.guidance, **cond)
+    with torch.no_grad():
+        chain = ddim_sample(denoise, z, ddim_timesteps(cfg.teacher_steps, shift=cfg.teacher_shift))
+    locked = teacher.joints_of(chain, foot_lock=True)
+    locked_x = teacher.normalize(torch.from_numpy(np.stack([joints_to_features(j, teacher.offsets) for j in locked])))
+    labels = np.full(cfg.pair_batch, content), np.full(cfg.pair_batch, style)
+    return {"seed": np.int64(PAIR_SEED + k), "chain": chain.half().numpy(), "locked": locked_x.half().numpy(),
+            "content": labels[0], "style": labels[1]}
+
+
+def make_pairs(run: Path, teacher: Prior, cfg: DistillConfig, log) -> None:
+    """Write the chunks that are missing (each file is complete or absent: written then renamed)."""
+    folder = run / "pairs"
+    folder.mkdir(parents=True, exist_ok=True)
+    for k in range(cfg.chunks):
+        path = folder / f"chunk_{k:04d}.npz"
+        if path.exists():
+            continue
+        start = time.time()
+        tmp = folder / f"chunk_{k:04d}.tmp.npz"
+        np.savez(tmp, **teacher_chunk(teacher, cfg, k))
+        os.replace(tmp, path)
+        log(f"pairs chunk {k + 1}/{cfg.chunks} ({cfg.lengths[k % len(cfg.lengths)]} frames) "
+            f"in {time.time() - start:.1f} s")
+
+
+@dataclass
+class PairSet:
+    """Pairs of one window length: z (N, F, 263) float32, target (N, F, 263) fp16, labels (N,)."""
+
+    z: torch.Tensor
+    target: torch.Tensor
+    content: torch.Tensor
+    style: torch.Tensor
+
+
+def load_pairs(run: Path, cfg: DistillConfig, chunk_ids: range) -> dict[int, PairSet]:
+    """The chunks `chunk_ids` grouped by window length."""
+    groups: dict[int, list[dict]] = {}
+    for k in chunk_ids:
+        path = run / "pairs" / f"chunk_{k:04d}.npz"
+        if not path.exists():
+            raise FileNotFoundError(f"{path} is missing; run `python -m dno.prior.distill --phase pairs` first")
+        with np.load(path) as f:
+            item = {name: f[name] for name in ("seed", cfg.target, "content", "style")}
+        groups.setdefault(item[cfg.target].shape[1], []).append(item)
+    out = {}
+    for frames, items in groups.items():
+        z = torch.cat([latents(int(i["seed"]), len(i[cfg.target]), frames) for i in items])
+        out[frames] = PairSet(z, torch.from_numpy(np.concatenate([i[cfg.target] for i in items])),
+                              torch.from_numpy(np.concatenate([i["content"] for i in items])).long(),
+                              torch.from_numpy(np.concatenate([i["style"] for i in items])).long())
+    return out
+
+
+# --- phase 2: training ---------------------------------------------------------------------------
+
+def student_call(student: torch.nn.Module, z: torch.Tensor, t: int, content: torch.Tensor | None = None,
+                 style: torch.Tensor | None = None) -> torch.Tensor:
+    """The student's one call: z (B, F, 263) → normalised x0 (B, F, 263)."""
+    tt = torch.full((z.shape[0],), t, dtype=torch.long)
+    return student(z, tt, content, style)
+
+
+def distill_losses(prior: Prior, pred: torch.Tensor, target: torch.Tensor,
+                   cfg: DistillConfig) -> dict[str, torch.Tensor]:
+    """Loss terms between the student's output and the target, both (B, F, 263) normalised."""
+    out = {"feat": (pred - target).square().mean()}
+    jp, jt = prior.to_joints(pred), prior.to_joints(target)  # (B, F, 22, 3)
+    vp, vt = jp[:, 1:] - jp[:, :-1], jt[:, 1:] - jt[:, :-1]
+    out["pos"] = cfg.w_pos * (jp - jt).square().mean() / UNITS.pos_unit**2
+    out["vel"] = cfg.w_vel * (vp - vt).square().mean() / UNITS.vel_unit**2
+    out["acc"] = cfg.w_acc * ((vp[:, 1:] - vp[:, :-1]) - (vt[:, 1:] - vt[:, :-1])).square().mean() / UNITS.acc_unit**2
+    feet = list(FOOT_JOINTS)
+    foot_speed2 = vp[:, :, feet].square().sum(-1)  # (B, F-1, 4)
+    target_contact = prior.denormalize(target)[:, :-1, SLICES["contact"]] > 0.5
+    out["foot"] = cfg.w_foot * (foot_speed2 * target_contact).mean() / UNITS.vel_unit**2
+    # the student's own contact flags, detached: it cannot dodge the term by marking no contact
+    own_contact = prior.denormalize(pred)[:, :-1, SLICES["contact"]].detach().clamp(0, 1)
+    out["contact_still"] = cfg.w_contact_still * (foot_speed2 * own_contact).mean() / UNITS.vel_unit**2
+    if cfg.w_foot_y > 0:
+        out["foot_y"] = cfg.w_foot_y * (jp[..., feet, 1] - jt[..., feet, 1]).square().mean() / UNITS.vel_unit**2
+    out["total"] = sum(out.values())
+    return out
+
+
+def draw_batch(pairs: dict[int, PairSet], size: int, rng: np.random.Generator) -> PairSet:
+    """A batch of one window length (drawn in proportion to the pairs of each length)."""
+    lengths = sorted(pairs)
+    counts = np.array([len(pairs[f].z) for f in lengths], dtype=np.float64)
+    group = pairs[lengths[int(rng.choice(len(lengths), p=counts / counts.sum()))]]
+    idx = torch.from_numpy(rng.choice(len(group.z), size=min(size, len(group.z)), replace=False))
+    return PairSet(group.z[idx], group.target[idx].float(), group.content[idx], group.style[idx])
+
+
+def validation_error(prior: Prior, student: torch.nn.Module, val: dict[int, PairSet], cfg: DistillConfig) -> dict:
+    """The student's held-out error: feature MSE and mean joint distance (cm) to the targets."""
+    feat, joint, n = 0.0, 0.0, 0
+    with torch.no_grad():
+        for group in val.values():
+            pred = student_call(student, group.z, cfg.student_t, group.content, group.style)
+            target = group.target.float()
+            feat += float((pred - target).square().mean()) * len(pred)
+            dist = (prior.to_joints(pred) - prior.to_joints(target)).norm(dim=-1).mean()
+            joint += float(dist) * 100 * len(pred)
+            n += len(pred)
+    return {"val_feat": round(feat / n, 5), "val_joint_cm": round(joint / n, 3)}
+
+
+def lr_at(step: int, cfg: DistillConfig) -> float:
+    """Linear warm-up, then cosine decay to 0.1x over cfg.steps."""
+    if step < cfg.warmup:
+        return cfg.lr * (step + 1) / cfg.warmup
+    frac = min(1.0, (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup))
+    return cfg.lr * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * frac)))
+
+
+@dataclass
+class StudentRun:
+    """What a distillation checkpoint holds: the student, its EMA, the optimiser, the step and the log."""
+
+    student: Denoiser
+    ema: Denoiser
+    opt: torch.optim.Optimizer
+    step: int = 0
+    elapsed: float = 0.0
+    log: list | None = None
+
+    @staticmethod
+    def start(teacher: Prior, cfg: DistillConfig, ckpt: Path) -> StudentRun:
+        """Resume from ckpt when it exists, else a student and EMA initialised from the teacher."""
+        student = copy.deepcopy(teacher.model).train().requires_grad_(True)
+        ema = copy.deepcopy(teacher.model).eval().requires_grad_(False)
+        opt = torch.optim.AdamW(student.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        run = StudentRun(student, ema, opt, log=[])
+        if ckpt.exists():
+            state = torch.load(ckpt, map_location="cpu", weights_only=False)
+            student.load_state_dict(state["student"])
+            ema.load_state_dict(state["ema"])
+            opt.load_state_dict(state["opt"])
+            run.step, run.elapsed, run.log = state["step"], state["elapsed"], state["log"]
+        return run
+
+    def save(self, ckpt: Path, cfg: DistillConfig) -> None:
+        tmp = ckpt.with_suffix(".tmp")
+        torch.save({"student": self.student.state_dict(), "ema": self.ema.state_dict(), "opt": self.opt.state_dict(),
+                    "step": self.step, "elapsed": self.elapsed, "log": self.log, "distill_config": asdict(cfg),
+                    "model_config": self.ema.cfg.to_dict()}, tmp)
+        os.replace(tmp, ckpt)  # atomic: a crash mid-save keeps the previous checkpoint
+
+    def snapshot(self, path: Path, cfg: DistillConfig) -> None:
+        """The EMA student alone, fp16: what `attach_student` reads and `--export` ships."""
+        torch.save({**student_state(self.ema, cfg.student_t), "step": self.step, "distill_config": asdict(cfg)}, path)
+
+
+def train_student(run_dir: Path, teacher: Prior, cfg: DistillConfig, log) -> StudentRun:
+    """Phase 2 (resumable): train the student on the cached pairs until cfg.steps (or stop_at)."""
+    train_pairs = load_pairs(run_dir, cfg, range(cfg.chunks - cfg.val_chunks))
+    val_pairs = load_pairs(run_dir, cfg, range(cfg.chunks - cfg.val_chunks, cfg.chunks))
+    run = StudentRun.start(teacher, cfg, run_dir / "last.pt")
+    if run.step == 0:
+        log(f"start: {json.dumps(validation_error(teacher, run.ema, val_pairs, cfg))} (the teacher's own call)")
+    end = min(cfg.steps, cfg.stop_at) if cfg.stop_at > 0 else cfg.steps
+    t0, elapsed0, last_report = time.time(), run.elapsed, time.time()
+    while run.step < end:
+        rng = np.random.default_rng([cfg.seed, run.step])  # a resumed run draws the same batches
+        batch = draw_batch(train_pairs, cfg.batch, rng)
+        pred = student_call(run.student, batch.z, cfg.student_t, batch.content, batch.style)
+        terms = distill_losses(teacher, pred, batch.target, cfg)
+        for group in run.opt.param_groups:
+            group["lr"] = lr_at(run.step, cfg)
+        run.opt.zero_grad(set_to_none=True)
+        terms["total"].backward()
+        torch.nn.utils.clip_grad_norm_(run.student.parameters(), 1.0)
+        run.opt.step()
+        with torch.no_grad():
+            decay = min(cfg.ema, (run.step + 1) / (run.step + 10))
+            for pe, pm in zip(run.ema.parameters(), run.student.parameters(), strict=True):
+                pe.lerp_(pm, 1 - decay)
+        run.step += 1
+        run.elapsed = elapsed0 + time.time() - t0
+        run.log.append({"step": run.step, "frames": batch.z.shape[1],
+                        **{k: round(float(v.detach()), 4) for k, v in terms.items()}})
+        if run.step % cfg.save_every == 0 or run.step == end:
+            pace = (time.time() - last_report) / cfg.save_every
+            row = {**run.log[-1], **validation_error(teacher, run.ema, val_pairs, cfg),
+                   "s_per_step": round(pace, 2), "elapsed_s": round(run.elapsed)}
+            run.log[-1] = row
+            run.save(run_dir / "last.pt", cfg)
+            log(json.dumps(row))
+            last_report = time.time()
+        if run.step % cfg.snapshot_every == 0 or run.step == end:
+            run.snapshot(run_dir / f"student_{run.step:05d}.pt", cfg)
+    return run
+
+
+# --- the student as part of a prior ----------------------------------------------------------------
+
+def attach_student(prior: Prior, path: Path | str) -> Prior:
+    """The prior with the student of `path` (a snapshot `student_*.pt`, a run's `last.pt`: its EMA, or
+    a prior file that carries one) as `prior.student`, in float32, eval mode."""
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    about = {"step": state.get("step"), "distill_config": state.get("distill_config")}
+    if "distill_config" in state and "ema" in state:  # a run's checkpoint
+        about["train_seconds"] = round(state["elapsed"], 1)
+        state = {"student_config": state["model_config"], "student": state["ema"],
+                 "student_t": state["distill_config"]["student_t"]}
+    elif "student" in state and "student_config" not in state:  # a snapshot written before student_state
+        state = {**state, "student_config": state["model_config"]}
+    if "student" not in state:
+        raise ValueError(f"{path} holds no student; pass a distillation snapshot (student_*.pt), a run's last.pt "
+                         f"or a prior file written by `python -m dno.prior.distill --export`")
+    prior.student, prior.student_t = student_of(state)
+    if about["distill_config"] is not None:  # a distillation's own file: the prior file will say how it was made
+        prior.info = {**(prior.info or {}), "student": about}
+    return prior
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description="Distil a prior's sampler into a one-call student.")
+    ap.add_argument("--run-dir", type=Path, default=Path("runs/student"), help="run folder (resumes)")
+    ap.add_argument("--teacher", type=Path, default=None, help="the teacher prior (default assets/prior.pt)")
+    ap.add_argument("--phase", choices=("all", "pairs", "train"), default="all")
+    ap.add_argument("--export", type=Path, default=None,
+                    help="write the teacher prior with the student inside (fp16) here when done")
+    ap.add_argument("--student", type=Path, default=None,
+                    help="with --export: the student to ship (a snapshot student_*.pt; default: the run's last EMA)")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (one core: the others are shared)")
+    for f in fields(DistillConfig):
+        kind = type(f.default)
+        if kind is bool:
+            ap.add_argument(f"--{f.name.replace('_', '-')}", action="store_true")
+        elif kind is tuple:
+            ap.add_argument(f"--{f.name.replace('_', '-')}", type=int, nargs="+", default=list(f.default))
+        else:
+            ap.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default)
+    args = ap.parse_args(argv)
+    cfg = DistillConfig(**{f.name: tuple(v) if isinstance(v := getattr(args, f.name), list) else v
+                           for f in fields(DistillConfig)})
+    torch.set_num_threads(args.threads)
+    args.run_dir.mkdir(parents=True, exist_ok=True)
+
+    def log(line: str) -> None:
+        stamped = f"{time.strftime('%H:%M:%S')} {line}"
+        print(stamped, flush=True)
+        with open(args.run_dir / "log.txt", "a") as f:
+            f.write(stamped + "\n")
+
+    teacher = load_prior(args.teacher)
+    log(f"config {json.dumps(asdict(cfg))}")
+    if args.phase in ("all", "pairs"):
+        make_pairs(args.run_dir, teacher, cfg, log)
+    if args.phase in ("all", "train"):
+        train_student(args.run_dir, teacher, cfg, log)
+    if args.export:
+        attach_student(teacher, args.student or args.run_dir / "last.pt")
+        teacher.save(args.export)
+        log(f"wrote {args.export}")
+
+
+if __name__ == "__main__":
+    main()

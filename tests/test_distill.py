@@ -1,0 +1,97 @@
+"""Distillation of the sampler into a one-call student, on the tiny prior: pairs are cached and
+resumable, a few steps bring the student nearer the chain, training resumes to the same weights,
+and the student is a Prior's one-call decode (and DNO's)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+import torch
+
+from dno.optim.criteria import JointTarget
+from dno.optim.optimize import DNO, DNOConfig
+from dno.prior.diffusion import ddim_sample, ddim_timesteps
+from dno.prior.distill import (
+    PAIR_SEED,
+    DistillConfig,
+    attach_student,
+    latents,
+    load_pairs,
+    make_pairs,
+    train_student,
+    validation_error,
+)
+from dno.prior.prior import load_prior
+
+CFG = DistillConfig(pairs=12, pair_batch=4, lengths=(24, 32), val_chunks=1, teacher_steps=4, steps=12, batch=4,
+                    lr=2e-3, warmup=1, save_every=4, snapshot_every=6)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory, tiny_prior):
+    torch.set_num_threads(1)
+    run = tmp_path_factory.mktemp("student")
+    make_pairs(run, tiny_prior, CFG, log=lambda line: None)
+    return run
+
+
+def test_pairs_are_the_teachers_chain_and_resume(run_dir, tiny_prior):
+    chunks = sorted((run_dir / "pairs").glob("chunk_*.npz"))
+    assert [p.name for p in chunks] == ["chunk_0000.npz", "chunk_0001.npz", "chunk_0002.npz"]
+    pairs = load_pairs(run_dir, replace(CFG, target="chain"), range(1))
+    assert list(pairs) == [24] and pairs[24].z.shape == (4, 24, 263)
+    assert torch.equal(pairs[24].z, latents(PAIR_SEED, 4, 24))
+    with torch.no_grad():  # chunk 0's targets are the teacher's 4-step shift-2 chain on chunk 0's latents
+        chain = ddim_sample(tiny_prior.model, pairs[24].z, ddim_timesteps(4, shift=2.0))
+    torch.testing.assert_close(pairs[24].target.float(), chain, atol=2e-3, rtol=1e-2)
+    stamp = chunks[0].stat().st_mtime_ns
+    written = []
+    make_pairs(run_dir, tiny_prior, CFG, log=written.append)
+    assert written == [] and chunks[0].stat().st_mtime_ns == stamp  # nothing is made twice
+
+
+def test_steps_reduce_the_error_and_resume_to_the_same_weights(run_dir, tiny_prior, tmp_path):
+    train = load_pairs(run_dir, CFG, range(CFG.chunks - CFG.val_chunks))
+    before = validation_error(tiny_prior, tiny_prior.model, train, CFG)
+    whole = train_student(run_dir, tiny_prior, CFG, log=lambda line: None)
+    after = validation_error(tiny_prior, whole.student.eval(), train, CFG)
+    assert after["val_feat"] < 0.9 * before["val_feat"]
+    assert after["val_joint_cm"] < before["val_joint_cm"]
+
+    # the same run in two sittings: stopped at step 6, resumed from last.pt to step 12
+    split = tmp_path / "split"
+    (split / "pairs").mkdir(parents=True)
+    for chunk in (run_dir / "pairs").glob("chunk_*.npz"):
+        (split / "pairs" / chunk.name).write_bytes(chunk.read_bytes())
+    first = train_student(split, tiny_prior, replace(CFG, stop_at=6), log=lambda line: None)
+    assert first.step == 6 and (split / "student_00006.pt").exists()
+    resumed = train_student(split, tiny_prior, CFG, log=lambda line: None)
+    assert resumed.step == 12 and len(resumed.log) == 12
+    for a, b in zip(whole.ema.state_dict().values(), resumed.ema.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b)
+
+
+def test_the_student_decodes_in_one_call_and_dno_optimises_through_it(run_dir, tiny_prior, tmp_path):
+    prior = attach_student(replace(tiny_prior), run_dir / "student_00006.pt")
+    prior.save(tmp_path / "with_student.pt")
+    loaded = load_prior(tmp_path / "with_student.pt")
+    assert loaded.student is not None and loaded.student_t == 999
+    calls = {"student": 0, "teacher": 0}
+    loaded.student.register_forward_hook(lambda *a: calls.__setitem__("student", calls["student"] + 1))
+    loaded.model.register_forward_hook(lambda *a: calls.__setitem__("teacher", calls["teacher"] + 1))
+    z = latents(0, 2, 24)
+    x = loaded.decode(z, steps=10, student=True)
+    assert x.shape == (2, 24, 263) and calls == {"student": 1, "teacher": 0}
+    # fp16 weights in the file: the same map as the snapshot's to half precision
+    torch.testing.assert_close(x, prior.decode(z, student=True), atol=1e-5, rtol=1e-5)
+
+    with torch.no_grad():
+        start = loaded.to_joints(x).numpy()
+    target = JointTarget.at(24, [(12, 21, tuple(start[0, 12, 21] + [0.2, 0.0, 0.0]))])
+    dno = DNO(loaded, target, z[:1], DNOConfig(steps=5, warmup=0, student=True))
+    calls.update(student=0)
+    losses = [float(dno.step().terms["criterion"][0]) for _ in range(5)]
+    assert calls == {"student": 5, "teacher": 0} and losses[-1] < losses[0]
+    with pytest.raises(ValueError, match="no student"):
+        replace(tiny_prior).decode(z, student=True)
