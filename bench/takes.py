@@ -12,7 +12,8 @@ normalised quaternion interpolation). Figures:
   towards it, the body turned and moved on 2 s of the take), applied through `apply_edit`, written, read back: the right
   wrist's largest distance from its target (and the median), with apply_s and export_s;
 - long: the same open / edit / export on a 10-minute 120 fps take in a fresh process, with its
-  peak_rss_mb;
+  peak_rss_mb; native_30fps: the same on an unmodified Bandai take (30 fps: the 20 fps view falls
+  between its frames);
 - blender (if Blender runs): the 30 s take cut to 10 s and its unedited and edited exports
   imported by Blender's own importer: every bone head on every frame, source vs re-export
   (roundtrip_mm), and the edited wrist vs its target (edit_cm).
@@ -143,14 +144,22 @@ def measure(path: Path, out_dir: Path) -> dict:
     return {"file": str(path), "frames": take.num_frames, "fps": round(take.fps, 3), "joints": take.num_joints,
             "values_dtype": str(take.values.dtype), "open_s": round(open_s, 3), "write_s": round(write_s, 3),
             "roundtrip_mm": float(roundtrip_m * MM_PER_M),
-            "edit_in_source_rig_cm": round(float(wrist.max() * CM_PER_M), 4),
-            "edit_median_cm": round(float(np.median(wrist[start:start + 40]) * CM_PER_M), 4),
+            "edit_in_source_rig_cm": float(f"{wrist.max() * CM_PER_M:.3g}"),
+            "edit_median_cm": float(f"{np.median(wrist[start:start + 40]) * CM_PER_M:.3g}"),
             "apply_s": round(apply_s, 3), "export_s": round(export_s, 3)}
+
+
+def peak_rss_mb() -> float:
+    """This process' peak resident memory: VmHWM (ru_maxrss would carry the parent's over exec)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return round(int(line.split()[1]) / 1024, 1)
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
 
 
 def _measure_in_child(path: str, out_dir: str, queue) -> None:
     figures = measure(Path(path), Path(out_dir))
-    figures["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    figures["peak_rss_mb"] = peak_rss_mb()
     queue.put(figures)
 
 
@@ -191,7 +200,7 @@ def blender_check(blender: str, take_path: Path, out_dir: Path, seconds: float =
     edit_err = np.linalg.norm(edited[frames, hand] - target_blender, axis=-1) * take.metres_per_unit
     return {"frames": int(src.shape[0]), "bones": int(src.shape[1]), "blender_s": round(time.perf_counter() - t0, 1),
             "roundtrip_mm": float(np.abs(unedited - src).max() * take.metres_per_unit * MM_PER_M),
-            "edit_cm": round(float(edit_err.max() * CM_PER_M), 4)}
+            "edit_cm": float(f"{edit_err.max() * CM_PER_M:.3g}")}
 
 
 def main() -> None:
@@ -212,6 +221,7 @@ def main() -> None:
         results["build_s"] = round(time.perf_counter() - t0, 1)
         results["take_30s"] = measure_fresh(tmp / "take_30s_120fps.bvh", tmp)
         results["long"] = measure_fresh(tmp / "take_long_120fps.bvh", tmp)
+        results["native_30fps"] = measure_fresh(max(files[:40], key=lambda f: f.stat().st_size), tmp)
         for key in ("open_s", "roundtrip_mm", "edit_in_source_rig_cm", "export_s"):
             results[key] = results["take_30s"][key]
         results["peak_rss_mb"] = results["long"]["peak_rss_mb"]

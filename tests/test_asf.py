@@ -137,3 +137,23 @@ def test_real_hdm05_takes_open_map_and_write_back(tmp_path) -> None:
     write_take(tmp_path / "hdm.bvh", take)
     back = take_joints(read_take(tmp_path / "hdm.bvh"), view=view)
     assert np.abs(back - joints).max() * 1000 < 0.1  # mm
+
+
+def test_an_amc_take_writes_back_as_amc_for_its_asf(tmp_path) -> None:
+    take = read_take(_write(tmp_path))
+    write_take(tmp_path / "again_120.amc", take)
+    text = (tmp_path / "again_120.amc").read_text()
+    assert "lfemur 90.000000 0.000000 0.000000" in text and "ltibia 90.000000" in text
+    again = read_take(tmp_path / "again_120.amc", asf=tmp_path / "test.asf")
+    np.testing.assert_allclose(again.global_transforms()[0], take.global_transforms()[0], atol=1e-5)
+
+
+def test_real_hdm05_amc_round_trips_through_amc(tmp_path) -> None:
+    takes = sorted(HDM.glob("HDM_bd_*_120.amc.gz"))
+    if not takes:
+        pytest.skip(f"{HDM} not found (the shared mocap folder beside the repo)")
+    take = read_take(takes[0])
+    write_take(tmp_path / "HDM_bd_again_120.amc.gz", take)
+    again = read_take(tmp_path / "HDM_bd_again_120.amc.gz", asf=take.meta["asf"])
+    assert again.names == take.names and again.num_frames == take.num_frames
+    assert np.abs(take_joints(again) - take_joints(take)).max() * 1000 < 0.1  # mm

@@ -153,3 +153,10 @@ def test_take_is_immutable_and_states_its_rate(tmp_path) -> None:
     assert take.fps == pytest.approx(30) and take.duration_s == pytest.approx(1.0)
     with pytest.raises(AttributeError):
         take.frame_time = 1.0  # type: ignore[misc]
+
+
+def test_a_takes_arrays_cannot_be_written(tmp_path) -> None:
+    write_rig(tmp_path / "a.bvh", "smpl", frames=3)
+    take = read_take(tmp_path / "a.bvh")
+    with pytest.raises(ValueError, match="read-only"):
+        take.values[0, 0] = 1.0

@@ -252,4 +252,43 @@ def read_amc_take(path: str | Path, asf: str | Path | None = None, unit: str | f
         metres = UNITS[unit] if isinstance(unit, str) and unit in UNITS else float(unit)
     return Take(tuple(order), parents, offsets, tuple(channels), end_sites, 1.0 / fps,
                 compact(np.concatenate(blocks, axis=1), 6), metres, "cmu" if skeleton.length_unit == 0.45 else "given",
-                6, str(path), "amc", {"asf": str(asf_path)})
+                6, str(path), "amc", {"asf": str(asf_path), "amc_bones": tuple(dofs)})
+
+
+def write_amc(path: str | Path, take: Take) -> None:
+    """Write an AMC take (read by `read_amc_take`) back as AMC for its ASF (`take.meta["asf"]`): each
+    bone's DOF values from its local rotation, M = C^T R C, in the bones' original order. A bone with
+    fewer than three rotation DOFs keeps the part of an edit it can express (exact when unedited)."""
+    if take.kind != "amc" or "asf" not in take.meta:
+        raise TakeError(f"{take.source}: only a take read from AMC can be written as AMC; write .bvh instead")
+    asf_path = Path(str(take.meta["asf"]))
+    skeleton = parse_asf(_read_text(asf_path), str(asf_path))
+    from dno.motion.bvh import channel_starts, local_rotations
+
+    rows, starts = take.rows(), channel_starts(take.channels)
+    columns = []
+    for b in take.meta.get("amc_bones", take.names):
+        bone, j = skeleton.bones[b], take.names.index(b)
+        rot = [d for d in bone.dofs if d[0] == "r"]
+        if rot:
+            local = local_rotations(take.channels, rows, [j])[:, 0]
+            m = np.einsum("ji,fjk,kl->fil", bone.axis, local, bone.axis)
+            order = "".join(d[1] for d in rot) + "".join(a for a in "xyz" if f"r{a}" not in rot)
+            angles = Rotation.from_matrix(m).as_euler(order, degrees=skeleton.degrees)[:, : len(rot)]
+        out = []
+        for d in bone.dofs:
+            if d[0] == "t":
+                out.append(rows[:, starts[j] + take.channels[j].index(f"{d[1].upper()}position")])
+            elif d[0] == "r":
+                out.append(angles[:, rot.index(d)])
+            else:
+                out.append(np.zeros(take.num_frames))
+        columns.append((b, np.stack(out, axis=1)))
+    lines = ["#!OML:ASF " + asf_path.name, ":FULLY-SPECIFIED", ":DEGREES" if skeleton.degrees else ":RADIANS"]
+    for f in range(take.num_frames):
+        lines.append(str(f + 1))
+        lines += [b + " " + " ".join(f"{v:.6f}" for v in vals[f]) for b, vals in columns]
+    path = Path(path)
+    opener = gzip.open if path.suffix == ".gz" else open
+    with opener(path, "wt") as fh:
+        fh.write("\n".join(lines) + "\n")

@@ -6,7 +6,6 @@ what these write back to the written precision. Files ending in .gz are gzip-com
 from __future__ import annotations
 
 import gzip
-import io
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -73,12 +72,11 @@ def write_channels(path: str | Path, names: Sequence[str], parents: Sequence[int
     lines, order = hierarchy_lines(names, parents, np.asarray(offsets, np.float64), channels, end_sites, decimals)
     columns = np.concatenate([np.arange(starts[j], starts[j + 1]) for j in order]).astype(int)
     lines += ["MOTION", f"Frames: {len(values)}", f"Frame Time: {frame_time:.8f}"]
-    buf = io.StringIO()
-    np.savetxt(buf, values[:, columns], fmt=f"%.{decimals}f")
     path = Path(path)
     opener = gzip.open if path.suffix == ".gz" else open
-    with opener(path, "wt") as f:
-        f.write("\n".join(lines) + "\n" + buf.getvalue())
+    with opener(path, "wt") as f:  # rows straight to the file: a 10-minute take is ~100 MB of text
+        f.write("\n".join(lines) + "\n")
+        np.savetxt(f, values[:, columns], fmt=f"%.{decimals}f")
 
 
 def euler_degrees(rotations: np.ndarray, order: str) -> np.ndarray:

@@ -60,6 +60,10 @@ class Take:
     kind: str = "bvh"
     meta: Mapping[str, object] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        for array in (self.values, self.offsets, *self.end_sites.values()):
+            array.flags.writeable = False  # a take is never rewritten: edits make a new one
+
     @property
     def num_frames(self) -> int:
         return int(self.values.shape[0])
@@ -173,7 +177,12 @@ def read_take(path: str | Path, *, unit: str | float | None = None, asf: str | P
 def write_take(path: str | Path, take: Take) -> None:
     """Write `take` as BVH in its own hierarchy, names, OFFSETs, channel order, units, frame time and
     precision (gzip-compressed if `path` ends in .gz). A take read from BVH and written unedited
-    gives back its file's values to the file's precision."""
+    gives back its file's values to the file's precision. A take read from AMC writes as AMC to a
+    path ending in .amc / .amc.gz (`dno.motion.asf.write_amc`), as its BVH equivalent otherwise."""
+    if Path(path).name.lower().endswith((".amc", ".amc.gz")):
+        from dno.motion.asf import write_amc
+
+        return write_amc(path, take)
     write_channels(path, take.names, take.parents, take.offsets, take.channels, take.end_sites,
                    take.rows(), take.frame_time, take.decimals)
 
