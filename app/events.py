@@ -135,6 +135,39 @@ def drag(start: tuple[float, float], end: tuple[float, float], steps: int = 6, b
     return frames
 
 
+_SHIFTED = dict(zip('!@#$%^&*()_+:"<>?{}|~', "1234567890-=;',./[]\\`", strict=True))  # a US keyboard's Shift row
+_PUNCTUATION = {" ": "space", "'": "apostrophe", ",": "comma", "-": "minus", ".": "period", "/": "slash",
+                ";": "semicolon", "=": "equal", "[": "left_bracket", "\\": "backslash", "]": "right_bracket",
+                "`": "grave_accent"}
+
+
+def key_of(char: str) -> tuple[imgui.Key, bool]:
+    """The key a US keyboard types `char` with, and whether Shift is held for it."""
+    shift = char.isupper() or char in _SHIFTED
+    base = _SHIFTED.get(char, char.lower())
+    if base.isalpha():
+        return getattr(imgui.Key, base), shift
+    if base.isdigit():
+        return getattr(imgui.Key, f"_{base}"), shift
+    return getattr(imgui.Key, _PUNCTUATION[base]), shift
+
+
+def type_text(text: str) -> list[list[Event]]:
+    """Frames of typing `text` as a window delivers it: per character its key goes down together with
+    the character (glfw's key callback, then its char callback), then the key goes up; Shift around
+    capitals and shifted symbols. "\\n" presses Enter."""
+    frames: list[list[Event]] = []
+    for char in text:
+        if char == "\n":
+            frames += [[Key(imgui.Key.enter, True)], [Key(imgui.Key.enter, False)]]
+            continue
+        key, shift = key_of(char)
+        down = [Key(imgui.Key.left_shift, True)] if shift else []
+        up = [Key(imgui.Key.left_shift, False)] if shift else []
+        frames += [down + [Key(key, True), Text(char)], [Key(key, False)] + up]
+    return frames
+
+
 def chord(*keys: imgui.Key) -> list[list[Event]]:
     """Frames pressing `keys` in order (modifiers first), then releasing them in reverse."""
     return [[Key(k, True) for k in keys], [Key(k, False) for k in reversed(keys)]]

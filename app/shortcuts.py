@@ -123,17 +123,34 @@ ACTIONS: dict[str, Callable[[AppState], None]] = {
 }
 
 
-def pressed() -> list[str]:
-    """Actions whose keys went down this frame (modifiers must match exactly)."""
+KEY_PANELS = ("Viewport", "Timeline")  # the panels whose focus gives plain keys to the shortcuts
+
+
+def pressed(plain: bool = True) -> list[str]:
+    """Actions whose keys went down this frame (modifiers must match exactly); Ctrl chords only
+    unless `plain`."""
     io = imgui.get_io()
     return [b.action for b in BINDINGS
-            if b.ctrl == io.key_ctrl and b.shift == io.key_shift and not io.key_alt
+            if b.ctrl == io.key_ctrl and b.shift == io.key_shift and not io.key_alt and (plain or b.ctrl)
             and imgui.is_key_pressed(b.key, b.repeat)]
 
 
+def keyboard_owner(state: AppState) -> str:
+    """Who gets this frame's keys: "text" while a text field is being typed into or a modal dialog is
+    open (no shortcut fires), "panel" when the Viewport or Timeline has focus (every shortcut),
+    "other" elsewhere (only Ctrl chords: undo, redo, open, save; none while the Console has focus)."""
+    io = imgui.get_io()
+    if io.want_text_input or imgui.internal.get_top_most_popup_modal() is not None:
+        return "text"
+    if state.focused in KEY_PANELS:
+        return "panel"
+    return "text" if state.focused == "Console" else "other"
+
+
 def handle(state: AppState) -> None:
-    """Run this frame's shortcuts, unless a text field has the keyboard."""
-    if imgui.get_io().want_text_input:
+    """Run this frame's shortcuts for the panel that has the keyboard (see keyboard_owner)."""
+    owner = keyboard_owner(state)
+    if owner == "text":
         return
-    for action in pressed():
+    for action in pressed(plain=owner == "panel"):
         ACTIONS[action](state)

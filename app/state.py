@@ -139,6 +139,8 @@ class AppState:
     draft_obstacle: tuple[tuple[float, float], float] | None = None  # ((x, z), radius) being sized
     panels: dict[str, object] = field(default_factory=dict)  # each panel's own form values, by panel
     requests: set[str] = field(default_factory=set)  # UI requests from shortcuts ("open", "save")
+    focused: str | None = None  # the panel with keyboard focus this frame (set while the panels draw)
+    rects: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)  # app.panels.common.record
     quit: bool = False
     failed: bool = False  # whether the last `act` was refused
     _seen: int = -1

@@ -28,6 +28,7 @@ DRAG_SEND_S = 1 / 30  # at most this often a new drag target: each one costs the
 MIN_OBSTACLE_M = 0.1
 DEFAULT_OBSTACLE_M = 0.3
 OBSTACLE_HEIGHT_M = 1.0
+GROUND_REACH_M = 20.0  # an obstacle-tool press on ground farther than this from the view centre orbits
 
 
 @dataclass(frozen=True)
@@ -109,6 +110,7 @@ class ObstacleGesture:
     cid: str | None = None  # an existing obstacle being moved
     offset: tuple[float, float] = (0.0, 0.0)
     moved: bool = False
+    keep_tool: bool = False  # Shift was held: the obstacle tool stays on for the next one
 
 
 Gesture = Orbit | Pan | JointDrag | PathStroke | ObstacleGesture
@@ -147,13 +149,13 @@ class ViewportController:
     def _press_left(self, p: Pointer, state: AppState) -> Gesture | None:
         if p.alt:
             return Orbit(LEFT)
+        if state.tool == "obstacle":  # before Shift: Shift+click places one and keeps the tool
+            return self._press_obstacle(p, state)
         if p.shift:
             return Pan(LEFT)
         if state.tool == "path":
             hit = _ground(state, p)
             return PathStroke([hit] if hit is not None else [])
-        if state.tool == "obstacle":
-            return self._press_obstacle(p, state)
         if state.hovered is not None and state.pose is not None:
             return self._press_joint(p, state, state.hovered)
         return Orbit(LEFT, on_empty=True)
@@ -167,15 +169,17 @@ class ViewportController:
         state.act("grab", state.session.grab, joint, state.frame, _hold(state, state.frame))
         return JointDrag(joint, state.frame, anchor, offset, last=(p.u, p.v))
 
-    def _press_obstacle(self, p: Pointer, state: AppState) -> ObstacleGesture | None:
+    def _press_obstacle(self, p: Pointer, state: AppState) -> ObstacleGesture | Orbit:
+        """On an obstacle: move it; on the ground: place one (drag to size it); above the horizon: orbit."""
         hit = _ground(state, p)
-        if hit is None:
-            return None
+        target = state.camera.target
+        if hit is None or math.dist(hit, (target[0], target[2])) > GROUND_REACH_M:
+            return Orbit(LEFT, on_empty=True)
         for cid, centre, radius in obstacles(state):
             if math.dist(hit, centre) <= radius:
                 return ObstacleGesture(centre, radius, cid, (centre[0] - hit[0], centre[1] - hit[1]))
         state.draft_obstacle = (hit, MIN_OBSTACLE_M)
-        return ObstacleGesture(hit, MIN_OBSTACLE_M)
+        return ObstacleGesture(hit, MIN_OBSTACLE_M, keep_tool=p.shift)
 
     # --- a button held ------------------------------------------------------------------------
 
@@ -243,6 +247,8 @@ class ViewportController:
             state.draft_obstacle = None
             radius = g.radius if g.moved else DEFAULT_OBSTACLE_M
             state.act("add obstacle", state.session.add_obstacle, g.centre, radius)
+            if not g.keep_tool:
+                state.tool = "drag"  # one obstacle per click: a later drag is not another obstacle
 
 
 # ---- helpers ------------------------------------------------------------------------------------

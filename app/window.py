@@ -18,13 +18,16 @@ import imgui_bundle  # noqa: F401 — loads the glfw library imgui_bundle ships 
 
 from app import events as ev
 from app.host import Host
-from app.recent import config_dir
+from app.recent import Prefs, config_dir
 
 log = logging.getLogger(__name__)
 # (studio, frame number) -> extra events, or None to quit; an optional .after(studio, screen) runs after
 # every drawn frame, before the buffers swap (for screenshots).
 Driver = Callable[[object, int], list | None]
 FRAME_S = 1 / 60
+DEFAULT_SIZE = (1600, 900)  # logical px, before fitting the screen
+SCREEN_SHARE = 0.9  # the window opens at most this share of the monitor's work area
+MIN_SIZE = (640, 400)
 
 
 class WindowUnavailable(RuntimeError):
@@ -35,6 +38,28 @@ def display_available() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+def fit_size(wanted: tuple[int, int], workarea: tuple[int, int, int, int], scale: float = 1.0) -> tuple[int, int]:
+    """The window size to open: `wanted` (logical px), at most SCREEN_SHARE of the monitor's work
+    area (x, y, w, h in screen px; `scale` screen px per logical px), at least MIN_SIZE if the screen has it."""
+    limit = (SCREEN_SHARE * workarea[2] / scale, SCREEN_SHARE * workarea[3] / scale)
+    fitted = (int(max(min(want, lim), min(low, lim))) for want, lim, low in zip(wanted, limit, MIN_SIZE, strict=True))
+    return tuple(fitted)
+
+
+def _place(size: tuple[int, int]) -> tuple[tuple[int, int], tuple[int, int] | None]:
+    """(size fitted to the primary monitor's work area, the top-left corner that centres it there)."""
+    import glfw
+
+    monitor = glfw.get_primary_monitor()
+    if not monitor:
+        return size, None
+    area = glfw.get_monitor_workarea(monitor)
+    scale = max(glfw.get_monitor_content_scale(monitor)) or 1.0
+    fitted = fit_size(size, area, scale)
+    corner = (int(area[0] + (area[2] - fitted[0] * scale) / 2), int(area[1] + (area[3] - fitted[1] * scale) / 2))
+    return fitted, corner
+
+
 def _open_window(title: str, size: tuple[int, int]):
     import glfw
 
@@ -42,6 +67,7 @@ def _open_window(title: str, size: tuple[int, int]):
         raise WindowUnavailable("no display: neither DISPLAY nor WAYLAND_DISPLAY is set")
     if not glfw.init():
         raise WindowUnavailable("glfw could not initialise (is the display reachable?)")
+    size, corner = _place(size)
     glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 3)
     glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
     glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
@@ -52,6 +78,8 @@ def _open_window(title: str, size: tuple[int, int]):
     if not window:
         glfw.terminate()
         raise WindowUnavailable("glfw could not create an OpenGL 3.3 core window")
+    if corner is not None:
+        glfw.set_window_pos(window, *corner)
     glfw.make_context_current(window)
     glfw.swap_interval(1)
     return window
@@ -74,15 +102,19 @@ def _attach(window, queue: list) -> None:
     glfw.set_window_focus_callback(window, lambda _w, f: queue.append(ev.Focus(bool(f))))
 
 
-def run(host: Host, size: tuple[int, int] = (1600, 900), title: str = "DNO Studio", driver: Driver | None = None,
+def run(host: Host, size: tuple[int, int] | None = None, title: str = "DNO Studio", driver: Driver | None = None,
         ini_path: Path | None = None) -> int:
-    """Open the window and run the editor until it is closed. Raises WindowUnavailable."""
+    """Open the window and run the editor until it is closed. Raises WindowUnavailable.
+
+    size: logical px (default: the size it had when last closed, else DEFAULT_SIZE); the window
+    opens at most at SCREEN_SHARE of the monitor's work area either way."""
     import glfw
     import moderngl
 
     from app.studio import Studio
 
-    window = _open_window(title, size)
+    prefs = Prefs()
+    window = _open_window(title, size or prefs.window_size() or DEFAULT_SIZE)
     try:
         ctx = moderngl.create_context(require=330)
         # Fonts and sizes scale by the monitor's content scale, except what the framebuffer scale
@@ -97,6 +129,9 @@ def run(host: Host, size: tuple[int, int] = (1600, 900), title: str = "DNO Studi
         _attach(window, queue)
         glfw.set_window_refresh_callback(window, lambda _w: studio.canvas.invalidate())  # exposed: draw again
         _loop(window, ctx, studio, queue, driver)
+        w, h = glfw.get_window_size(window)
+        if w > 0 and h > 0:  # not minimised
+            prefs.set("window", [w, h])
         studio.release()
     finally:
         host.close()

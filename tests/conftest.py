@@ -130,3 +130,39 @@ def project_paths(tmp_path, monkeypatch) -> ProjectPaths:
     monkeypatch.setenv("DNO_STUDIO_AUTOSAVE", str(paths.autosave))
     monkeypatch.setenv("DNO_STUDIO_CONFIG", str(paths.config))
     return paths
+
+
+@pytest.fixture(scope="module")
+def headless_gl():
+    """A headless OpenGL context for the module's editor UI tests (skips them without EGL)."""
+    from render import HeadlessUnavailable, create_headless_context
+
+    try:
+        ctx = create_headless_context()
+    except HeadlessUnavailable as e:
+        pytest.skip(f"no headless OpenGL: {e}")
+    yield ctx
+    ctx.release()
+
+
+@pytest.fixture
+def studio_of(headless_gl, project_paths, tiny_session):
+    """`studio_of(size=(1100, 640), frames=40)`: the whole editor UI headless (app.headless.HeadlessStudio)
+    on a new tiny session showing the seed-1 default motion of `frames` frames, settled. Released at
+    teardown; recent files and the editor's config go to project_paths."""
+    from app.headless import HeadlessStudio
+    from app.host import DefaultMotion, Host
+
+    made = []
+
+    def make(size: tuple[int, int] = (1100, 640), frames: int = 40):
+        session = tiny_session()
+        host = Host.ready(session, default=DefaultMotion(seed=1, frames=frames, content=None))
+        studio = HeadlessStudio(host, size, ctx=headless_gl)
+        made.append(studio)
+        studio.settle()
+        return studio
+
+    yield make
+    for studio in made:
+        studio.release()

@@ -15,32 +15,21 @@ from app.demo import drag_joint, ground_stroke, place_obstacle
 from app.headless import HeadlessStudio
 from app.host import DefaultMotion, Host
 from app.panels import files
-from render import HeadlessUnavailable, Palette, create_headless_context
+from render import Palette
 
 F = 40
 SIZE = (1100, 640)
 K = imgui.Key
 
 
-@pytest.fixture(scope="module")
-def gl():
-    try:
-        ctx = create_headless_context()
-    except HeadlessUnavailable as e:
-        pytest.skip(f"no headless OpenGL: {e}")
-    yield ctx
-    ctx.release()
+@pytest.fixture
+def gl(headless_gl):
+    return headless_gl
 
 
 @pytest.fixture
-def hs(gl, project_paths, tiny_session):
-    session = tiny_session()  # recent files and autosaves go to project_paths, under tmp_path
-    host = Host.ready(session, default=DefaultMotion(seed=1, frames=F, content=None))
-    studio = HeadlessStudio(host, SIZE, ctx=gl)
-    studio.settle()
-    yield studio
-    studio.release()
-    session.close()
+def hs(studio_of):
+    return studio_of(SIZE, F)
 
 
 def constraint(hs: HeadlessStudio, cid: str):
@@ -188,18 +177,6 @@ def test_console_code_runs_in_the_session_namespace(hs):
     console.submit("1/0")
     console.wait_idle()
     assert "ZeroDivisionError" in console.lines[-1].text
-
-
-def test_typing_in_the_console_panel_is_not_a_shortcut(hs):
-    imgui.set_current_context(hs.studio.imgui_ctx)
-    imgui.set_window_focus("Console")
-    hs.frame()
-    hs.studio.console_panel._refocus = True  # as after a submission: the input line has the keyboard
-    hs.play([], then=2)
-    hs.play([[ev.Text("x = 1 + 2")], [ev.Key(K.enter, True)], [ev.Key(K.enter, False)], [ev.Text(" ")]])
-    assert hs.studio.console.wait_idle()
-    assert hs.studio.console.namespace.get("x") == 3
-    assert not hs.state.playing  # the typed space went to the text field, not to play / pause
 
 
 def test_errors_are_messages_not_crashes(hs, monkeypatch):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -152,6 +153,8 @@ def test_the_obstacle_tool_sizes_by_dragging_and_moves_an_existing_one():
     run(ViewportController(), state, frames([a, b]))
     name, (centre, radius), _ = rec.calls[-1]
     assert name == "add_obstacle" and np.allclose(centre, (1.0, 0.5), atol=1e-6) and radius == pytest.approx(0.4)
+    assert state.tool == "drag"  # one obstacle per click
+    state.tool = "obstacle"
 
     @dataclass(frozen=True)
     class Obs:
@@ -166,6 +169,20 @@ def test_the_obstacle_tool_sizes_by_dragging_and_moves_an_existing_one():
     run(ViewportController(), state, frames([a, c]))
     name, (cid, centre), _ = rec.calls[-1]
     assert name == "move_obstacle" and cid == "obstacle:1" and np.allclose(centre, (1.6, 0.9), atol=1e-6)
+
+
+def test_the_obstacle_tool_orbits_above_the_horizon_and_shift_keeps_it():
+    state, rec = make_state()
+    state.tool = "obstacle"
+    sky = state.camera.project(np.array([0.0, 3.0, -30.0]), SIZE)[:2]  # far behind the character, up in the air
+    yaw = state.camera.yaw
+    run(ViewportController(), state, frames([sky, (sky[0] + 40, sky[1])]))
+    assert state.camera.yaw != yaw and rec.calls == [] and state.tool == "obstacle"
+    a = state.camera.project(np.array([1.0, 0.0, 0.5]), SIZE)[:2]
+    run(ViewportController(), state, frames([a, a], shift=True))
+    assert rec.calls[-1][0] == "add_obstacle" and state.tool == "obstacle"
+    run(ViewportController(), state, frames([a, a]))
+    assert len(rec.calls) == 2 and state.tool == "drag"
 
 
 def test_resample_is_even_in_arc_length():
@@ -219,3 +236,26 @@ def test_the_canvas_redraws_only_where_draw_lists_changed():
     big = (4, (0, 0, 90, 90))
     assert damage([a, b], [big, b], size) == [(0, 0, 100, 100)]  # most of the screen: one full redraw
     assert sorted(merge([(0, 0, 5, 5), (4, 4, 5, 5), (20, 20, 1, 1)])) == [(0, 0, 9, 9), (20, 20, 1, 1)]
+
+
+def test_the_window_opens_at_most_at_ninety_percent_of_the_work_area():
+    from app.window import fit_size
+
+    assert fit_size((1600, 900), (0, 0, 1280, 720)) == (1152, 648)
+    assert fit_size((1600, 900), (0, 30, 3840, 2130), scale=2.0) == (1600, 900)  # 1728x958 logical px fit
+    assert fit_size((1000, 600), (0, 0, 1920, 1080)) == (1000, 600)
+    assert fit_size((200, 100), (0, 0, 1920, 1080)) == (640, 400)  # at least MIN_SIZE where the screen has it
+
+
+def test_prefs_remember_the_window_size_and_the_dialog_folder(tmp_path):
+    from app.recent import Prefs
+
+    prefs = Prefs(tmp_path / "cfg" / "editor.json")
+    assert prefs.window_size() is None and prefs.folder() == Path.home()
+    prefs.set("window", [1200, 700])
+    prefs.set("folder", str(tmp_path))
+    again = Prefs(tmp_path / "cfg" / "editor.json")
+    assert again.window_size() == (1200, 700) and again.folder() == tmp_path
+    again.set("window", [5, 5])  # nonsense is ignored
+    (tmp_path / "cfg" / "editor.json").write_text("{broken")
+    assert Prefs(tmp_path / "cfg" / "editor.json").window_size() is None

@@ -30,11 +30,60 @@ def window(state: AppState, name: str, body: Callable[[AppState], None], flags: 
         if focus:
             imgui.set_next_window_focus()
         visible, _ = imgui.begin(name, None, flags)
+        record_window(state, f"panel {name}")
+        if imgui.is_window_focused(imgui.FocusedFlags_.root_and_child_windows):
+            state.focused = name  # the shortcuts ask (app.shortcuts.keyboard_owner)
         if visible:
             body(state)
         imgui.end()
 
     guarded(state, f"the {name.split('#')[0]} panel", run)
+
+
+Rect = tuple[float, float, float, float]  # (x0, y0, x1, y1) in window coordinates (logical px)
+
+
+def record(state: AppState, name: str) -> Rect:
+    """Remember where the last item was drawn this frame under `name` (the layout test checks that
+    everything fits; tests click on what they find there). Returns its rectangle."""
+    lo, hi = imgui.get_item_rect_min(), imgui.get_item_rect_max()
+    state.rects[name] = (lo.x, lo.y, hi.x, hi.y)
+    return state.rects[name]
+
+
+def record_window(state: AppState, name: str) -> None:
+    """Remember the current window's rectangle under `name`."""
+    pos, size = imgui.get_window_pos(), imgui.get_window_size()
+    state.rects[name] = (pos.x, pos.y, pos.x + size.x, pos.y + size.y)
+
+
+def label_width(label: str) -> float:
+    """The width of a label's visible text (what precedes "##")."""
+    return imgui.calc_text_size(label, None, True).x
+
+
+def button_width(label: str) -> float:
+    return label_width(label) + 2 * imgui.get_style().frame_padding.x
+
+
+def checkbox_width(label: str) -> float:
+    return imgui.get_frame_height() + imgui.get_style().item_inner_spacing.x + label_width(label)
+
+
+class Row:
+    """Items side by side while they fit the window's width; an item that would not fit starts the
+    next line (a toolbar wraps instead of losing its last buttons off the edge)."""
+
+    def __init__(self) -> None:
+        self.first = True
+
+    def next(self, width: float, spacing: float = -1.0) -> None:
+        """Call before an item `width` logical pixels wide."""
+        if not self.first:
+            imgui.same_line(0.0, spacing)
+            if imgui.get_content_region_avail().x < width:
+                imgui.new_line()
+        self.first = False
 
 
 def tip(text: str) -> None:

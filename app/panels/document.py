@@ -5,7 +5,7 @@ from __future__ import annotations
 from imgui_bundle import imgui
 
 from app import theme
-from app.panels.common import heading, tip
+from app.panels.common import heading, record, tip
 from app.shortcuts import shortcut, toggle_pin
 from app.state import AppState
 
@@ -76,7 +76,10 @@ def _constraint_row(state: AppState, c) -> None:
     tip("Enable / disable (enabling optimises for it)")
     imgui.table_next_column()
     rgba = theme.KIND_COLOURS.get(c.kind, theme.MUTED)
+    imgui.push_text_wrap_pos(0.0)  # wrap at the column's edge: a narrow panel shows the whole label
     imgui.text_colored(imgui.ImVec4(*rgba) if c.enabled else imgui.ImVec4(*theme.MUTED), c.label)
+    imgui.pop_text_wrap_pos()
+    record(state, f"constraint {c.id}")
     tip(c.id)
     imgui.table_next_column()
     imgui.set_next_item_width(52 * imgui.get_font_size() / 13)

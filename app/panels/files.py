@@ -10,6 +10,7 @@ from pathlib import Path
 from imgui_bundle import imgui
 
 from app.exports import VideoExport, export_png
+from app.panels.common import record
 from app.state import AppState
 
 MOTION_EXTS = (".bvh", ".bvh.gz", ".npy")
@@ -88,6 +89,7 @@ def draw(studio) -> None:
     imgui.end_child()
     imgui.set_next_item_width(-1)
     entered, dlg.name = imgui.input_text("##name", dlg.name, imgui.InputTextFlags_.enter_returns_true)
+    record(state, "dialog name")
     ok = imgui.button("Save" if saving else "Open", (120, 0)) or entered
     imgui.same_line()
     if imgui.button("Cancel", (120, 0)) or imgui.is_key_pressed(imgui.Key.escape):

@@ -32,6 +32,8 @@ def default_layout(dock_id: int, size: tuple[float, float]) -> None:
 
 def draw(studio, first: bool) -> None:
     state = studio.state
+    state.focused = None
+    state.rects.clear()
     guarded(state, "the menu bar", lambda: menus.main_menu(studio))
     dock_id = imgui.get_id(DOCK)
     viewport = imgui.get_main_viewport()
@@ -47,6 +49,8 @@ def draw(studio, first: bool) -> None:
     window(state, "History", document.history, focus=studio.frames == 1 and studio.first_layout)
     window(state, "Tasks", tasks.draw)
     window(state, "Optimizer", optimizer.draw, focus=first)
+    if studio.frames == 1:  # after the tab groups got their front tabs: the keys go to the viewport
+        imgui.set_window_focus("Viewport")
     guarded(state, "the file dialog", lambda: files.draw(studio))
     guarded(state, "the recovery offer", lambda: menus.recovery(studio))
     guarded(state, "the shortcuts help", lambda: menus.help_window(state))

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 from imgui_bundle import imgui
 
-from app.panels.common import heading, tip
+from app.panels.common import heading, record, tip
 from app.panels.document import go_to
 from app.state import AppState
 
@@ -60,6 +60,7 @@ def draw(state: AppState) -> None:
     busy = state.snap is not None and state.snap.busy
     imgui.push_item_width(-90)
     _, f.seed = imgui.input_int("Seed", f.seed)
+    record(state, "tasks seed")
     _, f.count = imgui.slider_int("Seeds", f.count, 1, 6)
     tip("Run the task for this many consecutive seeds and choose among the results")
     imgui.pop_item_width()
@@ -107,6 +108,7 @@ def others(state: AppState, f: TaskForm) -> None:
     imgui.set_next_item_width(-90)
     _, f.blend_file = imgui.input_text_with_hint("##blendfile", "motion file to blend with (.bvh / .npy)",
                                                  f.blend_file)
+    record(state, "tasks blend file")
     imgui.set_next_item_width(-90)
     _, f.blend_window = imgui.slider_int("Window", f.blend_window, 2, 40)
     imgui.begin_disabled(not f.blend_file.strip())

@@ -6,7 +6,7 @@ from __future__ import annotations
 from imgui_bundle import imgui
 
 from app import theme
-from app.panels.common import tip
+from app.panels.common import Row, button_width, checkbox_width, label_width, record, tip
 from app.shortcuts import shortcut, toggle_play
 from app.state import AppState
 
@@ -19,59 +19,61 @@ def draw(state: AppState) -> None:
     strip(state)
 
 
+STEP_BUTTONS = (("|<", "First frame (of the range) [Home]"), ("<", "Previous frame [Left]"),
+                ("Play", ""), (">", "Next frame [Right]"), (">|", "Last frame (of the range) [End]"))
+PLAY_PX = 62.0  # "Play" and "Pause" share one width, so the row does not jump
+
+
 def transport(state: AppState) -> None:
-    n = state.frames
+    """Transport, loop, speed, the frame counter and the range; wraps when the panel is narrow."""
+    n, row = state.frames, Row()
     imgui.begin_disabled(n < 2)
-    if imgui.button("|<"):
-        state.playing = False
-        state.set_frame(state.edit_frames()[0])
-    tip("First frame (of the range) [Home]")
-    imgui.same_line()
-    if imgui.button("<"):
-        state.playing = False
-        state.set_frame(state.frame - 1)
-    tip("Previous frame [Left]")
-    imgui.same_line()
-    if imgui.button("Pause" if state.playing else "Play", (62, 0)):
-        toggle_play(state)
-    tip(f"Play / pause [{shortcut('play')}]")
-    imgui.same_line()
-    if imgui.button(">"):
-        state.playing = False
-        state.set_frame(state.frame + 1)
-    tip("Next frame [Right]")
-    imgui.same_line()
-    if imgui.button(">|"):
-        state.playing = False
-        state.set_frame(state.edit_frames()[1])
-    tip("Last frame (of the range) [End]")
+    for label, hint in STEP_BUTTONS:
+        row.next(PLAY_PX if label == "Play" else button_width(label))
+        if label == "Play":
+            if imgui.button("Pause" if state.playing else "Play", (PLAY_PX, 0)):
+                toggle_play(state)
+            hint = f"Play / pause [{shortcut('play')}]"
+        elif imgui.button(label):
+            state.playing = False
+            first, last = state.edit_frames()
+            state.set_frame({"|<": first, "<": state.frame - 1, ">": state.frame + 1, ">|": last}[label])
+        record(state, f"timeline {label}")
+        tip(hint)
     imgui.end_disabled()
-    imgui.same_line(0, 16)
+    row.next(checkbox_width("Loop"), 16.0)
     _, state.loop = imgui.checkbox("Loop", state.loop)
-    imgui.same_line()
+    record(state, "timeline Loop")
+    row.next(110 + imgui.get_style().item_inner_spacing.x + label_width("Speed"))
     imgui.set_next_item_width(110)
     _, state.speed = imgui.slider_float("Speed", state.speed, 0.1, 2.0, "%.2fx")
-    imgui.same_line(0, 16)
-    imgui.text(f"Frame {state.frame:3d} / {max(n - 1, 0)}   {state.seconds:5.2f} s")
-    imgui.same_line(0, 16)
-    range_controls(state)
+    record(state, "timeline Speed")
+    counter = f"Frame {state.frame:3d} / {max(n - 1, 0)}   {state.seconds:5.2f} s"
+    row.next(label_width(counter), 16.0)
+    imgui.text(counter)
+    record(state, "timeline counter")
+    range_controls(state, row)
 
 
-def range_controls(state: AppState) -> None:
+def range_controls(state: AppState, row: Row) -> None:
     n = state.frames
     a, b = state.range if state.range is not None else (0, max(n - 1, 0))
+    row.next(150 + imgui.get_style().item_inner_spacing.x + label_width("Range"), 16.0)
     imgui.set_next_item_width(150)
     changed, a, b = imgui.drag_int_range2("Range", a, b, 0.5, 0, max(n - 1, 0))
     if changed and n:
         state.range = (min(a, b), max(a, b))
+    record(state, "timeline Range")
     tip("The frames a root path covers (and drags or pins hold over, if enabled). Shift+drag on the strip.")
-    imgui.same_line()
+    row.next(button_width("Clear"))
     imgui.begin_disabled(state.range is None)
     if imgui.small_button("Clear"):
         state.range = None
     imgui.end_disabled()
-    imgui.same_line()
+    record(state, "timeline Clear")
+    row.next(checkbox_width("Hold over range"))
     _, state.hold_range = imgui.checkbox("Hold over range", state.hold_range)
+    record(state, "timeline Hold over range")
     tip("Drags and pins hold the joint over the whole selected range instead of one frame")
 
 
@@ -102,7 +104,9 @@ def strip(state: AppState) -> None:
         a, b = state.range
         dl.add_rect_filled(imgui.ImVec2(_x(a - 0.5, left, width, n), top),
                            imgui.ImVec2(_x(b + 0.5, left, width, n), bottom), col((1.0, 0.55, 0.2, 0.18)))
-    _ticks(dl, col, left, top, bottom, width, n)
+    last = _ticks(dl, col, left, top, bottom, width, n)
+    if last is not None:
+        state.rects["timeline last number"] = last
     _markers(state, dl, col, left, top + min(20.0, height - 12), width, n)
     x = _x(state.frame, left, width, n)
     dl.add_line(imgui.ImVec2(x, top), imgui.ImVec2(x, bottom), col(theme.ACCENT), 2.0)
@@ -129,15 +133,22 @@ def _interact(state: AppState, left: float, width: float, n: int) -> None:
                           "Shift+drag to select a range, right-click to clear it")
 
 
-def _ticks(dl, col, left: float, top: float, bottom: float, width: float, n: int) -> None:
-    step = next(s for s in (1, 2, 5, 10, 20, 50, 100, 200) if width / n * s >= 40)
+def _ticks(dl, col, left: float, top: float, bottom: float, width: float, n: int):
+    """Tick marks and frame numbers; a number that would cross the strip's right edge is drawn left
+    of its tick. Returns the last number's rectangle (x0, y0, x1, y1), None without numbers."""
+    step = next((s for s in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if width / n * s >= 40), 1000)
+    last = None
     for f in range(0, n, max(step // 2, 1)):
         x = _x(f, left, width, n)
         major = f % step == 0
         dl.add_line(imgui.ImVec2(x, bottom - (10 if major else 5)), imgui.ImVec2(x, bottom),
                     col((0.6, 0.63, 0.7, 0.7 if major else 0.35)), 1.0)
         if major:
-            dl.add_text(imgui.ImVec2(x + 2, top + 2), col((0.6, 0.63, 0.7, 0.8)), str(f))
+            size = imgui.calc_text_size(str(f))
+            tx = x + 2 if x + 2 + size.x <= left + width - 2 else x - 2 - size.x
+            dl.add_text(imgui.ImVec2(tx, top + 2), col((0.6, 0.63, 0.7, 0.8)), str(f))
+            last = (tx, top + 2, tx + size.x, top + 2 + size.y)
+    return last
 
 
 def _markers(state: AppState, dl, col, left: float, top: float, width: float, n: int) -> None:

@@ -12,6 +12,7 @@ from imgui_bundle import imgui
 from app import theme
 from app.gizmo import Gizmo
 from app.imgui_gl import ImGuiRenderer
+from app.panels.common import Row, button_width, checkbox_width, record, tip
 from app.scene import build_scene
 from app.shortcuts import shortcut, toggle_pin
 from app.state import AppState
@@ -22,7 +23,8 @@ TOOLS = (("drag", "Drag"), ("path", "Path"), ("obstacle", "Obstacle"))
 TOOL_HINTS = {
     "drag": "Drag a joint handle to move it at this frame; left-drag empty space orbits, Shift pans, wheel zooms.",
     "path": "Press and drag on the ground to draw the root path over the selected frames (right-drag orbits).",
-    "obstacle": "Click the ground to place an obstacle and drag to size it; drag an obstacle to move it.",
+    "obstacle": "Click the ground to place an obstacle (drag to size it), then the Drag tool is back; Shift+click "
+                "keeps the tool for another. Drag an obstacle to move it; above the horizon, drag orbits.",
 }
 INTERACTIVE_SCALE = 0.7  # the share of its size a changing view renders at: llvmpipe pays per pixel
 SETTLE_S = 0.25  # still this long, the view renders once more at full size
@@ -133,10 +135,18 @@ def follow(state: AppState) -> None:
         state.camera = state.camera.follow(np.array([root[0], 0.0, root[2]]), smoothing=0.8)
 
 
+TOGGLES = (("ghost", "Ghost", "The motion before the running / last edit, as a ghost"),
+           ("onion", "Onion skins", "Poses a few frames before and after this one"),
+           ("motion_paths", "Motion paths", "The paths of the hands and feet"),
+           ("gizmo", "Gizmo", "A translate gizmo on the selected joint, for moves along one axis or plane"),
+           ("follow", "Follow", "The camera follows the character"))
+
+
 def toolbar(state: AppState) -> None:
-    for i, (name, label) in enumerate(TOOLS):
-        if i:
-            imgui.same_line()
+    """Tools, view toggles, Frame and Pin; the row wraps when the viewport is narrow."""
+    row = Row()
+    for name, label in TOOLS:
+        row.next(button_width(label))
         active = state.tool == name
         if active:
             imgui.push_style_color(imgui.Col_.button, imgui.ImVec4(0.30, 0.44, 0.70, 1.0))
@@ -144,33 +154,28 @@ def toolbar(state: AppState) -> None:
             state.tool = name
         if active:
             imgui.pop_style_color()
-        if imgui.is_item_hovered():
-            imgui.set_tooltip(f"{TOOL_HINTS[name]}  [{shortcut('tool ' + name)}]")
-    imgui.same_line(0, 18)
+        record(state, f"toolbar {label}")
+        tip(f"{TOOL_HINTS[name]}  [{shortcut('tool ' + name)}]")
     v = state.view
-    _, v.ghost = imgui.checkbox("Ghost", v.ghost)
-    imgui.same_line()
-    _, v.onion = imgui.checkbox("Onion skins", v.onion)
-    imgui.same_line()
-    _, v.motion_paths = imgui.checkbox("Motion paths", v.motion_paths)
-    imgui.same_line()
-    _, v.gizmo = imgui.checkbox("Gizmo", v.gizmo)
-    if imgui.is_item_hovered():
-        imgui.set_tooltip("A translate gizmo on the selected joint, for moves along one axis or plane")
-    imgui.same_line()
-    _, v.follow = imgui.checkbox("Follow", v.follow)
-    imgui.same_line(0, 18)
+    for i, (name, label, hint) in enumerate(TOGGLES):
+        row.next(checkbox_width(label), 18.0 if i == 0 else -1.0)
+        changed, on = imgui.checkbox(label, getattr(v, name))
+        if changed:
+            setattr(v, name, on)
+        record(state, f"toolbar {label}")
+        tip(hint)
+    row.next(button_width("Frame"), 18.0)
     if imgui.button("Frame"):
         frame_character(state)
-    if imgui.is_item_hovered():
-        imgui.set_tooltip("Aim the camera at the character [F]")
-    imgui.same_line()
+    record(state, "toolbar Frame")
+    tip(f"Aim the camera at the character [{shortcut('frame')}]")
+    row.next(button_width("Pin"))
     imgui.begin_disabled(state.selected is None)
     if imgui.button("Pin"):
         toggle_pin(state)
     imgui.end_disabled()
-    if imgui.is_item_hovered(imgui.HoveredFlags_.allow_when_disabled):
-        imgui.set_tooltip("Pin / unpin the selected joint where it is at this frame [P]")
+    record(state, "toolbar Pin")
+    tip(f"Pin / unpin the selected joint where it is at this frame [{shortcut('pin')}]")
 
 
 def _text(dl: imgui.ImDrawList, pos: tuple[float, float], text: str, colour=(1, 1, 1, 0.92)) -> None:
