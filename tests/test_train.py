@@ -1,6 +1,7 @@
 import os
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +10,7 @@ import torch
 
 from dno.motion.representation import joints_to_features
 from dno.prior.data import WindowSampler, load_takes, pad_short, write_cache
-from dno.prior.model import ModelConfig
+from dno.prior.model import Denoiser, ModelConfig
 from dno.prior.prior import load_prior
 from dno.prior.train import TINY, TrainConfig, train
 from tests import synth
@@ -119,15 +120,46 @@ def test_cond_drop_timestep_shift_size_and_thread_settings_reach_the_run(cache, 
     assert (prior.model.cfg.width, prior.model.cfg.layers) == (24, 3)
 
 
-def test_torchrun_two_processes(cache, tmp_path):
+# `python -m dno.prior.train ARGS` that also writes the EMA weights its rank trained to DIR/rank{RANK}.pt
+RANK_RECORDER = textwrap.dedent("""
+    import os, sys
+    import torch
+    import dno.prior.train as run
+
+    trained = run.train
+
+    def recording(*args, **kwargs):
+        prior = trained(*args, **kwargs)
+        torch.save(prior.model.state_dict(), os.path.join(sys.argv[1], f"rank{os.environ['RANK']}.pt"))
+        return prior
+
+    run.train = recording
+    run.main(sys.argv[2:])
+""")
+
+
+def test_torchrun_two_processes_train_one_model(cache, tmp_path):
+    script = tmp_path / "recorder.py"
+    script.write_text(RANK_RECORDER)
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
-           "-m", "dno.prior.train", "--tiny", "--cache", str(cache), "--run-dir", str(tmp_path / "ddp"), "--steps", "6",
-           "--batch", "4", "--warmup", "2", "--save-every", "3", "--export", str(tmp_path / "ddp.pt")]
+           str(script), str(tmp_path), "--tiny", "--cache", str(cache), "--run-dir", str(tmp_path / "ddp"), "--steps",
+           "6", "--batch", "4", "--warmup", "2", "--save-every", "3", "--export", str(tmp_path / "ddp.pt")]
     out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert (tmp_path / "ddp.pt").exists()
-    assert torch.load(tmp_path / "ddp" / "last.pt", weights_only=False)["step"] == 6
+    checkpoint = torch.load(tmp_path / "ddp" / "last.pt", weights_only=False)
+    assert checkpoint["step"] == 6
+    ranks = [torch.load(tmp_path / f"rank{r}.pt") for r in (0, 1)]
+    # The ranks draw different windows (their samplers are seeded by rank), yet after every step their
+    # averaged gradients keep one model: both ranks' weights are bit for bit those rank 0 saved.
+    for name, saved in checkpoint["ema"].items():
+        assert torch.equal(ranks[0][name], saved) and torch.equal(ranks[1][name], saved), name
+    torch.manual_seed(0)  # the run's seed: the weights it started from
+    init = Denoiser(ModelConfig.from_dict(checkpoint["model_config"])).state_dict()
+    assert any(not torch.equal(saved, init[k]) for k, saved in checkpoint["ema"].items())  # it trained
+    exported = load_prior(tmp_path / "ddp.pt").model.state_dict()
+    for name, saved in checkpoint["ema"].items():
+        torch.testing.assert_close(exported[name].float(), saved.half().float())  # the export is fp16
 
 
 def test_sample_cli_writes_bvh_and_npy(cache, tmp_path):
