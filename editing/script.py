@@ -12,7 +12,9 @@ The script sees `s` (the Session; on --open FILE it starts with that file), `Ses
     s.undo()
     s.export_bvh("out.bvh")
 
-When the script ends the runner waits for the queued commands and re-raises the first refused one.
+When the script ends the runner waits for the queued commands of `s` and of every session the script
+opened itself (`t = Session.open("take.bvh"); t.export_bvh("out.bvh")` writes its file), closes the
+latter, and re-raises the first refused command: `python -m editing.script` then exits 1.
 """
 
 from __future__ import annotations
@@ -35,19 +37,47 @@ def script_namespace(session: Session) -> dict:
 
 def run_script(path: str | Path, open_path: str | Path | None = None, prior=None, **session_kw) -> Session:
     """Run the script at `path` on a new session (opened on `open_path` if given); returns the session,
-    idle, for the caller to read and close."""
+    idle, for the caller to read and close.
+
+    Every other session the script opened (`Session.open(...)`, `Session(...)`) and left open is
+    waited for and closed before this returns, so what it queued (an export, a save) is done; the
+    first refused command of any of them is raised (an EditError naming the session's file)."""
     path = Path(path)
     if not path.is_file():
         raise EditError(f"no script at {path}")
+    before = set(Session.live())
     session = Session.open(open_path, prior, **session_kw) if open_path is not None else Session(prior, **session_kw)
     try:
         code = compile(path.read_text(), str(path), "exec")
         exec(code, script_namespace(session))  # running the user's own script is the point
-        session.wait()
     except BaseException:
-        session.close()
+        for x in [session, *_opened_since(before, session)]:
+            x.close()
         raise
+    finish_sessions([session, *_opened_since(before, session)], close_others=session)
     return session
+
+
+def _opened_since(before: set[Session], runner: Session) -> list[Session]:
+    return [x for x in Session.live() if x not in before and x is not runner]
+
+
+def finish_sessions(sessions: list[Session], close_others: Session | None = None) -> None:
+    """Wait for every session's queued work (each in turn), close all but `close_others`, and raise the
+    first refusal any of them reported."""
+    errors: list[EditError] = []
+    for x in sessions:
+        try:
+            x.wait()
+        except EditError as e:
+            errors.append(e)
+        if x is not close_others:
+            x.close()
+    if errors:
+        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+        if close_others is not None:
+            close_others.close()
+        raise EditError(f"{errors[0]}{more}") from errors[0]
 
 
 def script_joints(path: str | Path, open_path: str | Path | None = None, prior=None) -> np.ndarray | None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import fields, replace
 from pathlib import Path
@@ -48,8 +49,11 @@ class Session:
     autosave: True (beside the project, or in editing.autosave.autosave_dir() while untitled), a
     path, or False. threads: torch threads of the worker (default 1: it leaves the other core to the
     GUI thread; None: torch's default). gate: a test hook (editing.worker.Gate) that makes the
-    worker's progress step-by-step controllable.
+    worker's progress step-by-step controllable. A session is a context manager (`with Session() as s:`
+    closes it); `Session.live()` lists the sessions not yet closed (editing.script waits for them).
     """
+
+    _live: weakref.WeakSet[Session] = weakref.WeakSet()  # every session of this process not yet closed
 
     def __init__(self, prior=None, *, settings: Settings | None = None, autosave: bool | str | Path = True,
                  history_bytes: int = DEFAULT_LIMIT_BYTES, threads: int | None = 1, gate: Gate | None = None):
@@ -66,6 +70,12 @@ class Session:
         self._doc = Document(self.prior, self.history, self._publish, self._store.autosave)
         self._worker = Worker(self._doc, gate, threads)
         self.gate = gate
+        Session._live.add(self)
+
+    @classmethod
+    def live(cls) -> list[Session]:
+        """The sessions of this process that are not closed yet."""
+        return list(cls._live)
 
     # --- opening ------------------------------------------------------------------------------
 
@@ -354,6 +364,7 @@ class Session:
 
     def close(self, keep_autosave: bool = False) -> None:
         """Stop the worker (cancelling what runs) and remove the autosave: a clean close."""
+        Session._live.discard(self)
         self._worker.close()
         self._store.close(keep_autosave)
 

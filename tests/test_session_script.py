@@ -67,3 +67,37 @@ def test_main_headless_script(tmp_path, tiny_prior, tiny_prior_file):
     assert exported.shape == (16, 22, 3)
     assert np.abs(exported - expected).max() < 1e-4  # another torch thread count: float32 rounding only
     assert np.abs(_bvh_joints(tmp_path / "out.bvh") - expected).max() < 0.01
+
+
+def test_a_session_the_script_opens_itself_is_finished_before_the_runner_returns(tmp_path, tiny_prior, tiny_prior_file):
+    """`t = Session.open(...); t.export_bvh(...)` used to exit 0 having written nothing: the runner only
+    waited for its own session."""
+    from editing.script import main as script_main
+
+    with Session(tiny_prior, autosave=False, threads=1) as source:
+        source.generate(seed=2, frames=24)
+        source.export_npy(tmp_path / "take.npy")
+        source.wait()
+    text = (f"t = Session.open(OUT / 'take.npy', {str(tiny_prior_file)!r}, autosave=False)\n"
+            f"t.configure(fit_steps=2)\nt.export_bvh(OUT / 'out.bvh')\n")
+    assert script_main([str(_script(tmp_path, text)), "--prior", str(tiny_prior_file)]) == 0
+    assert _bvh_joints(tmp_path / "out.bvh").shape == (24, 22, 3)
+    assert not [x for x in Session.live() if x.prior is not tiny_prior]  # the script's own session was closed
+
+
+def test_a_refusal_on_a_session_the_script_opened_exits_non_zero(tmp_path, tiny_prior_file, capsys):
+    from editing.script import main as script_main
+
+    text = (f"t = Session.open(OUT / 'missing.bvh', {str(tiny_prior_file)!r}, autosave=False)\n"
+            f"t.export_bvh(OUT / 'out.bvh')\n")
+    assert script_main([str(_script(tmp_path, text)), "--prior", str(tiny_prior_file)]) == 1
+    assert "missing.bvh" in capsys.readouterr().err
+    assert not (tmp_path / "out.bvh").exists()
+
+
+def test_a_session_is_a_context_manager_that_closes(tiny_prior):
+    with Session(tiny_prior, autosave=False, threads=1) as s:
+        assert s in Session.live()
+    assert s not in Session.live()
+    with pytest.raises(EditError, match="closed"):
+        s.generate(frames=16)
