@@ -13,47 +13,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from app.host import Host
+from app.messages import Messages, readable, readable_session_error
+from app.recent import Prefs
 from render import Camera
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class Message:
-    level: str  # "error" | "info"
-    text: str
-    at: float = field(default_factory=time.monotonic)
-
-
-class Messages:
-    """Dismissable messages; errors stay until dismissed, info fades after a few seconds."""
-
-    INFO_SECONDS = 6.0
-
-    def __init__(self) -> None:
-        self.items: list[Message] = []
-
-    def error(self, text: str) -> None:
-        log.warning("%s", text)
-        if not self.items or self.items[-1].text != text:
-            self.items.append(Message("error", text))
-        del self.items[:-6]
-
-    def info(self, text: str) -> None:
-        self.items.append(Message("info", text))
-        del self.items[:-6]
-
-    def dismiss(self, index: int) -> None:
-        if 0 <= index < len(self.items):
-            del self.items[index]
-
-    def expire(self, now: float | None = None) -> None:
-        now = time.monotonic() if now is None else now
-        self.items = [m for m in self.items if m.level == "error" or now - m.at < self.INFO_SECONDS]
-
-    @property
-    def errors(self) -> list[str]:
-        return [m.text for m in self.items if m.level == "error"]
 
 
 @dataclass
@@ -139,6 +103,7 @@ class AppState:
     draft_obstacle: tuple[tuple[float, float], float] | None = None  # ((x, z), radius) being sized
     panels: dict[str, object] = field(default_factory=dict)  # each panel's own form values, by panel
     requests: set[str] = field(default_factory=set)  # UI requests from shortcuts ("open", "save")
+    prefs: Prefs = field(default_factory=Prefs)  # remembered between runs (app.recent)
     focused: str | None = None  # the panel with keyboard focus this frame (set while the panels draw)
     rects: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)  # app.panels.common.record
     quit: bool = False
@@ -163,12 +128,12 @@ class AppState:
         Returns what the method returned (None if it failed; `failed` tells which)."""
         self.failed = True
         if self.session is None:
-            self.messages.error(f"{what}: the session is still loading; try again in a moment")
+            self.messages.error("The editor is still loading the prior; try again in a moment")
             return None
         try:
             result = fn(*args, **kw)
         except Exception as e:  # noqa: BLE001 — EditError and anything unexpected alike
-            self.messages.error(f"{what}: {e}")
+            self.messages.error(readable(what, e))
             return None
         self.failed = False
         return result
@@ -183,7 +148,7 @@ class AppState:
         self._seen, old = snap.version, self.snap
         self.snap = snap
         if snap.error and (old is None or old.error != snap.error):
-            self.messages.error(snap.error)
+            self.messages.error(readable_session_error(snap.error))
         self._follow_job(old, snap)
         if snap.motion is not None and _new_motion(old, snap):
             self.frame_pose(np.asarray(snap.motion.joints[min(self.frame, snap.motion.frames - 1)]))

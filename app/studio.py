@@ -24,6 +24,7 @@ from app.events import Event, feed
 from app.exports import VideoExport
 from app.host import Host
 from app.imgui_gl import ImGuiRenderer
+from app.messages import readable
 from app.panels import layout
 from app.panels.common import guarded
 from app.panels.console import ConsolePanel
@@ -81,9 +82,9 @@ class Studio:
             except Exception as e:  # noqa: BLE001 — a failed export is a message
                 self.video.close()
                 self.video, done = None, False
-                self.state.messages.error(f"export MP4: {e}")
+                self.state.messages.error(readable("export MP4", e))
             if done:
-                self.state.messages.info(f"wrote {self.video.path}")
+                self.state.messages.info(f"Export MP4: wrote {self.video.path}")
                 self.video = None
 
     def frame(self, events: Iterable[Event], dt: float, window_size: tuple[int, int],
@@ -100,7 +101,7 @@ class Studio:
         state = self.state
         state.poll()
         state.advance(dt)
-        state.messages.expire()
+        state.messages.expire(hold=state.panels.get("messages hovered", False))
         imgui.new_frame()
         first = self.frames == 0 and self.first_layout
         guarded(state, "drawing the UI", lambda: layout.draw(self, first))

@@ -186,10 +186,31 @@ def test_errors_are_messages_not_crashes(hs, monkeypatch):
 
     monkeypatch.setattr(optimizer, "status", lambda state: 1 / 0)
     hs.play([], then=2)  # the broken panel is reported; every other panel and the frame carry on
-    assert any("Optimizer panel failed: ZeroDivisionError" in m for m in hs.state.messages.errors)
+    assert any("The Optimizer panel hit a bug in the editor (ZeroDivisionError)" in m for m in hs.state.messages.errors)
     n = len(hs.state.messages.items)
     hs.state.messages.dismiss(0)
     assert len(hs.state.messages.items) == n - 1
+
+
+def check_exported_view(hs: HeadlessStudio, path) -> None:
+    """The PNG at `path` is the 3D view at EXPORT_SIZE: the body's colour on the spine, chest and neck
+    (where the current camera projects them), the sky's gradient in the top corners, no handles."""
+    from PIL import Image
+
+    from app.exports import EXPORT_SIZE
+
+    rgb = np.asarray(Image.open(path).convert("RGB"))
+    assert rgb.shape == (EXPORT_SIZE[1], EXPORT_SIZE[0], 3)
+    palette = Palette()
+    for joint in (3, 6, 12):  # spine, chest, neck: lit body, not a handle (exports hide them)
+        u, v, _ = hs.state.camera.project(hs.state.pose[joint], EXPORT_SIZE)
+        assert colour_near(rgb, (u, v), palette.body, radius=2), joint
+        assert not colour_near(rgb, (u, v), palette.handle_normal, radius=0, tol=10), joint
+    zenith, horizon = (np.array(c[:3]) * 255 for c in (palette.sky_zenith, palette.sky_horizon))
+    for corner in (rgb[:40, :40], rgb[:40, -40:]):
+        mean = corner.reshape(-1, 3).mean(axis=0)
+        assert (np.minimum(zenith, horizon) - 2 <= mean).all() and (mean <= np.maximum(zenith, horizon) + 2).all(), mean
+        assert np.abs(mean - np.array(palette.body[:3]) * 255).max() > 60  # the character stands out
 
 
 def test_file_commands_export_and_import(hs, tmp_path):
@@ -197,7 +218,8 @@ def test_file_commands_export_and_import(hs, tmp_path):
     files.perform(hs.studio, "export_png", tmp_path / "view")
     files.perform(hs.studio, "save", tmp_path / "proj")
     hs.state.session.wait()
-    assert (tmp_path / "out.bvh").stat().st_size > 1000 and (tmp_path / "view.png").exists()
+    assert (tmp_path / "out.bvh").stat().st_size > 1000
+    check_exported_view(hs, tmp_path / "view.png")
     assert (tmp_path / "proj.dno").exists() and hs.studio.recent.items[0].endswith("proj.dno")
     files.perform(hs.studio, "open", tmp_path / "out.bvh")
     hs.settle()
@@ -302,7 +324,7 @@ def test_the_constraints_panel_shows_weights_and_applies_them_through_the_sessio
     cid = hs.state.session.drag("left_wrist", 3, (0.3, 1.2, 0.25))
     hs.settle()
     hs.play([], then=2)  # the panel draws its weight column for the new constraint
-    assert not any("panel failed" in m for m in hs.state.messages.errors)
+    assert not any("hit a bug" in m for m in hs.state.messages.errors)
     hs.state.act("set weight", hs.state.session.set_weight, cid, 3.0)
     hs.settle()
     assert constraint(hs, cid).weight == 3.0

@@ -21,7 +21,8 @@ def guarded(state: AppState, what: str, body: Callable[[], None]) -> None:
     except Exception as e:  # noqa: BLE001 — a bug in one panel must not take the editor down
         log.exception("%s failed", what)
         imgui.internal.error_recovery_try_to_recover_state(saved)
-        state.messages.error(f"{what} failed: {type(e).__name__}: {e}")
+        state.messages.error(f"{what} hit a bug in the editor ({type(e).__name__}) and was skipped; "
+                             "the log has the details")
 
 
 def window(state: AppState, name: str, body: Callable[[AppState], None], flags: int = 0, focus: bool = False) -> None:

@@ -40,10 +40,12 @@ class ConsolePanel:
         font = theme.mono()
         if font is not None:
             imgui.push_font(font, 0.0)
+        imgui.push_text_wrap_pos(0.0)  # long lines wrap at the panel's edge
         for line in lines[-600:]:
             imgui.push_style_color(imgui.Col_.text, imgui.ImVec4(*_COLOURS.get(line.kind, theme.MUTED)))
             imgui.text_unformatted(line.text)
             imgui.pop_style_color()
+        imgui.pop_text_wrap_pos()
         if font is not None:
             imgui.pop_font()
         if len(lines) != self._seen:

@@ -27,7 +27,7 @@ MODES: dict[str, tuple[str, tuple[str, ...], bool]] = {  # title, extensions, sa
 @dataclass
 class FileDialog:
     mode: str
-    directory: Path = field(default_factory=Path.cwd)
+    directory: Path = field(default_factory=Path.home)
     name: str = ""
     opened: bool = False
 
@@ -35,7 +35,10 @@ class FileDialog:
 def request(state: AppState, mode: str) -> None:
     """Open the file browser for a File menu command."""
     project = state.session.project if state.session is not None else None
-    directory = Path(project).parent if project else Path.cwd()
+    if state.prefs.get("folder") or not project:
+        directory = state.prefs.folder()  # the last folder a dialog used (home if none, or if it is gone)
+    else:
+        directory = Path(project).parent
     name = ""
     if MODES[mode][2]:
         stem = Path(project).stem if project else "motion"
@@ -117,7 +120,7 @@ def perform(studio, mode: str, path: Path) -> None:
         path = path.with_name(path.name + exts[0])
     if mode == "open":
         if not path.exists():
-            state.messages.error(f"open: {path} does not exist")
+            state.messages.error(f"Could not open {path}: there is no such file")
             return
         if path.suffix.lower() == ".dno":
             state.act("open project", s.open_project, path)
@@ -137,8 +140,9 @@ def perform(studio, mode: str, path: Path) -> None:
         state.act("export MP4", studio.start_video, path)
     if not state.failed:
         studio.recent.add(path)
+        state.prefs.set("folder", str(path.resolve().parent))  # the next dialog starts here
         if mode != "open":
-            state.messages.info(f"{MODES[mode][0]}: {path}")
+            state.messages.info(f"{MODES[mode][0]}: wrote {path}")
 
 
 def video(state: AppState, job: VideoExport | None) -> None:

@@ -9,6 +9,7 @@ from imgui_bundle import imgui
 
 from app import theme
 from app.panels import document, files
+from app.panels.common import record, record_window
 from app.shortcuts import BINDINGS, shortcut
 from app.state import AppState
 from app.viewport_controller import frame_character
@@ -173,13 +174,19 @@ def help_window(state: AppState) -> None:
 
 
 def messages(state: AppState) -> None:
-    """Messages stacked at the top right of the window; errors stay until dismissed."""
+    """Messages stacked at the top right of the 3D view (clear of the run status in the Optimizer panel
+    and at the view's bottom); each goes away by itself, or with its x. The mouse on them holds them."""
     items = state.messages.items
+    state.panels["messages hovered"] = False
     if not items:
         return
-    vp = imgui.get_main_viewport()
-    imgui.set_next_window_pos((vp.work_pos.x + vp.work_size.x - 12, vp.work_pos.y + 40), imgui.Cond_.always, (1.0, 0.0))
-    imgui.set_next_window_size_constraints((260, 0), (520, 400))
+    view = state.rects.get("viewport image")
+    if view is None:
+        vp = imgui.get_main_viewport()
+        view = (vp.work_pos.x, vp.work_pos.y, vp.work_pos.x + vp.work_size.x, vp.work_pos.y + vp.work_size.y)
+    width = max(min(440.0, view[2] - view[0] - 20), 200.0)
+    imgui.set_next_window_pos((view[2] - 10, view[1] + 8), imgui.Cond_.always, (1.0, 0.0))
+    imgui.set_next_window_size_constraints((width, 0), (width, max((view[3] - view[1]) * 0.6, 80)))
     flags = (imgui.WindowFlags_.no_decoration | imgui.WindowFlags_.always_auto_resize | imgui.WindowFlags_.no_docking
              | imgui.WindowFlags_.no_focus_on_appearing | imgui.WindowFlags_.no_nav)
     imgui.set_next_window_bg_alpha(0.94)
@@ -192,9 +199,12 @@ def messages(state: AppState) -> None:
             imgui.set_cursor_pos_x(max(imgui.get_cursor_pos_x(), imgui.get_window_width() - 34))
             if imgui.small_button("x"):
                 state.messages.dismiss(i)
-            imgui.push_text_wrap_pos(480)
+            record(state, f"message {i} close")
+            imgui.push_text_wrap_pos(width - 12)
             imgui.text_unformatted(m.text)
             imgui.pop_text_wrap_pos()
             imgui.separator()
             imgui.pop_id()
+        record_window(state, "messages")
+        state.panels["messages hovered"] = imgui.is_window_hovered()
     imgui.end()

@@ -9,7 +9,7 @@ import numpy as np
 from imgui_bundle import imgui, implot
 
 from app import theme
-from app.panels.common import heading, tip
+from app.panels.common import heading, record, tip
 from app.state import AppState
 
 
@@ -46,17 +46,42 @@ def status(state: AppState) -> None:
         imgui.text_wrapped(f"{r.job}: {r.steps} steps, {r.seconds:.1f} s")
 
 
+LOSS_DECADES = 6.0  # the loss axis spans at most this many powers of ten below the largest loss
+LOSS_FLOOR = 1e-9  # and never goes below this
+
+
+def loss_limits(*series: np.ndarray) -> tuple[float, float]:
+    """The log axis range (lo, hi) of loss curves: their finite positive values, at most
+    LOSS_DECADES decades deep, never under LOSS_FLOOR (a step that reaches 0 must not
+    stretch the axis to 1e-300), with a little room either side."""
+    values = np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in series]) if series else np.zeros(0)
+    values = values[np.isfinite(values) & (values > 0)]
+    if values.size == 0:
+        return LOSS_FLOOR, 1.0
+    hi = float(values.max())
+    lo = max(float(values.min()), hi * 10.0 ** -LOSS_DECADES, LOSS_FLOOR)
+    if hi <= lo * 1.01:  # a flat curve: one decade around it
+        lo, hi = lo / 10.0 ** 0.5, hi * 10.0 ** 0.5
+    return lo / 1.3, hi * 1.3
+
+
 def loss_plot(state: AppState) -> None:
     trace = state.loss
     if not trace.steps:
         return
+    total = np.asarray(trace.total, dtype=np.float64)
+    criterion = np.asarray(trace.criterion, dtype=np.float64)
+    lo, hi = loss_limits(total, criterion)
     if implot.begin_plot("##loss", (-1, 150), implot.Flags_.no_mouse_text):
-        implot.setup_axes("step", "loss", implot.AxisFlags_.auto_fit, implot.AxisFlags_.auto_fit)
+        implot.setup_axes("step", "loss", implot.AxisFlags_.auto_fit, 0)
         implot.setup_axis_scale(implot.ImAxis_.y1, implot.Scale_.log10)
+        implot.setup_axis_limits(implot.ImAxis_.y1, lo, hi, implot.Cond_.always)
         xs = np.asarray(trace.steps, dtype=np.float64)
-        implot.plot_line("total", xs, np.maximum(np.asarray(trace.total, dtype=np.float64), 1e-9))
-        implot.plot_line("criterion", xs, np.maximum(np.asarray(trace.criterion, dtype=np.float64), 1e-9))
+        for name, ys in (("total", total), ("criterion", criterion)):
+            shown = np.where(np.isfinite(ys), ys, hi)  # a non-finite step drawn at the top, not lost
+            implot.plot_line(name, xs, np.clip(shown, lo, hi))
         implot.end_plot()
+    record(state, "loss plot")
 
 
 @dataclass(frozen=True)
@@ -73,10 +98,11 @@ class Slider:
 
     def draw(self, value: float) -> tuple[bool, float]:
         if self.fmt:
-            flags = imgui.SliderFlags_.logarithmic if self.log else 0
+            flags = imgui.SliderFlags_.always_clamp | (imgui.SliderFlags_.logarithmic if self.log else 0)
             changed, value = imgui.slider_float(self.label, value, self.lo, self.hi, self.fmt, flags)
-        else:
-            changed, value = imgui.slider_int(self.label, value, int(self.lo), int(self.hi))
+        else:  # Ctrl+click typing is clamped too: the session never sees an out-of-range setting
+            changed, value = imgui.slider_int(self.label, value, int(self.lo), int(self.hi), "%d",
+                                              imgui.SliderFlags_.always_clamp)
         if self.hint:
             tip(self.hint)
         return changed, value

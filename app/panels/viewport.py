@@ -50,6 +50,7 @@ class ViewportPanel:
         self._key: tuple | None = None
         self._rendered_at = 0.0
         self._camera, self._camera_moved = None, 0.0
+        self.tooltip: str | None = None  # the hovered handle's tooltip this frame
 
     def _ensure(self, size: tuple[int, int], full: tuple[int, int]) -> OffscreenTarget:
         if size not in self.targets:
@@ -86,6 +87,7 @@ class ViewportPanel:
         origin = imgui.get_cursor_screen_pos()
         self.origin = (origin.x, origin.y)
         imgui.image(imgui.ImTextureRef(target.colour.glo), (w, h), (0, 1), (1, 0))  # GL rows are bottom-up
+        record(state, "viewport image")
         # The viewport takes the mouse with an invisible button, except while the gizmo has it:
         # ImGuizmo only activates when no ImGui item is hovered (this frame or the last).
         hovered = False
@@ -95,6 +97,7 @@ class ViewportPanel:
             hovered = imgui.is_item_hovered()
         self._gizmo_hot = self.gizmo.draw(state, self.origin, (w, h), px)
         self.controller.update(Pointer.from_imgui(self.origin, px, self.scale, hovered), state)
+        self.tooltip = handle_tooltip(state, hovered and self.controller.gesture is None)
         follow(state)
         key = scene_key(state, size)
         if key != self._key and not self._stream_wait(state, key):  # most frames show the same scene
@@ -117,6 +120,15 @@ class ViewportPanel:
             t.release()
         self.targets.clear()
         self.target = None
+
+
+def handle_tooltip(state: AppState, show: bool) -> str | None:
+    """Name the joint under the cursor (when no gesture runs); returns the tooltip shown."""
+    if not show or state.hovered is None or state.rig is None:
+        return None
+    name = state.rig.joint_names[state.hovered]
+    imgui.set_tooltip(name)
+    return name
 
 
 def scene_key(state: AppState, size: tuple[int, int]) -> tuple[tuple, int | None]:
@@ -197,12 +209,13 @@ def overlay(state: AppState, origin: tuple[float, float], size: tuple[int, int])
         return
     joint = f"  -  {state.rig.joint_names[state.selected]}" if state.selected is not None else ""
     _text(dl, (x + 10, y + 8), f"frame {state.frame} / {max(state.frames - 1, 0)}   {state.tool} tool{joint}")
-    snap = state.snap
+    snap, r, status = state.snap, state.result, None
     if snap is not None and snap.busy:
         obj = f"  {snap.objective_cm:.1f} cm" if snap.objective_cm is not None else ""
-        _text(dl, (x + 10, y + size[1] - line - 6), f"optimising: {snap.job}   step {snap.step}{obj}", theme.ACCENT)
-    elif state.result is not None and state.result.objective_cm is not None:
-        r = state.result
-        _text(dl, (x + 10, y + size[1] - line - 6),
-              f"{r.job}: {r.objective_cm:.2f} cm after {r.steps} steps ({r.seconds:.1f} s)", theme.MUTED)
-
+        status, colour = f"optimising: {snap.job}   step {snap.step}{obj}", theme.ACCENT
+    elif r is not None and r.objective_cm is not None:
+        status, colour = f"{r.job}: {r.objective_cm:.2f} cm after {r.steps} steps ({r.seconds:.1f} s)", theme.MUTED
+    if status is not None:
+        top = y + size[1] - line - 6
+        _text(dl, (x + 10, top), status, colour)
+        state.rects["viewport status"] = (x + 10, top, x + 10 + imgui.calc_text_size(status).x, top + line)
