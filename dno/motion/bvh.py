@@ -174,7 +174,10 @@ class _Tokens:
 
 def _parse_joint(tk: _Tokens, parent: int, out: dict) -> None:
     """Parse `name { OFFSET ... CHANNELS ... children }` after the ROOT/JOINT keyword."""
+    line = tk.line
     name = tk.next("a joint name")
+    while tk.pos < len(tk.items) and tk.items[tk.pos][1] == line and tk.items[tk.pos][0] != "{":
+        name += " " + tk.next("a joint name")  # names with spaces ("Bip01 L Thigh") run to the end of the line
     tk.expect("{")
     index = len(out["names"])
     tk.expect("OFFSET")

@@ -150,7 +150,7 @@ def load_joint_map(path: str | Path) -> dict[str, JointSpec]:
 
 def _split(name: str) -> tuple[str | None, str]:
     """(side 'left' / 'right' / None, part) of a joint name: 'mixamorig:LeftForeArm' → ('left', 'forearm')."""
-    base = name.rsplit(":", 1)[-1]
+    base = re.sub(r"^(bip\d*|mixamorig\d*|def)[\s_.-]+", "", name.rsplit(":", 1)[-1], flags=re.I)  # Bip01 L Thigh
     words = [w.lower() for w in re.findall(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|\d+", base)]
     words = [w for w in words if w not in _PREFIXES] or words
     side = None
