@@ -224,3 +224,10 @@ def test_the_files_precision_is_kept_and_written_back(tmp_path) -> None:
     np.testing.assert_array_equal(back.values, bvh.values)
     assert back.names == bvh.names and back.channels == bvh.channels
     np.testing.assert_array_equal(back.end_sites[2], bvh.end_sites[2])
+
+
+def test_windows_line_ends_and_a_byte_order_mark_read_the_same(tmp_path) -> None:
+    (tmp_path / "crlf.bvh").write_bytes(TINY.replace("\n", "\r\n").encode())
+    (tmp_path / "bom.bvh").write_bytes(b"\xef\xbb\xbf" + TINY.encode())
+    for name in ("crlf.bvh", "bom.bvh"):
+        np.testing.assert_array_equal(read_bvh(tmp_path / name).values, parse_bvh(TINY).values)

@@ -353,10 +353,10 @@ def read_bvh(path: str | Path) -> Bvh:
     path = Path(path)
     try:
         if path.suffix == ".gz":
-            with gzip.open(path, "rt") as f:
+            with gzip.open(path, "rt", encoding="utf-8-sig") as f:  # -sig: a byte-order mark is dropped
                 text = f.read()
         else:
-            text = path.read_text()
+            text = path.read_text(encoding="utf-8-sig")
     except (EOFError, zlib.error, gzip.BadGzipFile, UnicodeDecodeError) as e:
         raise BvhError(f"{path}:1: cannot read the file as {'gzip-compressed ' if path.suffix == '.gz' else ''}"
                        f"text ({e}); check that it is a complete, uncorrupted BVH file") from e
