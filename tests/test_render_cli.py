@@ -12,7 +12,7 @@ from PIL import Image
 
 from bench.scenes import OFFSETS, walk
 from dno.motion import skeleton as sk
-from render import HeadlessUnavailable, create_headless_context
+from render import HeadlessUnavailable, Palette, create_headless_context
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -30,6 +30,19 @@ def run_main(*args: str) -> int:
     import main
 
     return main.main(["--headless", *args])
+
+
+def check_character_in_view(path: Path, size: tuple[int, int]) -> None:
+    """The screenshot at `path` is `size` (W, H) and shows the character: the body's colour on at least 1 % of
+    it (2.9 % for a pose at 160x120), centred across, and the top corners far from it (the sky)."""
+    rgb = np.asarray(Image.open(path).convert("RGB")).astype(int)
+    assert rgb.shape == (size[1], size[0], 3)
+    body_colour = np.array(Palette().body[:3]) * 255
+    body = np.abs(rgb - body_colour).max(axis=-1) <= 40
+    assert body.mean() > 0.01, body.mean()
+    assert abs(np.argwhere(body)[:, 1].mean() - size[0] / 2) < size[0] / 6
+    for corner in (rgb[:4, :4], rgb[:4, -4:]):
+        assert np.abs(corner.reshape(-1, 3).mean(axis=0) - body_colour).max() > 60
 
 
 def test_the_command_line_entry_point(walk_npy, tmp_path):
@@ -51,9 +64,7 @@ def test_screenshot_of_a_joints_npy(walk_npy, tmp_path):
     out = tmp_path / "shot.png"
     assert run_main("--open", str(walk_npy), "--frame", "10", "--size", "320x180", "--onion", "1",
                     "--screenshot", str(out)) == 0
-    image = np.asarray(Image.open(out))
-    assert image.shape == (180, 320, 3)
-    assert image.std() > 10  # not a blank frame
+    check_character_in_view(out, (320, 180))
 
 
 def test_screenshot_of_a_single_pose_and_negative_frame(tmp_path):
@@ -61,7 +72,7 @@ def test_screenshot_of_a_single_pose_and_negative_frame(tmp_path):
     np.save(pose, walk(2)[0])
     out = tmp_path / "pose.png"
     assert run_main("--open", str(pose), "--frame", "-1", "--size", "160x120", "--screenshot", str(out)) == 0
-    assert Image.open(out).size == (160, 120)
+    check_character_in_view(out, (160, 120))
 
 
 def test_video_of_a_frame_range(walk_npy, tmp_path):
@@ -83,7 +94,7 @@ def test_screenshot_of_a_bvh(tmp_path):
     write_bvh(path, sk.JOINT_NAMES, sk.PARENTS, OFFSETS, motion[:, 0], rotations, frame_time=1.0 / sk.FPS)
     out = tmp_path / "bvh.png"
     assert run_main("--open", str(path), "--frame", "5", "--size", "200x120", "--screenshot", str(out)) == 0
-    assert Image.open(out).size == (200, 120)
+    check_character_in_view(out, (200, 120))
 
 
 def test_screenshot_of_a_features_npy(tmp_path):
@@ -94,7 +105,7 @@ def test_screenshot_of_a_features_npy(tmp_path):
     np.save(path, features.astype(np.float32))
     out = tmp_path / "features.png"
     assert run_main("--open", str(path), "--size", "200x120", "--screenshot", str(out)) == 0
-    assert Image.open(out).size == (200, 120)
+    check_character_in_view(out, (200, 120))
 
 
 @pytest.mark.parametrize("args, message", [
