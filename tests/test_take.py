@@ -160,3 +160,6 @@ def test_a_takes_arrays_cannot_be_written(tmp_path) -> None:
     take = read_take(tmp_path / "a.bvh")
     with pytest.raises(ValueError, match="read-only"):
         take.values[0, 0] = 1.0
+    rows, first = take.rows(), float(take.values[0, 0])
+    rows[0, 0] = first + 1.0  # rows() is a copy to work on
+    assert take.values[0, 0] == first

@@ -81,8 +81,8 @@ class Take:
         return (self.num_frames - 1) * self.frame_time
 
     def rows(self, frames: np.ndarray | slice | None = None) -> np.ndarray:
-        """Motion rows (F', C) float64 of `frames` (indices or a slice; default all)."""
-        return np.asarray(self.values[slice(None) if frames is None else frames], dtype=np.float64)
+        """Motion rows (F', C) float64 of `frames` (indices or a slice; default all): a new, writable array."""
+        return np.array(self.values[slice(None) if frames is None else frames], dtype=np.float64)
 
     def global_transforms(self, frames: np.ndarray | slice | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Global positions (F', J, 3) in file units and rotations (F', J, 3, 3) of `frames`."""
