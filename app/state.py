@@ -110,6 +110,7 @@ class AppState:
     failed: bool = False  # whether the last `act` was refused
     _seen: int = -1
     _job_started: float = 0.0
+    _series_started: float = 0.0  # when the running task's first seed started
     _was_busy: bool = False
 
     # --- the session ----------------------------------------------------------------------------
@@ -170,7 +171,22 @@ class AppState:
         pts = np.concatenate([pts, pts * np.array([1.0, 0.0, 1.0])])  # and the floor under it
         self.camera = self.camera.framing(pts, margin=0.8)  # framing fits a sphere: looser than the box
 
+    def task_progress(self) -> tuple[int, int, float, float | None] | None:
+        """The running task's (seed k, of n seeds, the share of all n done, seconds left or None while
+        too early to tell); None when no task runs. A run that converges early makes it sooner."""
+        snap = self.snap
+        if snap is None or not snap.busy or snap.seed_of is None:
+            return None
+        k, n = snap.seed_of
+        done = min(1.0, ((k - 1) + (snap.progress or 0.0)) / n)
+        elapsed = time.perf_counter() - self._series_started
+        left = elapsed * (1.0 - done) / done if done > 0.05 and elapsed > 0.5 else None
+        return k, n, done, left
+
     def _follow_job(self, old, snap) -> None:
+        seed_of, was = snap.seed_of, getattr(old, "seed_of", None)
+        if seed_of is not None and (was is None or seed_of[0] < was[0]):
+            self._series_started = time.perf_counter()
         if snap.busy and (not self._was_busy or (old is not None and old.job != snap.job)):
             self.loss = LossTrace(snap.job)
             self._job_started = time.perf_counter()

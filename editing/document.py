@@ -26,11 +26,11 @@ from dno.optim.run import Problem, Run, prefetch
 from editing import constraints as cons
 from editing import problems
 from editing.constraints import Constraint
-from editing.history import Entry, History, latent_array
+from editing.history import Alternative, Entry, History, latent_array
 from editing.motion import EditConfig, EditError, Motion, Settings
 from editing.problems import EditPlan, decode, refused, upsert
 from editing.snapshot import Event, Snapshot
-from editing.whole_motion import WholeMotionCommands
+from editing.whole_motion import TaskSeries, WholeMotionCommands
 
 Builder = Callable[[Motion, tuple[Constraint, ...]], Constraint]  # a constraint from the motion it applies to
 
@@ -53,6 +53,7 @@ class Active:
     info: dict = field(default_factory=dict)
     started: float = field(default_factory=time.perf_counter)
     goal: np.ndarray | None = None  # an import's joints (F, 22, 3): what the fit's detail offsets restore
+    series: TaskSeries | None = None  # a task run for several seeds, one run after another
 
 
 def find(current: tuple[Constraint, ...], cid: str) -> Constraint:
@@ -108,10 +109,14 @@ class Document(WholeMotionCommands):
         a, entry, h = self.active, self.history.current, self.history
         progress = min(1.0, a.run.steps / max(1, a.run.problem.budget)) if a is not None and a.kind != "edit" else None
         obj = a.run.objective if a is not None else np.inf
+        series = a.series if a is not None else None
         return Snapshot(self.version, self.motion, preview, last_step, a.label if a else "", a is not None,
                         a.run.steps if a else 0, None if not np.isfinite(obj) else obj * 100.0, progress,
                         a.constraints if a else (entry.constraints if entry else ()), tuple(h.labels()), h.index,
-                        entry.serial if entry else -1, self.error, h.can_undo, h.can_redo)
+                        entry.serial if entry else -1, self.error, h.can_undo, h.can_redo,
+                        alternatives=tuple(x.label for x in entry.alternatives) if entry else (),
+                        chosen=entry.chosen if entry else 0,
+                        seed_of=(len(series.done) + 1, len(series.seeds)) if series is not None else None)
 
     def next_obstacle(self) -> int:
         """A number for a new obstacle (any thread)."""
@@ -166,12 +171,14 @@ class Document(WholeMotionCommands):
             self.gesture, self._gesture_serials = None, set()
 
     def _commit(self, z: np.ndarray, constraints: tuple[Constraint, ...], settings: Settings, label: str,
-                seed: int = 0, info: dict | None = None, key: str | None = None) -> None:
+                seed: int = 0, info: dict | None = None, key: str | None = None,
+                alternatives: tuple[Alternative, ...] = ()) -> None:
         """Decode z, push a new entry (dropping the redo branch) and publish it. A commit of the open
-        gesture's constraint replaces that gesture's previous entry."""
+        gesture's constraint replaces that gesture's previous entry. With alternatives, z is the last."""
         motion = decode(self.prior, z, settings)
         self.serial += 1
-        entry = Entry(z, constraints, settings, label, seed, dict(info or {}), self.serial)
+        entry = Entry(z, constraints, settings, label, seed, dict(info or {}), self.serial, alternatives,
+                      max(len(alternatives) - 1, 0))
         current, in_gesture = self.history.current, key is not None and key == self.gesture
         if in_gesture and current is not None and current.serial in self._gesture_serials:
             self.history.replace_current(entry)
@@ -196,6 +203,9 @@ class Document(WholeMotionCommands):
         if a.goal is not None and settings.edit.keep_detail:
             settings = problems.with_detail(self.prior, a.run.shown_z, settings, a.goal)
             info["fit_cm"] = round(float(np.linalg.norm(settings.detail.offsets, axis=-1).mean()) * 100.0, 4)
+        if a.series is not None:
+            self._seed_done(a, info)
+            return
         self._commit(a.run.shown_z, a.constraints, settings, a.label, a.seed, info, a.key if a.kind == "edit" else None)
 
     def _settle(self) -> None:
@@ -208,12 +218,14 @@ class Document(WholeMotionCommands):
 
     def _start(self, kind: str, key: str | None, label: str, z0: np.ndarray, problem: Problem,
                constraints: tuple[Constraint, ...], settings: Settings, seed: int, epoch: int,
-               start: Motion | None = None, plan: EditPlan | None = None, goal: np.ndarray | None = None) -> None:
+               start: Motion | None = None, plan: EditPlan | None = None, goal: np.ndarray | None = None,
+               series: TaskSeries | None = None) -> None:
         z0 = latent_array(z0)
         start = start if start is not None else decode(self.prior, z0, settings)
         with refused():
             run = Run(self.prior, settings.decoding, z0, problem)
-        self.active = Active(run, kind, key, label, constraints, settings, seed, epoch, start, start, plan, goal=goal)
+        self.active = Active(run, kind, key, label, constraints, settings, seed, epoch, start, start, plan, goal=goal,
+                             series=series)
         self._publish(Event("step", self.snapshot(preview=start)))
 
     def _start_edit(self, epoch: int, key: str, label: str, constraints: tuple[Constraint, ...], changed: Constraint,
@@ -312,6 +324,24 @@ class Document(WholeMotionCommands):
             self._commit(z, constraints, settings, label, self.current.seed)
             return
         self._start_edit(epoch, cid, label, constraints, c, edit)
+
+    def choose(self, epoch: int, index: int) -> None:
+        """Show alternative `index` of the current entry (a task run for several seeds) in its place:
+        no new undo step; the redo branch, built on the alternative shown before, is dropped."""
+        self._enter()
+        self._settle()
+        entry = self.current
+        if not 0 <= index < len(entry.alternatives):
+            raise EditError(f"the current history entry has {len(entry.alternatives)} alternatives, so there is "
+                            f"no alternative {index}; run a task for several seeds to get some")
+        if index == entry.chosen:
+            return
+        self.serial += 1
+        chosen = entry.choose(index, self.serial)
+        self.history.replace_current(chosen)
+        self.motion, self.error = decode(self.prior, chosen.z, chosen.settings), None
+        self._publish(Event("commit", self.snapshot(), chosen.label))
+        self._after_change()
 
     # --- undo / redo / restore ----------------------------------------------------------------
 

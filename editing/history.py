@@ -7,7 +7,7 @@ container with no threads: the session's worker is its only writer.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -19,9 +19,24 @@ DEFAULT_LIMIT_BYTES = 256 * 1024 * 1024
 
 
 @dataclass(frozen=True, eq=False)
+class Alternative:
+    """One result of a task run for several seeds: what its entry becomes when this one is chosen.
+    z (F, 263) float32, read-only."""
+
+    z: np.ndarray
+    seed: int
+    label: str
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        object.__setattr__(self, "z", readonly(self.z))
+
+
+@dataclass(frozen=True, eq=False)
 class Entry:
     """One committed state. z (F, 263) float32 read-only; info: how it was made (steps, reason,
-    objective_cm, ...), for display only."""
+    objective_cm, ...), for display only. A task run for several seeds is one entry whose
+    `alternatives` are its results, one per seed; `chosen` is the one it shows (`choose`)."""
 
     z: np.ndarray
     constraints: tuple[Constraint, ...]
@@ -30,6 +45,8 @@ class Entry:
     seed: int = 0
     info: dict = field(default_factory=dict)
     serial: int = 0  # a number unique within a session, for listeners and tests
+    alternatives: tuple[Alternative, ...] = ()
+    chosen: int = 0
 
     def __post_init__(self):
         object.__setattr__(self, "z", readonly(self.z))
@@ -43,7 +60,13 @@ class Entry:
     @property
     def nbytes(self) -> int:
         detail = self.settings.detail.offsets.nbytes if self.settings.detail is not None else 0
-        return int(self.z.nbytes) + detail + 512 * (1 + len(self.constraints))  # latents dominate
+        others = sum(int(a.z.nbytes) for i, a in enumerate(self.alternatives) if i != self.chosen)
+        return int(self.z.nbytes) + others + detail + 512 * (1 + len(self.constraints))  # latents dominate
+
+    def choose(self, index: int, serial: int) -> Entry:
+        """This entry showing alternative `index` instead (same constraints, settings and alternatives)."""
+        alt = self.alternatives[index]
+        return replace(self, z=alt.z, seed=alt.seed, label=alt.label, info=dict(alt.info), chosen=index, serial=serial)
 
     def same_state(self, other: Entry) -> bool:
         """Same latent, constraints and settings (label, info and serial aside)."""

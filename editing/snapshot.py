@@ -32,6 +32,9 @@ class Snapshot:
     error: str | None = None  # the last refused command's message (until the next commit)
     can_undo: bool = False  # as the history said when this was published
     can_redo: bool = False
+    alternatives: tuple[str, ...] = ()  # labels of the current entry's alternatives (a task run for several seeds)
+    chosen: int = 0  # the alternative the current entry shows
+    seed_of: tuple[int, int] | None = None  # (k, n): the running task is on its k-th seed of n
 
     @property
     def shown(self) -> Motion | None:

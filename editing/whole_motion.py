@@ -1,19 +1,43 @@
 """The whole-motion commands of `editing.document.Document`: generate, in-between, blend, complete,
 refine, import and load a latent. Each makes a new history entry from a fresh or given latent and
-runs to the end before the next command is taken."""
+runs to the end before the next command is taken. A task run for several seeds (`seeds`) runs
+them one after another and commits once: one entry whose alternatives are the seeds' results."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from dno.optim.run import Problem
 from editing import problems
 from editing.constraints import Constraint
+from editing.history import Alternative
 from editing.motion import EditConfig, EditError, Motion, Settings
 from editing.problems import refused
+
+
+@dataclass(eq=False)
+class TaskSeries:
+    """A task run for several seeds: what each run needs, and the results of those done so far."""
+
+    label: str
+    frames: int
+    problem_of: Callable[[int], Problem]  # the task's problem for a seed
+    constraints: tuple[Constraint, ...]
+    settings: Settings
+    seeds: tuple[int, ...]
+    done: list[Alternative] = field(default_factory=list)
+
+    def label_of(self, k: int) -> str:
+        """The k-th run's label: the task's, and which seed when there are several."""
+        n = len(self.seeds)
+        return self.label if n == 1 else f"{self.label}, seed {self.seeds[k]} ({k + 1} of {n})"
+
+
+def series_label(label: str, k: int, n: int) -> str:
+    return label if n == 1 else f"{label} ({k + 1} of {n})"
 
 
 class WholeMotionCommands:
@@ -36,16 +60,40 @@ class WholeMotionCommands:
         motion, _, _, settings = self._working()
         return motion, settings
 
-    def _run_task(self, epoch: int, label: str, frames: int, problem: Problem, constraints: tuple[Constraint, ...],
-                  settings: Settings, seed: int) -> None:
-        """A new motion from a fresh latent: no imported detail (the task's targets hold what the user sees)."""
-        settings = settings.without_detail()
-        self._start("task", None, label, problems.random_latent(frames, seed), problem, constraints, settings, seed,
-                    epoch)
+    def _run_task(self, epoch: int, label: str, frames: int, problem_of: Callable[[int], Problem],
+                  constraints: tuple[Constraint, ...], settings: Settings, seeds: tuple[int, ...]) -> None:
+        """A new motion from a fresh latent per seed: no imported detail (the task's targets hold what the
+        user sees)."""
+        series = TaskSeries(label, frames, problem_of, constraints, settings.without_detail(), tuple(seeds))
+        self._start_seed(epoch, series)
 
-    def generate(self, epoch: int, seed: int, frames: int, settings: Settings) -> None:
-        """A fresh motion from the prior: the seeded latent, decoded (no optimisation)."""
+    def _start_seed(self, epoch: int, series: TaskSeries) -> None:
+        k = len(series.done)
+        seed = series.seeds[k]
+        self._start("task", None, series.label_of(k), problems.random_latent(series.frames, seed),
+                    series.problem_of(seed), series.constraints, series.settings, seed, epoch, series=series)
+
+    def _seed_done(self, a, info: dict) -> None:
+        """A series' run (`a`, the finished Active) ended: start the next seed, or commit them all as one entry."""
+        series = a.series
+        series.done.append(Alternative(a.run.shown_z, a.seed, a.label, info))
+        if len(series.done) < len(series.seeds):
+            self._start_seed(a.epoch, series)
+            return
+        last, alternatives = series.done[-1], tuple(series.done) if len(series.done) > 1 else ()
+        self._commit(last.z, a.constraints, a.settings, last.label, last.seed, last.info, alternatives=alternatives)
+
+    @staticmethod
+    def _seeds(seed: int, count: int) -> tuple[int, ...]:
+        if not 1 <= count <= 32:
+            raise EditError(f"a task runs for 1 to 32 seeds, not {count}")
+        return tuple(range(seed, seed + count))
+
+    def generate(self, epoch: int, seed: int, frames: int, settings: Settings, count: int = 1) -> None:
+        """A fresh motion from the prior: the seeded latent, decoded (no optimisation); for `count`
+        consecutive seeds, one entry with the others as alternatives."""
         self._enter()
+        seeds = self._seeds(seed, count)
         self._check_length(frames)
         try:
             self.prior.label(settings.content, settings.style)
@@ -54,47 +102,55 @@ class WholeMotionCommands:
         self._settle()
         settings = settings.without_detail()
         name = " ".join(x for x in (settings.content, settings.style) if x) or "motion"
-        self._commit(problems.random_latent(frames, seed), (), settings,
-                     f"generate {name} (seed {seed}, {frames} frames)", seed, {"reason": "sampled"})
+        made = tuple(Alternative(problems.random_latent(frames, s), s,
+                                 series_label(f"generate {name} (seed {s}, {frames} frames)", k, len(seeds)),
+                                 {"reason": "sampled"}) for k, s in enumerate(seeds))
+        last = made[-1]
+        self._commit(last.z, (), settings, last.label, last.seed, last.info, alternatives=made if len(made) > 1 else ())
 
     def inbetween(self, epoch: int, start: np.ndarray | None, end: np.ndarray | None, frames: int | None, seed: int,
-                  edit: EditConfig) -> None:
+                  edit: EditConfig, count: int = 1) -> None:
         """A new motion through keyframe poses at its first and last frames (defaults: the current
         motion's). The start pose must be in the prior's placement: pelvis over the origin, facing +Z."""
         self._enter()
+        seeds = self._seeds(seed, count)
         frames = frames or self._pending()[0].frames
         motion, settings = self._task_base(frames)
         start = motion.joints[0] if start is None else np.asarray(start, np.float32)
         end = motion.joints[-1] if end is None else np.asarray(end, np.float32)
         settings = replace(settings, edit=edit)
-        problem, keys = problems.inbetween_problem(settings, start, end, frames, seed)
-        self._run_task(epoch, f"in-between ({frames} frames)", frames, problem, keys, settings, seed)
+        _, keys = problems.inbetween_problem(settings, start, end, frames, seed)
+        self._run_task(epoch, f"in-between ({frames} frames)", frames,
+                       lambda s: problems.inbetween_problem(settings, start, end, frames, s)[0], keys, settings, seeds)
 
     def blend(self, epoch: int, other: np.ndarray | Callable[[], np.ndarray], window: int, seed: int,
-              edit: EditConfig) -> None:
+              edit: EditConfig, count: int = 1) -> None:
         """The current motion, then `other` (F', 22, 3; or what reading it gives) placed where it ends,
         with a `window`-frame transition."""
         self._enter()
+        seeds = self._seeds(seed, count)
         other = other() if callable(other) else other
         motion, settings = self._task_base(self._pending()[0].frames + len(other))
         settings = replace(settings, edit=edit)
-        problem = problems.blend_problem(settings, motion.joints, other, window, seed)
-        self._run_task(epoch, f"blend (+{len(other)} frames)", motion.frames + len(other), problem, (), settings, seed)
+        self._run_task(epoch, f"blend (+{len(other)} frames)", motion.frames + len(other),
+                       lambda s: problems.blend_problem(settings, motion.joints, other, window, s), (), settings, seeds)
 
-    def complete(self, epoch: int, joints: tuple[int, ...], seed: int, edit: EditConfig) -> None:
+    def complete(self, epoch: int, joints: tuple[int, ...], seed: int, edit: EditConfig, count: int = 1) -> None:
         """A new motion that keeps only the chosen joints (every frame) of the current one."""
+        seeds = self._seeds(seed, count)
         motion, settings = self._task_base()
         settings = replace(settings, edit=edit)
-        problem = problems.complete_problem(settings, motion.joints, joints, seed)
-        self._run_task(epoch, f"complete from {len(joints)} joints", motion.frames, problem, (), settings, seed)
+        self._run_task(epoch, f"complete from {len(joints)} joints", motion.frames,
+                       lambda s: problems.complete_problem(settings, motion.joints, joints, s), (), settings, seeds)
 
-    def refine(self, epoch: int, seed: int, edit: EditConfig) -> None:
+    def refine(self, epoch: int, seed: int, edit: EditConfig, count: int = 1) -> None:
         """Re-derive the current motion from a fresh latent with dense targets on every joint (the
         paper's motion refinement, for noisy imports)."""
+        seeds = self._seeds(seed, count)
         motion, settings = self._task_base()
         settings = replace(settings, edit=edit)
-        self._run_task(epoch, "refine", motion.frames, problems.refine_problem(settings, motion.joints, seed), (),
-                       settings, seed)
+        self._run_task(epoch, "refine", motion.frames, lambda s: problems.refine_problem(settings, motion.joints, s),
+                       (), settings, seeds)
 
     def import_joints(self, epoch: int, joints: np.ndarray | Callable[[], np.ndarray], label: str,
                       settings: Settings) -> None:

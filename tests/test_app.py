@@ -251,20 +251,22 @@ def test_mp4_export_runs_a_few_frames_per_ui_frame(hs, tmp_path):
     assert hs.studio.video is None and (tmp_path / "clip.mp4").stat().st_size > 1000
 
 
-def test_task_alternatives_are_history_entries_to_choose_from(hs):
+def test_a_task_for_three_seeds_is_one_history_entry_whose_alternatives_the_history_panel_offers(hs):
     from app.panels import tasks
 
     f = tasks.form(hs.state)
     f.count, f.seed, f.frames = 3, 5, F
-    tasks._run(hs.state, f, "generate", lambda seed: hs.state.session.generate(seed, F))
+    tasks._run(hs.state, f, "generate", lambda seed, n: hs.state.session.generate(seed, F, count=n))
     hs.settle()
-    assert hs.state.snap.labels[1:] == tuple(f"generate motion (seed {k}, {F} frames)" for k in (5, 6, 7))
-    assert f.alternatives.first == 1 and f.alternatives.seeds == [5, 6, 7]
-    from app.panels.document import go_to
-
-    go_to(hs.state, 2)  # choose seed 6
+    hs.play([], then=2)
+    snap = hs.state.snap
+    assert len(snap.labels) == 2 and snap.index == 1 and snap.chosen == 2
+    assert snap.alternatives == tuple(f"generate motion (seed {k}, {F} frames) ({k - 4} of 3)" for k in (5, 6, 7))
+    x0, y0, x1, y1 = hs.state.rects["history alternative 0"]  # under the entry in the History panel
+    hs.play(ev.click(x0 + 8, (y0 + y1) / 2))
     hs.settle()
-    assert hs.state.snap.index == 2
+    assert hs.state.snap.chosen == 0 and hs.state.snap.labels[-1].startswith("generate motion (seed 5")
+    assert len(hs.state.snap.labels) == 2
 
 
 def test_recovering_an_autosave_replaces_the_session(hs, tmp_path):

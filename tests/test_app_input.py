@@ -259,3 +259,19 @@ def test_prefs_remember_the_window_size_and_the_dialog_folder(tmp_path):
     again.set("window", [5, 5])  # nonsense is ignored
     (tmp_path / "cfg" / "editor.json").write_text("{broken")
     assert Prefs(tmp_path / "cfg" / "editor.json").window_size() is None
+
+
+def test_task_progress_says_seed_k_of_n_the_step_and_the_time_left(monkeypatch):
+    import time
+    from types import SimpleNamespace
+
+    from app.panels.optimizer import job_progress
+
+    state, _ = make_state()
+    state.snap = SimpleNamespace(busy=True, seed_of=(2, 4), progress=0.5, step=7, objective_cm=1.234, job="refine")
+    state._series_started = 100.0
+    monkeypatch.setattr(time, "perf_counter", lambda: 115.0)  # 15 s for 1.5 of 4 seeds: 25 s to go
+    fraction, text = job_progress(state)
+    assert fraction == pytest.approx(1.5 / 4) and text == "seed 2/4  step 7  1.23 cm  about 25 s left"
+    state.snap = SimpleNamespace(busy=True, seed_of=(1, 1), progress=0.01, step=1, objective_cm=None, job="refine")
+    assert job_progress(state)[1] == "step 1"  # one seed, too early for an estimate

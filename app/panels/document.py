@@ -130,7 +130,20 @@ def history(state: AppState) -> None:
             go_to(state, i)
         if current and imgui.is_window_appearing():
             imgui.set_scroll_here_y()
+        if current and snap.alternatives:  # a task run for several seeds: its results, to pick from
+            imgui.indent()
+            choose_alternative(state, "history")
+            imgui.unindent()
     imgui.end_child()
+
+
+def choose_alternative(state: AppState, where: str) -> None:
+    """Radio buttons, one per alternative of the current entry; a click shows that one (no undo step)."""
+    snap = state.snap
+    for k, label in enumerate(snap.alternatives):
+        if imgui.radio_button(f"{label}##{where}{k}", snap.chosen == k) and snap.chosen != k:
+            state.act("choose", state.session.choose, k)
+        record(state, f"{where} alternative {k}")
 
 
 def go_to(state: AppState, index: int) -> None:

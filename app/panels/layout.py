@@ -49,7 +49,7 @@ def draw(studio, first: bool) -> None:
     window(state, "History", document.history, focus=studio.frames == 1 and studio.first_layout)
     window(state, "Tasks", tasks.draw)
     window(state, "Optimizer", optimizer.draw, focus=first)
-    if studio.frames == 1:  # after the tab groups got their front tabs: the keys go to the viewport
+    if studio.frames == 2:  # after the tab groups got their front tabs: the keys go to the viewport
         imgui.set_window_focus("Viewport")
     guarded(state, "the file dialog", lambda: files.draw(studio))
     guarded(state, "the recovery offer", lambda: menus.recovery(studio))

@@ -23,18 +23,32 @@ def draw(state: AppState) -> None:
     settings(state)
 
 
+def job_progress(state: AppState) -> tuple[float, str]:
+    """The running job's (fraction done, "seed k/n  step s  objective  about t s left")."""
+    snap = state.snap
+    task = state.task_progress()
+    obj = f"  {snap.objective_cm:.2f} cm" if snap.objective_cm is not None else ""
+    if task is None:  # an edit: its share of the step budget
+        cfg = state.session.settings.edit
+        fraction = snap.progress if snap.progress is not None else min(1.0, snap.step / max(cfg.max_steps, 1))
+        return fraction, f"step {snap.step}{obj}"
+    k, n, done, left = task
+    seeds = f"seed {k}/{n}  " if n > 1 else ""
+    eta = f"  about {left:.0f} s left" if left is not None else ""
+    return done, f"{seeds}step {snap.step}{obj}{eta}"
+
+
 def status(state: AppState) -> None:
     snap = state.snap
     heading("Run")
     if snap is not None and snap.busy:
-        cfg = state.session.settings.edit
-        fraction = snap.progress if snap.progress is not None else min(1.0, snap.step / max(cfg.max_steps, 1))
-        obj = f"  {snap.objective_cm:.2f} cm" if snap.objective_cm is not None else ""
+        fraction, text = job_progress(state)
         imgui.text_wrapped(snap.job)
-        imgui.progress_bar(fraction, (-1, 0), f"step {snap.step}{obj}")
+        imgui.progress_bar(fraction, (-1, 0), text)
+        record(state, "run progress")
         if imgui.button("Cancel", (-1, 0)):
             state.act("cancel", state.session.cancel)
-        tip("Abandon the running optimisation; the motion stays as committed [Esc]")
+        tip("Abandon the running optimisation (every seed of a task); the motion stays as committed [Esc]")
         return
     imgui.progress_bar(0.0, (-1, 0), "idle")
     r = state.result

@@ -1,8 +1,9 @@
 """The Tasks panel: whole-motion tasks with their inputs (generate, in-between, blend, complete,
 refine), each optionally run for several seeds, with the alternatives to choose from.
 
-Alternatives are consecutive history entries (one per seed); choosing one undoes / redoes to it,
-and the next edit continues from the chosen one (dropping the others, like any redo branch).
+A task run for several seeds is one history entry; its results are that entry's alternatives
+(`Snapshot.alternatives`). Choosing one shows it in the entry's place (`Session.choose`): no new
+undo step, and the others stay selectable here and under the entry in the History panel.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from dataclasses import dataclass, field
 from imgui_bundle import imgui
 
 from app.panels.common import heading, record, tip
-from app.panels.document import go_to
+from app.panels.document import choose_alternative
 from app.state import AppState
 
 JOINT_GROUPS = {
@@ -22,15 +23,6 @@ JOINT_GROUPS = {
     "head": ("head",),
     "spine": ("spine1", "spine2", "spine3", "neck"),
 }
-
-
-@dataclass
-class Alternatives:
-    """Entries first .. first + count - 1 of the history came from one task with consecutive seeds."""
-
-    task: str
-    first: int
-    seeds: list[int]
 
 
 @dataclass
@@ -44,7 +36,6 @@ class TaskForm:
     blend_window: int = 10
     groups: dict[str, bool] = field(default_factory=lambda: {"root": True, "hands": False, "feet": True,
                                                              "head": False, "spine": False})
-    alternatives: Alternatives | None = None
 
 
 def form(state: AppState) -> TaskForm:
@@ -62,25 +53,18 @@ def draw(state: AppState) -> None:
     _, f.seed = imgui.input_int("Seed", f.seed)
     record(state, "tasks seed")
     _, f.count = imgui.slider_int("Seeds", f.count, 1, 6)
-    tip("Run the task for this many consecutive seeds and choose among the results")
+    tip("Run the task for this many consecutive seeds: one history entry, its results to choose from")
     imgui.pop_item_width()
     generate(state, f)
     others(state, f)
-    alternatives(state, f)
+    alternatives(state)
     if busy:
         imgui.text_disabled("(queued after the running job)")
 
 
 def _run(state: AppState, f: TaskForm, task: str, call) -> None:
-    """Queue `call(seed)` for f.count seeds, remembering where the alternatives land in the history."""
-    snap = state.snap
-    first = (snap.index + 1) if snap is not None else 0
-    seeds = [f.seed + i for i in range(f.count)]
-    for seed in seeds:
-        state.act(task, call, seed)
-        if state.failed:
-            return
-    f.alternatives = Alternatives(task, first, seeds) if f.count > 1 else None
+    """Queue `call(seed, count)`: the task for f.count consecutive seeds from f.seed (one entry)."""
+    state.act(task, call, f.seed, f.count)
 
 
 def generate(state: AppState, f: TaskForm) -> None:
@@ -95,7 +79,7 @@ def generate(state: AppState, f: TaskForm) -> None:
     content = rig.contents[f.content - 1] if f.content else None
     style = rig.styles[f.style - 1] if f.style else None
     if imgui.button("Generate", (-1, 0)):
-        _run(state, f, "generate", lambda seed: state.session.generate(seed, f.frames, content, style))
+        _run(state, f, "generate", lambda seed, n: state.session.generate(seed, f.frames, content, style, n))
     tip("A new motion sampled from the prior (a new history entry)")
 
 
@@ -103,7 +87,7 @@ def others(state: AppState, f: TaskForm) -> None:
     s = state.session
     heading("From the current motion")
     if imgui.button("In-between", (-1, 0)):
-        _run(state, f, "in-between", lambda seed: s.inbetween(seed=seed))
+        _run(state, f, "in-between", lambda seed, n: s.inbetween(seed=seed, count=n))
     tip("A new motion through the current first and last poses")
     imgui.set_next_item_width(-90)
     _, f.blend_file = imgui.input_text_with_hint("##blendfile", "motion file to blend with (.bvh / .npy)",
@@ -114,7 +98,7 @@ def others(state: AppState, f: TaskForm) -> None:
     imgui.begin_disabled(not f.blend_file.strip())
     if imgui.button("Blend", (-1, 0)):
         path = f.blend_file.strip()
-        _run(state, f, "blend", lambda seed: s.blend(path, f.blend_window, seed))
+        _run(state, f, "blend", lambda seed, n: s.blend(path, f.blend_window, seed, n))
     imgui.end_disabled()
     tip("The current motion followed by the file's, with a transition of `Window` frames")
     imgui.text_disabled("keep:")
@@ -125,27 +109,18 @@ def others(state: AppState, f: TaskForm) -> None:
     joints = [j for name, on in f.groups.items() if on for j in JOINT_GROUPS[name]]
     imgui.begin_disabled(not joints)
     if imgui.button("Complete", (-1, 0)):
-        _run(state, f, "complete", lambda seed: s.complete(joints, seed))
+        _run(state, f, "complete", lambda seed, n: s.complete(joints, seed, n))
     imgui.end_disabled()
     tip("Keep only the ticked joints of the current motion (every frame) and let the prior fill in the rest")
     if imgui.button("Refine", (-1, 0)):
-        _run(state, f, "refine", lambda seed: s.refine(seed))
+        _run(state, f, "refine", lambda seed, n: s.refine(seed, n))
     tip("Clean up a noisy motion (e.g. a jittery import) through the prior")
 
 
-def alternatives(state: AppState, f: TaskForm) -> None:
-    alt, snap = f.alternatives, state.snap
-    if alt is None or snap is None:
+def alternatives(state: AppState) -> None:
+    """The current entry's alternatives (a task run for several seeds): pick one to show it."""
+    snap = state.snap
+    if snap is None or not snap.alternatives:
         return
-    heading(f"Alternatives ({alt.task})")
-    for k, seed in enumerate(alt.seeds):
-        index = alt.first + k
-        ready = index < len(snap.labels)
-        if k:
-            imgui.same_line()
-        imgui.begin_disabled(not ready)
-        if imgui.radio_button(f"seed {seed}", snap.index == index) and ready:
-            go_to(state, index)
-        imgui.end_disabled()
-        if ready:
-            tip(snap.labels[index])
+    heading(f"Alternatives ({len(snap.alternatives)})")
+    choose_alternative(state, "tasks")

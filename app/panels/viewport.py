@@ -13,6 +13,7 @@ from app import theme
 from app.gizmo import Gizmo
 from app.imgui_gl import ImGuiRenderer
 from app.panels.common import Row, button_width, checkbox_width, record, tip
+from app.panels.optimizer import job_progress
 from app.scene import build_scene
 from app.shortcuts import shortcut, toggle_pin
 from app.state import AppState
@@ -211,8 +212,7 @@ def overlay(state: AppState, origin: tuple[float, float], size: tuple[int, int])
     _text(dl, (x + 10, y + 8), f"frame {state.frame} / {max(state.frames - 1, 0)}   {state.tool} tool{joint}")
     snap, r, status = state.snap, state.result, None
     if snap is not None and snap.busy:
-        obj = f"  {snap.objective_cm:.1f} cm" if snap.objective_cm is not None else ""
-        status, colour = f"optimising: {snap.job}   step {snap.step}{obj}", theme.ACCENT
+        status, colour = f"optimising: {snap.job}   {job_progress(state)[1]}", theme.ACCENT
     elif r is not None and r.objective_cm is not None:
         status, colour = f"{r.job}: {r.objective_cm:.2f} cm after {r.steps} steps ({r.seconds:.1f} s)", theme.MUTED
     if status is not None:
