@@ -303,3 +303,59 @@ def load_project(path: str | Path) -> Project:
     if entries and not 0 <= index < len(entries):
         raise EditError(f"cannot open project {path}: history index {index} outside 0..{len(entries) - 1}")
     return Project(entries, index, str(doc.get("prior_id", "")), dict(doc.get("meta", {})))
+
+
+# --- takes (long takes on their own rig, editing.take_document) -------------------------------
+
+TAKE_SUFFIXES = (".bvh", ".bvh.gz", ".amc", ".amc.gz")
+
+
+def open_take(path: str | Path, max_frames: int, joint_map=None, force: bool = False):
+    """(Take, TakeView) of the motion file `path` when it is edited as a take: an ASF/AMC take, or a
+    BVH longer than `max_frames` at 20 fps (or any BVH when `force` / a joint map is given); None
+    for a clip the session imports whole."""
+    from dno.motion.joint_map import JointMapError
+    from dno.motion.skeleton import FPS
+    from dno.motion.take import TakeError, read_take, take_view
+
+    path = Path(path)
+    name = path.name.lower()
+    if not name.endswith(TAKE_SUFFIXES):
+        return None
+    if not path.is_file():
+        raise EditError(f"{path}: no such file")
+    try:
+        take = read_take(path)
+        frames20 = int(take.duration_s * FPS) + 1
+        if not (force or joint_map is not None or ".amc" in name or frames20 > max_frames):
+            return None
+        return take, take_view(take, joint_map)
+    except (JointMapError, TakeError) as e:
+        raise EditError(str(e)) from e
+    except _READ_ERRORS as e:
+        raise EditError(f"cannot open {path}: {e}") from e
+
+
+def export_take(path: str | Path, take, view, original: np.ndarray, edited: np.ndarray) -> Path:
+    """The take on its own rig (hierarchy, names, channel order, units, frame time) with the edit
+    original → edited t2m joints (F20, 22, 3) applied at its native rate (dno.motion.take_edit)."""
+    from dno.motion.take import write_take
+    from dno.motion.take_edit import apply_edit
+
+    out = apply_edit(take, original, edited, view=view)
+    return write_atomic(path, lambda tmp: write_take(tmp, out))
+
+
+def export_take_npy(path: str | Path, take, view, original: np.ndarray, edited: np.ndarray) -> Path:
+    """Every joint of the edited take on its own rig (F, J, 3) float32, metres, at its native rate, in
+    the file's own axes (as `Take.global_positions` gives them)."""
+    from dno.motion.take_edit import apply_edit
+
+    out = apply_edit(take, original, edited, view=view)
+    positions = out.global_positions() * out.metres_per_unit
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            np.save(f, positions.astype(np.float32))
+
+    return write_atomic(path, write)

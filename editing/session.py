@@ -35,6 +35,7 @@ from editing.motion import EditConfig, EditError, Motion, Settings, joint_index
 from editing.project import ProjectStore
 from editing.rig import Rig, rig_of
 from editing.snapshot import Event, Snapshot
+from editing.take_document import TakeDocument
 from editing.worker import Command, Gate, Worker
 
 log = logging.getLogger(__name__)
@@ -56,7 +57,8 @@ class Session:
     _live: weakref.WeakSet[Session] = weakref.WeakSet()  # every session of this process not yet closed
 
     def __init__(self, prior=None, *, settings: Settings | None = None, autosave: bool | str | Path = True,
-                 history_bytes: int = DEFAULT_LIMIT_BYTES, threads: int | None = 1, gate: Gate | None = None):
+                 history_bytes: int = DEFAULT_LIMIT_BYTES, threads: int | None = 1, gate: Gate | None = None,
+                 take: tuple | None = None):
         from dno.prior.prior import Prior, load_prior
 
         self.prior = prior if isinstance(prior, Prior) else load_prior(prior)
@@ -67,7 +69,11 @@ class Session:
         self._rig: Rig | None = None
         self.history = History(history_bytes)
         self._store = ProjectStore(self.prior, self.history, autosave)
-        self._doc = Document(self.prior, self.history, self._publish, self._store.autosave)
+        self._take = take  # (Take, TakeView) of a long take (Session.open), edited window by window
+        self._doc = Document(self.prior, self.history, self._publish, self._store.autosave) if take is None \
+            else TakeDocument(self.prior, *take, self._publish, lambda: self._settings)
+        if take is not None:
+            self._publish(Event("restore", self._doc.snapshot(), f"opened {take[0].source}"))
         self._worker = Worker(self._doc, gate, threads)
         self.gate = gate
         Session._live.add(self)
@@ -80,10 +86,21 @@ class Session:
     # --- opening ------------------------------------------------------------------------------
 
     @classmethod
-    def open(cls, path: str | Path, prior=None, *, allow_other_prior: bool = False, **kw) -> Session:
-        """A session on a project (.dno) or an imported motion (.bvh, .bvh.gz, .npy). Returns at once."""
-        s = cls(prior, **kw)
+    def open(cls, path: str | Path, prior=None, *, allow_other_prior: bool = False, joint_map=None,
+             as_take: bool = False, **kw) -> Session:
+        """A session on a project (.dno), an imported clip (.bvh, .bvh.gz, .npy; imported whole), or a take:
+        an ASF/AMC take, a BVH longer than the prior's window (`rig.max_frames` at 20 fps), or any BVH
+        with `as_take` or a `joint_map` (a dict or JSON path, dno.motion.joint_map). A take is read
+        here (ready to edit when this returns: no fit up front) and edited window by window
+        (editing.take_document); it exports onto its own rig. Clips and projects return at once."""
+        from dno.prior.prior import Prior, load_prior
+
         path = Path(path)
+        prior = prior if isinstance(prior, Prior) else load_prior(prior)
+        take = files.open_take(path, int(prior.model.cfg.max_frames), joint_map, as_take)
+        if take is not None:
+            return cls(prior, take=take, **kw)
+        s = cls(prior, **kw)
         if files.suffix(path) == ".dno":
             s.open_project(path, allow_other_prior)
         else:
@@ -357,14 +374,34 @@ class Session:
             target = target.with_name(target.name + ".dno")
         self._submit("io", f"save {target.name}", lambda e: self._store.save(self._doc, target))
 
-    def export_bvh(self, path: str | Path, unit: str = "m") -> None:
-        """Write the current motion as BVH of the 22-joint skeleton (after the queued commands)."""
+    def export_bvh(self, path: str | Path, unit: str = "m", rig: str | None = None) -> None:
+        """Write the current motion as BVH (after the queued commands). rig "source" (a take's default):
+        the take's own hierarchy, names, channel order, units and frame time with the edit applied on
+        top of the capture; "t2m" (a clip's only one): the 22-joint skeleton at 20 fps in `unit`."""
+        if self._rig_choice(rig) == "source":
+            self._submit("io", "export bvh", lambda e: files.export_take(path, *self._take, *self._take_edit()))
+            return
         self._submit("io", "export bvh",
                      lambda e: files.export_bvh(path, self._doc.current_motion(), self.prior.offsets, unit))
 
-    def export_npy(self, path: str | Path, features: bool = False) -> None:
-        """Write the current motion's joints (F, 22, 3), or raw features (F, 263), as .npy."""
+    def export_npy(self, path: str | Path, features: bool = False, rig: str | None = None) -> None:
+        """Write the current motion's joints (F, 22, 3), or raw features (F, 263), as .npy; for a take
+        with rig "source" (its default) every joint of its own rig (F, J, 3) metres at its native rate."""
+        if self._rig_choice(rig, features) == "source":
+            self._submit("io", "export npy", lambda e: files.export_take_npy(path, *self._take, *self._take_edit()))
+            return
         self._submit("io", "export npy", lambda e: files.export_npy(path, self._doc.current_motion(), features))
+
+    def _rig_choice(self, rig: str | None, features: bool = False) -> str:
+        if rig not in (None, "source", "t2m"):
+            raise EditError(f"rig must be 'source' (the take's own) or 't2m' (the prior's 22 joints), got {rig!r}")
+        if rig == "source" and self._take is None:
+            raise EditError("this session edits a clip, not a take: it exports on the t2m rig only (rig='t2m')")
+        return rig or ("source" if self._take is not None and not features else "t2m")
+
+    def _take_edit(self) -> tuple[np.ndarray, np.ndarray]:
+        """(original, edited) t2m joints (F20, 22, 3) of the take (worker thread)."""
+        return self._doc.source, self._doc.edited_joints()
 
     @property
     def autosave_file(self) -> Path | None:

@@ -1,0 +1,348 @@
+"""`TakeDocument`: a long take edited window by window.
+
+The take (dno.motion.take.Take) is never rewritten: the document holds it, its 20 fps t2m joints
+(F20, 22, 3) in the take's own world (`source`) and the windows (dno.optim.windows) an edit has
+touched. A window gets its latent the first time an edit reaches it: its stretch of the current
+motion, moved to the prior's canonical placement, is imported into a `Document` of its own
+(inversion + DNO fit, detail offsets for what the fit misses), which then runs the edit exactly as
+a short clip's document does (streamed, coalesced, one gesture one entry). What a window's motion
+changes against its fit, moved back to the world and weighted by its blend weights, is added to
+`source`; frames no touched window reaches are the source's bits. Undo / redo walk the edits of
+all windows in the order they were made, each undone in its own window's history.
+
+Frame numbers in and out are the take's 20 fps frames; `Session` converts the user's native frame
+numbers. It speaks the worker's protocol (editing.worker.Steppable) and the commands Session queues.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from functools import cached_property
+
+import numpy as np
+
+from dno.motion.representation import joints_to_features
+from dno.motion.skeleton import FPS
+from dno.motion.take import Take, TakeView, take_joints
+from dno.optim.windows import RAMP_FRAMES, Placement, blend, blend_weights, pick_window, window_grid
+from editing.constraints import Constraint, check_weight
+from editing.document import Document, find
+from editing.history import History
+from editing.motion import EditConfig, EditError, Settings
+from editing.snapshot import Event, Snapshot
+
+WINDOW_HISTORY_BYTES = 64 * 1024 * 1024  # undo memory of one window's document
+WINDOW_FRAMES = 196  # frames of a window (at most the prior's max_frames)
+
+
+class TakeMotion:
+    """The shown motion of a take: joints (F20, 22, 3) float32 read-only, features (F20, 263) computed
+    when first asked for (a 10-minute take's are 12 MB and rarely wanted)."""
+
+    def __init__(self, joints: np.ndarray, offsets: np.ndarray):
+        self.joints = np.asarray(joints, np.float32)
+        self.joints.flags.writeable = False
+        self._offsets = offsets
+
+    @property
+    def frames(self) -> int:
+        return len(self.joints)
+
+    @property
+    def seconds(self) -> float:
+        return self.frames / FPS
+
+    @cached_property
+    def features(self) -> np.ndarray:
+        return joints_to_features(self.joints, self._offsets)
+
+
+@dataclass(eq=False)
+class Window:
+    """One touched window: frames [start, stop) of the take, its placement, its document, and the
+    canonical joints (n, 22, 3) its fit decodes to (the zero of its change)."""
+
+    index: int
+    start: int
+    stop: int
+    weights: np.ndarray
+    placement: Placement
+    doc: Document | None = None
+    fitted: np.ndarray | None = None
+    index_seen: int = 0  # the window history's index at its last commit / restore
+
+    def delta(self, joints: np.ndarray) -> np.ndarray:
+        """The world change (n, 22, 3) of the window's canonical joints against its fit, unweighted."""
+        return self.placement.vectors_to_world(np.asarray(joints, np.float64) - self.fitted)
+
+
+def move_constraint(c: Constraint, shift: int, point: Callable, ground: Callable) -> Constraint:
+    """`c` with its frames shifted by `shift` and its points (x, y, z) / ground points (x, z) mapped."""
+    p = c.to_json()
+    q = dict(p["params"])
+    if "frame" in q:
+        q["frame"] = int(q["frame"]) + shift
+    if "hold" in q:
+        q["hold"] = [int(f) + shift for f in q["hold"]]
+    if "frames" in q:
+        q["frames"] = [int(f) + shift for f in q["frames"]]
+    for key in ("to", "points", "pose"):
+        if key in q and c.kind != "path":
+            q[key] = np.round(point(np.asarray(q[key], np.float64)), 6).tolist()
+    if c.kind == "path":
+        q["points"] = np.round(ground(np.asarray(q["points"], np.float64)), 6).tolist()
+    if c.kind == "obstacle":
+        q["center"] = np.round(ground(np.asarray(q["center"], np.float64)), 6).tolist()
+    return Constraint.from_json({**p, "params": q})
+
+
+class TakeDocument:
+    """The windows of one take, their documents and the order of their edits (see the module docstring)."""
+
+    def __init__(self, prior, take: Take, view: TakeView, publish: Callable[[Event], None],
+                 settings: Callable[[], Settings], window_frames: int | None = None, ramp: int = RAMP_FRAMES):
+        self.prior, self.take, self.view = prior, take, view
+        self._publish, self._settings = publish, settings  # settings(): the session's, for a window's fit
+        self.source = take_joints(take, view=view)  # (F20, 22, 3) float32, the take's world, never changed
+        self.frames = len(self.source)
+        self.ramp = ramp
+        self.window_frames = min(int(window_frames or WINDOW_FRAMES), int(prior.model.cfg.max_frames))
+        self.grid = window_grid(self.frames, self.window_frames)
+        self.windows: dict[int, Window] = {}
+        self.active: Window | None = None
+        self.motion = TakeMotion(self.source, prior.offsets)
+        self.preview: TakeMotion | None = None
+        self._order: list[tuple[Window, str]] = []  # every edit so far: (its window, its label)
+        self._pos = 0  # edits in effect: _order[:_pos]
+        self.version = 0
+        self.error: str | None = None
+        self._errors: list[EditError] = []
+        self._errors_lock = threading.Lock()
+        self._obstacles = iter(range(1, 1 << 30))
+
+    # --- reading ------------------------------------------------------------------------------
+
+    def labels(self) -> list[str]:
+        return [f"open {self.take.source}"] + [label for _, label in self._order]
+
+    def constraints(self) -> tuple[Constraint, ...]:
+        """The constraints of every window, in take frames and world coordinates."""
+        out = []
+        for w in self.windows.values():
+            src = w.doc.active.constraints if w.doc.active is not None else w.doc.history.current.constraints
+            out += [move_constraint(c, w.start, w.placement.to_world, w.placement.ground_to_world) for c in src]
+        return tuple(out)
+
+    def snapshot(self, last_step=None) -> Snapshot:
+        self.version += 1
+        run = self.active.doc.active if self.active is not None else None
+        obj = run.run.objective if run is not None else np.inf
+        return Snapshot(version=self.version, motion=self.motion, preview=self.preview, last_step=last_step,
+                        job=run.label if run else "", busy=run is not None, step=run.run.steps if run else 0,
+                        objective_cm=float(obj) * 100.0 if np.isfinite(obj) else None,
+                        constraints=self.constraints(), labels=tuple(self.labels()), index=self._pos,
+                        serial=self._pos, error=self.error, can_undo=self._pos > 0,
+                        can_redo=self._pos < len(self._order))
+
+    def next_obstacle(self) -> int:
+        return next(self._obstacles)
+
+    def take_errors(self) -> list[EditError]:
+        with self._errors_lock:
+            errors, self._errors = self._errors, []
+        for w in self.windows.values():
+            errors += w.doc.take_errors()
+        return errors
+
+    def edited_joints(self) -> np.ndarray:
+        """The committed motion's joints (F20, 22, 3) after any running edit is committed."""
+        self.settled()
+        return self.motion.joints
+
+    # --- the worker's protocol ----------------------------------------------------------------
+
+    def has_work(self) -> bool:
+        return self.active is not None and self.active.doc.has_work()
+
+    def blocks(self) -> bool:
+        return self.active is not None and self.active.doc.blocks()
+
+    def step(self, epoch: int, cancelled: Callable[[], bool]) -> None:
+        self.active.doc.step(epoch, cancelled)
+
+    def drop(self, epoch: int) -> None:
+        if self.active is not None:
+            self.active.doc.drop(epoch)
+
+    def fail(self, what: str | None, e: Exception) -> None:
+        if what is None and self.active is not None:
+            self.active.doc.fail(None, e)  # abandons the run; its error is reported by take_errors
+            return
+        err = e if isinstance(e, EditError) else EditError(f"internal error in {what}: {type(e).__name__}: {e}")
+        with self._errors_lock:
+            self._errors.append(err)
+        self.error = str(err)
+        self._publish(Event("error", self.snapshot(), self.error))
+
+    # --- windows ------------------------------------------------------------------------------
+
+    def _compose(self, override: tuple[Window, np.ndarray] | None = None) -> np.ndarray:
+        """source plus every window's weighted change (window w shown with joints `override` if given)."""
+        layers = []
+        for w in self.windows.values():
+            joints = override[1] if override is not None and override[0] is w else w.doc.motion.joints
+            layers.append((w.start, w.weights, w.delta(joints)))
+        return blend(self.source, layers)
+
+    def _on_window(self, w: Window, event: Event) -> None:
+        """A window document's event → the take's: its motion composed into the take."""
+        if w.fitted is None:  # the window's own fit: show its progress, not its motion
+            self._publish(Event(event.kind, self.snapshot(event.snapshot.last_step), event.message))
+            return
+        if event.kind == "step" and event.snapshot.preview is not None:
+            self.preview = TakeMotion(self._compose((w, event.snapshot.preview.joints)), self.prior.offsets)
+        elif event.kind in ("commit", "restore", "cancel"):
+            self.preview = None
+            self.motion = TakeMotion(self._compose(), self.prior.offsets)
+            index = w.doc.history.index
+            if event.kind == "commit" and index > w.index_seen:
+                del self._order[self._pos:]
+                self._order.append((w, event.message))
+                self._pos += 1
+            elif event.kind == "commit" and self._pos > 0 and self._order[self._pos - 1][0] is w:
+                self._order[self._pos - 1] = (w, event.message)  # a gesture's commit replaced its last
+            w.index_seen = index
+        if event.kind == "error":
+            self.error = event.message
+        elif event.kind == "commit":
+            self.error = None
+        self._publish(Event(event.kind, self.snapshot(event.snapshot.last_step), event.message))
+
+    def window(self, epoch: int, frames: list[int], settings: Settings) -> Window:
+        """The window an edit of take frames `frames` goes to, fitted (on first touch) and made active."""
+        if not frames:
+            raise EditError("the edit reaches no frame of the take; place it over the motion")
+        try:
+            k = pick_window(self.grid, frames, self.frames, self.ramp, fitted=self.windows)
+        except ValueError as e:
+            raise EditError(str(e)) from None
+        self._switch(self.windows.get(k))
+        if k not in self.windows:
+            self.windows[k] = self._fit(epoch, k, settings)
+        self.active = self.windows[k]
+        return self.active
+
+    def _switch(self, w: Window | None) -> None:
+        """Commit the running edit of another window before `w` takes a command."""
+        if self.active is not None and self.active is not w:
+            self.active.doc.settled()
+            self.active = None
+
+    def _fit(self, epoch: int, k: int, settings: Settings) -> Window:
+        start, stop = self.grid[k]
+        current = self.motion.joints[start:stop]
+        placement = Placement.canonical(current)
+        w = Window(k, start, stop, blend_weights((start, stop), self.frames, self.ramp), placement)
+        w.doc = Document(self.prior, History(WINDOW_HISTORY_BYTES), lambda ev: self._on_window(w, ev), lambda: None)
+        self.active = w
+        goal = placement.to_local(current).astype(np.float32)
+        try:
+            w.doc.import_joints(epoch, goal, f"fit frames {start}-{stop - 1}", settings)
+            while w.doc.has_work():
+                w.doc.step(epoch, lambda: False)
+        finally:
+            self.active = None
+        errors = w.doc.take_errors()
+        if errors or w.doc.motion is None:
+            raise EditError(f"frames {start}-{stop - 1} of the take could not be fitted: "
+                            f"{errors[0] if errors else 'no motion'}")
+        w.fitted = np.asarray(w.doc.motion.joints, np.float64)
+        w.index_seen = w.doc.history.index
+        return w
+
+    def _local(self, w: Window, c: Constraint) -> Constraint:
+        return move_constraint(c, -w.start, w.placement.to_local, w.placement.ground_to_local)
+
+    def _owner(self, cid: str) -> Window:
+        for w in self.windows.values():
+            try:
+                find(w.doc._pending()[1], cid)
+                return w
+            except EditError:
+                continue
+        names = ", ".join(c.id for c in self.constraints()) or "none"
+        raise EditError(f"no constraint {cid!r}; the active ones are: {names}")
+
+    # --- commands -----------------------------------------------------------------------------
+
+    def upsert(self, epoch: int, key: str, label: str, source, run: bool, edit: EditConfig) -> None:
+        """Add or change constraint `key` (in take frames and world coordinates) in the window it reaches."""
+        if self.active is not None and not (self.active.doc.active is not None and self.active.doc.active.key == key):
+            self._switch(None)
+        c = source(self.motion, self.constraints()) if callable(source) else source
+        c.terms(self.frames)  # validates before anything changes
+        w = self.window(epoch, c.edited_frames(self.motion.joints), replace(self._settings(), edit=edit))
+        w.doc.upsert(epoch, key, label, self._local(w, c), run, edit)
+
+    def grab(self, epoch: int, joint: int, frame: int, hold: tuple[int, int] | None, edit: EditConfig) -> None:
+        """Mouse-down: fit the window under `frame` now if it has no latent yet, and prepare the drag."""
+        frames = list(range(hold[0], hold[1] + 1)) if hold is not None else [frame]
+        if self.active is not None and self.active.doc.has_work():
+            return
+        w = self.window(epoch, frames, replace(self._settings(), edit=edit))
+        local_hold = None if hold is None else (hold[0] - w.start, hold[1] - w.start)
+        w.doc.grab(epoch, joint, frame - w.start, local_hold, edit)
+
+    def remove(self, epoch: int, cid: str) -> None:
+        w = self._owner(cid)
+        self._switch(w)
+        self.active = w
+        w.doc.remove(epoch, cid)
+
+    def set_enabled(self, epoch: int, cid: str, enabled: bool | None, edit: EditConfig) -> None:
+        w = self._owner(cid)
+        self._switch(w)
+        self.active = w
+        w.doc.set_enabled(epoch, cid, enabled, edit)
+
+    def set_weight(self, epoch: int, cid: str, weight: float, edit: EditConfig) -> None:
+        check_weight(weight)
+        w = self._owner(cid)
+        self._switch(w)
+        self.active = w
+        w.doc.set_weight(epoch, cid, weight, edit)
+
+    def undo(self, epoch: int) -> None:
+        self._switch(None)
+        if self._pos == 0:
+            return
+        w = self._order[self._pos - 1][0]
+        self._pos -= 1
+        w.doc.undo(epoch)
+
+    def redo(self, epoch: int) -> None:
+        self._switch(None)
+        if self._pos == len(self._order):
+            return
+        w = self._order[self._pos][0]
+        self._pos += 1
+        w.doc.redo(epoch)
+
+    def settled(self) -> None:
+        """Commit a running edit (before saving and exporting)."""
+        self._switch(None)
+
+    def current_motion(self) -> TakeMotion:
+        self.settled()
+        return self.motion
+
+    def __getattr__(self, name: str):
+        if name in ("generate", "inbetween", "blend", "complete", "refine", "import_joints", "load_latent",
+                    "choose", "replace_history"):
+            def refuse(*args, **kw):
+                raise EditError(f"{name} works on clips of at most {self.prior.model.cfg.max_frames} frames, not on "
+                                f"a long take; open a clip (or Session.import_motion a part of the take) for it")
+            return refuse
+        raise AttributeError(name)

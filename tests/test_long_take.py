@@ -1,0 +1,161 @@
+"""Long takes (editing.take_document, dno.optim.windows): a take longer than the prior's window opens
+without a fit, an edit fits and changes only the window around it (blended, no seam), frames farther
+away keep their bits, undo / redo walk the edits of all windows, export goes back onto the source rig."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dno.motion.take import read_take, take_joints, write_take
+from dno.optim.windows import Placement, blend, blend_weights, core, pick_window, window_grid
+from editing import EditConfig, EditError, Session, Settings
+
+MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
+WRIST = 21
+
+
+@pytest.fixture(scope="module")
+def bandai_take() -> Path:
+    files = sorted((MOCAP / "bandai").glob("*walk*.bvh.gz"))
+    if not files:
+        pytest.skip(f"no Bandai takes in {MOCAP / 'bandai'}")
+    return files[0]
+
+
+@pytest.fixture
+def take_session(tiny_prior, bandai_take):
+    """A session on a Bandai take (several tiny-prior windows of 64 frames), 3-step runs."""
+    edit = EditConfig(max_steps=3, tol_cm=0.0, fit_steps=3, settle_s=0.0)
+    s = Session.open(bandai_take, tiny_prior, settings=Settings(ddim_steps=2, edit=edit), autosave=False, threads=1)
+    yield s
+    s.close()
+
+
+# --- windows ----------------------------------------------------------------------------------
+
+def test_the_grid_covers_the_take_with_half_overlapping_windows():
+    grid = window_grid(500, 196)
+    assert grid[0] == (0, 196) and grid[-1] == (304, 500) and all(b - a == 196 for a, b in grid)
+    assert all(grid[i + 1][0] - grid[i][0] <= 98 for i in range(len(grid) - 1))
+    assert window_grid(150, 196) == ((0, 150),)
+    for f in range(500):  # every frame lies in some window's core
+        assert any(core(w, 500)[0] <= f < core(w, 500)[1] for w in grid)
+
+
+def test_blend_weights_rise_smoothly_and_leave_other_frames_bit_exact():
+    w = blend_weights((100, 296), 1000)
+    assert w.shape == (196,) and w.min() > 0 and w[20:176].min() == 1.0
+    assert np.all(np.diff(w[:21]) > 0) and w[0] < 0.03  # a raised cosine from almost 0
+    assert blend_weights((0, 196), 1000)[0] == 1.0  # no fade at the take's own start
+    base = np.random.default_rng(0).normal(size=(1000, 22, 3)).astype(np.float32)
+    delta = np.zeros((196, 22, 3))
+    delta[50:60] = 0.1
+    out = blend(base, [(100, w, delta)])
+    assert np.array_equal(out[:150], base[:150]) and np.array_equal(out[160:], base[160:])
+    assert np.allclose(out[150:160], base[150:160] + 0.1, atol=1e-6)
+
+
+def test_an_edit_goes_to_the_window_whose_core_holds_it():
+    grid = window_grid(1000, 196)
+    k = pick_window(grid, [400], 1000)
+    assert core(grid[k], 1000)[0] <= 400 < core(grid[k], 1000)[1]
+    near = [i for i in range(len(grid)) if core(grid[i], 1000)[0] <= 400 < core(grid[i], 1000)[1]]
+    assert pick_window(grid, [400], 1000, fitted={near[0]}) == near[0]  # a fitted window is reused
+    with pytest.raises(ValueError, match="split it"):
+        pick_window(grid, list(range(100, 400)), 1000)
+
+
+def test_placement_round_trips_and_puts_frame_0_canonical(synth_walk):
+    joints = synth_walk + np.array([3.0, 0.0, -2.0])
+    p = Placement.canonical(joints)
+    local = p.to_local(joints)
+    assert np.allclose(local[0, 0, [0, 2]], 0.0, atol=1e-9)
+    assert np.allclose(p.to_world(local), joints, atol=1e-6)
+
+
+# --- the session on a take --------------------------------------------------------------------
+
+def test_a_long_take_opens_ready_with_its_joints_and_no_fit(take_session, bandai_take):
+    take = read_take(bandai_take)
+    snap = take_session.snapshot()
+    assert not take_session.busy and snap.labels == (f"open {take.source}",)
+    assert np.array_equal(take_session.motion.joints, take_joints(take))
+    assert take_session.motion.frames > take_session.rig.max_frames  # longer than one window
+    assert take_session._doc.windows == {}  # nothing fitted up front
+
+
+def _drag(s: Session, frame: int, up: float = 0.2) -> np.ndarray:
+    to = s.motion.joints[frame, WRIST] + np.array([0.0, up, 0.0])
+    s.drag("right_wrist", frame, tuple(to))
+    s.wait()
+    return to
+
+
+def test_an_edit_changes_only_its_window_and_blends_in(take_session):
+    s = take_session
+    before = s.motion.joints.copy()
+    frame = s.motion.frames // 2
+    _drag(s, frame)
+    after = s.motion.joints
+    (w,) = s._doc.windows.values()
+    assert w.start <= frame < w.stop and w.stop - w.start <= s.rig.max_frames
+    assert np.array_equal(after[: w.start], before[: w.start]) and np.array_equal(after[w.stop:], before[w.stop:])
+    assert np.abs(after[frame] - before[frame]).max() > 0.01  # the edit reached the take
+    change = np.linalg.norm(after - before, axis=-1).max(axis=1)[w.start:w.stop]
+    assert change[0] < 0.05 * change.max() + 1e-6  # faded in at the window's edge: no step
+    assert s.snapshot().labels[-1].startswith("drag right_wrist")
+
+
+def test_undo_redo_walk_the_edits_of_every_window(take_session):
+    s = take_session
+    source = s.motion.joints.copy()
+    _drag(s, 40)
+    one = s.motion.joints.copy()
+    _drag(s, s.motion.frames - 40)
+    two = s.motion.joints.copy()
+    assert len(s._doc.windows) == 2 and s.snapshot().index == 2
+    s.undo()
+    s.wait()
+    assert np.array_equal(s.motion.joints, one)
+    s.undo()
+    s.wait()
+    assert np.array_equal(s.motion.joints, source) and not s.snapshot().can_undo
+    s.redo()
+    s.redo()
+    s.wait()
+    assert np.array_equal(s.motion.joints, two)
+
+
+def test_export_goes_onto_the_source_rig_with_untouched_frames_exact(take_session, bandai_take, tmp_path):
+    s = take_session
+    frame = s.motion.frames // 2
+    to = _drag(s, frame)
+    s.export_bvh(tmp_path / "out.bvh")
+    s.export_bvh(tmp_path / "t2m.bvh", rig="t2m")
+    s.export_npy(tmp_path / "out.npy")
+    s.wait()
+    source, out = read_take(bandai_take), read_take(tmp_path / "out.bvh")
+    write_take(tmp_path / "unedited.bvh", source)
+    unedited = read_take(tmp_path / "unedited.bvh")  # the writer's own precision (9 decimals for Bandai's 6 digits)
+    assert out.names == source.names and out.channels == source.channels and out.frame_time == source.frame_time
+    assert out.num_frames == source.num_frames
+    w = next(iter(s._doc.windows.values()))
+    native = [i for i in range(source.num_frames) if i * source.frame_time * 20 < w.start - 1]
+    assert np.array_equal(out.values[native], unedited.values[native])  # the source's values, as the writer writes them
+    assert np.abs(out.values[native] - source.values[native]).max() < 1e-9
+    edited = take_joints(out)
+    assert np.linalg.norm(edited[frame, WRIST] - s.motion.joints[frame, WRIST]) < 0.03
+    assert np.linalg.norm(s.motion.joints[frame, WRIST] - to) < np.linalg.norm(take_joints(source)[frame, WRIST] - to)
+    assert np.load(tmp_path / "out.npy").shape == (source.num_frames, source.num_joints, 3)
+    assert read_take(tmp_path / "t2m.bvh").num_joints == 22
+
+
+def test_whole_motion_tasks_are_refused_on_a_take(take_session):
+    take_session.generate(frames=16)
+    with pytest.raises(EditError, match="long take"):
+        take_session.wait()
+    with pytest.raises(EditError, match="rig must be"):
+        take_session.export_bvh("x.bvh", rig="mixamo")
