@@ -155,6 +155,10 @@ class Autosaver:
     def request(self, project: Path | None, entries: list[Entry], index: int, prior_id: str, meta: dict) -> None:
         from editing.files import save_project
 
+        self.request_write(project, lambda target: save_project(target, entries, index, prior_id, meta))
+
+    def request_write(self, project: Path | None, write: Callable[[Path], None]) -> None:
+        """Queue write(autosave file) (a take project's writer; `request` is a clip history's)."""
         stale = None
         if self.file is None or (self.fixed is None and project is not None and self.file != autosave_path(project)):
             stale, self.file = self.file, self.fixed or autosave_path(project)
@@ -162,7 +166,7 @@ class Autosaver:
         target = self.file
 
         def save() -> None:
-            save_project(target, entries, index, prior_id, meta)
+            write(target)
             if stale is not None:
                 stale.unlink(missing_ok=True)
 

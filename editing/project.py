@@ -13,6 +13,8 @@ from editing.autosave import Autosaver, read_meta
 from editing.document import Document
 from editing.history import History
 from editing.motion import EditError
+from editing.take_document import TakeDocument
+from editing.take_project import TakeProject, load_take_project, save_take_project
 
 
 class ProjectStore:
@@ -25,6 +27,7 @@ class ProjectStore:
         fixed = Path(autosave) if isinstance(autosave, (str, Path)) else None
         self.autosaver = Autosaver(fixed) if autosave else None
         self.recovered: Path | None = None  # the autosave this session was recovered from
+        self.take_file: tuple[Path, str] | None = None  # a take session's source: (path, sha256)
         self._prior_id: str | None = None
 
     @property
@@ -59,7 +62,11 @@ class ProjectStore:
             self.project = old
             raise
 
-    def save(self, document: Document, target: Path) -> None:
+    def save(self, document: Document | TakeDocument, target: Path) -> None:
+        if isinstance(document, TakeDocument):
+            save_take_project(target, self._take_state(document, True))
+            self.project = target
+            return
         history = document.settled()
         files.save_project(target, list(history.entries), history.index, self.prior_id, self.meta())
         self.project = target
@@ -67,9 +74,25 @@ class ProjectStore:
     def meta(self) -> dict:
         return {"pid": os.getpid(), "project": str(self.project) if self.project else None, "saved_at": time.time()}
 
-    def autosave(self) -> None:
-        """After a commit / undo / redo (worker thread): queue a save of the whole history."""
-        if self.autosaver is not None:
+    def _take_state(self, document: TakeDocument, settle: bool) -> TakeProject:
+        return document.project_state(*self.take_file, self.prior_id, self.meta(), settle)
+
+    def load_take(self, document: TakeDocument, path: Path, allow_other_prior: bool, project: Path | None) -> None:
+        """Restore a take project's windows and edits into `document` (a session on the project's take)."""
+        proj = load_take_project(path)
+        if proj.prior_id and proj.prior_id != self.prior_id and not allow_other_prior:
+            raise EditError(f"{path} was made with prior {proj.prior_id}, this session runs prior {self.prior_id}; "
+                            f"open it with that prior, or pass allow_other_prior=True")
+        document.restore(proj)
+        self.project = project
+
+    def autosave(self, document: TakeDocument | None = None) -> None:
+        """After a commit / undo / redo (worker thread): queue a save of the whole history (of a take
+        document: its windows' histories and the take's path and hash)."""
+        if self.autosaver is not None and document is not None:
+            state = self._take_state(document, False)
+            self.autosaver.request_write(self.project, lambda target: save_take_project(target, state))
+        elif self.autosaver is not None:
             self.autosaver.request(self.project, list(self.history.entries), self.history.index, self.prior_id,
                                    self.meta())
 

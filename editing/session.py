@@ -36,6 +36,7 @@ from editing.project import ProjectStore
 from editing.rig import Rig, rig_of
 from editing.snapshot import Event, Snapshot
 from editing.take_document import TakeDocument
+from editing.take_project import check_source, file_hash, is_take_project, load_take_project
 from editing.worker import Command, Gate, Worker
 
 log = logging.getLogger(__name__)
@@ -71,7 +72,8 @@ class Session:
         self._store = ProjectStore(self.prior, self.history, autosave)
         self._take = take  # (Take, TakeView) of a long take (Session.open), edited window by window
         self._doc = Document(self.prior, self.history, self._publish, self._store.autosave) if take is None \
-            else TakeDocument(self.prior, *take, self._publish, lambda: self._settings)
+            else TakeDocument(self.prior, *take, self._publish, lambda: self._settings,
+                              lambda: self._store.autosave(self._doc))
         if take is not None:
             self._publish(Event("restore", self._doc.snapshot(), f"opened {take[0].source}"))
         self._worker = Worker(self._doc, gate, threads)
@@ -97,9 +99,13 @@ class Session:
 
         path = Path(path)
         prior = prior if isinstance(prior, Prior) else load_prior(prior)
+        if is_take_project(path):
+            return cls._take_project(path, prior, allow_other_prior, path, **kw)
         take = files.open_take(path, int(prior.model.cfg.max_frames), joint_map, as_take)
         if take is not None:
-            return cls(prior, take=take, **kw)
+            s = cls(prior, take=take, **kw)
+            s._store.take_file = (path.resolve(), file_hash(path))
+            return s
         s = cls(prior, **kw)
         if files.suffix(path) == ".dno":
             s.open_project(path, allow_other_prior)
@@ -112,9 +118,27 @@ class Session:
         """A session on the history of the autosave `path` a crashed session left (see
         editing.find_recoverable); a clean close of this session removes that file."""
         path = Path(path)
+        if is_take_project(path):
+            s = cls._take_project(path, prior, False, None, **kw)
+            s._store.recovery_project(path)
+            return s
         s = cls(prior, **kw)
         project = s._store.recovery_project(path)
         s._submit("io", "recover", lambda e: s._store.load(s._doc, path, False, project))
+        return s
+
+    @classmethod
+    def _take_project(cls, path: Path, prior, allow_other_prior: bool, project: Path | None, **kw) -> Session:
+        """A session on the take a take project (or its autosave) at `path` edits, its edits restored (queued)."""
+        from dno.prior.prior import Prior, load_prior
+
+        prior = prior if isinstance(prior, Prior) else load_prior(prior)
+        proj = load_take_project(path)
+        check_source(proj, path)
+        take = files.open_take(proj.take_path, int(prior.model.cfg.max_frames), proj.joint_map or None, True)
+        s = cls(prior, take=take, **kw)
+        s._store.take_file = (proj.take_path, proj.take_hash)
+        s._submit("io", f"open {path.name}", lambda e: s._store.load_take(s._doc, path, allow_other_prior, project))
         return s
 
     def open_project(self, path: str | Path, allow_other_prior: bool = False) -> None:

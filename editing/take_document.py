@@ -20,6 +20,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
@@ -32,6 +33,7 @@ from editing.document import Document, find
 from editing.history import History
 from editing.motion import EditConfig, EditError, Settings
 from editing.snapshot import Event, Snapshot
+from editing.take_project import TakeProject, WindowRecord
 
 WINDOW_HISTORY_BYTES = 64 * 1024 * 1024  # undo memory of one window's document
 WINDOW_FRAMES = 196  # frames of a window (at most the prior's max_frames)
@@ -102,9 +104,11 @@ class TakeDocument:
     """The windows of one take, their documents and the order of their edits (see the module docstring)."""
 
     def __init__(self, prior, take: Take, view: TakeView, publish: Callable[[Event], None],
-                 settings: Callable[[], Settings], window_frames: int | None = None, ramp: int = RAMP_FRAMES):
+                 settings: Callable[[], Settings], after_change: Callable[[], None] = lambda: None,
+                 window_frames: int | None = None, ramp: int = RAMP_FRAMES):
         self.prior, self.take, self.view = prior, take, view
         self._publish, self._settings = publish, settings  # settings(): the session's, for a window's fit
+        self._after_change = after_change  # after every edit, undo and redo (the autosave)
         self.source = take_joints(take, view=view)  # (F20, 22, 3) float32, the take's world, never changed
         self.frames = len(self.source)
         self.ramp = ramp
@@ -219,6 +223,8 @@ class TakeDocument:
         elif event.kind == "commit":
             self.error = None
         self._publish(Event(event.kind, self.snapshot(event.snapshot.last_step), event.message))
+        if event.kind in ("commit", "restore"):
+            self._after_change()
 
     def window(self, epoch: int, frames: list[int], settings: Settings) -> Window:
         """The window an edit of take frames `frames` goes to, fitted (on first touch) and made active."""
@@ -240,12 +246,17 @@ class TakeDocument:
             self.active.doc.settled()
             self.active = None
 
+    def _new_window(self, k: int, placement: Placement) -> Window:
+        start, stop = self.grid[k]
+        w = Window(k, start, stop, blend_weights((start, stop), self.frames, self.ramp), placement)
+        w.doc = Document(self.prior, History(WINDOW_HISTORY_BYTES), lambda ev: self._on_window(w, ev), lambda: None)
+        return w
+
     def _fit(self, epoch: int, k: int, settings: Settings) -> Window:
         start, stop = self.grid[k]
         current = self.motion.joints[start:stop]
         placement = Placement.canonical(current)
-        w = Window(k, start, stop, blend_weights((start, stop), self.frames, self.ramp), placement)
-        w.doc = Document(self.prior, History(WINDOW_HISTORY_BYTES), lambda ev: self._on_window(w, ev), lambda: None)
+        w = self._new_window(k, placement)
         self.active = w
         goal = placement.to_local(current).astype(np.float32)
         try:
@@ -337,6 +348,38 @@ class TakeDocument:
     def current_motion(self) -> TakeMotion:
         self.settled()
         return self.motion
+
+    # --- projects -----------------------------------------------------------------------------
+
+    def project_state(self, take_path: Path, take_hash: str, prior_id: str, meta: dict,
+                      settle: bool = True) -> TakeProject:
+        """What a take project stores (worker thread: the histories are not changing meanwhile); settle:
+        commit a running edit first (a save; an autosave after a commit has none to commit)."""
+        if settle:
+            self.settled()
+        windows = [WindowRecord(w.index, w.start, w.stop, w.placement.phi, w.placement.origin, w.fitted,
+                                list(w.doc.history.entries), w.doc.history.index) for w in self.windows.values()]
+        return TakeProject(take_path, take_hash, dict(self.view.joint_map), windows,
+                           [(w.index, label) for w, label in self._order], self._pos, prior_id, meta)
+
+    def restore(self, project: TakeProject) -> None:
+        """Replace the windows and edits with a project's (the take must be the project's)."""
+        self.settled()
+        windows = {}
+        for r in project.windows:
+            if self.grid[r.index] != (r.start, r.stop):
+                raise EditError(f"the project's window {r.index} is frames {r.start}-{r.stop - 1}, this prior's "
+                                f"is {self.grid[r.index]}; open the project with the prior it was made with")
+            w = self._new_window(r.index, Placement(r.phi, r.origin))
+            w.fitted = np.asarray(r.fitted, np.float64)
+            w.doc.replace_history(r.entries, r.history_index)
+            w.index_seen = r.history_index
+            windows[r.index] = w
+        self.windows, self.active = windows, None
+        self._order = [(windows[k], label) for k, label in project.order]
+        self._pos = project.pos
+        self.motion, self.preview = TakeMotion(self._compose(), self.prior.offsets), None
+        self._publish(Event("restore", self.snapshot(), "opened project"))
 
     def __getattr__(self, name: str):
         if name in ("generate", "inbetween", "blend", "complete", "refine", "import_joints", "load_latent",

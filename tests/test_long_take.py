@@ -4,6 +4,8 @@ away keep their bits, undo / redo walk the edits of all windows, export goes bac
 
 from __future__ import annotations
 
+import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +30,7 @@ def bandai_take() -> Path:
 @pytest.fixture
 def take_session(tiny_prior, bandai_take):
     """A session on a Bandai take (several tiny-prior windows of 64 frames), 3-step runs."""
-    edit = EditConfig(max_steps=3, tol_cm=0.0, fit_steps=3, settle_s=0.0)
+    edit = EditConfig(max_steps=3, tol_cm=0.0, fit_steps=3)
     s = Session.open(bandai_take, tiny_prior, settings=Settings(ddim_steps=2, edit=edit), autosave=False, threads=1)
     yield s
     s.close()
@@ -159,3 +161,50 @@ def test_whole_motion_tasks_are_refused_on_a_take(take_session):
         take_session.wait()
     with pytest.raises(EditError, match="rig must be"):
         take_session.export_bvh("x.bvh", rig="mixamo")
+
+
+def test_a_take_project_stores_the_take_by_path_and_hash_and_reopens_the_edits(take_session, tiny_prior, bandai_take,
+                                                                             tmp_path):
+    s = take_session
+    _drag(s, 40)
+    _drag(s, s.motion.frames - 40)
+    s.undo()
+    s.save(tmp_path / "take.dno")
+    s.wait()
+    with zipfile.ZipFile(tmp_path / "take.dno") as zf:
+        names = zf.namelist()
+        doc = json.loads(zf.read("project.json"))
+    assert doc["take"]["path"] == str(bandai_take.resolve()) and len(doc["take"]["sha256"]) == 64
+    assert not any(n.endswith((".bvh", ".bvh.gz")) for n in names)  # no copy of the take
+    with Session.open(tmp_path / "take.dno", tiny_prior, autosave=False, threads=1) as r:
+        r.wait()
+        assert np.array_equal(r.motion.joints, s.motion.joints)
+        assert r.snapshot().labels == s.snapshot().labels and r.snapshot().index == 1
+        r.redo()
+        r.wait()
+        assert r.snapshot().index == 2
+
+
+def test_a_take_project_refuses_a_changed_take(take_session, tiny_prior, bandai_take, tmp_path):
+    copy = tmp_path / "take.bvh"
+    write_take(copy, read_take(bandai_take))
+    edit = EditConfig(max_steps=3, tol_cm=0.0, fit_steps=3)
+    with Session.open(copy, tiny_prior, settings=Settings(ddim_steps=2, edit=edit), autosave=False, threads=1) as s:
+        _drag(s, 40)
+        s.save(tmp_path / "take.dno")
+        s.wait()
+    copy.write_text(copy.read_text().replace("Frame Time", "Frame  Time", 1))
+    with pytest.raises(EditError, match="has changed since"):
+        Session.open(tmp_path / "take.dno", tiny_prior, autosave=False)
+
+
+def test_a_crashed_take_session_is_recovered_from_its_autosave(tiny_prior, bandai_take, tmp_path):
+    edit = EditConfig(max_steps=3, tol_cm=0.0, fit_steps=3)
+    s = Session.open(bandai_take, tiny_prior, settings=Settings(ddim_steps=2, edit=edit),
+                     autosave=tmp_path / "a.dno.autosave", threads=1)
+    _drag(s, 40)
+    expected = s.motion.joints.copy()
+    s.close(keep_autosave=True)  # as a crash leaves it
+    with Session.recover(tmp_path / "a.dno.autosave", tiny_prior, autosave=False, threads=1) as r:
+        r.wait()
+        assert np.array_equal(r.motion.joints, expected) and r.snapshot().can_undo
