@@ -15,10 +15,11 @@ class Rig:
 
     joint_names: tuple[str, ...]
     parents: tuple[int, ...]  # parents[j] < j, -1 for the root
-    fps: int  # frames per second of the edited motion
+    fps: float  # frames per second of the shown motion (a take's: its file's own rate)
     max_frames: int  # the longest motion (frames) the prior decodes in one window
     contents: tuple[str, ...]  # content labels `Session.generate` accepts
     styles: tuple[str, ...]  # style labels
+    edit_fps: int = FPS  # the rate the prior edits at (max_frames counts these frames)
 
     @property
     def joints(self) -> int:

@@ -36,7 +36,8 @@ from editing.project import ProjectStore
 from editing.rig import Rig, rig_of
 from editing.snapshot import Event, Snapshot
 from editing.take_document import TakeDocument
-from editing.take_project import check_source, file_hash, is_take_project, load_take_project
+from editing.take_project import file_hash, is_take_project
+from editing.take_session import TakeCommands
 from editing.worker import Command, Gate, Worker
 
 log = logging.getLogger(__name__)
@@ -45,7 +46,7 @@ DECODING_FIELDS = ("ddim_steps", "content", "style", "guidance")  # the Settings
 EDIT_FIELDS = tuple(f.name for f in fields(EditConfig))
 
 
-class Session:
+class Session(TakeCommands):
     """An editing session on one prior. prior: a `dno.prior.prior.Prior` or a path (default assets/prior.pt).
 
     autosave: True (beside the project, or in editing.autosave.autosave_dir() while untitled), a
@@ -127,30 +128,17 @@ class Session:
         s._submit("io", "recover", lambda e: s._store.load(s._doc, path, False, project))
         return s
 
-    @classmethod
-    def _take_project(cls, path: Path, prior, allow_other_prior: bool, project: Path | None, **kw) -> Session:
-        """A session on the take a take project (or its autosave) at `path` edits, its edits restored (queued)."""
-        from dno.prior.prior import Prior, load_prior
-
-        prior = prior if isinstance(prior, Prior) else load_prior(prior)
-        proj = load_take_project(path)
-        check_source(proj, path)
-        take = files.open_take(proj.take_path, int(prior.model.cfg.max_frames), proj.joint_map or None, True)
-        s = cls(prior, take=take, **kw)
-        s._store.take_file = (proj.take_path, proj.take_hash)
-        s._submit("io", f"open {path.name}", lambda e: s._store.load_take(s._doc, path, allow_other_prior, project))
-        return s
-
     def open_project(self, path: str | Path, allow_other_prior: bool = False) -> None:
         """Replace this session's history with a project file's (queued)."""
         path = Path(path)
-        self._submit("io", f"open {path.name}", lambda e: self._store.load(self._doc, path, allow_other_prior, path))
+        self._submit("io", f"open {path.name}", lambda e: self._open_project_file(e, path, allow_other_prior))
 
     @property
     def rig(self) -> Rig:
         """The skeleton, frame rate, window length and label names this session edits with."""
-        if self._rig is None:
-            self._rig = rig_of(self.prior)
+        if self._rig is None:  # a take plays and numbers its frames at the file's own rate
+            rig = rig_of(self.prior)
+            self._rig = rig if self._take is None else replace(rig, fps=self._doc.native_fps)
         return self._rig
 
     @property
@@ -345,6 +333,9 @@ class Session:
         else:
             label = label or f"import {Path(source).name}"
             joints = self._reader(source, start, frames, skeleton)
+            if start == 0 and frames is None and skeleton is None:  # a long take opens as a take (in place)
+                self._submit("import", label, lambda e: self._import_file(e, Path(source), joints, label, settings))
+                return
         self._submit("import", label, lambda e: self._doc.import_joints(e, joints, label, settings))
 
     def load_latent(self, z, label: str = "latent", settings: Settings | None = None) -> None:
@@ -415,17 +406,6 @@ class Session:
             self._submit("io", "export npy", lambda e: files.export_take_npy(path, *self._take, *self._take_edit()))
             return
         self._submit("io", "export npy", lambda e: files.export_npy(path, self._doc.current_motion(), features))
-
-    def _rig_choice(self, rig: str | None, features: bool = False) -> str:
-        if rig not in (None, "source", "t2m"):
-            raise EditError(f"rig must be 'source' (the take's own) or 't2m' (the prior's 22 joints), got {rig!r}")
-        if rig == "source" and self._take is None:
-            raise EditError("this session edits a clip, not a take: it exports on the t2m rig only (rig='t2m')")
-        return rig or ("source" if self._take is not None and not features else "t2m")
-
-    def _take_edit(self) -> tuple[np.ndarray, np.ndarray]:
-        """(original, edited) t2m joints (F20, 22, 3) of the take (worker thread)."""
-        return self._doc.source, self._doc.edited_joints()
 
     @property
     def autosave_file(self) -> Path | None:

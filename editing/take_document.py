@@ -10,8 +10,9 @@ changes against its fit, moved back to the world and weighted by its blend weigh
 `source`; frames no touched window reaches are the source's bits. Undo / redo walk the edits of
 all windows in the order they were made, each undone in its own window's history.
 
-Frame numbers in and out are the take's 20 fps frames; `Session` converts the user's native frame
-numbers. It speaks the worker's protocol (editing.worker.Steppable) and the commands Session queues.
+Frame numbers in and out are the file's own (native) frames and the snapshot's motion is the take's
+t2m joints at the file's rate (`shown`); the windows work at 20 fps (`to20`, `native`). It speaks the
+worker's protocol (editing.worker.Steppable) and the commands Session queues.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from dno.motion.representation import joints_to_features
+from dno.motion.retarget import snap_fps
 from dno.motion.skeleton import FPS
 from dno.motion.take import Take, TakeView, take_joints
 from dno.optim.windows import RAMP_FRAMES, Placement, blend, blend_weights, pick_window, window_grid
@@ -80,16 +82,24 @@ class Window:
         return self.placement.vectors_to_world(np.asarray(joints, np.float64) - self.fitted)
 
 
-def move_constraint(c: Constraint, shift: int, point: Callable, ground: Callable) -> Constraint:
-    """`c` with its frames shifted by `shift` and its points (x, y, z) / ground points (x, z) mapped."""
+def move_constraint(c: Constraint, frame: Callable[[int], int], point: Callable, ground: Callable) -> Constraint:
+    """`c` with its frames mapped by `frame` and its points (x, y, z) / ground points (x, z) mapped: a
+    pin's points are resampled over its new frame range, a root path keeps one point per frame."""
     p = c.to_json()
     q = dict(p["params"])
     if "frame" in q:
-        q["frame"] = int(q["frame"]) + shift
+        q["frame"] = frame(int(q["frame"]))
     if "hold" in q:
-        q["hold"] = [int(f) + shift for f in q["hold"]]
+        q["hold"] = [frame(int(f)) for f in q["hold"]]
+    if c.kind == "pin":
+        points = np.asarray(q["points"], np.float64)
+        count = q["hold"][1] - q["hold"][0] + 1
+        q["points"] = points[np.round(np.linspace(0, len(points) - 1, count)).astype(int)]
     if "frames" in q:
-        q["frames"] = [int(f) + shift for f in q["frames"]]
+        mapped = [frame(int(f)) for f in q["frames"]]
+        keep = [i for i, f in enumerate(mapped) if f not in mapped[:i]]
+        q["frames"] = [mapped[i] for i in keep]
+        q["points"] = np.asarray(q["points"], np.float64)[keep]
     for key in ("to", "points", "pose"):
         if key in q and c.kind != "path":
             q[key] = np.round(point(np.asarray(q[key], np.float64)), 6).tolist()
@@ -111,13 +121,18 @@ class TakeDocument:
         self._after_change = after_change  # after every edit, undo and redo (the autosave)
         self.source = take_joints(take, view=view)  # (F20, 22, 3) float32, the take's world, never changed
         self.frames = len(self.source)
+        self.native_fps = snap_fps(take.fps)
+        self.ratio = self.native_fps / FPS  # native frames per 20 fps frame
+        self.native_source = take_joints(take, snap_fps(take.fps), view=view)  # (F, 22, 3) at the file's rate
+        self.native_frames = len(self.native_source)
         self.ramp = ramp
         self.window_frames = min(int(window_frames or WINDOW_FRAMES), int(prior.model.cfg.max_frames))
         self.grid = window_grid(self.frames, self.window_frames)
         self.windows: dict[int, Window] = {}
         self.active: Window | None = None
-        self.motion = TakeMotion(self.source, prior.offsets)
-        self.preview: TakeMotion | None = None
+        self.motion = TakeMotion(self.source, prior.offsets)  # at 20 fps, what the windows edit
+        self.shown = TakeMotion(self.native_source, prior.offsets)  # at the file's rate, what the user sees
+        self.preview: TakeMotion | None = None  # at the file's rate
         self._order: list[tuple[Window, str]] = []  # every edit so far: (its window, its label)
         self._pos = 0  # edits in effect: _order[:_pos]
         self.version = 0
@@ -128,6 +143,32 @@ class TakeDocument:
 
     # --- reading ------------------------------------------------------------------------------
 
+    def to20(self, frame: int) -> int:
+        """The 20 fps frame nearest native frame `frame`."""
+        return min(int(round(frame / self.ratio)), self.frames - 1)
+
+    def to_native(self, frame: int) -> int:
+        """The native frame nearest 20 fps frame `frame`."""
+        return min(int(round(frame * self.ratio)), self.native_frames - 1)
+
+    def native(self, joints: np.ndarray) -> TakeMotion:
+        """joints (F20, 22, 3) at 20 fps → the take's t2m joints at its own rate: the native source plus
+        the change, linearly resampled, on the native frames it reaches (the others keep their bits)."""
+        delta = np.asarray(joints, np.float64) - self.source
+        touched = np.flatnonzero(np.abs(delta).max(axis=(1, 2)) > 0)
+        out = np.array(self.native_source)
+        if len(touched):
+            first, last = self.to_native(touched[0] - 1), self.to_native(touched[-1] + 1)
+            t = np.arange(first, last + 1) / self.ratio
+            i0 = np.clip(np.floor(t + 1e-9).astype(int), 0, self.frames - 1)
+            i1 = np.minimum(i0 + 1, self.frames - 1)
+            w = np.clip(t - i0, 0.0, 1.0)[:, None, None]
+            step = delta[i0] * (1 - w) + delta[i1] * w
+            moved = np.abs(step).max(axis=(1, 2)) > 0
+            rows = np.arange(first, last + 1)[moved]
+            out[rows] = (out[rows] + step[moved]).astype(out.dtype)
+        return TakeMotion(out, self.prior.offsets)
+
     def labels(self) -> list[str]:
         return [f"open {self.take.source}"] + [label for _, label in self._order]
 
@@ -136,14 +177,15 @@ class TakeDocument:
         out = []
         for w in self.windows.values():
             src = w.doc.active.constraints if w.doc.active is not None else w.doc.history.current.constraints
-            out += [move_constraint(c, w.start, w.placement.to_world, w.placement.ground_to_world) for c in src]
+            out += [move_constraint(c, lambda f, w=w: self.to_native(f + w.start), w.placement.to_world,
+                                    w.placement.ground_to_world) for c in src]
         return tuple(out)
 
     def snapshot(self, last_step=None) -> Snapshot:
         self.version += 1
         run = self.active.doc.active if self.active is not None else None
         obj = run.run.objective if run is not None else np.inf
-        return Snapshot(version=self.version, motion=self.motion, preview=self.preview, last_step=last_step,
+        return Snapshot(version=self.version, motion=self.shown, preview=self.preview, last_step=last_step,
                         job=run.label if run else "", busy=run is not None, step=run.run.steps if run else 0,
                         objective_cm=float(obj) * 100.0 if np.isfinite(obj) else None,
                         constraints=self.constraints(), labels=tuple(self.labels()), index=self._pos,
@@ -206,10 +248,11 @@ class TakeDocument:
             self._publish(Event(event.kind, self.snapshot(event.snapshot.last_step), event.message))
             return
         if event.kind == "step" and event.snapshot.preview is not None:
-            self.preview = TakeMotion(self._compose((w, event.snapshot.preview.joints)), self.prior.offsets)
+            self.preview = self.native(self._compose((w, event.snapshot.preview.joints)))
         elif event.kind in ("commit", "restore", "cancel"):
             self.preview = None
             self.motion = TakeMotion(self._compose(), self.prior.offsets)
+            self.shown = self.native(self.motion.joints)
             index = w.doc.history.index
             if event.kind == "commit" and index > w.index_seen:
                 del self._order[self._pos:]
@@ -274,7 +317,8 @@ class TakeDocument:
         return w
 
     def _local(self, w: Window, c: Constraint) -> Constraint:
-        return move_constraint(c, -w.start, w.placement.to_local, w.placement.ground_to_local)
+        """A constraint in take (native) frames and world coordinates → window frames and placement."""
+        return move_constraint(c, lambda f: self.to20(f) - w.start, w.placement.to_local, w.placement.ground_to_local)
 
     def _owner(self, cid: str) -> Window:
         for w in self.windows.values():
@@ -292,13 +336,15 @@ class TakeDocument:
         """Add or change constraint `key` (in take frames and world coordinates) in the window it reaches."""
         if self.active is not None and not (self.active.doc.active is not None and self.active.doc.active.key == key):
             self._switch(None)
-        c = source(self.motion, self.constraints()) if callable(source) else source
-        c.terms(self.frames)  # validates before anything changes
-        w = self.window(epoch, c.edited_frames(self.motion.joints), replace(self._settings(), edit=edit))
+        c = source(self.shown, self.constraints()) if callable(source) else source
+        c.terms(self.native_frames)  # validates before anything changes
+        frames = sorted({self.to20(f) for f in c.edited_frames(self.shown.joints)})
+        w = self.window(epoch, frames, replace(self._settings(), edit=edit))
         w.doc.upsert(epoch, key, label, self._local(w, c), run, edit)
 
     def grab(self, epoch: int, joint: int, frame: int, hold: tuple[int, int] | None, edit: EditConfig) -> None:
-        """Mouse-down: fit the window under `frame` now if it has no latent yet, and prepare the drag."""
+        """Mouse-down: fit the window under native `frame` now if it has no latent yet, and prepare the drag."""
+        frame, hold = self.to20(frame), None if hold is None else (self.to20(hold[0]), self.to20(hold[1]))
         frames = list(range(hold[0], hold[1] + 1)) if hold is not None else [frame]
         if self.active is not None and self.active.doc.has_work():
             return
@@ -346,6 +392,7 @@ class TakeDocument:
         self._switch(None)
 
     def current_motion(self) -> TakeMotion:
+        """The committed motion at 20 fps (the t2m export's)."""
         self.settled()
         return self.motion
 
@@ -379,6 +426,7 @@ class TakeDocument:
         self._order = [(windows[k], label) for k, label in project.order]
         self._pos = project.pos
         self.motion, self.preview = TakeMotion(self._compose(), self.prior.offsets), None
+        self.shown = self.native(self.motion.joints)
         self._publish(Event("restore", self.snapshot(), "opened project"))
 
     def __getattr__(self, name: str):

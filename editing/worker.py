@@ -173,6 +173,11 @@ class Worker:
         if threading.current_thread() is not self._thread:
             self._thread.join(timeout)
 
+    def use(self, document: Steppable) -> None:
+        """Step `document` from now on (called by a command on the worker thread: a session that opens
+        a take in place of its clip)."""
+        self._doc = document
+
     @property
     def thread(self) -> threading.Thread:
         return self._thread

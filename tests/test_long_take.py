@@ -84,8 +84,9 @@ def test_a_long_take_opens_ready_with_its_joints_and_no_fit(take_session, bandai
     take = read_take(bandai_take)
     snap = take_session.snapshot()
     assert not take_session.busy and snap.labels == (f"open {take.source}",)
-    assert np.array_equal(take_session.motion.joints, take_joints(take))
-    assert take_session.motion.frames > take_session.rig.max_frames  # longer than one window
+    assert np.array_equal(take_session.motion.joints, take_joints(take, 30.0))  # the file's frames, at its rate
+    assert take_session.rig.fps == 30.0 and take_session.rig.edit_fps == 20
+    assert take_session._doc.frames > take_session.rig.max_frames  # longer than one window
     assert take_session._doc.windows == {}  # nothing fitted up front
 
 
@@ -103,10 +104,11 @@ def test_an_edit_changes_only_its_window_and_blends_in(take_session):
     _drag(s, frame)
     after = s.motion.joints
     (w,) = s._doc.windows.values()
-    assert w.start <= frame < w.stop and w.stop - w.start <= s.rig.max_frames
-    assert np.array_equal(after[: w.start], before[: w.start]) and np.array_equal(after[w.stop:], before[w.stop:])
+    first, last = s._doc.to_native(w.start), s._doc.to_native(w.stop - 1)  # the window in the file's frames
+    assert first <= frame <= last and w.stop - w.start <= s.rig.max_frames
+    assert np.array_equal(after[:first], before[:first]) and np.array_equal(after[last + 1:], before[last + 1:])
     assert np.abs(after[frame] - before[frame]).max() > 0.01  # the edit reached the take
-    change = np.linalg.norm(after - before, axis=-1).max(axis=1)[w.start:w.stop]
+    change = np.linalg.norm(after - before, axis=-1).max(axis=1)[first:last + 1]
     assert change[0] < 0.05 * change.max() + 1e-6  # faded in at the window's edge: no step
     assert s.snapshot().labels[-1].startswith("drag right_wrist")
 
@@ -145,12 +147,13 @@ def test_export_goes_onto_the_source_rig_with_untouched_frames_exact(take_sessio
     assert out.names == source.names and out.channels == source.channels and out.frame_time == source.frame_time
     assert out.num_frames == source.num_frames
     w = next(iter(s._doc.windows.values()))
-    native = [i for i in range(source.num_frames) if i * source.frame_time * 20 < w.start - 1]
+    native = list(range(s._doc.to_native(w.start) - 1))
     assert np.array_equal(out.values[native], unedited.values[native])  # the source's values, as the writer writes them
     assert np.abs(out.values[native] - source.values[native]).max() < 1e-9
-    edited = take_joints(out)
+    edited = take_joints(out, 30.0)
     assert np.linalg.norm(edited[frame, WRIST] - s.motion.joints[frame, WRIST]) < 0.03
-    assert np.linalg.norm(s.motion.joints[frame, WRIST] - to) < np.linalg.norm(take_joints(source)[frame, WRIST] - to)
+    before = take_joints(source, 30.0)[frame, WRIST]
+    assert np.linalg.norm(s.motion.joints[frame, WRIST] - to) < np.linalg.norm(before - to)
     assert np.load(tmp_path / "out.npy").shape == (source.num_frames, source.num_joints, 3)
     assert read_take(tmp_path / "t2m.bvh").num_joints == 22
 

@@ -1,7 +1,11 @@
 """The Timeline panel: transport (play/pause, step, loop, speed), the frame counter, and a strip to
-scrub (drag), select a range (Shift+drag; right-click clears) and see where constraints act."""
+scrub (drag), select a range (Shift+drag; right-click clears) and see where constraints act. The
+strip zooms (wheel, about the mouse) and scrolls (Shift+wheel, or following the playhead) over takes
+of thousands of frames; its numbers are the shown motion's frames (a take's: the file's own)."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 from imgui_bundle import imgui
 
@@ -12,6 +16,46 @@ from app.state import AppState
 
 STRIP_PX = 64.0  # at most; less when the panel is short
 MIN_STRIP_PX = 30.0
+MIN_SPAN_FRAMES = 20.0  # the closest zoom shows this many frames
+ZOOM_PER_NOTCH = 0.8  # a wheel notch shows this fraction of the frames it showed
+
+
+@dataclass
+class View:
+    """The frames the strip shows: [first, first + span) of a motion of n frames."""
+
+    first: float = 0.0
+    span: float = 0.0
+    n: int = 0
+
+    def fit(self, n: int) -> View:
+        """Kept inside 0..n (the whole motion when it changed length or was never zoomed)."""
+        if n != self.n or self.span <= 0:
+            self.first, self.span, self.n = 0.0, float(max(n, 1)), n
+        self.span = min(max(self.span, min(MIN_SPAN_FRAMES, n)), max(n, 1))
+        self.first = min(max(self.first, 0.0), max(n - self.span, 0.0))
+        return self
+
+    def zoom(self, notches: float, at: float) -> None:
+        """Zoom by wheel `notches` (up: in) keeping frame `at` under the mouse."""
+        span = self.span * ZOOM_PER_NOTCH ** notches
+        self.first = at - (at - self.first) * span / self.span
+        self.span = span
+        self.fit(self.n)
+
+    def follow(self, frame: int) -> None:
+        """Scroll so that `frame` is shown (a page at a time, as playback moves on)."""
+        if not self.first <= frame < self.first + self.span:
+            self.first = frame - 0.1 * self.span
+            self.fit(self.n)
+
+
+def view_of(state: AppState) -> View:
+    """The strip's view of `state`'s motion (kept on the state between frames)."""
+    view = getattr(state, "timeline_view", None)
+    if view is None:
+        view = state.timeline_view = View()
+    return view.fit(state.frames)
 
 
 def draw(state: AppState) -> None:
@@ -77,12 +121,12 @@ def range_controls(state: AppState, row: Row) -> None:
     tip("Drags and pins hold the joint over the whole selected range instead of one frame")
 
 
-def _x(frame: float, left: float, width: float, n: int) -> float:
-    return left + (frame + 0.5) * width / max(n, 1)
+def _x(frame: float, left: float, width: float, view: View) -> float:
+    return left + (frame - view.first + 0.5) * width / view.span
 
 
-def _frame_at(x: float, left: float, width: float, n: int) -> int:
-    return int(min(max((x - left) / max(width, 1.0) * n, 0), n - 1))
+def _frame_at(x: float, left: float, width: float, view: View) -> int:
+    return int(min(max(view.first + (x - left) / max(width, 1.0) * view.span, 0), view.n - 1))
 
 
 def strip(state: AppState) -> None:
@@ -94,34 +138,45 @@ def strip(state: AppState) -> None:
                            imgui.ButtonFlags_.mouse_button_left | imgui.ButtonFlags_.mouse_button_right)
     if n == 0:
         return
-    _interact(state, pos.x, width, n)
+    view = view_of(state)
+    _interact(state, pos.x, width, view)
+    if state.playing:
+        view.follow(state.frame)
     dl = imgui.get_window_draw_list()
     left, top = pos.x, pos.y
     col = lambda rgba: imgui.get_color_u32(imgui.ImVec4(*rgba))  # noqa: E731
     bottom = top + height
+    dl.push_clip_rect(imgui.ImVec2(left, top), imgui.ImVec2(left + width, bottom), True)
     dl.add_rect_filled(imgui.ImVec2(left, top), imgui.ImVec2(left + width, bottom), col((0.1, 0.11, 0.13, 1)), 3)
     if state.range is not None:
         a, b = state.range
-        dl.add_rect_filled(imgui.ImVec2(_x(a - 0.5, left, width, n), top),
-                           imgui.ImVec2(_x(b + 0.5, left, width, n), bottom), col((1.0, 0.55, 0.2, 0.18)))
-    last = _ticks(dl, col, left, top, bottom, width, n)
+        dl.add_rect_filled(imgui.ImVec2(_x(a - 0.5, left, width, view), top),
+                           imgui.ImVec2(_x(b + 0.5, left, width, view), bottom), col((1.0, 0.55, 0.2, 0.18)))
+    last = _ticks(dl, col, left, top, bottom, width, view)
     if last is not None:
         state.rects["timeline last number"] = last
-    _markers(state, dl, col, left, top + min(20.0, height - 12), width, n)
-    x = _x(state.frame, left, width, n)
+    _markers(state, dl, col, left, top + min(20.0, height - 12), width, view)
+    x = _x(state.frame, left, width, view)
     dl.add_line(imgui.ImVec2(x, top), imgui.ImVec2(x, bottom), col(theme.ACCENT), 2.0)
     label = str(state.frame)
     tw = imgui.calc_text_size(label).x
     dl.add_rect_filled(imgui.ImVec2(x - tw / 2 - 4, top), imgui.ImVec2(x + tw / 2 + 4, top + 17), col(theme.ACCENT), 3)
     dl.add_text(imgui.ImVec2(x - tw / 2, top + 1), col((0.05, 0.05, 0.05, 1)), label)
+    dl.pop_clip_rect()
 
 
-def _interact(state: AppState, left: float, width: float, n: int) -> None:
+def _interact(state: AppState, left: float, width: float, view: View) -> None:
     io = imgui.get_io()
+    if imgui.is_item_hovered() and (io.mouse_wheel or io.mouse_wheel_h):
+        if io.key_shift or io.mouse_wheel_h:  # scroll by a tenth of the view per notch
+            view.first -= (io.mouse_wheel or io.mouse_wheel_h) * 0.1 * view.span
+            view.fit(view.n)
+        else:
+            view.zoom(io.mouse_wheel, view.first + (io.mouse_pos.x - left) / max(width, 1.0) * view.span)
     if imgui.is_item_active() and imgui.is_mouse_down(0):
-        f = _frame_at(io.mouse_pos.x, left, width, n)
+        f = _frame_at(io.mouse_pos.x, left, width, view)
         if io.key_shift:
-            start = _frame_at(io.mouse_clicked_pos[0].x, left, width, n)
+            start = _frame_at(io.mouse_clicked_pos[0].x, left, width, view)
             state.range = (min(start, f), max(start, f))
         else:
             state.playing = False
@@ -129,17 +184,20 @@ def _interact(state: AppState, left: float, width: float, n: int) -> None:
     if imgui.is_item_hovered() and imgui.is_mouse_clicked(1):
         state.range = None
     if imgui.is_item_hovered():
-        imgui.set_tooltip(f"frame {_frame_at(io.mouse_pos.x, left, width, n)}: drag to scrub, "
-                          "Shift+drag to select a range, right-click to clear it")
+        imgui.set_tooltip(f"frame {_frame_at(io.mouse_pos.x, left, width, view)}: drag to scrub, "
+                          "Shift+drag to select a range, right-click to clear it, wheel to zoom, Shift+wheel to scroll")
 
 
-def _ticks(dl, col, left: float, top: float, bottom: float, width: float, n: int):
-    """Tick marks and frame numbers; a number that would cross the strip's right edge is drawn left
-    of its tick. Returns the last number's rectangle (x0, y0, x1, y1), None without numbers."""
-    step = next((s for s in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if width / n * s >= 40), 1000)
+def _ticks(dl, col, left: float, top: float, bottom: float, width: float, view: View):
+    """Tick marks and frame numbers of the frames in view; a number that would cross the strip's right
+    edge is drawn left of its tick. Returns the last number's rectangle (x0, y0, x1, y1), None without."""
+    steps = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000, 20000, 50000)
+    step = next((s for s in steps if width / view.span * s >= 40), steps[-1])
     last = None
-    for f in range(0, n, max(step // 2, 1)):
-        x = _x(f, left, width, n)
+    minor = max(step // 2, 1)
+    first = int(view.first) // minor * minor
+    for f in range(first, min(int(view.first + view.span) + 1, view.n), minor):
+        x = _x(f, left, width, view)
         major = f % step == 0
         dl.add_line(imgui.ImVec2(x, bottom - (10 if major else 5)), imgui.ImVec2(x, bottom),
                     col((0.6, 0.63, 0.7, 0.7 if major else 0.35)), 1.0)
@@ -151,7 +209,7 @@ def _ticks(dl, col, left: float, top: float, bottom: float, width: float, n: int
     return last
 
 
-def _markers(state: AppState, dl, col, left: float, top: float, width: float, n: int) -> None:
+def _markers(state: AppState, dl, col, left: float, top: float, width: float, view: View) -> None:
     """A lane per constraint kind: bars over the frames a constraint holds, diamonds at its frame."""
     lanes = ("drag", "pin", "path", "keyframe")
     for c in state.snap.constraints if state.snap is not None else ():
@@ -167,9 +225,11 @@ def _markers(state: AppState, dl, col, left: float, top: float, width: float, n:
             a = b = at = c.get("frame")
         else:
             (a, b), at = c.get("hold"), c.get("frame") if c.kind == "drag" else None
-        x0, x1 = _x(a - 0.5, left, width, n), _x(b + 0.5, left, width, n)
+        if b < view.first - 1 or a > view.first + view.span + 1:
+            continue
+        x0, x1 = _x(a - 0.5, left, width, view), _x(b + 0.5, left, width, view)
         dl.add_rect_filled(imgui.ImVec2(x0, y), imgui.ImVec2(x1, y + 4), col(rgba), 2)
         if at is not None:
-            x = _x(at, left, width, n)
+            x = _x(at, left, width, view)
             diamond = [(x, y - 3), (x + 5, y + 2), (x, y + 7), (x - 5, y + 2)]
             dl.add_convex_poly_filled([imgui.ImVec2(*p) for p in diamond], col(rgba))
