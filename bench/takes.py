@@ -64,7 +64,7 @@ def join_takes(files: list[Path], seconds: float) -> Take:
     cols = _position_columns(first, pelvis)
     parts, end, total = [], None, 0.0
     for path in files:
-        rows = read_take(path).rows()
+        rows = np.array(read_take(path).rows())  # a Take's arrays are read-only
         if end is not None:
             for axis in "XZ":
                 if axis in cols:
