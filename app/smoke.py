@@ -1,4 +1,5 @@
-"""A smoke run of the real window: open it, wait for the default motion, drag a joint with synthetic
+"""A smoke run of the real window: open it, wait for the default motion, type into the console (every
+plain shortcut key among the text: the document must not change), drag a joint with synthetic
 events (through the glfw window's event path), wait for the edit to commit, save a screenshot of
 the window's framebuffer and print a JSON summary.
 
@@ -14,13 +15,24 @@ import time
 from pathlib import Path
 
 import numpy as np
+from imgui_bundle import imgui
 
 from app import events as ev
 from app.host import Host
 
+TYPED = "print(22)  # f k p 1 2 3\n"  # what the smoke run types into the console
+
+
+def document_state(state) -> dict:
+    """What typing must not change: history, constraints, tool, playhead, playback, selection."""
+    snap = state.snap
+    return {"labels": list(snap.labels), "index": snap.index, "constraints": [c.id for c in snap.constraints],
+            "tool": state.tool, "frame": state.frame, "playing": state.playing, "selected": state.selected}
+
 
 class SmokeDriver:
-    """Drives the window frame by frame: wait, drag `joint` by `delta` pixels, wait, capture, quit."""
+    """Drives the window frame by frame: wait, type into the console, drag `joint` by `delta` pixels,
+    wait, capture, quit."""
 
     def __init__(self, out: Path, joint: str = "right_wrist", delta: tuple[float, float] = (50, -60),
                  timeout: float = 240.0) -> None:
@@ -35,9 +47,21 @@ class SmokeDriver:
             self.result["error"] = f"timed out in phase {self.phase}"
             return None
         idle = state.session is not None and not state.session.busy and state.snap is not None
-        if self.phase == "load" and idle and state.snap.motion is not None and studio.viewport.target is not None:
-            self.plan = self._drag(studio)
-            self.phase = "drag"
+        if self.phase == "load" and idle and state.snap.motion is not None and "console input" not in state.rects:
+            imgui.set_window_focus("Console")  # its tab to the front (it shares a dock with History)
+            return []
+        if self.phase == "load" and idle and state.snap.motion is not None:
+            self.before = document_state(state)
+            self.plan = self._type(studio)
+            self.phase = "type"
+        if self.phase == "type":
+            if self.plan:
+                return self.plan.pop(0)
+            if not idle or studio.console.running:
+                return []
+            self.result["typing"] = {"unchanged": document_state(state) == self.before, "after": document_state(state),
+                                     "console": [line.text for line in studio.console.snapshot_lines()[-2:]]}
+            self.plan, self.phase = self._drag(studio), "drag"
         if self.phase == "drag":
             if self.plan:
                 return self.plan.pop(0)
@@ -49,6 +73,10 @@ class SmokeDriver:
         if self.phase == "done":
             return None
         return []
+
+    def _type(self, studio) -> list[list]:
+        x0, y0, x1, y1 = studio.state.rects["console input"]
+        return ev.click((x0 + x1) / 2, (y0 + y1) / 2) + ev.type_text(TYPED) + [[], [], []]
 
     def _drag(self, studio) -> list[list]:
         state, vp = studio.state, studio.viewport

@@ -49,6 +49,7 @@ def arm(hs: HeadlessStudio) -> tuple:
 
 def test_typing_into_the_console_changes_no_document_state(hs):
     before = arm(hs)
+    show(hs, "Console")
     click_on(hs, "console input")
     assert hs.state.focused == "Console"
     keys = [frame for k in (K.left_arrow, K.home, K.end) for frame in ev.chord(k)]
@@ -92,3 +93,19 @@ def test_plain_keys_act_only_in_the_viewport_or_timeline_ctrl_chords_anywhere_el
     assert hs.state.focused == "Viewport"
     hs.play(ev.chord(K._2) + ev.chord(K.space))
     assert hs.state.tool == "path" and hs.state.playing
+
+
+def test_after_typing_in_the_console_a_press_on_the_selected_handle_drags_it(hs):
+    """The selected joint's handle sits under the gizmo's centre; ImGuizmo ignores a click while a text
+    field is active, so the handle must take it (seen under Xvfb: the first drag did nothing)."""
+    from app.demo import drag_joint
+
+    arm(hs)
+    hs.state.playhead = 0.0
+    show(hs, "Console")
+    click_on(hs, "console input")
+    hs.play(ev.type_text("1\n"))
+    assert imgui.get_io().want_text_input
+    drag_joint(hs, "right_wrist", (40, -50), steps=6)
+    hs.settle()
+    assert [c.id for c in hs.state.snap.constraints] == ["drag:right_wrist@0"]

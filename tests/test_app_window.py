@@ -38,7 +38,7 @@ def xvfb():
     proc.wait(10)
 
 
-def test_the_window_opens_drags_a_joint_and_saves_a_screenshot(xvfb, tmp_path, tiny_prior_file):
+def test_the_window_opens_types_in_the_console_drags_a_joint_and_saves_a_screenshot(xvfb, tmp_path, tiny_prior_file):
     out = tmp_path / "window.png"
     env = {**os.environ, "DISPLAY": xvfb, "PYTHONPATH": str(ROOT), "DNO_STUDIO_CONFIG": str(tmp_path / "cfg"),
            "DNO_STUDIO_AUTOSAVE": str(tmp_path / "autosave")}
@@ -48,6 +48,9 @@ def test_the_window_opens_drags_a_joint_and_saves_a_screenshot(xvfb, tmp_path, t
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-4000:]
     result = json.loads(run.stdout.strip().splitlines()[-1])
     assert result["constraints"] == ["drag:right_wrist@0"] and result["labels"][-1] == "drag right_wrist @ 0"
+    typing = result["typing"]  # typed into the console before the drag: code ran, no shortcut fired
+    assert typing["unchanged"], typing["after"]
+    assert typing["console"] == [">>> print(22)  # f k p 1 2 3", "22"]
     rgb = np.asarray(Image.open(out).convert("RGB"))
     assert rgb.shape == (result["size"][1], result["size"][0], 3)
     assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 500  # the UI and the shaded character, not a blank window

@@ -3,6 +3,7 @@ the mouse handling of app.viewport_controller over it, and a status overlay."""
 
 from __future__ import annotations
 
+import math
 import time
 
 import moderngl
@@ -17,7 +18,7 @@ from app.panels.optimizer import job_progress
 from app.scene import build_scene
 from app.shortcuts import shortcut, toggle_pin
 from app.state import AppState
-from app.viewport_controller import Pointer, ViewportController, frame_character
+from app.viewport_controller import PICK_RADIUS_PX, Pointer, ViewportController, frame_character
 from render import OffscreenTarget, Renderer, sync
 
 TOOLS = (("drag", "Drag"), ("path", "Path"), ("obstacle", "Obstacle"))
@@ -92,7 +93,8 @@ class ViewportPanel:
         # The viewport takes the mouse with an invisible button, except while the gizmo has it:
         # ImGuizmo only activates when no ImGui item is hovered (this frame or the last).
         hovered = False
-        if not (self._gizmo_hot and self.controller.gesture is None):
+        gizmo_has_it = self._gizmo_hot and not self._over_selected(state)  # the handle itself is a handle drag
+        if not (gizmo_has_it and self.controller.gesture is None):
             imgui.set_cursor_screen_pos(origin)
             imgui.invisible_button("##viewport", (w, h), _BUTTONS)
             hovered = imgui.is_item_hovered()
@@ -108,6 +110,18 @@ class ViewportPanel:
             self.version += 1
             self.gui.touch(target.colour.glo)
         overlay(state, self.origin, (w, h))
+
+    def _over_selected(self, state: AppState) -> bool:
+        """Whether the mouse is on the selected joint's handle (where the gizmo's centre also is): a press
+        there drags the joint like any handle, also when a text field had the keyboard (ImGuizmo
+        then ignores the click)."""
+        pose, io = state.pose, imgui.get_io()
+        if state.selected is None or pose is None or not state.view.handles:
+            return False
+        u, v, _ = state.camera.project(np.asarray(pose[state.selected], dtype=np.float64), self.px)
+        mouse_u = (io.mouse_pos.x - self.origin[0]) * self.scale[0]
+        mouse_v = (io.mouse_pos.y - self.origin[1]) * self.scale[1]
+        return math.hypot(mouse_u - u, mouse_v - v) <= PICK_RADIUS_PX * self.scale[0]
 
     def _stream_wait(self, state: AppState, key: tuple) -> bool:
         """Whether to skip rendering `key` for now: only the streamed snapshot changed (a new
