@@ -15,9 +15,12 @@ Scenarios, each while the session's worker streams a DNO run into the viewport:
   orbit  - the drag is held still and the camera orbits every frame, so the 3D view is redrawn
            every frame as well: the worst case.
   follow - drags as a person makes them (press on a wrist, move for 0.4 s at 60 Hz, release) at
-           several frames, directions and lengths; per drag: the seconds from the release until
-           the edit has converged and committed, the distance dragged and the objective error;
+           several frames, directions and lengths: `lag_cm` {median, p95}, the shown wrist against
+           the newest target the UI sent, every frame from 0.1 s after the press to the release;
+           `after_release_s` {median, max} until the edit committed; and how local the committed
+           edit is (dno.evaluation.locality: objective_cm, content_p95_cm, pose_cm, planted_foot_cm);
            on the default motion, and with --open FILE also on that BVH (`follow_opened`).
+  unreachable - a console drag 2 m away: `s_to_settle`, `projected`, the note the entry carries.
 `redrawn_*` are the same figures over only the frames that changed the picture (a frame where
 nothing changed draws nothing); `steps_streamed` counts the optimisation steps the UI showed.
 Frame times are inflated while other jobs use the cores: `load_before` / `load_after` record them.
@@ -40,6 +43,7 @@ from app import events as ev
 from app.demo import draw_curve, go_to_frame, place_obstacle
 from app.headless import HeadlessStudio
 from app.host import DEFAULT_MOTION, Host
+from dno.evaluation import locality
 from dno.motion.skeleton import CM_PER_M
 from render import sync
 
@@ -59,6 +63,7 @@ def _stats(ms: list[float]) -> dict:
 
 
 PERIOD_S = 1 / 60
+SCENARIOS = ("follow", "unreachable", "drag", "orbit")
 
 
 def _frame(hs: HeadlessStudio, events: list) -> float:
@@ -115,47 +120,118 @@ def measure(hs: HeadlessStudio, scenario: str, frames: int, warmup: int) -> dict
 
 
 FOLLOW_MOVES = ((30, -45), (-25, -20), (40, 5), (-15, 35), (20, -70), (-45, -30))  # window pixels: 15-40 cm
+LAG_FROM_S = 0.1  # lag is measured on every frame from this long after the press to the release
+
+
+class Sent:
+    """Records the targets the UI sends through `Session.drag` (the cursor's target on the camera plane)."""
+
+    def __init__(self, session):
+        self.session, self.drag, self.targets = session, session.drag, []
+        session.drag = self
+
+    def __call__(self, joint, frame, to, hold=None):
+        self.targets.append((joint, frame, tuple(to), hold))
+        return self.drag(joint, frame, to, hold)
+
+    def close(self) -> None:
+        del self.session.drag  # the class's method again
+
+
+def _person_drag(hs: HeadlessStudio, sent: Sent, frame: int, joint: str, dx: float, dy: float) -> dict:
+    """Press on `joint`, move for 0.4 s at 60 Hz, release; the dragged joint's distance from the newest
+    sent target on every frame from LAG_FROM_S after the press, and the times."""
+    s = hs.state
+    j = s.session.rig.index(joint)
+    x, y = hs.joint_xy(joint)
+    hs.hover(x, y)
+    sent.targets.clear()
+    _frame(hs, [ev.MouseButton(ev.LEFT, True)])
+    t_press, lag = time.perf_counter(), []
+    for i in range(1, 25):  # 0.4 s of mouse movement
+        _frame(hs, [ev.MouseMove(x + dx * i / 24, y + dy * i / 24)])
+        if time.perf_counter() - t_press >= LAG_FROM_S and sent.targets and s.joints is not None:
+            lag.append(float(np.linalg.norm(s.joints[frame, j] - np.asarray(sent.targets[-1][2])) * CM_PER_M))
+    _frame(hs, [ev.MouseButton(ev.LEFT, False)])
+    return {"t_press": t_press, "t_release": time.perf_counter(), "lag": lag}
 
 
 def follow(hs: HeadlessStudio, timeout: float) -> dict:
-    """Person-paced wrist drags through the UI; the time each takes to converge after the release."""
-    s, rows = hs.state, []
-    for k, (dx, dy) in enumerate(FOLLOW_MOVES):
-        frame = min(s.frames - 1, 20 + 13 * k)
-        go_to_frame(hs, frame)
-        joint = "right_wrist" if k % 2 == 0 else "left_wrist"
-        before = s.joints[frame].copy()
-        x, y = hs.joint_xy(joint)
-        hs.hover(x, y)
-        _frame(hs, [ev.MouseButton(ev.LEFT, True)])
-        t_press = time.perf_counter()
-        for i in range(1, 25):  # 0.4 s of mouse movement
-            _frame(hs, [ev.MouseMove(x + dx * i / 24, y + dy * i / 24)])
-        _frame(hs, [ev.MouseButton(ev.LEFT, False)])
-        t_release = time.perf_counter()
-        end = t_release + timeout
-        while time.perf_counter() < end and (s.snap is None or s.snap.busy or s.session.busy):
-            _frame(hs, [])
-        done = time.perf_counter()
-        hs.settle(timeout)
-        entry = s.session.history.current
-        (c,) = [c for c in entry.constraints if c.kind == "drag"] or [None]
-        j = s.session.rig.index(joint)
-        moved = float(np.linalg.norm(np.asarray(c.get("to")) - before[j]) * CM_PER_M) if c is not None else float("nan")
-        rows.append({"frame": frame, "joint": joint, "dragged_cm": round(moved, 2),
-                     "after_release_s": round(done - t_release, 3), "from_press_s": round(done - t_press, 3),
-                     "objective_cm": entry.info.get("objective_cm"), "steps": entry.info.get("steps")})
-        s.session.undo()
-        hs.settle(timeout)
+    """Person-paced wrist drags through the UI: how far the shown wrist is from the cursor's target while
+    dragging, the time each takes to converge after the release, and how local the result is."""
+    s, rows, lags, sent = hs.state, [], [], Sent(hs.state.session)
+    try:
+        for k, (dx, dy) in enumerate(FOLLOW_MOVES):
+            frame = min(s.frames - 1, 20 + 13 * k)
+            go_to_frame(hs, frame)
+            joint = "right_wrist" if k % 2 == 0 else "left_wrist"
+            before = np.array(s.session.motion.joints)
+            drag = _person_drag(hs, sent, frame, joint, dx, dy)
+            end = drag["t_release"] + timeout
+            while time.perf_counter() < end and (s.snap is None or s.snap.busy or s.session.busy):
+                _frame(hs, [])
+            done = time.perf_counter()
+            hs.settle(timeout)
+            rows.append(_drag_row(s.session, joint, frame, before, drag, done))
+            lags += drag["lag"]
+            s.session.undo()
+            hs.settle(timeout)
+    finally:
+        sent.close()
     after = np.array([r["after_release_s"] for r in rows])
-    obj = np.array([r["objective_cm"] if r["objective_cm"] is not None else np.nan for r in rows], float)
-    return {"median_after_release_s": round(float(np.median(after)), 3),
-            "max_after_release_s": round(float(after.max()), 3),
-            "median_objective_cm": round(float(np.nanmedian(obj)), 3), "drags": rows}
+    lag = np.asarray(lags) if lags else np.full(1, np.nan)
+    return {"lag_cm": {"median": round(float(np.median(lag)), 2), "p95": round(float(np.percentile(lag, 95)), 2),
+                       "frames": len(lags)},
+            "after_release_s": {"median": round(float(np.median(after)), 3), "max": round(float(after.max()), 3)},
+            **locality.summarise([r["figures"] for r in rows]), "drags": rows}
+
+
+def _drag_row(session, joint: str, frame: int, before: np.ndarray, drag: dict, done: float) -> dict:
+    entry = session.history.current
+    (c,) = [c for c in entry.constraints if c.kind == "drag"] or [None]
+    j = session.rig.index(joint)
+    target = np.asarray(c.get("to")) if c is not None else before[frame, j]
+    figures = locality.drag_figures(before, session.motion.joints, j, frame, frame, target)
+    return {"frame": frame, "joint": joint, "dragged_cm": round(float(np.linalg.norm(target - before[frame, j])
+                                                                      * CM_PER_M), 2),
+            "after_release_s": round(done - drag["t_release"], 3), "from_press_s": round(done - drag["t_press"], 3),
+            "lag_cm_median": round(float(np.median(drag["lag"])), 2) if drag["lag"] else None,
+            "run_objective_cm": entry.info.get("objective_cm"), "steps": entry.info.get("steps"),
+            "reason": entry.info.get("reason"), "note": entry.info.get("note"), "figures": figures}
+
+
+UNREACHABLE_M = 2.0  # a console drag this far from the wrist, sideways and back
+
+
+def unreachable(hs: HeadlessStudio, timeout: float) -> dict:
+    """A drag (as the console makes it) to a point UNREACHABLE_M away: the seconds until it settles,
+    whether the target was projected onto the arm's reach, and where the wrist ended."""
+    s = hs.state
+    frame = s.frames // 2
+    j = s.session.rig.index("right_wrist")
+    wrist = np.array(s.session.motion.joints[frame, j])
+    target = wrist + UNREACHABLE_M * np.array([-0.6, 0.0, -0.8])
+    t0 = time.perf_counter()
+    s.session.drag("right_wrist", frame, tuple(float(v) for v in target))
+    end = t0 + timeout
+    while time.perf_counter() < end and s.session.busy:
+        _frame(hs, [])
+    settled = time.perf_counter() - t0
+    hs.settle(timeout)
+    entry = s.session.history.current
+    ended = np.array(s.session.motion.joints[frame, j])
+    out = {"s_to_settle": round(settled, 3), "projected": bool(entry.info.get("projected", False)),
+           "note": entry.info.get("note"), "reason": entry.info.get("reason"),
+           "objective_cm": entry.info.get("objective_cm"),
+           "wrist_to_target_cm": round(float(np.linalg.norm(ended - target) * CM_PER_M), 2),
+           "wrist_moved_cm": round(float(np.linalg.norm(ended - wrist) * CM_PER_M), 2)}
+    s.session.undo()
+    hs.settle(timeout)
+    return out
 
 
 def run(prior: Path | None, size: tuple[int, int], frames: int, warmup: int, timeout: float,
-        opened: Path | None = None) -> dict:
+        opened: Path | None = None, scenarios: tuple[str, ...] = SCENARIOS) -> dict:
     load_before = _load()
     host = Host.for_prior(prior, autosave=False, find_recoverable=False)
     host.start()
@@ -163,8 +239,11 @@ def run(prior: Path | None, size: tuple[int, int], frames: int, warmup: int, tim
     try:
         with HeadlessStudio(host, size) as hs:
             hs.settle(timeout)
-            out["follow"] = follow(hs, timeout)
-            if opened is not None:  # the same drags on an opened BVH (unlabelled, with detail offsets)
+            if "follow" in scenarios:
+                out["follow"] = follow(hs, timeout)
+            if "unreachable" in scenarios:
+                out["unreachable"] = unreachable(hs, timeout)
+            if opened is not None and "follow" in scenarios:  # the same drags on an opened BVH (detail offsets)
                 hs.state.session.import_motion(opened, frames=120)
                 hs.settle(timeout)
                 out["follow_opened"] = {"file": opened.name, **follow(hs, timeout)}
@@ -173,14 +252,15 @@ def run(prior: Path | None, size: tuple[int, int], frames: int, warmup: int, tim
             full_scene(hs, timeout)
             # A long run, so the measurement sees steps streaming the whole time.
             hs.state.act("configure", hs.state.session.configure, max_steps=400, tol_cm=0.0)
-            for scenario in ("drag", "orbit"):
+            for scenario in [x for x in ("drag", "orbit") if x in scenarios]:
                 out[scenario] = measure(hs, scenario, frames, warmup)
                 hs.state.session.cancel()
                 hs.settle(timeout)
             renderer = str(hs.ctx.info.get("GL_RENDERER", "?"))
     finally:
         host.close()
-    return {"median_ms": out["drag"]["median_ms"], "p95_ms": out["drag"]["p95_ms"], **out,
+    drag = out.get("drag", {})
+    return {"median_ms": drag.get("median_ms"), "p95_ms": drag.get("p95_ms"), **out,
             "size": list(size), "renderer": renderer, "python": platform.python_version(),
             "default_motion": f"{DEFAULT_MOTION.content} seed {DEFAULT_MOTION.seed}, {DEFAULT_MOTION.frames} frames",
             "load_before": load_before, "load_after": _load()}
@@ -195,9 +275,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=float, default=600.0)
     p.add_argument("--json", type=Path, default=None)
     p.add_argument("--open", type=Path, default=None, help="a BVH to run the follow drags on too (first 120 frames)")
+    p.add_argument("--scenarios", default=",".join(SCENARIOS), help="a comma-separated subset of these")
     args = p.parse_args(argv)
     w, h = (int(v) for v in args.size.lower().split("x"))
-    result = run(args.prior, (w, h), args.frames, args.warmup, args.timeout, args.open)
+    result = run(args.prior, (w, h), args.frames, args.warmup, args.timeout, args.open,
+                 tuple(args.scenarios.split(",")))
     text = json.dumps(result, indent=2)
     print(text)
     if args.json is not None:

@@ -24,7 +24,7 @@ import numpy as np
 
 from dno.optim.run import Problem, Run, prefetch
 from editing import constraints as cons
-from editing import problems
+from editing import drags, problems
 from editing.constraints import Constraint
 from editing.history import Alternative, Entry, History, latent_array
 from editing.motion import EditConfig, EditError, Motion, Settings
@@ -147,7 +147,8 @@ class Document(WholeMotionCommands):
         a = self.active
         with refused():
             progress = a.run.step()
-        a.preview = a.run.preview or a.preview  # a reverted step keeps showing the last finite motion
+        # a drag shows its kinematic pose of the run's result; a reverted step keeps the last finite motion
+        a.preview = drags.drag_preview(a.plan, a.run.preview) or a.run.preview or a.preview
         self._publish(Event("step", self.snapshot(a.preview, progress)))
         if a.run.reason and not cancelled():
             self._finish(a.run.reason)
@@ -200,6 +201,9 @@ class Document(WholeMotionCommands):
         if np.isfinite(a.run.objective):
             info["objective_cm"] = round(a.run.objective * 100.0, 4)
         settings = a.settings
+        if a.kind == "edit":  # a kinematic drag commits its pose as detail offsets of the run's latent
+            settings, shaped = drags.drag_commit(self.prior, a.plan, a.run.shown_z, a.run.preview, settings)
+            info = {**info, "run_objective_cm": info.get("objective_cm"), **shaped} if shaped else info
         if a.goal is not None and settings.edit.keep_detail:
             settings = problems.with_detail(self.prior, a.run.shown_z, settings, a.goal)
             info["fit_cm"] = round(float(np.linalg.norm(settings.detail.offsets, axis=-1).mean()) * 100.0, 4)
@@ -244,12 +248,14 @@ class Document(WholeMotionCommands):
         self._enter(key)
         base, pending = self._pending()
         c = source(base, pending) if callable(source) else source
+        c, note = drags.within_reach(c, base.joints)  # a drag beyond the limb's reach: to its reach limit
         terms = c.terms(base.frames)  # validates before anything changes
         a = self.active
         if a is not None and a.kind == "edit" and a.key == key and run:
             a.plan = a.plan.retarget(c, terms)
             a.run.retarget(a.plan.problem)
             a.constraints, a.label = a.plan.constraints, label
+            a.info.update(drags.reach_info(c, note))
             return
         settled = a is not None
         self._settle()
@@ -262,6 +268,7 @@ class Document(WholeMotionCommands):
             self._commit(z, constraints, settings, label, self.current.seed, {"reason": "recorded"})
             return
         self._start_edit(epoch, key, label, constraints, c, edit, terms)
+        self.active.info.update(drags.reach_info(c, note))
         self.active.run.adopt(self.prefetched)
         self.prefetched = None
 

@@ -60,6 +60,8 @@ class EditConfig:
     content_weight: float = 1.0  # ContentPreservation of pose and root path away from the edit
     ramp: int = 10  # frames over which content preservation fades in around the edit
     hold_root: bool = True  # joint drags, pins and keyframes keep the whole pelvis path (no walking off)
+    kinematic: bool = True  # drags show and commit the limb put at the target by IK, the rest of the body kept
+    settle_s: float = 0.3  # kinematic drags: the prior's run ends this long after the newest target (0: at tol)
     window: int = 15  # > 0: only latent frames within this many frames of the edit change (0: the whole latent)
     task_steps: int = 300  # whole-motion tasks (generate-by-task, in-between, blend, complete, refine)
     task_lr: float = 0.05

@@ -144,7 +144,7 @@ def _assemble(settings: Settings, motion: Motion, z: np.ndarray, constraints: tu
     problem = Problem(criterion, Worst(tuple(terms[c.id][1] for c in enabled)), (cfg.tol_cm / 100.0) ** 2,
                       cfg.max_steps, dno_cfg, z, window_mask(motion.frames, list(edited), cfg.window), residuals,
                       cfg.gn_iterations, cfg.gn_damping, cfg.anchor_tol_cm / 100.0, cfg.gn_reach_cm / 100.0,
-                      cfg.gn_threads)
+                      cfg.gn_threads, settle_s=cfg.settle_s if changed.kind == "drag" and cfg.kinematic else 0.0)
     return EditPlan(settings, motion, z, constraints, changed, terms, edited, content, problem)
 
 

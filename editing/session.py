@@ -18,6 +18,7 @@ session unchanged.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import threading
 import weakref
@@ -28,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from editing import constraints as cons
-from editing import files
+from editing import drags, files
 from editing.document import Builder, Document, find
 from editing.history import DEFAULT_LIMIT_BYTES, History, latent_array
 from editing.motion import EditConfig, EditError, Motion, Settings, joint_index
@@ -67,6 +68,8 @@ class Session(TakeCommands):
         self._settings = settings or Settings()
         self._snap = Snapshot()
         self._lock = threading.Lock()
+        self._stamps = itertools.count(1)  # snapshot versions: the worker's and the drag previews' (_show_drag)
+        self._dragging: cons.Constraint | None = None  # the newest drag target, shown kinematically until done
         self._listeners: list[Listener] = []
         self._rig: Rig | None = None
         self.history = History(history_bytes)
@@ -203,7 +206,20 @@ class Session(TakeCommands):
             cons.check_frame(hold[1], frames, "hold end")
         c = cons.drag(j, frame, tuple(float(v) for v in to), hold)
         self._edit(c.id, f"drag {c.label.split(' ', 1)[1]}", c, True)
+        self._show_drag(c)
         return c.id
+
+    def _show_drag(self, c: cons.Constraint) -> None:
+        """Show the drag's kinematic pose at once, on the caller's thread (numpy, a few ms), so the joint is
+        at the target before the worker's next step; the worker's snapshots then carry the newest target."""
+        with self._lock:
+            self._dragging = c
+            self._snap = self._with_drag(self._snap)
+
+    def _with_drag(self, snap: Snapshot) -> Snapshot:
+        """snap with the newest drag's pose as its preview (lock held; as it is without one)."""
+        shown = drags.shown_drag(snap.motion, snap.preview, self._dragging, self._settings.edit)
+        return replace(snap, preview=shown or snap.preview, version=next(self._stamps))
 
     def grab(self, joint: str | int, frame: int, hold: tuple[int, int] | None = None) -> None:
         """Mouse-down on a handle: the drags of `joint` at `frame` that follow are one gesture (they commit
@@ -438,11 +454,16 @@ class Session(TakeCommands):
                                          skeleton)
 
     def _submit(self, kind: str, label: str, execute: Callable[[int], None], key: str | None = None) -> None:
+        if self._dragging is not None and key != self._dragging.id:
+            self._dragging = None  # any other command ends the drag's kinematic preview
         self._worker.submit(Command(kind, label, execute, key))
 
     def _publish(self, event: Event) -> None:
         with self._lock:
-            self._snap = event.snapshot
+            if event.kind not in ("step", "commit"):  # an undo, cancel or error: the drag is over
+                self._dragging = None
+            self._snap = self._with_drag(event.snapshot)
+            event = replace(event, snapshot=self._snap)
             listeners = list(self._listeners)
         for fn in listeners:
             try:

@@ -58,7 +58,7 @@ def tiny_prior_file(tmp_path_factory, tiny_prior) -> Path:
 
 class TinySessions:
     """Makes sessions on the tiny prior: 2 DDIM steps, `RUN_STEPS`-step runs with tolerance 0 (every
-    run takes all its steps), one torch thread, no autosave unless asked. Closes them at teardown."""
+    run takes all its steps, a drag too), one torch thread, no autosave unless asked. Closes them at teardown."""
 
     RUN_STEPS = 3  # the run length per target of every edit, task and import fit
 
@@ -70,7 +70,7 @@ class TinySessions:
         from editing import EditConfig, Session, Settings
 
         steps = self.RUN_STEPS
-        edit = EditConfig(max_steps=steps, tol_cm=0.0, task_steps=steps, fit_steps=steps)
+        edit = EditConfig(max_steps=steps, tol_cm=0.0, task_steps=steps, fit_steps=steps, settle_s=0.0)
         kw.setdefault("autosave", False)
         session = Session(self.prior, settings=Settings(ddim_steps=2, edit=edit), threads=1, gate=gate, **kw)
         self._made.append(session)

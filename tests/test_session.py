@@ -11,7 +11,10 @@ import threading
 import numpy as np
 import pytest
 
+from dno.evaluation.locality import limb_chain
 from editing import EditError, Session
+from editing import constraints as cons
+from editing.drags import within_reach
 from editing.problems import decode
 from editing.worker import Gate
 
@@ -88,7 +91,8 @@ def test_drag_updates_on_the_same_handle_coalesce_into_one_run(tiny_session):
     tiny_session.allow(s, 1)
     assert len(s.history.entries) == 2 and not s.snapshot().busy
     (c,) = s.history.current.constraints
-    assert c.get("to") == (0.5, 1.1, 0.2)
+    start = decode(s.prior, s.history.entries[0].z, s.history.entries[0].settings).joints
+    assert c.get("to") == within_reach(cons.drag(21, 8, (0.5, 1.1, 0.2)), start)[0].get("to")  # within the arm's reach
     s.close()
 
 
@@ -148,10 +152,18 @@ def test_errors_are_clear_and_leave_the_session_unchanged(session):
 
 def test_a_non_finite_result_is_refused(session):
     before = session.snapshot().labels
-    session.drag("head", 3, (1e30, 0.0, 0.0))  # finite, but its squared distance overflows float32
+    session.set_root_path([3], [(1e30, 0.0)])  # finite, but its squared distance overflows float32
     with pytest.raises(EditError, match="non-finite"):
         session.wait()
     assert session.snapshot().labels == before and np.all(np.isfinite(session.motion.joints))
+
+
+def test_a_drag_far_out_of_reach_is_projected_onto_the_reach_limit(session):
+    session.drag("head", 3, (1e30, 0.0, 0.0))  # unreachable: the head goes as far as its neck lets it
+    session.wait()
+    (c,) = [c for c in session.history.current.constraints if c.kind == "drag"]
+    assert session.history.current.info["projected"] and np.all(np.abs(c.get("to")) < 10.0)
+    assert np.all(np.isfinite(session.motion.joints))
 
 
 def test_pins_keyframes_toggles_and_removal(session):
@@ -240,7 +252,7 @@ def test_a_grabbed_drag_gesture_is_one_undo_step_however_often_it_commits(sessio
         session.wait()  # each update converges (3 steps) and commits before the next
     assert session.snapshot().labels[1:] == ("drag right_wrist @ 8",)
     (c,) = session.history.current.constraints
-    assert c.get("to") == (0.2, 1.2, 0.2)
+    assert c.get("to") == (0.2, 1.2, 0.2) or session.history.current.info["projected"]  # or its reach limit
     session.drag("left_wrist", 4, (0.0, 1.0, 0.3))  # another handle: the gesture is over
     session.drag("right_wrist", 8, (0.3, 1.2, 0.2))
     session.wait()
@@ -286,7 +298,9 @@ def test_an_import_keeps_what_the_fit_misses_so_it_shows_and_edits_the_captured_
     s.drag("right_wrist", 8, tuple(joints[8, 21] + [0.0, 0.05, 0.0]))
     s.wait()
     edited = s.history.current
-    assert edited.settings.detail == entry.settings.detail  # edits keep the document's detail
+    # a drag keeps the captured body outside the dragged arm exactly (its pose is the document's detail)
+    outside = [j for j in range(22) if j not in limb_chain(21)]
+    np.testing.assert_allclose(s.motion.joints[:, outside], joints[:, outside], atol=1e-4)
     shown = s.motion.joints.copy()
     s.save(tmp_path / "p")
     s.undo()
@@ -294,7 +308,7 @@ def test_an_import_keeps_what_the_fit_misses_so_it_shows_and_edits_the_captured_
     np.testing.assert_allclose(s.motion.joints, joints, atol=1e-5)
     s2 = Session.open(tmp_path / "p.dno", s.prior, threads=1, autosave=False)
     s2.wait()
-    assert s2.history.current.settings.detail == entry.settings.detail
+    assert s2.history.current.settings.detail == edited.settings.detail
     np.testing.assert_array_equal(s2.motion.joints, shown)  # the project restores the edited motion bit for bit
     s2.generate(seed=1, frames=F)
     s2.wait()

@@ -8,6 +8,7 @@ and a `DNOConfig`; what comes back is numpy (`Motion`, `StepProgress`).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -121,6 +122,7 @@ class Problem:
     gn_threads: int = 1  # threads computing a Jacobian's rows
     polish: Residuals | None = None  # point rows for Gauss-Newton steps after the DNO budget (tasks)
     polish_iterations: int = 0
+    settle_s: float = 0.0  # > 0: the run ends this long after its newest target (the shown pose is kinematic)
 
 
 def window_mask(frames: int, edited: list[int], window: int) -> np.ndarray | None:
@@ -201,6 +203,7 @@ class Run:
         self.steps = 0
         self.polish_left = problem.polish_iterations if problem.polish is not None else 0
         self.polishing = False
+        self.targeted = time.perf_counter()  # when the newest target arrived
 
     def step(self) -> StepProgress:
         """One Gauss-Newton or DNO step; `preview` shows what it decoded unless that was not finite."""
@@ -295,6 +298,7 @@ class Run:
         self.left = problem.budget
         self.gn_left = problem.gn_iterations if problem.residuals is not None else 0
         self.last = None  # the old target's error says nothing about the new one
+        self.targeted = time.perf_counter()
         keep = self._jac is not None and old is not None and problem.residuals is not None and \
             same_rows(old, problem.residuals)
         if keep:  # the same rows at the same z: only the residuals move with the target
@@ -318,7 +322,9 @@ class Run:
 
     @property
     def reason(self) -> str:
-        """Why the run is over ("tol" | "steps"), or "" while it should go on."""
+        """Why the run is over ("tol" | "settled" | "steps"), or "" while it should go on."""
         if self.problem.tol > 0 and self.objective ** 2 <= self.problem.tol and self._anchors_hold():
             return "tol"
+        if 0 < self.problem.settle_s <= time.perf_counter() - self.targeted and self.steps:
+            return "settled"
         return "steps" if self.left <= 0 and self.polish_left <= 0 else ""

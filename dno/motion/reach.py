@@ -1,0 +1,183 @@
+"""Kinematic drags: a joint moved to a target by the limb that carries it, the rest of the body kept.
+
+`local_drag(start, result, joint, lo, hi, target)` is the pose the editor shows and commits for a
+drag: every joint outside the dragged limb stays where it was in `start`; the limb takes the
+shape of an optimiser's `result` re-rooted on the start's limb root (faded out with distance from
+the edit, so frames far from it are the start's own), then two-bone IK (shoulder-elbow-wrist,
+hip-knee-ankle, the bend plane kept from the pose) or a one-bone swing (elbow, knee, neck, head,
+spine) puts the joint at the target over the held frames, the target's displacement spread over
+`ramp` neighbouring frames. A target beyond the limb's reach is projected onto its reach sphere.
+numpy only; about a millisecond for a 120-frame motion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dno.motion.skeleton import PARENTS
+
+TWO_BONE = {20: (16, 18), 21: (17, 19), 7: (1, 4), 8: (2, 5)}  # end joint: (limb root, middle joint)
+TOES = {10: 7, 11: 8}  # a dragged toe moves its ankle, carrying the toe along
+REACH = 0.995  # of a limb's full length: a target farther than this is projected onto that sphere
+
+
+@dataclass(frozen=True)
+class Limb:
+    """The joints a drag of `joint` moves: the limb `root` (it stays), the chain `moved` (its
+    descendants, the dragged joint among them) and the joint IK aims (`end`: the ankle for a toe)."""
+
+    joint: int
+    root: int
+    end: int
+    moved: tuple[int, ...]
+
+
+def descendants(j: int) -> list[int]:
+    """The joints below j (j excluded), parents before children."""
+    out: list[int] = []
+    for c, p in enumerate(PARENTS):
+        if p == j or p in out:
+            out.append(c)
+    return out
+
+
+def limb(joint: int) -> Limb:
+    """The limb a drag of `joint` moves (the pelvis: the whole body, rooted at itself)."""
+    end = TOES.get(joint, joint)
+    root = TWO_BONE[end][0] if end in TWO_BONE else max(PARENTS[end], 0)
+    moved = tuple(descendants(root)) if end in TWO_BONE else (end, *descendants(end))
+    return Limb(joint, root, end, moved)
+
+
+def falloff(frames: int, lo: int, hi: int, ramp: int) -> np.ndarray:
+    """(F,) weights: 1 on frames lo..hi, easing (cosine) to 0 over `ramp` frames either side."""
+    f = np.arange(frames)
+    gap = np.maximum(lo - f, f - hi).clip(min=0).astype(np.float64)
+    if ramp <= 0:
+        return (gap == 0).astype(np.float64)
+    return np.where(gap >= ramp, 0.0, 0.5 + 0.5 * np.cos(np.pi * np.minimum(gap, ramp) / ramp))
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+
+
+def _rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotations taking directions a (N, 3) onto b (N, 3) (Rodrigues; identity when parallel)."""
+    a, b = _unit(a), _unit(b)
+    axis, cos = np.cross(a, b), np.sum(a * b, -1)
+    k = np.zeros((len(a), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
+    k = k - k.transpose(0, 2, 1)
+    scale = 1.0 / np.maximum(1.0 + cos, 1e-9)
+    return np.eye(3)[None] + k + k @ k * scale[:, None, None]
+
+
+def _swing(pose: np.ndarray, pivot: int, joints: list[int], old: np.ndarray, new: np.ndarray) -> None:
+    """Rotate `joints` of pose (N, 22, 3) about `pivot` by the rotation taking direction old onto new."""
+    rot = _rotation(old, new)
+    rel = pose[:, joints] - pose[:, pivot, None]
+    pose[:, joints] = pose[:, pivot, None] + np.einsum("nij,nkj->nki", rot, rel)
+
+
+def project(root: np.ndarray, target: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """target (N, 3) moved onto the sphere of radius REACH·length (N,) about root (N, 3) when beyond it."""
+    v = target - root
+    d = np.linalg.norm(v, axis=-1)
+    limit = REACH * length
+    scale = np.where(d > limit, limit / np.maximum(d, 1e-9), 1.0)
+    return root + v * scale[:, None]
+
+
+def reach_length(joints: np.ndarray, lb: Limb) -> np.ndarray:
+    """(F,) the distance from the limb root to its end joint with the limb straight, for joints (F, 22, 3)."""
+    chain, j = [], lb.end
+    while j != lb.root and j >= 0:
+        chain.append(j)
+        j = PARENTS[j]
+    return sum(np.linalg.norm(joints[:, c] - joints[:, PARENTS[c]], axis=-1) for c in chain)
+
+
+def _aim(pose: np.ndarray, lb: Limb, goal: np.ndarray) -> None:
+    """Put the limb's end of pose (N, 22, 3) at goal (N, 3) (within reach): two-bone IK with the
+    middle joint kept in its bend plane, or a one-bone swing about the root; the pelvis translates."""
+    if lb.root == lb.end:  # the pelvis: the whole body moves with it
+        pose += (goal - pose[:, lb.end])[:, None]
+        return
+    if lb.end not in TWO_BONE:
+        _swing(pose, lb.root, list(lb.moved), pose[:, lb.end] - pose[:, lb.root], goal - pose[:, lb.root])
+        return
+    root, mid = TWO_BONE[lb.end]
+    l1 = np.linalg.norm(pose[:, mid] - pose[:, root], axis=-1)
+    l2 = np.linalg.norm(pose[:, lb.end] - pose[:, mid], axis=-1)
+    reach = goal - pose[:, root]
+    dist = np.clip(np.linalg.norm(reach, axis=-1), np.abs(l1 - l2) + 1e-6, l1 + l2)
+    u = _unit(reach)
+    bend = pose[:, mid] - pose[:, root]
+    pole = bend - np.sum(bend * u, -1, keepdims=True) * u
+    pole = np.where(np.linalg.norm(pole, axis=-1, keepdims=True) > 1e-6, pole, np.cross(u, [1.0, 0.0, 0.0]))
+    along = (l1**2 - l2**2 + dist**2) / (2 * dist)
+    new_mid = pose[:, root] + along[:, None] * u + np.sqrt(np.maximum(l1**2 - along**2, 0))[:, None] * _unit(pole)
+    below_mid = [j for j in lb.moved if j != mid]
+    below_end = descendants(lb.end)  # a foot keeps its orientation: it moves with its ankle
+    carried = pose[:, below_end] - pose[:, lb.end, None]
+    _swing(pose, root, [mid, *below_mid], pose[:, mid] - pose[:, root], new_mid - pose[:, root])
+    new_end = pose[:, root] + dist[:, None] * u
+    _swing(pose, mid, below_mid, pose[:, lb.end] - pose[:, mid], new_end - pose[:, mid])
+    pose[:, below_end] = pose[:, lb.end, None] + carried
+
+
+def _keep_bones(pose: np.ndarray, start: np.ndarray, moved: list[int]) -> None:
+    """Give the moved joints of pose (F, 22, 3) the bone lengths of start (F, 22, 3), directions kept
+    (the prior's result may stretch a limb; the reach is the start's)."""
+    for j in moved:  # parents first
+        p = PARENTS[j]
+        if p >= 0:
+            length = np.linalg.norm(start[:, j] - start[:, p], axis=-1, keepdims=True)
+            pose[:, j] = pose[:, p] + _unit(pose[:, j] - pose[:, p]) * length
+
+
+@dataclass(frozen=True)
+class Drag:
+    """A kinematic drag's outcome: joints (F, 22, 3), the target the joint was put at (3,) (the asked
+    one, or its projection onto the limb's reach) and whether it was projected."""
+
+    joints: np.ndarray
+    target: np.ndarray
+    projected: bool
+
+
+def local_drag(start: np.ndarray, result: np.ndarray | None, joint: int, lo: int, hi: int, target,
+               ramp: int = 10, margin: int = 20) -> Drag:
+    """The drag of `joint` to target (3,) over frames lo..hi of start (F, 22, 3), with the limb shaped by
+    an optimiser's result (F, 22, 3) (None: the start's own) faded out over `margin` frames; the
+    target's displacement eases in over `ramp` frames either side."""
+    start = np.asarray(start, np.float64)
+    lb, frames = limb(joint), len(start)
+    pose = start.copy()
+    moved = list(lb.moved)
+    if result is not None:
+        shape = np.asarray(result, np.float64)
+        rerooted = shape[:, moved] - shape[:, lb.root, None] + start[:, lb.root, None]
+        pose[:, moved] += falloff(frames, lo, hi, margin)[:, None, None] * (rerooted - start[:, moved])
+        _keep_bones(pose, start, moved)
+    aim = np.asarray(target, np.float64) - (pose[:, joint] - pose[:, lb.end])  # a toe: where its ankle goes
+    length = reach_length(pose, lb)
+    if lb.root == lb.end:
+        aim_at = aim
+    elif lb.end in TWO_BONE:
+        aim_at = project(pose[:, lb.root], aim, length)
+    else:  # one bone: the joint can only be on its sphere about the root
+        aim_at = pose[:, lb.root] + _unit(aim - pose[:, lb.root]) * length[:, None]
+    near = np.clip(np.arange(frames), lo, hi)
+    weight = falloff(frames, lo, hi, ramp)
+    goal = pose[:, lb.end] + weight[:, None] * (aim_at[near] - pose[near, lb.end])
+    idx = np.nonzero(weight > 0)[0]
+    part = pose[idx]
+    _aim(part, lb, goal[idx])
+    pose[idx] = part
+    shown = pose[lo, joint]
+    projected = bool(np.linalg.norm(aim_at[lo] - aim[lo]) > 1e-3)
+    return Drag(pose.astype(np.float32), shown.astype(np.float32), projected)
