@@ -113,6 +113,16 @@ def still_pose() -> np.ndarray:
     return synth.still(40)
 
 
+@pytest.fixture
+def one_torch_thread() -> Iterator[None]:
+    """torch on one thread for the test, restored after: on tiny tensors a second thread only contends (a
+    100-step tiny-model chain: 0.8 s on one thread, 28 s on two while the 2-core machine is loaded)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @dataclass(frozen=True)
 class ProjectPaths:
     """Where a test's project, autosave folder and editor config live (all under its tmp_path)."""

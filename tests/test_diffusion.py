@@ -69,27 +69,27 @@ def test_inversion_of_an_oracle_is_exact():
     assert torch.isfinite(z).all()
 
 
-def test_inversion_round_trip_with_a_model():
+def test_inversion_round_trip_with_a_model(one_torch_thread):
     # A v-output tiny model passes its input through at low noise, so its chain keeps what the latent
     # says (two random latents give motions 6 apart) and the round trip means something. Measured on
-    # seed 1 (|x0| up to 4.7): 100 steps bring the motion back within 0.097 and the latent within 0.096;
-    # the error is first order in the step size (0.38 with 25 steps); another model's chain on the latent
-    # gives another motion (4.6 away).
+    # seed 1 (|x0| up to 4.7): 50 steps bring the motion back within 0.19 and the latent within 0.20 (100
+    # steps: 0.097); the error is first order in the step size (0.73 with 12 steps); another model's chain
+    # on the latent gives another motion (4.6 away).
     torch.manual_seed(1)
     cfg = ModelConfig(**{**TINY.to_dict(), "output": "v"})
     model, other = Denoiser(cfg).eval(), Denoiser(cfg).eval()
     z0 = torch.randn(1, 20, 263)
     x0, z, error = {}, {}, {}
     with torch.no_grad():
-        for n in (25, 100):
+        for n in (12, 50):
             steps = ddim_timesteps(n)
             x0[n] = ddim_sample(model, z0, steps)
             z[n] = ddim_invert(model, x0[n], steps)
             error[n] = float((ddim_sample(model, z[n], steps) - x0[n]).abs().max())
-        other_model = float((ddim_sample(other, z[100], ddim_timesteps(100)) - x0[100]).abs().max())
-    assert float(x0[100].abs().max()) > 3.0
-    assert error[100] < 0.15 and float((z[100] - z0).abs().max()) < 0.15, error
-    assert error[25] > 3 * error[100], error
+        other_model = float((ddim_sample(other, z[50], ddim_timesteps(50)) - x0[50]).abs().max())
+    assert float(x0[50].abs().max()) > 3.0
+    assert error[50] < 0.3 and float((z[50] - z0).abs().max()) < 0.3, error
+    assert error[12] > 3 * error[50], error
     assert other_model > 2.0, other_model
 
 
