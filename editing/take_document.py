@@ -19,13 +19,11 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, replace
-from functools import cached_property
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from dno.motion.representation import joints_to_features
 from dno.motion.retarget import snap_fps
 from dno.motion.skeleton import FPS
 from dno.motion.take import Take, TakeView, take_joints
@@ -36,78 +34,12 @@ from editing.history import History
 from editing.motion import EditConfig, EditError, Settings
 from editing.snapshot import Event, Snapshot
 from editing.take_project import TakeProject, WindowRecord
+from editing.take_window import TakeMotion, Window, move_constraint
 
 WINDOW_HISTORY_BYTES = 64 * 1024 * 1024  # undo memory of one window's document
 WINDOW_FRAMES = 196  # frames of a window (at most the prior's max_frames)
-
-
-class TakeMotion:
-    """The shown motion of a take: joints (F20, 22, 3) float32 read-only, features (F20, 263) computed
-    when first asked for (a 10-minute take's are 12 MB and rarely wanted)."""
-
-    def __init__(self, joints: np.ndarray, offsets: np.ndarray):
-        self.joints = np.asarray(joints, np.float32)
-        self.joints.flags.writeable = False
-        self._offsets = offsets
-
-    @property
-    def frames(self) -> int:
-        return len(self.joints)
-
-    @property
-    def seconds(self) -> float:
-        return self.frames / FPS
-
-    @cached_property
-    def features(self) -> np.ndarray:
-        return joints_to_features(self.joints, self._offsets)
-
-
-@dataclass(eq=False)
-class Window:
-    """One touched window: frames [start, stop) of the take, its placement, its document, and the
-    canonical joints (n, 22, 3) its fit decodes to (the zero of its change)."""
-
-    index: int
-    start: int
-    stop: int
-    weights: np.ndarray
-    placement: Placement
-    doc: Document | None = None
-    fitted: np.ndarray | None = None
-    index_seen: int = 0  # the window history's index at its last commit / restore
-
-    def delta(self, joints: np.ndarray) -> np.ndarray:
-        """The world change (n, 22, 3) of the window's canonical joints against its fit, unweighted."""
-        return self.placement.vectors_to_world(np.asarray(joints, np.float64) - self.fitted)
-
-
-def move_constraint(c: Constraint, frame: Callable[[int], int], point: Callable, ground: Callable) -> Constraint:
-    """`c` with its frames mapped by `frame` and its points (x, y, z) / ground points (x, z) mapped: a
-    pin's points are resampled over its new frame range, a root path keeps one point per frame."""
-    p = c.to_json()
-    q = dict(p["params"])
-    if "frame" in q:
-        q["frame"] = frame(int(q["frame"]))
-    if "hold" in q:
-        q["hold"] = [frame(int(f)) for f in q["hold"]]
-    if c.kind == "pin":
-        points = np.asarray(q["points"], np.float64)
-        count = q["hold"][1] - q["hold"][0] + 1
-        q["points"] = points[np.round(np.linspace(0, len(points) - 1, count)).astype(int)]
-    if "frames" in q:
-        mapped = [frame(int(f)) for f in q["frames"]]
-        keep = [i for i, f in enumerate(mapped) if f not in mapped[:i]]
-        q["frames"] = [mapped[i] for i in keep]
-        q["points"] = np.asarray(q["points"], np.float64)[keep]
-    for key in ("to", "points", "pose"):
-        if key in q and c.kind != "path":
-            q[key] = np.round(point(np.asarray(q[key], np.float64)), 6).tolist()
-    if c.kind == "path":
-        q["points"] = np.round(ground(np.asarray(q["points"], np.float64)), 6).tolist()
-    if c.kind == "obstacle":
-        q["center"] = np.round(ground(np.asarray(q["center"], np.float64)), 6).tolist()
-    return Constraint.from_json({**p, "params": q})
+WINDOW_FIT_STEPS = 5  # DNO steps of a window's fit at most (its detail offsets restore the rest exactly):
+# the first edit in a region waits for the fit, so a short one keeps it near a drag's time
 
 
 class TakeDocument:
@@ -302,6 +234,7 @@ class TakeDocument:
         w = self._new_window(k, placement)
         self.active = w
         goal = placement.to_local(current).astype(np.float32)
+        settings = settings.with_edit(fit_steps=min(settings.edit.fit_steps, WINDOW_FIT_STEPS))
         try:
             w.doc.import_joints(epoch, goal, f"fit frames {start}-{stop - 1}", settings)
             while w.doc.has_work():
