@@ -57,9 +57,9 @@ class TakeDocument:
         self.ratio = self.native_fps / FPS  # native frames per 20 fps frame
         self.native_source = take_joints(take, snap_fps(take.fps), view=view)  # (F, 22, 3) at the file's rate
         self.native_frames = len(self.native_source)
-        self.ramp = ramp
         self.window_frames = min(int(window_frames or WINDOW_FRAMES), int(prior.model.cfg.max_frames))
         self.grid = window_grid(self.frames, self.window_frames)
+        self.ramp = min(ramp, self.window_frames // 6)  # cores (window minus ramps) overlap: any frame is in one
         self.windows: dict[int, Window] = {}
         self.active: Window | None = None
         self.motion = TakeMotion(self.source, prior.offsets)  # at 20 fps, what the windows edit
@@ -279,8 +279,6 @@ class TakeDocument:
         """Mouse-down: fit the window under native `frame` now if it has no latent yet, and prepare the drag."""
         frame, hold = self.to20(frame), None if hold is None else (self.to20(hold[0]), self.to20(hold[1]))
         frames = list(range(hold[0], hold[1] + 1)) if hold is not None else [frame]
-        if self.active is not None and self.active.doc.has_work():
-            return
         w = self.window(epoch, frames, replace(self._settings(), edit=edit))
         local_hold = None if hold is None else (hold[0] - w.start, hold[1] - w.start)
         w.doc.grab(epoch, joint, frame - w.start, local_hold, edit)

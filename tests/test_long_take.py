@@ -4,6 +4,7 @@ away keep their bits, undo / redo walk the edits of all windows, export goes bac
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import zipfile
 from pathlib import Path
@@ -104,7 +105,9 @@ def test_an_edit_changes_only_its_window_and_blends_in(take_session):
     _drag(s, frame)
     after = s.motion.joints
     (w,) = s._doc.windows.values()
-    first, last = s._doc.to_native(w.start), s._doc.to_native(w.stop - 1)  # the window in the file's frames
+    ratio = s._doc.ratio  # native frames per 20 fps frame: the window's change reaches native frames between
+    first = int(np.floor((w.start - 1) * ratio)) + 1 if w.start > 0 else 0  # its neighbours' 20 fps frames
+    last = int(np.ceil(w.stop * ratio)) - 1 if w.stop < s._doc.frames else s.motion.frames - 1
     assert first <= frame <= last and w.stop - w.start <= s.rig.max_frames
     assert np.array_equal(after[:first], before[:first]) and np.array_equal(after[last + 1:], before[last + 1:])
     assert np.abs(after[frame] - before[frame]).max() > 0.01  # the edit reached the take
@@ -211,3 +214,31 @@ def test_a_crashed_take_session_is_recovered_from_its_autosave(tiny_prior, banda
     with Session.recover(tmp_path / "a.dno.autosave", tiny_prior, autosave=False, threads=1) as r:
         r.wait()
         assert np.array_equal(r.motion.joints, expected) and r.snapshot().can_undo
+
+
+def test_pins_keyframes_and_a_root_path_act_in_their_window_in_the_files_frames(take_session):
+    s = take_session
+    n = s.motion.frames
+    pin = s.pin("left_ankle", (60, 70))
+    key = s.set_keyframe(n - 50)
+    s.wait()
+    ids = {c.id for c in s.snapshot().constraints}
+    assert {pin, key} <= ids
+    shown = {c.id: c for c in s.snapshot().constraints}
+    assert tuple(shown[pin].get("hold")) == (60, 70) or abs(shown[pin].get("hold")[0] - 60) <= 1  # file frames
+    frames = list(range(100, 130, 3))
+    points = [tuple(s.motion.joints[f, 0, [0, 2]] + [0.1, 0.0]) for f in frames]
+    s.set_root_path(frames, points)
+    s.wait()
+    assert "path" in {c.id for c in s.snapshot().constraints}
+    s.remove_constraint(pin)
+    s.wait()
+    assert pin not in {c.id for c in s.snapshot().constraints}
+
+
+def test_an_unknown_naming_is_refused_with_the_joints_it_needs(tmp_path, tiny_prior, bandai_take):
+    take = read_take(bandai_take)
+    renamed = dataclasses.replace(take, names=tuple(f"bone{i}" for i in range(take.num_joints)))
+    write_take(tmp_path / "odd.bvh", renamed)
+    with pytest.raises(EditError, match="pelvis"):
+        Session.open(tmp_path / "odd.bvh", tiny_prior, autosave=False, as_take=True)
