@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import tempfile
 import time
 from pathlib import Path
@@ -125,6 +126,21 @@ def measure(path: Path, out_dir: Path, drags: int, seed: int = 0) -> dict:
     return figures
 
 
+def _measure_in_child(path: str, out_dir: str, drags: int, queue) -> None:
+    queue.put(measure(Path(path), Path(out_dir), drags))
+
+
+def measure_fresh(path: Path, out_dir: Path, drags: int) -> dict:
+    """`measure` in a fresh process, so its peak memory is the session's alone (not the take's building)."""
+    ctx = multiprocessing.get_context("spawn")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_measure_in_child, args=(str(path), str(out_dir), drags, queue))
+    child.start()
+    figures = queue.get()
+    child.join()
+    return figures
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", type=Path, required=True, help="the mocap folder (with bandai/) or the Bandai folder")
@@ -136,7 +152,7 @@ def main() -> None:
         tmp = Path(tmp)
         path = tmp / "take_120fps.bvh"
         write_take(path, resample_take(join_takes(bandai_files(args.data), args.minutes * 60), 120.0))
-        results = measure(path, tmp, args.drags)
+        results = measure_fresh(path, tmp, args.drags)
     results["load"] = Path("/proc/loadavg").read_text().split()[:3]
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(results, indent=1))
