@@ -7,11 +7,14 @@ import (cached under cache/). On each clip, through `editing.Session` exactly as
 - drag: a wrist 15 cm in a random direction at a random frame in [30, 90), after `Session.grab` (the
   mouse-down hint the GUI sends before the first move; --no-grab measures without it);
 - path: the pelvis 30 cm sideways on the ground at a random frame in [30, 90);
-- inbetween: a new motion between the clip's first and last poses.
+- inbetween: a new motion between the clip's first and last poses;
+- blend: the clip, then the first BLEND_FRAMES frames of the next clip placed where it ends, over a
+  BLEND_WINDOW-frame transition; content is measured against that target outside the transition.
 Each clip is edited as an import leaves it: its latent plus the detail offsets that restore the
 captured clip exactly (`EditConfig.keep_detail`; --keep-detail 0 edits the plain fit), so
 "original" is the captured motion.
-Reported per kind: median and p95 time from the call to the commit, time to the first streamed
+Reported per kind: median and p95 time from the call to the commit, keys_cm (in-between and blend: the
+task's stop, RMS over its key points or targets), time to the first streamed
 DNO step, iterations, objective error (RMS over the constraint's points), content displacement
 (root-relative joints at frames more than CONTENT_MARGIN from the edit) and root drift (pelvis xz there) against
 the motion before the edit, and foot skating / jitter of the results; "original" gives the same of
@@ -37,6 +40,7 @@ from dno.motion.representation import FEATURE_DIM
 from dno.motion.skeleton import CM_PER_M, JOINT_NAMES
 from dno.optim.criteria import CONTENT_MARGIN, JointTarget
 from dno.optim.optimize import DNO, DNOConfig
+from dno.optim.tasks import align_after
 from dno.prior.data import cached_windows, list_takes, split_files
 from editing import EditConfig, Session, Settings
 from editing.files import prepare_joints
@@ -44,6 +48,8 @@ from editing.history import latent_array
 from editing.problems import decode, with_detail
 
 FRAMES = 120
+BLEND_FRAMES = 60  # frames of the motion a blend appends (120 + 60 within the prior's 196)
+BLEND_WINDOW = 10  # frames of a blend's transition
 CACHE = Path(__file__).resolve().parent.parent / "cache"
 
 
@@ -117,7 +123,7 @@ class Timer:
 
 
 def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, rng: np.random.Generator,
-          grab: bool = True) -> dict:
+          grab: bool = True, other: np.ndarray | None = None) -> dict:
     """One scripted edit of latent z (the clip's import) through the session; its figures."""
     s.load_latent(z, "original", settings=document(s, z, clip))
     s.wait()
@@ -138,6 +144,10 @@ def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, 
         a = rng.uniform(0, 2 * np.pi)
         s.set_root_path([frame], [tuple(original[frame, 0, [0, 2]] + 0.3 * np.array([np.cos(a), np.sin(a)]))])
         frames = [frame]
+    elif kind == "blend":
+        timer.start(original)
+        s.blend(other, window=BLEND_WINDOW, seed=int(rng.integers(1 << 30)))
+        frames = [FRAMES - 1, FRAMES]
     else:
         timer.start(original)
         s.inbetween(clip[0], clip[-1], FRAMES, seed=int(rng.integers(1 << 30)))
@@ -145,8 +155,9 @@ def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, 
     timer.done.wait()
     s.wait()
     edited, info = s.motion.joints, s.history.current.info
-    before = original if kind != "inbetween" else clip
-    pose, root = metrics.content_displacement_cm(edited, before, frames, CONTENT_MARGIN)
+    before = {"inbetween": clip, "blend": np.concatenate([original, align_after(original[None], other[None])[0]])}
+    margin = BLEND_WINDOW if kind == "blend" else CONTENT_MARGIN  # a blend keeps everything outside its transition
+    pose, root = metrics.content_displacement_cm(edited, before.get(kind, original), frames, margin)
     return {"seconds": timer.commit, "first_ms": (timer.first or np.nan) * 1000,
             "change_ms": (timer.change or np.nan) * 1000, "steps": info.get("steps", 0),
             "objective_cm": info.get("objective_cm", np.nan), "content_cm": pose, "root_drift_cm": root,
@@ -158,6 +169,7 @@ def summary(rows: list[dict], tol_cm: float) -> dict:
     col = lambda k: np.array([r[k] for r in rows], float)  # noqa: E731
     sec = col("seconds")
     return {"n": len(rows), "median_s": float(np.median(sec)), "p95_s": float(np.percentile(sec, 95)),
+            "keys_cm": float(np.median(col("objective_cm"))),
             "first_update_ms": float(np.nanmedian(col("first_ms"))),
             "first_update_p95_ms": float(np.nanpercentile(col("first_ms"), 95)),
             "first_change_ms": float(np.nanmedian(col("change_ms"))),
@@ -194,7 +206,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--ddim-steps", type=int, default=Settings().ddim_steps)
     ap.add_argument("--threads", type=int, default=1, help="torch threads of the session worker")
     ap.add_argument("--kinds", default="drag,path,inbetween")
-    ap.add_argument("--trials", type=int, default=2, help="edits of each kind per clip (in-between: 1)")
+    ap.add_argument("--trials", type=int, default=2, help="edits of each kind per clip (in-between, blend: 1)")
     ap.add_argument("--no-grab", action="store_true", help="drag without the mouse-down hint (Session.grab)")
     ap.add_argument("--reference-steps", type=int, default=5, help="steps timed for the paper's configuration")
     for f, v in EditConfig().__dict__.items():
@@ -216,9 +228,11 @@ def main(argv: list[str] | None = None) -> None:
     rng = np.random.default_rng(args.seed)
     out: dict = {}
     for kind in args.kinds.split(","):
-        rows = [trial(s, timer, latent_array(z), kind, clip, rng, not args.no_grab)
-                for z, clip in zip(zs, clips, strict=True) for _ in range(1 if kind == "inbetween" else args.trials)]
-        out[kind] = summary(rows, edit.tol_cm)
+        once = kind in ("inbetween", "blend")
+        rows = [trial(s, timer, latent_array(z), kind, clip, rng, not args.no_grab,
+                      clips[(i + 1) % len(clips)][:BLEND_FRAMES])
+                for i, (z, clip) in enumerate(zip(zs, clips, strict=True)) for _ in range(1 if once else args.trials)]
+        out[kind] = summary(rows, edit.task_tol_cm if once else edit.tol_cm)
         print(kind, json.dumps(out[kind]), flush=True)
         out[kind]["trials"] = [{k: (round(v, 4) if isinstance(v, float) else v) for k, v in r.items()} for r in rows]
     originals = []

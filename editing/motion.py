@@ -65,7 +65,8 @@ class EditConfig:
     window: int = 15  # > 0: only latent frames within this many frames of the edit change (0: the whole latent)
     task_steps: int = 300  # whole-motion tasks (generate-by-task, in-between, blend, complete, refine)
     task_lr: float = 0.05
-    task_gn_iterations: int = 0  # in-between: Gauss-Newton steps on the key poses after DNO (docs/EDIT_SETTINGS.md)
+    task_gn_iterations: int = 12  # in-between: Gauss-Newton steps on the key poses (docs/EDIT_SETTINGS.md)
+    task_tol_cm: float = 3.0  # tasks with a stop (in-between keys, blend targets) end once within this
     fit_steps: int = 150  # import: DNO fit after inversion
     fit_tol_cm: float = 1.0
     keep_detail: bool = True  # imports keep what the fit misses as offsets on every decoded motion (Detail)

@@ -158,28 +158,63 @@ def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | Non
     cfg = settings.edit
     dno_cfg = DNOConfig(steps=cfg.task_steps, lr=cfg.task_lr, warmup=min(10, cfg.task_steps // 10),
                         lambda_decorr=lambda_decorr, ddim_steps=settings.ddim_steps, seed=seed)
-    tol = (cfg.tol_cm / 100.0) ** 2 if stop is not None else 0.0
+    tol = (cfg.task_tol_cm / 100.0) ** 2 if stop is not None else 0.0
     return Problem(criterion, stop, tol, cfg.task_steps, dno_cfg, gn_reach=cfg.gn_reach_cm / 100.0,
                    gn_threads=cfg.gn_threads, gn_damping=cfg.gn_damping, polish=polish,
                    polish_iterations=cfg.task_gn_iterations)
 
 
-def inbetween_problem(settings: Settings, start: np.ndarray, end: np.ndarray, frames: int,
-                      seed: int) -> tuple[Problem, tuple[Constraint, ...]]:
+def inbetween_problem(settings: Settings, start: np.ndarray, end: np.ndarray, frames: int, seed: int,
+                      warm: bool = False) -> tuple[Problem, tuple[Constraint, ...]]:
     """Keyframe poses (22, 3) at the first and last of `frames`, with a Jerk term as
-    dno.optim.tasks.inbetween's; Gauss-Newton polish rows on both key poses. Returns (problem, keys)."""
+    dno.optim.tasks.inbetween's. From a fresh latent: DNO steps, then Gauss-Newton steps on both key
+    poses; from a `warm` start (a latent that already decodes near the keys, `inbetween_start`):
+    Gauss-Newton steps on the key poses first, DNO steps if they stall, then Gauss-Newton again.
+    Returns (problem, keys)."""
     keys = (cons.keyframe(0, start), cons.keyframe(frames - 1, end))
-    polish = keyframe_rows(np.array([0, frames - 1]), np.stack([start, end]))
+    rows = keyframe_rows(np.array([0, frames - 1]), np.stack([start, end]))
     criterion = constraint_criterion(keys, frames) + Jerk(weight=tasks.INBETWEEN_JERK)
-    problem = task_problem(settings, criterion, worst_stop(keys, frames), seed, polish,
+    problem = task_problem(settings, criterion, worst_stop(keys, frames), seed, rows,
                            lambda_decorr=tasks.SPARSE_DECORR)
+    if warm:
+        gn = settings.edit.task_gn_iterations
+        problem = replace(problem, residuals=rows, gn_iterations=gn, budget=problem.budget + gn)
     return problem, keys
+
+
+def inbetween_start(prior, settings: Settings, current: np.ndarray | None, start: np.ndarray, end: np.ndarray,
+                    frames: int, seed: int) -> tuple[np.ndarray, bool]:
+    """The start latent (F, 263) of an in-between and whether it is warm: the current motion's latent z
+    (F, 263; None when it has another length) with the seed's noise mixed in away from the keys
+    (dno.optim.tasks.warm_latent), or the seed's plain noise, whichever decodes closer to the key poses
+    start, end (22, 3)."""
+    noise = random_latent(frames, seed)
+    if current is None or len(current) != frames:
+        return noise, False
+    warm = tasks.warm_latent(current[None], seed)[0].numpy()
+    keys = np.stack([start, end])
+
+    def error(z: np.ndarray) -> float:
+        try:
+            return float(np.linalg.norm(decode(prior, z, settings).joints[[0, -1]] - keys, axis=-1).mean())
+        except EditError:  # decodes to a non-finite motion
+            return np.inf
+
+    return (warm, True) if error(warm) <= error(noise) else (noise, False)
 
 
 def blend_problem(settings: Settings, joints: np.ndarray, other: np.ndarray, window: int, seed: int) -> Problem:
     """joints (F, 22, 3) followed by other (F', 22, 3) placed where it ends, over a `window`-frame transition."""
     task, _ = tasks.blend(joints[None], other[None], window=window, seed=seed)
     return task_problem(settings, task.criterion, task.stop, seed, lambda_decorr=task.cfg.lambda_decorr)
+
+
+def blend_start(current: np.ndarray, frames: int, seed: int) -> tuple[np.ndarray, bool]:
+    """The start latent (frames, 263) of a blend after the current motion's latent (F, 263): that latent
+    for its own frames, the seed's noise for the added ones (the first part starts where it is); not
+    warm (a blend has no point rows)."""
+    noise = random_latent(frames, seed)
+    return np.concatenate([np.asarray(current, np.float32), noise[len(current):]]), False
 
 
 def complete_problem(settings: Settings, joints: np.ndarray, keep: tuple[int, ...], seed: int) -> Problem:

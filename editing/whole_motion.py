@@ -24,10 +24,11 @@ class TaskSeries:
 
     label: str
     frames: int
-    problem_of: Callable[[int], Problem]  # the task's problem for a seed
+    problem_of: Callable[[int, bool], Problem]  # the task's problem for a seed, from a warm start or not
     constraints: tuple[Constraint, ...]
     settings: Settings
     seeds: tuple[int, ...]
+    start_of: Callable[[int], tuple[np.ndarray, bool]] | None = None  # (start latent, warm) of a seed; None: noise
     done: list[Alternative] = field(default_factory=list)
 
     def label_of(self, k: int) -> str:
@@ -60,18 +61,22 @@ class WholeMotionCommands:
         motion, _, _, settings = self._working()
         return motion, settings
 
-    def _run_task(self, epoch: int, label: str, frames: int, problem_of: Callable[[int], Problem],
-                  constraints: tuple[Constraint, ...], settings: Settings, seeds: tuple[int, ...]) -> None:
-        """A new motion from a fresh latent per seed: no imported detail (the task's targets hold what the
-        user sees)."""
-        series = TaskSeries(label, frames, problem_of, constraints, settings.without_detail(), tuple(seeds))
+    def _run_task(self, epoch: int, label: str, frames: int, problem_of: Callable[[int, bool], Problem],
+                  constraints: tuple[Constraint, ...], settings: Settings, seeds: tuple[int, ...],
+                  start_of: Callable[[int], tuple[np.ndarray, bool]] | None = None) -> None:
+        """A new motion per seed, from the seed's noise or `start_of(seed)`: no imported detail (the
+        task's targets hold what the user sees)."""
+        series = TaskSeries(label, frames, problem_of, constraints, settings.without_detail(), tuple(seeds),
+                            start_of=start_of)
         self._start_seed(epoch, series)
 
     def _start_seed(self, epoch: int, series: TaskSeries) -> None:
         k = len(series.done)
         seed = series.seeds[k]
-        self._start("task", None, series.label_of(k), problems.random_latent(series.frames, seed),
-                    series.problem_of(seed), series.constraints, series.settings, seed, epoch, series=series)
+        z0, warm = (problems.random_latent(series.frames, seed), False) if series.start_of is None \
+            else series.start_of(seed)
+        self._start("task", None, series.label_of(k), z0, series.problem_of(seed, warm), series.constraints,
+                    series.settings, seed, epoch, series=series)
 
     def _seed_done(self, a, info: dict) -> None:
         """A series' run (`a`, the finished Active) ended: start the next seed, or commit them all as one entry."""
@@ -120,8 +125,11 @@ class WholeMotionCommands:
         end = motion.joints[-1] if end is None else np.asarray(end, np.float32)
         settings = replace(settings, edit=edit)
         _, keys = problems.inbetween_problem(settings, start, end, frames, seed)
+        current = self._working()[1] if motion.frames == frames else None
         self._run_task(epoch, f"in-between ({frames} frames)", frames,
-                       lambda s: problems.inbetween_problem(settings, start, end, frames, s)[0], keys, settings, seeds)
+                       lambda s, warm: problems.inbetween_problem(settings, start, end, frames, s, warm)[0], keys,
+                       settings, seeds,
+                       lambda s: problems.inbetween_start(self.prior, settings, current, start, end, frames, s))
 
     def blend(self, epoch: int, other: np.ndarray | Callable[[], np.ndarray], window: int, seed: int,
               edit: EditConfig, count: int = 1) -> None:
@@ -132,8 +140,10 @@ class WholeMotionCommands:
         other = other() if callable(other) else other
         motion, settings = self._task_base(self._pending()[0].frames + len(other))
         settings = replace(settings, edit=edit)
+        current = self._working()[1]
         self._run_task(epoch, f"blend (+{len(other)} frames)", motion.frames + len(other),
-                       lambda s: problems.blend_problem(settings, motion.joints, other, window, s), (), settings, seeds)
+                       lambda s, _: problems.blend_problem(settings, motion.joints, other, window, s), (), settings,
+                       seeds, lambda s: problems.blend_start(current, motion.frames + len(other), s))
 
     def complete(self, epoch: int, joints: tuple[int, ...], seed: int, edit: EditConfig, count: int = 1) -> None:
         """A new motion that keeps only the chosen joints (every frame) of the current one."""
@@ -141,7 +151,7 @@ class WholeMotionCommands:
         motion, settings = self._task_base()
         settings = replace(settings, edit=edit)
         self._run_task(epoch, f"complete from {len(joints)} joints", motion.frames,
-                       lambda s: problems.complete_problem(settings, motion.joints, joints, s), (), settings, seeds)
+                       lambda s, _: problems.complete_problem(settings, motion.joints, joints, s), (), settings, seeds)
 
     def refine(self, epoch: int, seed: int, edit: EditConfig, count: int = 1) -> None:
         """Re-derive the current motion from a fresh latent with dense targets on every joint (the
@@ -149,7 +159,7 @@ class WholeMotionCommands:
         seeds = self._seeds(seed, count)
         motion, settings = self._task_base()
         settings = replace(settings, edit=edit)
-        self._run_task(epoch, "refine", motion.frames, lambda s: problems.refine_problem(settings, motion.joints, s),
+        self._run_task(epoch, "refine", motion.frames, lambda s, _: problems.refine_problem(settings, motion.joints, s),
                        (), settings, seeds)
 
     def import_joints(self, epoch: int, joints: np.ndarray | Callable[[], np.ndarray], label: str,

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dno.evaluation.locality import limb_chain
-from editing import EditError, Session
+from editing import EditError, Session, Settings
 from editing import constraints as cons
 from editing.drags import within_reach
 from editing.problems import decode
@@ -343,3 +343,23 @@ def test_a_project_with_damaged_detail_offsets_is_refused_with_a_clear_error(tmp
             zf.writestr(n, data if n != name else files[name][:-8] + b"\0" * 8)
     with pytest.raises(EditError, match="damaged"):
         load_project(tmp_path / "bad.dno")
+
+
+def test_an_inbetween_in_the_editor_meets_its_key_tolerance(tiny_prior):
+    """The editor's defaults on the tiny prior: an in-between from the current motion's first pose to its
+    last one moved 10 cm starts from the current latent and ends within the task tolerance at the keys,
+    by Gauss-Newton steps (a DNO-only run takes hundreds of steps)."""
+    s = Session(tiny_prior, settings=Settings(ddim_steps=2), threads=1, autosave=False)
+    try:
+        s.generate(seed=3, frames=F)
+        s.wait()
+        start, end = s.motion.joints[0], s.motion.joints[-1] + np.array([0.1, 0.0, 0.0], np.float32)
+        s.inbetween(start, end, seed=1)
+        s.wait()
+        info, tol = s.history.current.info, s.settings.edit.task_tol_cm
+        assert info["reason"] == "tol" and info["objective_cm"] <= tol
+        assert info["steps"] <= s.settings.edit.task_gn_iterations
+        keys = np.linalg.norm(s.motion.joints[[0, -1]] - np.stack([start, end]), axis=-1)
+        assert np.sqrt(np.mean(keys ** 2)) * 100 <= tol
+    finally:
+        s.close()

@@ -135,3 +135,14 @@ def test_polish_pins_the_key_poses_down_after_dno_and_never_makes_them_worse(pri
     assert polished.joints.shape == res.joints.shape and polished.z.shape == res.z.shape
     dense = tasks.dense_target(clips, np.ones(clips.shape[:3], bool))
     assert tasks.point_rows(dense) is None  # thousands of rows: DNO's job, not Gauss-Newton's
+
+
+def test_a_warm_latent_keeps_its_end_frames_and_varies_by_seed_in_between():
+    z = tasks.random_latent(1, 80, seed=0)
+    a, b = tasks.warm_latent(z, seed=1), tasks.warm_latent(z.numpy(), seed=2)
+    assert torch.equal(a[:, [0, -1]], z[:, [0, -1]]) and torch.equal(b[:, [0, -1]], z[:, [0, -1]])
+    assert not torch.allclose(a[:, 40], b[:, 40])
+    m = tasks.WARM_MIX  # frames WARM_RAMP or more from the ends: sqrt(1 - m²) z + m ε exactly
+    eps = tasks.random_latent(1, 80, seed=1)
+    assert torch.allclose(a[:, 40], np.sqrt(1 - m * m) * z[:, 40] + m * eps[:, 40], atol=1e-6)
+    assert torch.equal(tasks.warm_latent(z, seed=1, mix=0.0), z)

@@ -88,6 +88,24 @@ def random_latent(batch: int, frames: int, seed: int = 0) -> torch.Tensor:
     return torch.randn(batch, frames, FEATURE_DIM, generator=torch.Generator().manual_seed(seed))
 
 
+# A warm start keeps a latent that already decodes near a task's key poses (e.g. the current motion's) and
+# mixes a seed's noise into the frames away from the keys, so seeds still give different alternatives.
+WARM_MIX = 0.3  # share of the seed's noise in the middle of a warm start (0: the latent as it is)
+WARM_RAMP = 30  # frames from the first / last frame over which that share ramps in from 0
+
+
+def warm_latent(z: torch.Tensor | np.ndarray, seed: int, mix: float = WARM_MIX,
+                ramp: int = WARM_RAMP) -> torch.Tensor:
+    """z (B, F, 263) (a tensor or an array) mixed with the seed's noise ε as sqrt(1 − m²) z + m ε per
+    frame (variance-preserving, so the latent stays a plausible input of the chain), m ramping from 0 at
+    the first and last frame to `mix` `ramp` frames in."""
+    z = z.float() if isinstance(z, torch.Tensor) else torch.from_numpy(np.array(z, np.float32))
+    frames = z.shape[1]
+    to_end = np.minimum(np.arange(frames), frames - 1 - np.arange(frames))
+    m = torch.as_tensor(mix * np.clip(to_end / max(ramp, 1), 0.0, 1.0), dtype=z.dtype)[None, :, None]
+    return torch.sqrt(1 - m * m) * z + m * random_latent(len(z), frames, seed).to(z.dtype)
+
+
 def _joints(a: np.ndarray, name: str) -> np.ndarray:
     a = np.asarray(a, np.float32)
     if a.ndim == 3:
