@@ -45,6 +45,8 @@ from app.headless import HeadlessStudio
 from app.host import DEFAULT_MOTION, Host
 from dno.evaluation import locality
 from dno.motion.skeleton import CM_PER_M
+from editing import constraints as cons
+from editing import drags
 from render import sync
 
 
@@ -140,26 +142,31 @@ class Sent:
 
 def _person_drag(hs: HeadlessStudio, sent: Sent, frame: int, joint: str, dx: float, dy: float) -> dict:
     """Press on `joint`, move for 0.4 s at 60 Hz, release; the dragged joint's distance from the newest
-    sent target on every frame from LAG_FROM_S after the press, and the times."""
+    sent target on every frame from LAG_FROM_S after the press (`lag`; `lag_reach`: from that target
+    moved onto the arm's reach, where the joint can go), and the times."""
     s = hs.state
     j = s.session.rig.index(joint)
+    start = np.array(s.session.motion.joints)
     x, y = hs.joint_xy(joint)
     hs.hover(x, y)
     sent.targets.clear()
     _frame(hs, [ev.MouseButton(ev.LEFT, True)])
-    t_press, lag = time.perf_counter(), []
+    t_press, lag, lag_reach = time.perf_counter(), [], []
     for i in range(1, 25):  # 0.4 s of mouse movement
         _frame(hs, [ev.MouseMove(x + dx * i / 24, y + dy * i / 24)])
         if time.perf_counter() - t_press >= LAG_FROM_S and sent.targets and s.joints is not None:
-            lag.append(float(np.linalg.norm(s.joints[frame, j] - np.asarray(sent.targets[-1][2])) * CM_PER_M))
+            shown, to = s.joints[frame, j], sent.targets[-1][2]
+            reachable = drags.within_reach(cons.drag(j, frame, to), start)[0].get("to")
+            lag.append(float(np.linalg.norm(shown - np.asarray(to)) * CM_PER_M))
+            lag_reach.append(float(np.linalg.norm(shown - np.asarray(reachable)) * CM_PER_M))
     _frame(hs, [ev.MouseButton(ev.LEFT, False)])
-    return {"t_press": t_press, "t_release": time.perf_counter(), "lag": lag}
+    return {"t_press": t_press, "t_release": time.perf_counter(), "lag": lag, "lag_reach": lag_reach}
 
 
 def follow(hs: HeadlessStudio, timeout: float) -> dict:
     """Person-paced wrist drags through the UI: how far the shown wrist is from the cursor's target while
     dragging, the time each takes to converge after the release, and how local the result is."""
-    s, rows, lags, sent = hs.state, [], [], Sent(hs.state.session)
+    s, rows, lags, reach_lags, sent = hs.state, [], [], [], Sent(hs.state.session)
     try:
         for k, (dx, dy) in enumerate(FOLLOW_MOVES):
             frame = min(s.frames - 1, 20 + 13 * k)
@@ -174,16 +181,20 @@ def follow(hs: HeadlessStudio, timeout: float) -> dict:
             hs.settle(timeout)
             rows.append(_drag_row(s.session, joint, frame, before, drag, done))
             lags += drag["lag"]
+            reach_lags += drag["lag_reach"]
             s.session.undo()
             hs.settle(timeout)
     finally:
         sent.close()
     after = np.array([r["after_release_s"] for r in rows])
-    lag = np.asarray(lags) if lags else np.full(1, np.nan)
-    return {"lag_cm": {"median": round(float(np.median(lag)), 2), "p95": round(float(np.percentile(lag, 95)), 2),
-                       "frames": len(lags)},
+    return {"lag_cm": _spread(lags), "lag_reach_cm": _spread(reach_lags),
             "after_release_s": {"median": round(float(np.median(after)), 3), "max": round(float(after.max()), 3)},
             **locality.summarise([r["figures"] for r in rows]), "drags": rows}
+
+
+def _spread(cm: list[float]) -> dict:
+    a = np.asarray(cm) if cm else np.full(1, np.nan)
+    return {"median": round(float(np.median(a)), 2), "p95": round(float(np.percentile(a, 95)), 2), "frames": len(cm)}
 
 
 def _drag_row(session, joint: str, frame: int, before: np.ndarray, drag: dict, done: float) -> dict:

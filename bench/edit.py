@@ -18,7 +18,10 @@ task's stop, RMS over its key points or targets), time to the first streamed
 DNO step, iterations, objective error (RMS over the constraint's points), content displacement
 (root-relative joints at frames more than CONTENT_MARGIN from the edit) and root drift (pelvis xz there) against
 the motion before the edit, and foot skating / jitter of the results; "original" gives the same of
-the motions before editing. ms_per_step is one DNO step of the edit settings, reference_ms_per_step
+the motions before editing. Drags also report `locality` (dno.evaluation.locality: objective_cm,
+content_p95_cm, pose_cm {median, p95} outside the wrist's chain, planted_foot_cm); --drag-cm sets
+their length, --generated N repeats them on N motions sampled by the prior (no detail offsets).
+ms_per_step is one DNO step of the edit settings, reference_ms_per_step
 one of the paper's (10 DDIM steps, Adam), both on a 120-frame latent in this process.
 """
 
@@ -35,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dno.evaluation import metrics
+from dno.evaluation import locality, metrics
 from dno.motion.representation import FEATURE_DIM
 from dno.motion.skeleton import CM_PER_M, JOINT_NAMES
 from dno.optim.criteria import CONTENT_MARGIN, JointTarget
@@ -84,10 +87,11 @@ def fitted_latents(s: Session, clips: np.ndarray) -> tuple[np.ndarray, list[floa
     return np.stack(zs), errs
 
 
-def document(s: Session, z: np.ndarray, clip: np.ndarray) -> Settings:
+def document(s: Session, z: np.ndarray, clip: np.ndarray | None) -> Settings:
     """The settings of the clip's document as an import makes it: with the detail offsets that
-    restore the captured clip (EditConfig.keep_detail), else the plain fit."""
-    if not s.settings.edit.keep_detail:
+    restore the captured clip (EditConfig.keep_detail), else the plain fit; a generated motion's
+    (clip None) have no detail."""
+    if clip is None or not s.settings.edit.keep_detail:
         return s.settings
     return with_detail(s.prior, latent_array(z), s.settings, clip)
 
@@ -123,7 +127,7 @@ class Timer:
 
 
 def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, rng: np.random.Generator,
-          grab: bool = True, other: np.ndarray | None = None) -> dict:
+          grab: bool = True, other: np.ndarray | None = None, drag_m: float = 0.15) -> dict:
     """One scripted edit of latent z (the clip's import) through the session; its figures."""
     s.load_latent(z, "original", settings=document(s, z, clip))
     s.wait()
@@ -132,7 +136,7 @@ def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, 
     if kind == "drag":
         d = rng.normal(size=3)
         joint = "right_wrist" if rng.random() < 0.5 else "left_wrist"
-        target = original[frame, JOINT_NAMES.index(joint)] + 0.15 * d / np.linalg.norm(d)
+        target = original[frame, JOINT_NAMES.index(joint)] + drag_m * d / np.linalg.norm(d)
         if grab:  # as the GUI does on mouse-down, before the first move
             s.grab(joint, frame)
             s.wait()
@@ -162,7 +166,9 @@ def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, 
             "change_ms": (timer.change or np.nan) * 1000, "steps": info.get("steps", 0),
             "objective_cm": info.get("objective_cm", np.nan), "content_cm": pose, "root_drift_cm": root,
             "foot_skating": metrics.foot_skating_ratio(edited[None]), "jitter": metrics.jitter(edited[None]),
-            "reason": info.get("reason", "")}
+            "reason": info.get("reason", ""),
+            "figures": locality.drag_figures(original, edited, JOINT_NAMES.index(joint), frame, frame, target)
+            if kind == "drag" else None}
 
 
 def summary(rows: list[dict], tol_cm: float) -> dict:
@@ -179,7 +185,19 @@ def summary(rows: list[dict], tol_cm: float) -> dict:
             "content_p95_cm": float(np.percentile(col("content_cm"), 95)),
             "root_drift_cm": float(np.median(col("root_drift_cm"))),
             "root_drift_p95_cm": float(np.percentile(col("root_drift_cm"), 95)),
-            "foot_skating": float(np.mean(col("foot_skating"))), "jitter": float(np.mean(col("jitter")))}
+            "foot_skating": float(np.mean(col("foot_skating"))), "jitter": float(np.mean(col("jitter"))),
+            **({"locality": locality.summarise([r["figures"] for r in rows])} if rows[0]["figures"] else {})}
+
+
+def generated_latents(s: Session, n: int, seed: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """n unlabelled motions sampled by the session (seeds seed..seed+n-1): their latents and joints."""
+    zs, joints = [], []
+    for k in range(n):
+        s.generate(seed=seed + k, frames=FRAMES)
+        s.wait()
+        zs.append(s.history.current.z)
+        joints.append(np.array(s.motion.joints))
+    return zs, joints
 
 
 def ms_per_step(prior, cfg: DNOConfig, steps: int) -> float:
@@ -208,6 +226,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--kinds", default="drag,path,inbetween")
     ap.add_argument("--trials", type=int, default=2, help="edits of each kind per clip (in-between, blend: 1)")
     ap.add_argument("--no-grab", action="store_true", help="drag without the mouse-down hint (Session.grab)")
+    ap.add_argument("--drag-cm", type=float, default=15.0, help="how far each drag moves the wrist")
+    ap.add_argument("--generated", type=int, default=0, help="also drag on this many motions sampled by the prior")
     ap.add_argument("--reference-steps", type=int, default=5, help="steps timed for the paper's configuration")
     for f, v in EditConfig().__dict__.items():
         ap.add_argument(f"--{f.replace('_', '-')}", type=type(v) if not isinstance(v, bool) else int, default=v)
@@ -230,11 +250,19 @@ def main(argv: list[str] | None = None) -> None:
     for kind in args.kinds.split(","):
         once = kind in ("inbetween", "blend")
         rows = [trial(s, timer, latent_array(z), kind, clip, rng, not args.no_grab,
-                      clips[(i + 1) % len(clips)][:BLEND_FRAMES])
+                      clips[(i + 1) % len(clips)][:BLEND_FRAMES], args.drag_cm / CM_PER_M)
                 for i, (z, clip) in enumerate(zip(zs, clips, strict=True)) for _ in range(1 if once else args.trials)]
         out[kind] = summary(rows, edit.task_tol_cm if once else edit.tol_cm)
         print(kind, json.dumps(out[kind]), flush=True)
         out[kind]["trials"] = [{k: (round(v, 4) if isinstance(v, float) else v) for k, v in r.items()} for r in rows]
+    if args.generated and "drag" in args.kinds.split(","):  # no detail offsets to hide what the prior moves
+        gz, gj = generated_latents(s, args.generated, args.seed)
+        rows = [trial(s, timer, latent_array(z), "drag", None, rng, not args.no_grab,
+                      gj[(i + 1) % len(gj)][:BLEND_FRAMES], args.drag_cm / CM_PER_M)
+                for i, z in enumerate(gz) for _ in range(args.trials)]
+        out["drag_generated"] = summary(rows, edit.tol_cm)
+        print("drag_generated", json.dumps(out["drag_generated"]), flush=True)
+        out["drag_generated"]["trials"] = rows
     originals = []
     for z, clip in zip(zs, clips, strict=True):
         s.load_latent(latent_array(z), settings=document(s, z, clip))

@@ -145,6 +145,9 @@ class Document(WholeMotionCommands):
 
     def step(self, epoch: int, cancelled: Callable[[], bool]) -> None:
         a = self.active
+        if a.run.reason and not cancelled():  # e.g. a drag settled while its last update was handled
+            self._finish(a.run.reason)
+            return
         with refused():
             progress = a.run.step()
         # a drag shows its kinematic pose of the run's result; a reverted step keeps the last finite motion
@@ -202,8 +205,9 @@ class Document(WholeMotionCommands):
             info["objective_cm"] = round(a.run.objective * 100.0, 4)
         settings = a.settings
         if a.kind == "edit":  # a kinematic drag commits its pose as detail offsets of the run's latent
-            settings, shaped = drags.drag_commit(self.prior, a.plan, a.run.shown_z, a.run.preview, settings)
+            settings, shaped = drags.drag_commit(a.plan, a.run.preview, settings)
             info = {**info, "run_objective_cm": info.get("objective_cm"), **shaped} if shaped else info
+            info["note"] = drags.miss_note(a.plan, info)  # why it ended above its tolerance, if it did
         if a.goal is not None and settings.edit.keep_detail:
             settings = problems.with_detail(self.prior, a.run.shown_z, settings, a.goal)
             info["fit_cm"] = round(float(np.linalg.norm(settings.detail.offsets, axis=-1).mean()) * 100.0, 4)

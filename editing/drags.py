@@ -5,6 +5,7 @@
 - `drag_preview` (worker) / `shown_drag` (the caller's thread, at once): the pose shown while the
   run streams; `drag_commit`: the same pose committed as the document's detail offsets of the
   run's latent, so the history entry, undo and saving work as for any edit.
+- `miss_note`: why an edit ended above its tolerance (the entry's info "note").
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ from dno.motion.skeleton import CM_PER_M
 from dno.optim.criteria import CONTENT_MARGIN
 from editing import constraints as cons
 from editing.constraints import Constraint
-from editing.motion import EditConfig, Motion, Settings
-from editing.problems import EditPlan, with_detail
+from editing.motion import Detail, EditConfig, Motion, Settings
+from editing.problems import EditPlan
 
 OUT_OF_REACH = "out of reach: moved to the reach limit"
 
@@ -58,17 +59,20 @@ def drag_preview(plan: EditPlan, result: Motion | None) -> Motion | None:
     return Motion(shaped.joints, plan.motion.features)
 
 
-def drag_commit(prior, plan: EditPlan | None, z: np.ndarray, result: Motion | None,
-                settings: Settings) -> tuple[Settings, dict]:
-    """The settings that make latent z show the kinematic drag pose of the prior's result (as detail offsets,
-    the import's mechanism) and the objective that pose reaches, for the entry's info; for other edits
-    (`settings`, {})."""
+def drag_commit(plan: EditPlan | None, result: Motion | None, settings: Settings) -> tuple[Settings, dict]:
+    """The settings that make the run's latent show the kinematic drag pose of its result (as detail
+    offsets, the import's mechanism) and the objective that pose reaches, for the entry's info; for
+    other edits (`settings`, {}). result is the latent's decoded motion (None: the run never stepped,
+    so the latent is the plan's start); the plain decode is that minus the old detail, so no decode runs."""
     if drag_preview(plan, result) is None:
         return settings, {}
+    decoded = plan.motion if result is None else result
     shaped = drag_pose(plan.motion.joints, None if result is None else result.joints, plan.changed, plan.settings.edit)
+    old = plan.settings.detail.offsets if plan.settings.detail is not None else 0.0
+    detail = Detail(shaped.joints - (np.asarray(decoded.joints) - old).astype(np.float32))
     joint, (lo, hi) = plan.changed.get("joint"), plan.changed.get("hold")
     reached = np.linalg.norm(shaped.joints[lo:hi + 1, joint] - np.asarray(plan.changed.get("to")), axis=-1).max()
-    return with_detail(prior, z, plan.settings, shaped.joints), {"objective_cm": round(float(reached) * CM_PER_M, 4)}
+    return replace(plan.settings, detail=detail), {"objective_cm": round(float(reached) * CM_PER_M, 4)}
 
 
 def shown_drag(motion: Motion | None, shown: Motion | None, c: Constraint | None, cfg: EditConfig) -> Motion | None:
@@ -80,3 +84,24 @@ def shown_drag(motion: Motion | None, shown: Motion | None, c: Constraint | None
     c, _ = within_reach(c, motion.joints)
     shaped = drag_pose(motion.joints, None if result is None else result.joints, c, cfg)
     return Motion(shaped.joints, motion.features)
+
+
+STEPS_RAN_OUT = "steps ran out: continue?"
+
+
+def miss_note(plan: EditPlan | None, info: dict) -> str:
+    """Why an edit's run ended above its tolerance, for the UI to show ("" when it met it or cannot
+    tell): an unreachable target, two enabled constraints that pull against each other (the changed
+    one and the first other, an obstacle first), or a step budget that ran out."""
+    if info.get("note"):
+        return info["note"]
+    objective = info.get("objective_cm")
+    if plan is None or objective is None or info.get("reason") == "superseded":
+        return ""
+    if objective <= plan.settings.edit.tol_cm:
+        return ""
+    others = sorted((c for c in plan.constraints if c.enabled and c.id != plan.changed.id),
+                    key=lambda c: c.kind != "obstacle")
+    if others:
+        return f"two constraints pull against each other: {plan.changed.label} and {others[0].label}"
+    return STEPS_RAN_OUT

@@ -9,7 +9,7 @@ from dno.evaluation.locality import drag_figures, limb_chain
 from dno.motion.reach import limb
 from dno.motion.skeleton import JOINT_NAMES
 from dno.optim.gauss_newton import Residuals, solve_points
-from editing.drags import OUT_OF_REACH
+from editing.drags import OUT_OF_REACH, STEPS_RAN_OUT
 
 WRIST = JOINT_NAMES.index("right_wrist")
 
@@ -72,3 +72,18 @@ def test_gauss_newton_rows_that_hold_a_joint_keep_it(tiny_prior):
         j1 = joints_of(fit.z)[0].numpy()
     assert np.linalg.norm(j1[frame, WRIST] - goal) < np.linalg.norm(j0[frame, WRIST] - goal) * 0.5
     assert np.linalg.norm(j1[frame, 0] - j0[frame, 0]) < 0.02
+
+
+def test_a_run_that_ends_above_its_tolerance_says_why(tiny_session):
+    """The tiny sessions' runs have tolerance 0 and 3 steps: a path misses and says its steps ran out;
+    with an obstacle on, the note names both constraints."""
+    s, before = _start(tiny_session)
+    s.set_root_path([20], [tuple(before[20, 0, [0, 2]] + 0.3)])
+    s.wait()
+    assert s.history.current.info["note"] == STEPS_RAN_OUT
+    s.add_obstacle(tuple(before[10, 0, [0, 2]]), 0.3)
+    s.wait()
+    s.set_root_path([20], [tuple(before[20, 0, [0, 2]] + 0.4)])
+    s.wait()
+    note = s.history.current.info["note"]
+    assert note.startswith("two constraints pull against each other: root path") and "obstacle" in note

@@ -58,6 +58,32 @@ def status(state: AppState) -> None:
             imgui.text_colored(imgui.ImVec4(*colour), f"{r.objective_cm:.2f} cm")
             imgui.same_line()
         imgui.text_wrapped(f"{r.job}: {r.steps} steps, {r.seconds:.1f} s")
+        miss(state)
+
+
+def miss(state: AppState) -> None:
+    """Why the last edit ended above its tolerance (the entry's note), and what to do: undo, relax the
+    other constraint of a conflict (half its weight), or continue a drag whose steps ran out."""
+    entry = state.session.history.current
+    note = entry.info.get("note", "") if entry is not None else ""
+    if not note:
+        return
+    imgui.text_colored(imgui.ImVec4(*theme.ACCENT), note)
+    record(state, "run note")
+    if imgui.button("Undo"):
+        state.act("undo", state.session.undo)
+    weaker = [c for c in entry.constraints if note.endswith(f" and {c.label}")]
+    if weaker:
+        imgui.same_line()
+        if imgui.button("Relax"):
+            state.act("relax", state.session.set_weight, weaker[0].id, weaker[0].weight / 2)
+        tip(f"Halve the weight of {weaker[0].label}")
+    drag = [c for c in entry.constraints if c.kind == "drag" and c.enabled]
+    if note.startswith("steps ran out") and drag:
+        imgui.same_line()
+        c = drag[-1]
+        if imgui.button("Continue"):
+            state.act("continue", state.session.drag, c.get("joint"), c.get("frame"), c.get("to"), c.get("hold"))
 
 
 LOSS_DECADES = 6.0  # the loss axis spans at most this many powers of ten below the largest loss
