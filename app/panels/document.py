@@ -126,6 +126,7 @@ def history(state: AppState) -> None:
     for i, label in enumerate(snap.labels):
         current = i == snap.index
         clicked, _ = imgui.selectable(f"{i + 1:3d}  {label}##h{i}", current)
+        tip(label)  # the whole label, when the panel is narrower than it
         if clicked and not current:
             go_to(state, i)
         if current and imgui.is_window_appearing():

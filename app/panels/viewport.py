@@ -223,7 +223,8 @@ def overlay(state: AppState, origin: tuple[float, float], size: tuple[int, int])
         _text(dl, (x + (size[0] - width) / 2, y + size[1] / 2), text, theme.BAD if host.error else theme.MUTED)
         return
     joint = f"  -  {state.rig.joint_names[state.selected]}" if state.selected is not None else ""
-    _text(dl, (x + 10, y + 8), f"frame {state.frame} / {max(state.frames - 1, 0)}   {state.tool} tool{joint}")
+    tool = (1, 1, 1, 0.92) if state.tool == "drag" else theme.ACCENT  # a tool other than Drag stands out
+    _text(dl, (x + 10, y + 8), f"frame {state.frame} / {max(state.frames - 1, 0)}   {state.tool} tool{joint}", tool)
     snap, r, status = state.snap, state.result, None
     if snap is not None and snap.busy:
         status, colour = f"optimising: {snap.job}   {job_progress(state)[1]}", theme.ACCENT
