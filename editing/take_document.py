@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dno.motion.retarget import snap_fps
+from dno.motion.retarget import resample, snap_fps
 from dno.motion.skeleton import FPS
 from dno.motion.take import Take, TakeView, take_joints
 from dno.optim.windows import RAMP_FRAMES, Placement, blend, blend_weights, pick_window, window_grid
@@ -51,11 +51,13 @@ class TakeDocument:
         self.prior, self.take, self.view = prior, take, view
         self._publish, self._settings = publish, settings  # settings(): the session's, for a window's fit
         self._after_change = after_change  # after every edit, undo and redo (the autosave)
-        self.source = take_joints(take, view=view)  # (F20, 22, 3) float32, the take's world, never changed
-        self.frames = len(self.source)
         self.native_fps = snap_fps(take.fps)
         self.ratio = self.native_fps / FPS  # native frames per 20 fps frame
-        self.native_source = take_joints(take, snap_fps(take.fps), view=view)  # (F, 22, 3) at the file's rate
+        self.native_source = take_joints(take, self.native_fps, view=view)  # (F, 22, 3) at the file's rate
+        # (F20, 22, 3) float32, the take's world, never changed: resampled from the native joints (the
+        # kinematics run once); `apply_edit` only sees its difference from the edited joints
+        self.source = resample(self.native_source, self.native_fps, FPS).astype(np.float32)
+        self.frames = len(self.source)
         self.native_frames = len(self.native_source)
         self.window_frames = min(int(window_frames or WINDOW_FRAMES), int(prior.model.cfg.max_frames))
         self.grid = window_grid(self.frames, self.window_frames)
