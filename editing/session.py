@@ -212,6 +212,8 @@ class Session(TakeCommands):
     def _show_drag(self, c: cons.Constraint) -> None:
         """Show the drag's kinematic pose at once, on the caller's thread (numpy, a few ms), so the joint is
         at the target before the worker's next step; the worker's snapshots then carry the newest target."""
+        if self._take is not None:  # a take's window documents shape their own drags; reshaping the whole take
+            return  # (minutes of frames, and its features) on every mouse move took seconds
         with self._lock:
             self._dragging = c
             self._snap = self._with_drag(self._snap)
