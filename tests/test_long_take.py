@@ -100,7 +100,8 @@ def _drag(s: Session, frame: int, up: float = 0.2) -> np.ndarray:
 
 def test_an_edit_changes_only_its_window_and_blends_in(take_session):
     s = take_session
-    before = s.motion.joints.copy()
+    shown = s.motion
+    before = shown.joints.copy()
     frame = s.motion.frames // 2
     _drag(s, frame)
     after = s.motion.joints
@@ -114,7 +115,7 @@ def test_an_edit_changes_only_its_window_and_blends_in(take_session):
     change = np.linalg.norm(after - before, axis=-1).max(axis=1)[first:last + 1]
     assert change[0] < 0.05 * change.max() + 1e-6  # faded in at the window's edge: no step
     assert s.snapshot().labels[-1].startswith("drag right_wrist")
-    assert "features" not in vars(s.motion)  # a drag never recomputes the whole take's features (seconds for 10 min)
+    assert "features" not in vars(shown) and "features" not in vars(s.motion)  # never the whole take's (slow)
 
 
 def test_undo_redo_walk_the_edits_of_every_window(take_session):
