@@ -145,8 +145,10 @@ class Document(WholeMotionCommands):
 
     def step(self, epoch: int, cancelled: Callable[[], bool]) -> None:
         a = self.active
-        if a.run.reason and not cancelled():  # e.g. a drag settled while its last update was handled
-            self._finish(a.run.reason)
+        # the worker takes every queued command before a step: a drag with no newer target has settled
+        reason = a.run.reason or ("settled" if a.run.settled else "")
+        if reason and not cancelled():
+            self._finish(reason)
             return
         with refused():
             progress = a.run.step()

@@ -49,7 +49,7 @@ def test_an_unreachable_target_is_projected_onto_the_reach_and_says_so(tiny_sess
     assert info["projected"] is True and info["note"] == OUT_OF_REACH
     (c,) = [c for c in s.history.current.constraints if c.kind == "drag"]
     root = before[frame, limb(WRIST).root]
-    assert np.linalg.norm(np.asarray(c.get("to")) - root) < 0.7  # the projected target, not 2 m away
+    assert np.linalg.norm(np.asarray(c.get("to")) - root) < 1.0  # the projected target (the body leans), not 2 m
     assert np.linalg.norm(s.motion.joints[frame, WRIST] - np.asarray(c.get("to"))) < 0.01
 
 

@@ -8,6 +8,7 @@ from dno.motion.reach import descendants, falloff, limb, local_drag, reach_lengt
 from dno.motion.skeleton import JOINT_NAMES, PARENTS
 
 WRIST, ANKLE, TOE, HEAD = (JOINT_NAMES.index(n) for n in ("right_wrist", "left_ankle", "left_foot", "head"))
+LOWER = [0, 1, 2, 4, 5, 7, 8, 10, 11]  # the pelvis, legs and feet
 
 
 def _bones(joints: np.ndarray) -> np.ndarray:
@@ -35,11 +36,14 @@ def test_a_target_out_of_reach_is_projected_onto_the_reach_sphere(synth_walk):
     far = synth_walk[frame, WRIST] + np.array([2.0, 0.0, 0.0])
     drag = local_drag(synth_walk, None, WRIST, frame, frame, far)
     assert drag.projected
-    root = synth_walk[frame, lb.root]
+    root = drag.joints[frame, lb.root]  # the shoulder, carried by the upper body's lean
     length = reach_length(synth_walk, lb)[frame]
-    assert np.linalg.norm(drag.target - root) == pytest.approx(0.995 * length, abs=1e-3)
+    assert np.linalg.norm(drag.target - root) == pytest.approx(0.995 * length, abs=2e-3)
     direction = (far - root) / np.linalg.norm(far - root)
     assert np.dot((drag.target - root) / np.linalg.norm(drag.target - root), direction) > 0.999
+    leaned = np.linalg.norm(root - synth_walk[frame, lb.root])
+    assert 0.1 < leaned < 0.6  # the body leans towards it, at most LEAN_MAX
+    np.testing.assert_allclose(drag.joints[:, LOWER], synth_walk[:, LOWER], atol=1e-5)
 
 
 def test_the_result_shapes_the_limb_but_not_the_body(synth_walk):
@@ -49,7 +53,7 @@ def test_the_result_shapes_the_limb_but_not_the_body(synth_walk):
     target = synth_walk[frame, WRIST] + np.array([0.0, 0.1, 0.0])
     drag = local_drag(synth_walk, result, WRIST, frame, frame, target)
     assert np.linalg.norm(drag.joints[frame, WRIST] - target) < 0.01
-    assert np.abs(drag.joints[:, :WRIST - 4] - synth_walk[:, :WRIST - 4]).max() < 1e-5  # pelvis .. left shoulder
+    assert np.abs(drag.joints[:, LOWER] - synth_walk[:, LOWER]).max() < 1e-5  # the body leans; the legs stay
 
 
 def test_falloff_and_descendants():

@@ -4,8 +4,8 @@ All take the motion before and after the edit, joints (F, 22, 3) metres, the dra
 edited frames lo..hi. Figures are in cm:
 - objective_cm: the dragged joint's distance from its target at the edited frames (largest);
 - content_p95_cm: p95 over every joint at frames more than CONTENT_MARGIN from the edit;
-- pose_cm {median, p95}: at the edited frames, every joint outside the dragged limb's kinematic
-  chain (for a wrist: all but its collar, shoulder, elbow and wrist);
+- pose_cm {median, p95}: at the edited frames, every joint outside the dragged limb's chain
+  (`limb_chain`; for a wrist: the pelvis, legs and feet);
 - planted_foot_cm: the largest move of a foot (ankle or toe) at any frame it was in contact before
   (low and slow, as foot skating counts contact), feet of the dragged limb excepted.
 """
@@ -16,17 +16,19 @@ import numpy as np
 
 from dno.evaluation.metrics import SKATE_HEIGHT, SKATE_SPEED
 from dno.motion.footlock import LEGS
+from dno.motion.reach import UPPER_BODY, descendants
 from dno.motion.skeleton import CM_PER_M, FPS, KINEMATIC_CHAINS, NUM_JOINTS
 from dno.optim.criteria import CONTENT_MARGIN
 
 
 def limb_chain(joint: int) -> tuple[int, ...]:
-    """The joints of the kinematic chain (limb) that carries `joint`, from where it leaves the trunk
-    (a wrist: collar to wrist; an ankle: hip to toe; the spine and head: that chain without the pelvis)."""
-    for chain in KINEMATIC_CHAINS:
+    """The joints a drag of `joint` may move: for a leg joint, that leg from the hip; for an arm, the
+    spine or the head, the upper body (it leans to carry an arm), so the pelvis, legs and feet are
+    outside it, as the editor's brief counts them for a wrist."""
+    for chain in KINEMATIC_CHAINS[:2]:  # the legs
         if joint in chain:
             return chain[1:]
-    return ()
+    return (UPPER_BODY, *descendants(UPPER_BODY)) if joint else ()
 
 
 def planted(joints: np.ndarray, toe: int) -> np.ndarray:

@@ -6,7 +6,9 @@ shape of an optimiser's `result` re-rooted on the start's limb root (faded out w
 the edit, so frames far from it are the start's own), then two-bone IK (shoulder-elbow-wrist,
 hip-knee-ankle, the bend plane kept from the pose) or a one-bone swing (elbow, knee, neck, head,
 spine) puts the joint at the target over the held frames, the target's displacement spread over
-`ramp` neighbouring frames. A target beyond the limb's reach is projected onto its reach sphere.
+`ramp` neighbouring frames. A wrist target beyond the arm's reach first leans the upper body about
+the pelvis (at most LEAN_MAX; the legs and feet stay); what is still beyond the reach is projected
+onto the arm's reach sphere.
 numpy only; about a millisecond for a 120-frame motion.
 """
 
@@ -21,6 +23,9 @@ from dno.motion.skeleton import PARENTS
 TWO_BONE = {20: (16, 18), 21: (17, 19), 7: (1, 4), 8: (2, 5)}  # end joint: (limb root, middle joint)
 TOES = {10: 7, 11: 8}  # a dragged toe moves its ankle, carrying the toe along
 REACH = 0.995  # of a limb's full length: a target farther than this is projected onto that sphere
+ARMS = (20, 21)  # wrists: a target beyond the arm's reach leans the upper body towards it first
+UPPER_BODY = 3  # spine1: it and everything below it lean about the pelvis
+LEAN_MAX = 0.6  # rad (about 35 degrees): the farthest the upper body leans to carry a shoulder
 
 
 @dataclass(frozen=True)
@@ -139,6 +144,36 @@ def _keep_bones(pose: np.ndarray, start: np.ndarray, moved: list[int]) -> None:
             pose[:, j] = pose[:, p] + _unit(pose[:, j] - pose[:, p]) * length
 
 
+def _lean(pose: np.ndarray, lb: Limb, goal: np.ndarray, tries: int = 3) -> None:
+    """For an arm whose end goal (N, 3) lies beyond its reach: lean the upper body of pose (N, 22, 3)
+    about the pelvis (at most LEAN_MAX in all, a few tries as each lean changes the direction) so the
+    shoulder comes towards the goal; the pelvis, legs and feet stay."""
+    if lb.end not in ARMS or lb.root == lb.end:
+        return
+    used = np.zeros(len(pose))
+    upper = [UPPER_BODY, *descendants(UPPER_BODY)]
+    for _ in range(tries):
+        shoulder, pelvis = pose[:, lb.root], pose[:, 0]
+        to_goal = goal - shoulder
+        dist = np.linalg.norm(to_goal, axis=-1)
+        extended = np.linalg.norm(pose[:, lb.end] - shoulder, axis=-1)  # an arm already straighter may stay so
+        short = np.maximum(dist - np.maximum(REACH * reach_length(pose, lb), extended), 0.0)
+        if not np.any(short > 1e-4):
+            return
+        want = shoulder + to_goal / np.maximum(dist, 1e-9)[:, None] * short[:, None]
+        a, b = shoulder - pelvis, want - pelvis
+        axis = np.cross(a, b)
+        angle = np.minimum(np.arctan2(np.linalg.norm(axis, axis=-1), np.sum(a * b, -1)), LEAN_MAX - used)
+        used += angle
+        k = _unit(axis)
+        skew = np.zeros((len(k), 3, 3))
+        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+        skew = skew - skew.transpose(0, 2, 1)
+        rot = np.eye(3)[None] + np.sin(angle)[:, None, None] * skew + (1 - np.cos(angle))[:, None, None] * skew @ skew
+        rel = pose[:, upper] - pelvis[:, None]
+        pose[:, upper] = pelvis[:, None] + np.einsum("nij,nkj->nki", rot, rel)
+
+
 @dataclass(frozen=True)
 class Drag:
     """A kinematic drag's outcome: joints (F, 22, 3), the target the joint was put at (3,) (the asked
@@ -164,6 +199,9 @@ def local_drag(start: np.ndarray, result: np.ndarray | None, joint: int, lo: int
         pose[:, moved] += falloff(frames, lo, hi, margin)[:, None, None] * (rerooted - start[:, moved])
         _keep_bones(pose, start, moved)
     aim = np.asarray(target, np.float64) - (pose[:, joint] - pose[:, lb.end])  # a toe: where its ankle goes
+    near = np.clip(np.arange(frames), lo, hi)
+    weight = falloff(frames, lo, hi, ramp)
+    _lean(pose, lb, pose[:, lb.end] + weight[:, None] * (aim[near] - pose[near, lb.end]))
     length = reach_length(pose, lb)
     if lb.root == lb.end:
         aim_at = aim
@@ -171,8 +209,6 @@ def local_drag(start: np.ndarray, result: np.ndarray | None, joint: int, lo: int
         aim_at = project(pose[:, lb.root], aim, length)
     else:  # one bone: the joint can only be on its sphere about the root
         aim_at = pose[:, lb.root] + _unit(aim - pose[:, lb.root]) * length[:, None]
-    near = np.clip(np.arange(frames), lo, hi)
-    weight = falloff(frames, lo, hi, ramp)
     goal = pose[:, lb.end] + weight[:, None] * (aim_at[near] - pose[near, lb.end])
     idx = np.nonzero(weight > 0)[0]
     part = pose[idx]

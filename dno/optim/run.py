@@ -313,6 +313,12 @@ class Run:
             return math.inf
         return float(np.sqrt(max(0.0, float(self.last.stop_loss[0]))))
 
+    @property
+    def settled(self) -> bool:
+        """Whether settle_s has passed since the newest target (and a step was taken). Ask it only when no
+        newer target is waiting: a step can take longer than settle_s while the next target is queued."""
+        return 0 < self.problem.settle_s <= time.perf_counter() - self.targeted and self.steps > 0
+
     def _anchors_hold(self) -> bool:
         """While Gauss-Newton steps run, the pelvis anchors must also be within the tolerance."""
         res = self.problem.residuals
@@ -322,9 +328,7 @@ class Run:
 
     @property
     def reason(self) -> str:
-        """Why the run is over ("tol" | "settled" | "steps"), or "" while it should go on."""
+        """Why the run is over ("tol" | "steps"), or "" while it should go on."""
         if self.problem.tol > 0 and self.objective ** 2 <= self.problem.tol and self._anchors_hold():
             return "tol"
-        if 0 < self.problem.settle_s <= time.perf_counter() - self.targeted and self.steps:
-            return "settled"
         return "steps" if self.left <= 0 and self.polish_left <= 0 else ""
