@@ -98,9 +98,10 @@ def measure(path: Path, out_dir: Path, drags: int, seed: int = 0) -> dict:
         targets.append((int(f) + 3, to2))
         times.append(drag2_s)
         errors.append(float(np.linalg.norm(s.motion.joints[int(f) + 3, WRIST] - to2)))
-    touched = np.zeros(doc.native_frames, bool)
-    for w in doc.windows.values():
-        touched[doc.to_native(w.start) - 1: doc.to_native(w.stop - 1) + 2] = True
+    touched = np.zeros(doc.native_frames, bool)  # native frames a window's change reaches: those after its
+    for w in doc.windows.values():  # neighbours' last untouched 20 fps frame, up to the next one after it
+        first = int(np.floor((w.start - 1) * doc.ratio)) + 1 if w.start > 0 else 0
+        touched[first: int(np.ceil(w.stop * doc.ratio))] = True
     unchanged = float(np.abs(s.motion.joints[~touched] - source[~touched]).max()) if (~touched).any() else 0.0
     t0 = time.perf_counter()
     s.export_bvh(out_dir / "session_edited.bvh")
