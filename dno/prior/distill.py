@@ -42,8 +42,10 @@ TARGETS = ("locked", "chain")
 
 @dataclass(frozen=True)
 class DistillConfig:
+    """Settings of one distillation run (defaults: the recipe in assets/MODEL_CARD.md's first phase)."""
+
     # pairs
-    pairs: int = 2048  # latents through the teacher, validation chunks included
+    pairs: int = 1280  # latents through the teacher, validation chunks included
     pair_batch: int = 32  # latents per chunk (one window length each)
     lengths: tuple[int, ...] = (120, 160, 120, 196)  # chunk k has lengths[k % len] frames
     val_chunks: int = 2  # the last chunks, held out for the validation error
@@ -54,9 +56,9 @@ class DistillConfig:
     # training
     target: str = "locked"  # "locked": the sampler's foot-locked output as features; "chain": the chain's own
     student_t: int = 999  # the diffusion step the student is called at
-    steps: int = 800
+    steps: int = 1600
     stop_at: int = 0  # > 0: end at this step (the lr schedule still spans `steps`)
-    batch: int = 32
+    batch: int = 16
     lr: float = 2e-4
     warmup: int = 50
     weight_decay: float = 0.01

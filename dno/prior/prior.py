@@ -192,11 +192,16 @@ def student_state(student: Denoiser, student_t: int, half: bool = True) -> dict:
     return {"student_config": student.cfg.to_dict(), "student": weights_of(student, half), "student_t": student_t}
 
 
+def denoiser_of(config: dict, weights: dict[str, torch.Tensor]) -> Denoiser:
+    """A frozen Denoiser in float32, eval mode, from a saved config and state dict (fp16 or not)."""
+    model = Denoiser(ModelConfig.from_dict(config))
+    model.load_state_dict({k: v.float() for k, v in weights.items()})
+    return model.eval().requires_grad_(False)
+
+
 def student_of(state: dict) -> tuple[Denoiser, int]:
-    """The student (float32, eval mode) and its step from `student_state`'s entries."""
-    student = Denoiser(ModelConfig.from_dict(state["student_config"]))
-    student.load_state_dict({k: v.float() for k, v in state["student"].items()})
-    return student.eval().requires_grad_(False), int(state["student_t"])
+    """The student (frozen, float32) and its step from `student_state`'s entries."""
+    return denoiser_of(state["student_config"], state["student"]), int(state["student_t"])
 
 
 def rescaled(prior: Prior, factor: np.ndarray) -> Prior:
@@ -223,10 +228,7 @@ def load_prior(path: Path | str | None = None) -> Prior:
     if not path.exists():
         raise FileNotFoundError(f"no prior at {path}; train one with `python -m dno.prior.train` or pass --ckpt")
     ck = torch.load(path, map_location="cpu", weights_only=False)
-    model = Denoiser(ModelConfig.from_dict(ck["model_config"]))
-    weights = ck["ema"] if "ema" in ck else ck["model"]
-    model.load_state_dict({k: v.float() for k, v in weights.items()})
-    model.eval().requires_grad_(False)
+    model = denoiser_of(ck["model_config"], ck["ema"] if "ema" in ck else ck["model"])
     prior = Prior(model, ck["mean"].float(), ck["std"].float(), np.asarray(ck["offsets"]),
                   list(ck["content_names"]), list(ck["style_names"]), int(ck.get("ddim_steps", 10)), ck.get("info"),
                   float(ck.get("timestep_shift", 1.0)), int(ck.get("sample_steps", 0)),
