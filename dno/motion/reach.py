@@ -144,7 +144,7 @@ def _keep_bones(pose: np.ndarray, start: np.ndarray, moved: list[int]) -> None:
             pose[:, j] = pose[:, p] + _unit(pose[:, j] - pose[:, p]) * length
 
 
-def _lean(pose: np.ndarray, lb: Limb, goal: np.ndarray, tries: int = 3) -> None:
+def _lean(pose: np.ndarray, lb: Limb, goal: np.ndarray, tries: int = 10) -> None:
     """For an arm whose end goal (N, 3) lies beyond its reach: lean the upper body of pose (N, 22, 3)
     about the pelvis (at most LEAN_MAX in all, a few tries as each lean changes the direction) so the
     shoulder comes towards the goal; the pelvis, legs and feet stay."""
