@@ -16,12 +16,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from hypothesis import settings
 
 from dno.motion.representation import joints_to_features
 from dno.prior.model import Denoiser
 from dno.prior.prior import Prior, feature_stats
 from dno.prior.train import TINY as TINY_TRAIN
 from tests import synth
+
+# No timed assertions in tests: a property test's example may take seconds on a loaded machine.
+settings.register_profile("dno", deadline=None)
+settings.load_profile("dno")
 
 TINY = replace(TINY_TRAIN, max_frames=64)  # dno.prior.train's smoke-test size, windows up to 64 frames
 

@@ -198,6 +198,9 @@ class TakeView:
     up: np.ndarray
 
 
+UPRIGHT = 0.8  # cos of the largest mean lean (37 deg) at which the animated pelvis → head tells the up axis
+
+
 def take_view(take: Take, joint_map: JointMap | str | Path | None = None) -> TakeView:
     """The joint map of `take` (given, built in or guessed) and its up axis (from pelvis → head)."""
     try:
@@ -208,9 +211,15 @@ def take_view(take: Take, joint_map: JointMap | str | Path | None = None) -> Tak
     used = tuple(int(j) for j in np.flatnonzero(np.abs(weights).sum(0)))
     sample = np.unique(np.linspace(0, take.num_frames - 1, min(take.num_frames, 64)).astype(int))
     pos = np.einsum("tj,fjc->ftc", weights[:, used], take.global_positions(sample, used))
-    spine = (pos[:, JOINT_NAMES.index("head")] - pos[:, 0]).mean(0)
+    head = JOINT_NAMES.index("head")
+    spine = (pos[:, head] - pos[:, 0]).mean(0)
     if not np.linalg.norm(spine) > 0:
         raise TakeError(f"{take.source}: the head sits on the pelvis, so which way is up cannot be told")
+    if np.abs(spine).max() < UPRIGHT * np.linalg.norm(spine):  # a body bent or lying all take long:
+        rest = weights @ rest_positions(take.offsets, take.parents)  # its rest pose tells, if it stands
+        rest_spine = rest[head] - rest[0]
+        if np.abs(rest_spine).max() >= 0.9 * np.linalg.norm(rest_spine) > 0:
+            spine = rest_spine
     axis = np.zeros(3)
     axis[int(np.argmax(np.abs(spine)))] = np.sign(spine[int(np.argmax(np.abs(spine)))])
     view = TakeView(resolved, weights, used, _rotation_onto_y(axis))
