@@ -68,7 +68,7 @@ def test_dragging_a_handle_moves_the_joint_on_a_camera_facing_plane_and_commits(
     hs.frame()
     cam, before = hs.state.camera, hs.state.pose[21].copy()
     x0, y0 = hs.joint_xy("right_wrist")
-    drag_joint(hs, "right_wrist", (60, -45), steps=6)
+    drag_joint(hs, "right_wrist", (20, -15), steps=6)  # within the arm's reach: a far target is projected
     hs.settle()
     c = constraint(hs, "drag:right_wrist@12")
     assert c is not None and hs.state.selected == 21
@@ -76,7 +76,7 @@ def test_dragging_a_handle_moves_the_joint_on_a_camera_facing_plane_and_commits(
     size = hs.studio.viewport.px
     u, v, depth = cam.project(to, size)
     ox, oy = hs.studio.viewport.origin
-    assert abs(ox + u - (x0 + 60)) < 1.0 and abs(oy + v - (y0 - 45)) < 1.0  # the target follows the cursor
+    assert abs(ox + u - (x0 + 20)) < 1.0 and abs(oy + v - (y0 - 15)) < 1.0  # the target follows the cursor
     assert abs(depth - cam.project(before, size)[2]) < 1e-6  # at the joint's depth: a camera-facing plane
     assert hs.state.snap.labels[-1] == "drag right_wrist @ 12" and not hs.state.snap.busy
     assert hs.state.ghost is not None and np.allclose(hs.state.ghost[12, 21], before, atol=1e-6)

@@ -169,9 +169,13 @@ def apply(s, model: Model, op: tuple, last: list) -> None:
 def check(s, model: Model, shown: dict, errors: list) -> None:
     """The worker is parked: compare the whole history with the model's."""
     h = s.history
-    real = [(e.label.split()[0], tuple((c.id, c.enabled, c.get("to") if c.kind == "drag" else None)
-                                       for c in e.constraints)) for e in h.entries]
-    assert real == [(m.kind, m.cons) for m in model.entries] and h.index == model.index, errors
+    # a drag beyond the arm's reach is stored at the reach limit (editing.drags.within_reach; its values are
+    # tested in test_reach / test_drag_local), and later entries carry it: the model, which knows only
+    # the asked targets, checks which drags exist, their order and states, and that stored targets are finite
+    real = [(e.label.split()[0], tuple((c.id, c.enabled, None) for c in e.constraints)) for e in h.entries]
+    expected = [(m.kind, tuple((cid, on, None) for cid, on, _ in m.cons)) for m in model.entries]
+    assert all(np.isfinite(c.get("to")).all() for e in h.entries for c in e.constraints if c.kind == "drag")
+    assert real == expected and h.index == model.index, errors
     assert len(errors) == model.errors, errors
     first = {}
     for e, m in zip(h.entries, model.entries, strict=True):
