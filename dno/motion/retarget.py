@@ -33,7 +33,7 @@ from dno.motion.joint_map import (  # noqa: F401 (re-exported: the maps' old hom
     map_matrix,
 )
 from dno.motion.placement import canonicalize
-from dno.motion.skeleton import FPS, JOINT_NAMES, Skeleton, to_canonical
+from dno.motion.skeleton import FPS, Skeleton, to_canonical
 
 # Metres per file unit, tried in this order when detecting.
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
