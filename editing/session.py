@@ -31,10 +31,12 @@ import numpy as np
 from editing import constraints as cons
 from editing import drags, files
 from editing.document import Builder, Document, find
-from editing.history import DEFAULT_LIMIT_BYTES, History, latent_array
+from editing.history import DEFAULT_LIMIT_BYTES, History
 from editing.motion import EditConfig, EditError, Motion, Settings, joint_index
 from editing.project import ProjectStore
 from editing.rig import Rig, rig_of
+from editing.session_files import FileCommands
+from editing.session_tasks import TaskCommands
 from editing.snapshot import Event, Snapshot
 from editing.take_document import TakeDocument
 from editing.take_project import file_hash, is_take_project
@@ -47,7 +49,7 @@ DECODING_FIELDS = ("ddim_steps", "content", "style", "guidance")  # the Settings
 EDIT_FIELDS = tuple(f.name for f in fields(EditConfig))
 
 
-class Session(TakeCommands):
+class Session(TakeCommands, TaskCommands, FileCommands):
     """An editing session on one prior. prior: a `dno.prior.prior.Prior` or a path (default assets/prior.pt).
 
     autosave: True (beside the project, or in editing.autosave.autosave_dir() while untitled), a
@@ -301,66 +303,6 @@ class Session(TakeCommands):
         edit = self._settings.edit
         self._submit("edit", label, lambda e: self._doc.upsert(e, key, label, source, run, edit), key=key)
 
-    # --- whole-motion tasks -------------------------------------------------------------------
-
-    # Each task takes `count`: run it for the seeds seed .. seed + count - 1, one after another, and
-    # commit one history entry whose alternatives are their results (it shows the last; `choose`).
-
-    def generate(self, seed: int = 0, frames: int = 120, content: str | None = None, style: str | None = None,
-                 count: int = 1) -> None:
-        """A new motion sampled from the prior (optionally labelled)."""
-        settings = replace(self._settings, content=content, style=style)
-        self._submit("task", "generate", lambda e: self._doc.generate(e, seed, frames, settings, count))
-
-    def inbetween(self, start: np.ndarray | None = None, end: np.ndarray | None = None, frames: int | None = None,
-                  seed: int = 0, count: int = 1) -> None:
-        """A new motion from pose `start` (22, 3) to pose `end` over `frames` (defaults: the current motion's)."""
-        edit = self._settings.edit
-        self._submit("task", "in-between", lambda e: self._doc.inbetween(e, start, end, frames, seed, edit, count))
-
-    def blend(self, other: str | Path | np.ndarray, window: int = 10, seed: int = 0, count: int = 1) -> None:
-        """The current motion followed by `other` (a motion file or joints (F, 22, 3)), blended over `window` frames."""
-        edit = self._settings.edit
-        joints = self._reader(other) if isinstance(other, (str, Path)) else np.asarray(other, np.float32)
-        self._submit("task", "blend", lambda e: self._doc.blend(e, joints, window, seed, edit, count))
-
-    def complete(self, joints: Sequence[str | int], seed: int = 0, count: int = 1) -> None:
-        """A new motion that keeps only `joints` of the current one (every frame) and fills in the rest."""
-        idx = tuple(sorted({joint_index(j) for j in joints}))
-        edit = self._settings.edit
-        self._submit("task", "complete", lambda e: self._doc.complete(e, idx, seed, edit, count))
-
-    def refine(self, seed: int = 0, count: int = 1) -> None:
-        """Clean up a noisy motion (e.g. a jittery import) through the prior."""
-        edit = self._settings.edit
-        self._submit("task", "refine", lambda e: self._doc.refine(e, seed, edit, count))
-
-    def choose(self, index: int) -> None:
-        """Show alternative `index` of the current entry (`snapshot().alternatives`, a task run for several
-        seeds) in its place: no new undo step; undo goes back to before the task."""
-        self._submit("commit", f"choose alternative {index}", lambda e: self._doc.choose(e, int(index)))
-
-    def import_motion(self, source: str | Path | np.ndarray, start: int = 0, frames: int | None = None,
-                      skeleton: str | None = None, label: str | None = None) -> None:
-        """Import frames [start, start + frames) of a .bvh / .bvh.gz / .npy file, or of joints (F, 22, 3)
-        metres, as a new history entry: DDIM inversion, then a DNO fit streamed like an edit."""
-        settings = self._settings
-        if isinstance(source, np.ndarray):
-            label = label or "import joints"
-            joints = files.prepare_joints(source, label, self.prior.model.cfg.max_frames, start, frames)
-        else:
-            label = label or f"import {Path(source).name}"
-            joints = self._reader(source, start, frames, skeleton)
-            if start == 0 and frames is None and skeleton is None:  # a long take opens as a take (in place)
-                self._submit("import", label, lambda e: self._import_file(e, Path(source), joints, label, settings))
-                return
-        self._submit("import", label, lambda e: self._doc.import_joints(e, joints, label, settings))
-
-    def load_latent(self, z, label: str = "latent", settings: Settings | None = None) -> None:
-        """Make latent z (F, 263) the current motion (a new entry)."""
-        z, settings = latent_array(z), settings or self._settings
-        self._submit("task", label, lambda e: self._doc.load_latent(e, z, label, settings))
-
     # --- history, control ---------------------------------------------------------------------
 
     def undo(self) -> None:
@@ -395,35 +337,6 @@ class Session(TakeCommands):
         if errors:
             more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
             raise EditError(f"{errors[0]}{more}") from errors[0]
-
-    # --- files --------------------------------------------------------------------------------
-
-    def save(self, path: str | Path | None = None) -> None:
-        """Write the project file (atomically), after the commands queued before this call."""
-        target = Path(path) if path is not None else self.project
-        if target is None:
-            raise EditError("the session has no project file yet; pass save(path)")
-        if files.suffix(target) != ".dno":
-            target = target.with_name(target.name + ".dno")
-        self._submit("io", f"save {target.name}", lambda e: self._store.save(self._doc, target))
-
-    def export_bvh(self, path: str | Path, unit: str = "m", rig: str | None = None) -> None:
-        """Write the current motion as BVH (after the queued commands). rig "source" (a take's default):
-        the take's own hierarchy, names, channel order, units and frame time with the edit applied on
-        top of the capture; "t2m" (a clip's only one): the 22-joint skeleton at 20 fps in `unit`."""
-        if self._rig_choice(rig) == "source":
-            self._submit("io", "export bvh", lambda e: files.export_take(path, *self._take, *self._take_edit()))
-            return
-        self._submit("io", "export bvh",
-                     lambda e: files.export_bvh(path, self._doc.current_motion(), self.prior.offsets, unit))
-
-    def export_npy(self, path: str | Path, features: bool = False, rig: str | None = None) -> None:
-        """Write the current motion's joints (F, 22, 3), or raw features (F, 263), as .npy; for a take
-        with rig "source" (its default) every joint of its own rig (F, J, 3) metres at its native rate."""
-        if self._rig_choice(rig, features) == "source":
-            self._submit("io", "export npy", lambda e: files.export_take_npy(path, *self._take, *self._take_edit()))
-            return
-        self._submit("io", "export npy", lambda e: files.export_npy(path, self._doc.current_motion(), features))
 
     @property
     def autosave_file(self) -> Path | None:
