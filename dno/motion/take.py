@@ -198,9 +198,6 @@ class TakeView:
     up: np.ndarray
 
 
-UPRIGHT = 0.8  # cos of the largest mean lean (37 deg) at which the animated pelvis → head tells the up axis
-
-
 def take_view(take: Take, joint_map: JointMap | str | Path | None = None) -> TakeView:
     """The joint map of `take` (given, built in or guessed) and its up axis (from pelvis → head)."""
     try:
@@ -211,20 +208,25 @@ def take_view(take: Take, joint_map: JointMap | str | Path | None = None) -> Tak
     used = tuple(int(j) for j in np.flatnonzero(np.abs(weights).sum(0)))
     sample = np.unique(np.linspace(0, take.num_frames - 1, min(take.num_frames, 64)).astype(int))
     pos = np.einsum("tj,fjc->ftc", weights[:, used], take.global_positions(sample, used))
-    head = JOINT_NAMES.index("head")
-    spine = (pos[:, head] - pos[:, 0]).mean(0)
+    spine = _up_estimate(pos)
     if not np.linalg.norm(spine) > 0:
         raise TakeError(f"{take.source}: the head sits on the pelvis, so which way is up cannot be told")
-    if np.abs(spine).max() < UPRIGHT * np.linalg.norm(spine):  # a body bent or lying all take long:
-        rest = weights @ rest_positions(take.offsets, take.parents)  # its rest pose tells, if it stands
-        rest_spine = rest[head] - rest[0]
-        if np.abs(rest_spine).max() >= 0.9 * np.linalg.norm(rest_spine) > 0:
-            spine = rest_spine
     axis = np.zeros(3)
     axis[int(np.argmax(np.abs(spine)))] = np.sign(spine[int(np.argmax(np.abs(spine)))])
     view = TakeView(resolved, weights, used, _rotation_onto_y(axis))
     check_legs(view, take)
     return view
+
+
+def _up_estimate(pos: np.ndarray) -> np.ndarray:
+    """(3,) the mean up direction of t2m joints pos (F, 22, 3): pelvis → head and ankles → pelvis, each a
+    unit vector per frame (a bent back or a raised leg alone does not turn it; together they rarely do)."""
+    def unit(v: np.ndarray) -> np.ndarray:
+        n = np.linalg.norm(v, axis=-1, keepdims=True)
+        return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
+
+    feet = pos[:, [JOINT_NAMES.index("left_ankle"), JOINT_NAMES.index("right_ankle")]].mean(1)
+    return (unit(pos[:, JOINT_NAMES.index("head")] - pos[:, 0]) + unit(pos[:, 0] - feet)).mean(0)
 
 
 def _rotation_onto_y(axis: np.ndarray) -> np.ndarray:
