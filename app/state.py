@@ -8,7 +8,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -196,6 +196,13 @@ class AppState:
             self.loss.add(snap.last_step)
         if snap.busy:
             self.result = Result(snap.job, snap.objective_cm, snap.step, time.perf_counter() - self._job_started)
+        elif self._was_busy and self.result is not None:
+            # done: show what the committed entry reached (a drag's kinematic pose), not the prior's last step
+            history = getattr(self.session, "history", None)
+            entry = history.current if history is not None else None
+            reached = entry.info.get("objective_cm") if entry is not None else None
+            if reached is not None:
+                self.result = replace(self.result, objective_cm=float(reached))
         self._was_busy = snap.busy
 
     # --- frames -------------------------------------------------------------------------------

@@ -79,6 +79,8 @@ def test_dragging_a_handle_moves_the_joint_on_a_camera_facing_plane_and_commits(
     assert abs(ox + u - (x0 + 20)) < 1.0 and abs(oy + v - (y0 - 15)) < 1.0  # the target follows the cursor
     assert abs(depth - cam.project(before, size)[2]) < 1e-6  # at the joint's depth: a camera-facing plane
     assert hs.state.snap.labels[-1] == "drag right_wrist @ 12" and not hs.state.snap.busy
+    # the run status shows what the committed entry reached, not the prior's last step
+    assert hs.state.result.objective_cm == hs.state.session.history.current.info["objective_cm"]
     assert hs.state.ghost is not None and np.allclose(hs.state.ghost[12, 21], before, atol=1e-6)
 
 
