@@ -1,4 +1,4 @@
-"""The latent Gauss-Newton pieces (dno.optim.gauss_newton) and the rows of edits (dno.optim.rows), on exact small cases."""
+"""The latent Gauss-Newton pieces (dno.optim.gauss_newton) and the edit rows (dno.optim.rows), on exact cases."""
 
 from __future__ import annotations
 
