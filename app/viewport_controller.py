@@ -238,7 +238,9 @@ class ViewportController:
             state.act("move obstacle", state.session.move_obstacle, g.cid, centre)
 
     def _finish(self, state: AppState, g: Gesture, dpr: float = 1.0) -> None:
-        if isinstance(g, Orbit) and g.on_empty and g.travel < CLICK_SLOP_PX * dpr:
+        if isinstance(g, JointDrag) and g.last is not None:  # commit now: the pose shown is the final one
+            state.act("release", state.session.release, g.joint, g.frame)
+        elif isinstance(g, Orbit) and g.on_empty and g.travel < CLICK_SLOP_PX * dpr:
             state.selected = None
         elif isinstance(g, PathStroke):
             state.draft_path = None

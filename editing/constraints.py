@@ -224,3 +224,11 @@ def keyframe(frame: int, pose: np.ndarray) -> Constraint:
     _finite("keyframe pose", pose)
     return _make(f"key@{frame}", "keyframe", frame=frame, pose=pose.round(6))
 
+
+def find(current: tuple[Constraint, ...], cid: str) -> Constraint:
+    """The constraint `cid` of `current`; an EditError that lists the ids otherwise."""
+    for c in current:
+        if c.id == cid:
+            return c
+    names = ", ".join(c.id for c in current) or "none"
+    raise EditError(f"no constraint {cid!r}; the active ones are: {names}")

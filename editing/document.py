@@ -25,7 +25,7 @@ import numpy as np
 from dno.optim.run import Problem, Run, prefetch
 from editing import constraints as cons
 from editing import drags, problems
-from editing.constraints import Constraint
+from editing.constraints import Constraint, find
 from editing.history import Alternative, Entry, History, latent_array
 from editing.motion import EditConfig, EditError, Motion, Settings
 from editing.problems import EditPlan, decode, refused, upsert
@@ -54,14 +54,6 @@ class Active:
     started: float = field(default_factory=time.perf_counter)
     goal: np.ndarray | None = None  # an import's joints (F, 22, 3): what the fit's detail offsets restore
     series: TaskSeries | None = None  # a task run for several seeds, one run after another
-
-
-def find(current: tuple[Constraint, ...], cid: str) -> Constraint:
-    for c in current:
-        if c.id == cid:
-            return c
-    names = ", ".join(c.id for c in current) or "none"
-    raise EditError(f"no constraint {cid!r}; the active ones are: {names}")
 
 
 class Document(WholeMotionCommands):
@@ -277,6 +269,14 @@ class Document(WholeMotionCommands):
         self.active.info.update(drags.reach_info(c, note))
         self.active.run.adopt(self.prefetched)
         self.prefetched = None
+
+    def release(self, epoch: int, key: str) -> None:
+        """The mouse let go of drag `key`: a kinematic drag's run commits now (its pose is what the user
+        sees), instead of after `EditConfig.settle_s`; a plain prior drag runs on to its tolerance."""
+        self._enter(key)
+        a = self.active
+        if a is not None and a.kind == "edit" and a.key == key and a.settings.edit.kinematic and a.run.last:
+            self._finish("released")
 
     def grab(self, epoch: int, joint: int, frame: int, hold: tuple[int, int] | None, edit: EditConfig) -> None:
         """A handle was grabbed: open a gesture (its drags commit as one history entry) and compute the

@@ -30,7 +30,8 @@ import numpy as np
 
 from editing import constraints as cons
 from editing import drags, files
-from editing.document import Builder, Document, find
+from editing.constraints import find
+from editing.document import Builder, Document
 from editing.history import DEFAULT_LIMIT_BYTES, History
 from editing.motion import EditConfig, EditError, Motion, Settings, joint_index
 from editing.project import ProjectStore
@@ -224,6 +225,15 @@ class Session(TakeCommands, TaskCommands, FileCommands):
         """snap with the newest drag's pose as its preview (lock held; as it is without one)."""
         shown = drags.shown_drag(snap.motion, snap.preview, self._dragging, self._settings.edit)
         return replace(snap, preview=shown or snap.preview, version=next(self._stamps))
+
+    def release(self, joint: str | int, frame: int) -> None:
+        """Mouse-up after dragging `joint` at `frame`: the drag commits as soon as the step in flight ends
+        (a kinematic drag shows its final pose already), not `settle_s` later."""
+        if self._take is not None:  # a take's windows commit their drags when they settle
+            return
+        j = joint_index(joint)
+        cid = cons.drag(j, int(frame), (0.0, 0.0, 0.0), None).id
+        self._submit("edit", f"release {cons.JOINT_NAMES[j]}", lambda e: self._doc.release(e, cid), key=cid)
 
     def grab(self, joint: str | int, frame: int, hold: tuple[int, int] | None = None) -> None:
         """Mouse-down on a handle: the drags of `joint` at `frame` that follow are one gesture (they commit

@@ -28,8 +28,8 @@ from dno.motion.retarget import resample, snap_fps
 from dno.motion.skeleton import FPS
 from dno.motion.take import Take, TakeView, take_joints
 from dno.optim.windows import RAMP_FRAMES, Placement, blend, blend_weights, pick_window, window_grid
-from editing.constraints import Constraint, check_weight
-from editing.document import Document, find
+from editing.constraints import Constraint, check_weight, find
+from editing.document import Document
 from editing.history import History
 from editing.motion import EditConfig, EditError, Settings
 from editing.snapshot import Event, Snapshot

@@ -107,7 +107,8 @@ def test_a_drag_holds_over_the_range_when_asked():
     state.range, state.hold_range = (5, 15), True
     u, v = at(state, 20)
     run(ViewportController(), state, frames([(u, v), (u + 20, v)]))
-    assert rec.calls[-1][1][3] == (5, 15)
+    assert [c for c in rec.calls if c[0] == "drag"][-1][1][3] == (5, 15)
+    assert rec.calls[-1][:2] == ("release", (20, 10))  # the mouse-up commits the drag at once
 
 
 def test_left_drag_on_empty_space_orbits_and_a_click_there_deselects():

@@ -363,3 +363,22 @@ def test_an_inbetween_in_the_editor_meets_its_key_tolerance(tiny_prior):
         assert np.sqrt(np.mean(keys ** 2)) * 100 <= tol
     finally:
         s.close()
+
+
+def test_releasing_a_drag_commits_it_after_the_step_in_flight(tiny_session):
+    # a long settle and many steps: without the release the drag would still be running
+    s = tiny_session(Gate())
+    s.configure(max_steps=1000, settle_s=1000.0)
+    s.generate(seed=1, frames=F)
+    s.grab("right_wrist", 8)
+    s.drag("right_wrist", 8, (0.3, 1.2, 0.2))
+    tiny_session.allow(s, 4)  # generate, grab, start the drag, one step
+    assert s.snapshot().busy and s.history.labels()[1:] == []
+    s.release("right_wrist", 8)
+    tiny_session.allow(s, 1)
+    assert not s.snapshot().busy and s.history.labels()[1:] == ["drag right_wrist @ 8"]
+    assert s.history.current.info["reason"] == "released"
+    s.release("right_wrist", 8)  # a release with no running drag changes nothing
+    tiny_session.allow(s, 1)
+    assert s.history.labels()[1:] == ["drag right_wrist @ 8"]
+    s.close()
