@@ -54,11 +54,11 @@ class Active:
     started: float = field(default_factory=time.perf_counter)
     goal: np.ndarray | None = None  # an import's joints (F, 22, 3): what the fit's detail offsets restore
     series: TaskSeries | None = None  # a task run for several seeds, one run after another
+    released: bool = False  # the mouse let go of this drag: commit after its next good step
 
 
 class Document(WholeMotionCommands):
-    """The history, the current motion, the active run, the grab's prefetch and the open gesture; its
-    methods are the commands (the whole-motion ones are written in editing.whole_motion)."""
+    """History, motion, active run, prefetch and gesture; its methods are the commands (also editing.whole_motion)."""
 
     def __init__(self, prior, history: History, publish: Callable[[Event], None], after_change: Callable[[], None]):
         self.prior, self.history = prior, history
@@ -89,8 +89,7 @@ class Document(WholeMotionCommands):
         return self.motion, entry.z, entry.constraints, entry.settings
 
     def _pending(self) -> tuple[Motion, tuple[Constraint, ...]]:
-        """The motion and constraints a command is validated against before it settles a running edit
-        (an edit never changes the length, so frame checks hold for the state after settling)."""
+        """The motion and constraints a command is checked against before it settles a running edit (same length)."""
         if self.active is not None:
             return self.active.start, self.active.constraints
         motion, _, current, _ = self._working()
@@ -147,8 +146,9 @@ class Document(WholeMotionCommands):
         # a drag shows its kinematic pose of the run's result; a reverted step keeps the last finite motion
         a.preview = drags.drag_preview(a.plan, a.run.preview) or a.run.preview or a.preview
         self._publish(Event("step", self.snapshot(a.preview, progress)))
-        if a.run.reason and not cancelled():
-            self._finish(a.run.reason)
+        reason = a.run.reason or ("released" if a.released and a.run.last else "")
+        if reason and not cancelled():
+            self._finish(reason)
 
     def fail(self, what: str | None, e: Exception) -> None:
         """Report a refused command (what: its label) or a failed run step (what None)."""
@@ -241,8 +241,7 @@ class Document(WholeMotionCommands):
 
     def upsert(self, epoch: int, key: str, label: str, source: Constraint | Builder, run: bool,
                edit: EditConfig) -> None:
-        """Add or change constraint `key` (given, or built from the motion it applies to); optimise for it
-        (run) or just record it (a pin of what is there)."""
+        """Add or change constraint `key` (given, or built from the motion); optimise for it (run) or record it."""
         self._enter(key)
         base, pending = self._pending()
         c = source(base, pending) if callable(source) else source
@@ -271,12 +270,13 @@ class Document(WholeMotionCommands):
         self.prefetched = None
 
     def release(self, epoch: int, key: str) -> None:
-        """The mouse let go of drag `key`: a kinematic drag's run commits now (its pose is what the user
-        sees), instead of after `EditConfig.settle_s`; a plain prior drag runs on to its tolerance."""
+        """The mouse let go of drag `key`: a kinematic drag commits after its next good step (its pose is shown)."""
         self._enter(key)
         a = self.active
-        if a is not None and a.kind == "edit" and a.key == key and a.settings.edit.kinematic and a.run.last:
-            self._finish("released")
+        if a is not None and a.kind == "edit" and a.key == key and a.settings.edit.kinematic:
+            a.released = True
+            if a.run.last:  # the newest target has a step already
+                self._finish("released")
 
     def grab(self, epoch: int, joint: int, frame: int, hold: tuple[int, int] | None, edit: EditConfig) -> None:
         """A handle was grabbed: open a gesture (its drags commit as one history entry) and compute the
