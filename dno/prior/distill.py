@@ -34,7 +34,7 @@ from dno.motion.skeleton import FOOT_JOINTS
 from dno.prior.diffusion import ddim_sample, ddim_timesteps
 from dno.prior.model import Denoiser
 from dno.prior.prior import Prior, load_prior, student_of, student_state
-from dno.prior.train import TrainConfig
+from dno.prior.train import TrainConfig, joint_terms
 
 PAIR_SEED = 10**6  # chunk k's latents are drawn with seed PAIR_SEED + k: never bench.prior's seeds (1000 s + b)
 TARGETS = ("locked", "chain")
@@ -178,20 +178,12 @@ def distill_losses(prior: Prior, pred: torch.Tensor, target: torch.Tensor,
                    cfg: DistillConfig) -> dict[str, torch.Tensor]:
     """Loss terms between the student's output and the target, both (B, F, 263) normalised."""
     out = {"feat": (pred - target).square().mean()}
-    jp, jt = prior.to_joints(pred), prior.to_joints(target)  # (B, F, 22, 3)
-    vp, vt = jp[:, 1:] - jp[:, :-1], jt[:, 1:] - jt[:, :-1]
-    out["pos"] = cfg.w_pos * (jp - jt).square().mean() / UNITS.pos_unit**2
-    out["vel"] = cfg.w_vel * (vp - vt).square().mean() / UNITS.vel_unit**2
-    out["acc"] = cfg.w_acc * ((vp[:, 1:] - vp[:, :-1]) - (vt[:, 1:] - vt[:, :-1])).square().mean() / UNITS.acc_unit**2
-    feet = list(FOOT_JOINTS)
-    foot_speed2 = vp[:, :, feet].square().sum(-1)  # (B, F-1, 4)
-    target_contact = prior.denormalize(target)[:, :-1, SLICES["contact"]] > 0.5
-    out["foot"] = cfg.w_foot * (foot_speed2 * target_contact).mean() / UNITS.vel_unit**2
+    terms, vp = joint_terms(prior, pred, target, cfg, UNITS)
+    out.update(terms)
     # the student's own contact flags, detached: it cannot dodge the term by marking no contact
     own_contact = prior.denormalize(pred)[:, :-1, SLICES["contact"]].detach().clamp(0, 1)
+    foot_speed2 = vp[:, :, list(FOOT_JOINTS)].square().sum(-1)  # (B, F-1, 4)
     out["contact_still"] = cfg.w_contact_still * (foot_speed2 * own_contact).mean() / UNITS.vel_unit**2
-    if cfg.w_foot_y > 0:
-        out["foot_y"] = cfg.w_foot_y * (jp[..., feet, 1] - jt[..., feet, 1]).square().mean() / UNITS.vel_unit**2
     out["total"] = sum(out.values())
     return out
 

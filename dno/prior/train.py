@@ -85,26 +85,39 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     w = snr_weights(t, cfg.snr_gamma, cfg.snr_floor)  # (B,)
     w_geo = w * ALPHA_BAR[t].float() ** cfg.geo_signal_power
 
-    def weighted(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:  # weighted per-sample means
-        return (x.flatten(1).mean(1) * weight).mean()
-
-    def mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:  # the geometric terms' MSE
-        return weighted((a - b).square(), w_geo)
-
     out = {"feat": weighted((pred - x0).square(), w)}
-    jp, jt = prior.to_joints(pred), prior.to_joints(x0)  # (B, F, 22, 3)
-    out["pos"] = cfg.w_pos * mse(jp, jt) / cfg.pos_unit**2
-    vp, vt = jp[:, 1:] - jp[:, :-1], jt[:, 1:] - jt[:, :-1]
-    out["vel"] = cfg.w_vel * mse(vp, vt) / cfg.vel_unit**2
-    out["acc"] = cfg.w_acc * mse(vp[:, 1:] - vp[:, :-1], vt[:, 1:] - vt[:, :-1]) / cfg.acc_unit**2
-    contact = prior.denormalize(x0)[:, :-1, SLICES["contact"]] > 0.5  # (B, F-1, 4)
-    feet = list(FOOT_JOINTS)
-    foot_vel = vp[:, :, feet]  # (B, F-1, 4, 3)
-    out["foot"] = cfg.w_foot * weighted(foot_vel.square().sum(-1) * contact, w_geo) / cfg.vel_unit**2
-    if cfg.w_foot_y > 0:
-        out["foot_y"] = cfg.w_foot_y * mse(jp[..., feet, 1], jt[..., feet, 1]) / cfg.vel_unit**2
+    terms, _ = joint_terms(prior, pred, x0, cfg, cfg, w_geo)
+    out.update(terms)
     out["total"] = sum(out.values())
     return out
+
+
+def weighted(x: torch.Tensor, weight: torch.Tensor | None) -> torch.Tensor:
+    """The mean over samples of x's per-sample means (B, ...), each weighed by weight (B,) (None: 1)."""
+    per_sample = x.flatten(1).mean(1)
+    return (per_sample if weight is None else per_sample * weight).mean()
+
+
+def joint_terms(prior: Prior, pred: torch.Tensor, target: torch.Tensor, weights, units,
+                weight: torch.Tensor | None = None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    """The geometric loss terms between normalised features pred and target (B, F, 263): joint positions,
+    velocities, accelerations, the feet's speed where target marks contact and (w_foot_y > 0) their
+    height, each an MSE in its unit (`weights`: w_* fields, `units`: *_unit fields, as TrainConfig),
+    per sample weighed by weight (B,). Also returns pred's joint velocities (B, F-1, 22, 3)."""
+    def mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        return weighted((a - b).square(), weight)
+
+    jp, jt = prior.to_joints(pred), prior.to_joints(target)  # (B, F, 22, 3)
+    vp, vt = jp[:, 1:] - jp[:, :-1], jt[:, 1:] - jt[:, :-1]
+    out = {"pos": weights.w_pos * mse(jp, jt) / units.pos_unit**2,
+           "vel": weights.w_vel * mse(vp, vt) / units.vel_unit**2,
+           "acc": weights.w_acc * mse(vp[:, 1:] - vp[:, :-1], vt[:, 1:] - vt[:, :-1]) / units.acc_unit**2}
+    contact = prior.denormalize(target)[:, :-1, SLICES["contact"]] > 0.5  # (B, F-1, 4)
+    feet = list(FOOT_JOINTS)
+    out["foot"] = weights.w_foot * weighted(vp[:, :, feet].square().sum(-1) * contact, weight) / units.vel_unit**2
+    if weights.w_foot_y > 0:
+        out["foot_y"] = weights.w_foot_y * mse(jp[..., feet, 1], jt[..., feet, 1]) / units.vel_unit**2
+    return out, vp
 
 
 def snr_weights(t: torch.Tensor, gamma: float, floor: float = 0.0) -> torch.Tensor:
