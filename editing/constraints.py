@@ -187,7 +187,12 @@ def drag(joint: int, frame: int, to: tuple[float, float, float], hold: tuple[int
     first, last = hold if hold is not None else (frame, frame)
     if not first <= frame <= last:
         raise EditError(f"hold {hold} must contain the dragged frame {frame}")
-    return _make(f"drag:{JOINT_NAMES[joint]}@{frame}", "drag", joint=joint, frame=frame, to=to, hold=(first, last))
+    return _make(drag_id(joint, frame), "drag", joint=joint, frame=frame, to=to, hold=(first, last))
+
+
+def drag_id(joint: int, frame: int) -> str:
+    """The id of the drag of joint (index) at frame: drags of it again change that constraint."""
+    return f"drag:{JOINT_NAMES[joint]}@{frame}"
 
 
 def pin(joint: int, hold: tuple[int, int], joints: np.ndarray) -> Constraint:

@@ -285,7 +285,7 @@ class Document(WholeMotionCommands):
         if self.history.current is None:
             return
         self._enter(None)
-        self.gesture = cons.drag(joint, frame, (0.0, 0.0, 0.0), hold).id
+        self.gesture = cons.drag(joint, frame, (0.0, 0.0, 0.0), hold).id  # also checks hold
         if self.active is not None:
             return
         motion, z, current, settings = self._working()

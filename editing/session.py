@@ -232,7 +232,7 @@ class Session(TakeCommands, TaskCommands, FileCommands):
         if self._take is not None:  # a take's windows commit their drags when they settle
             return
         j = joint_index(joint)
-        cid = cons.drag(j, int(frame), (0.0, 0.0, 0.0), None).id
+        cid = cons.drag_id(j, int(frame))
         self._submit("edit", f"release {cons.JOINT_NAMES[j]}", lambda e: self._doc.release(e, cid), key=cid)
 
     def grab(self, joint: str | int, frame: int, hold: tuple[int, int] | None = None) -> None:
