@@ -30,6 +30,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from dno.motion.decimal_text import parse_fixed_decimals
+
 _AXES = "XYZ"
 _CHANNELS = {f"{a}{kind}" for a in _AXES for kind in ("position", "rotation")}
 _FIX = "fix the file, or re-export it from your DCC tool"
@@ -259,8 +261,8 @@ def _next_line(lines: Sequence[str], start: int) -> int:
 def _parse_motion(lines: Sequence[str], motion: int, width: int, body: str,
                   source: str) -> tuple[float, np.ndarray, int]:
     """Frames:, Frame Time: (in `lines`, after the MOTION line) and the (F, width) value rows of `body`,
-    the text after the Frame Time line. The rows are parsed in one numpy call; only a failed parse
-    splits them into lines to say which one is wrong."""
+    the text after the Frame Time line. The rows are parsed in one pass (dno.motion.decimal_text, else
+    numpy's float parse); only a failed parse splits them into lines to say which one is wrong."""
     i_frames = _next_line(lines, motion + 1)
     i_time = _next_line(lines, i_frames + 1)
     frames = _header_value(lines[i_frames] if i_frames < len(lines) else "", "Frames", i_frames + 1, source)
@@ -273,12 +275,14 @@ def _parse_motion(lines: Sequence[str], motion: int, width: int, body: str,
         raise BvhError(f"{source}:{first}: the file has no motion rows (zero frames); export at least one frame")
     if width == 0:
         raise BvhError(f"{source}:{first}: no joint has CHANNELS, so the motion rows say nothing; {_FIX}")
-    try:
-        with warnings.catch_warnings():  # numpy warns (DeprecationWarning) where a token is not a number
-            warnings.simplefilter("error", DeprecationWarning)
-            flat = np.fromstring(body, dtype=np.float64, sep=" ")
-    except (DeprecationWarning, ValueError):
-        raise _locate_bad_row(body.splitlines(), first, width, source) from None
+    flat = parse_fixed_decimals(body)  # the usual %.Nf rows, fast; anything else the general way below
+    if flat is None:
+        try:
+            with warnings.catch_warnings():  # numpy warns (DeprecationWarning) where a token is not a number
+                warnings.simplefilter("error", DeprecationWarning)
+                flat = np.fromstring(body, dtype=np.float64, sep=" ")
+        except (DeprecationWarning, ValueError):
+            raise _locate_bad_row(body.splitlines(), first, width, source) from None
     ends = _end_rows(body)
     if flat.size % width or any(len(row.split()) != width for row in ends):  # uneven rows that sum right: ends
         raise _locate_bad_row(body.splitlines(), first, width, source)
