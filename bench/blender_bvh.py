@@ -2,10 +2,12 @@
 or re-export a BVH through Blender's exporter. Used by bench.takes and tests/test_take_blender.py.
 
     blender -b --factory-startup --python bench/blender_bvh.py -- heads OUT.json IN.bvh [IN2.bvh ...]
-    blender -b --factory-startup --python bench/blender_bvh.py -- export IN.bvh OUT.bvh
+    blender -b --factory-startup --python bench/blender_bvh.py -- export IN.bvh OUT.bvh [IN2.bvh OUT2.bvh ...]
 
 heads: for each file, every pose bone's head in world space (Blender units, the importer's Y-up →
 Z-up conversion applied) on every frame: {"files": [{"names": [...], "heads": [[[x, y, z], ...], ...]}]}.
+export: each IN imported (the scene taking its frame rate and range) and written by Blender's own BVH
+exporter to its OUT (Blender's Z-up world, the file's units).
 Debian's Blender 3.4 importer opens files with mode 'rU', which Python 3.11 refuses, so `open` is
 patched in io_anim_bvh.import_bvh before the importer runs.
 """
@@ -60,10 +62,11 @@ def main():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     if args[0] == "heads":
         heads(args[1], args[2:])
-    elif args[0] == "export":
-        export(args[1], args[2])
+    elif args[0] == "export" and len(args) >= 3 and len(args) % 2 == 1:
+        for src, dst in zip(args[1::2], args[2::2], strict=True):
+            export(src, dst)
     else:
-        raise SystemExit(f"unknown command {args[0]!r}: heads OUT.json IN.bvh ... | export IN.bvh OUT.bvh")
+        raise SystemExit(f"cannot run {args!r}: give heads OUT.json IN.bvh ... | export IN.bvh OUT.bvh [IN2 OUT2 ...]")
 
 
 main()

@@ -15,6 +15,7 @@ from tests.rigs import write_rig
 
 BLENDER = shutil.which("blender")
 SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "blender_bvh.py"
+MOCAP = Path(__file__).resolve().parents[2] / "shared" / "mocap"
 pytestmark = pytest.mark.skipif(BLENDER is None, reason="Blender is not installed (apt-get install blender)")
 
 
@@ -39,3 +40,25 @@ def test_a_file_from_blenders_exporter_reads_as_the_same_motion(tmp_path) -> Non
     assert theirs.names == ours.names and theirs.unit == "cm"
     assert take_view(theirs).up[1, 2] == pytest.approx(1.0)  # Blender writes Z up: +Z is taken onto +Y
     np.testing.assert_allclose(take_joints(theirs), take_joints(ours), atol=1e-4)
+
+
+def test_an_edited_take_in_blender_is_the_source_outside_its_windows_and_on_target_inside(tmp_path,
+                                                                                          tiny_prior_file) -> None:
+    """A real iClone CMU take (60 fps, CC_Base_* rig, fingers) dragged through the session, exported onto its
+    own rig; Blender imports the source and the exports (bench.takes' blender_edit check)."""
+    from bench.take_blender import check_edit_in_blender
+    from bench.take_drags import measure_source_rig
+
+    source = MOCAP / "cmu" / "005_10.bvh.gz"  # 409 frames (6.8 s): several of the tiny prior's 64-frame windows
+    if not source.is_file():
+        pytest.skip(f"{source} not found (the shared mocap folder beside the repo)")
+    rig = measure_source_rig(str(source), str(tmp_path), str(tiny_prior_file), (0.08, 0.06, 0.05))
+    assert rig["objective_reader_cm"] <= 2.0 and rig["roundtrip_reader_mm"] < 1e-6
+    edit = rig.pop("edit")
+    assert edit["drags"][0]["bone"] == "CC_Base_R_Hand" and 0 < len(edit["outside"]) < rig["native_frames"]
+    checked = check_edit_in_blender(BLENDER, *(Path(p) for p in rig["files"]), edit, tmp_path)
+    assert checked["frames"] == rig["native_frames"] and checked["bones"] == rig["bones"]
+    assert checked["roundtrip_mm"] < 1e-6  # every bone, every frame: the source's values, as Blender reads them
+    assert checked["outside_max_mm"] < 1e-6  # outside the edit's windows: the source's own frames
+    assert checked["changed_max_mm"] > 50.0  # inside them the hand moved (the drag is 11 cm)
+    assert checked["objective_cm"] <= 2.0  # and Blender's hand bone is at the drag's target
