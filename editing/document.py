@@ -22,13 +22,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from dno.optim.run import Problem, Run, prefetch
+from dno.optim.run import Interrupted, Problem, Run, prefetch
 from editing import constraints as cons
 from editing import drags, problems
 from editing.constraints import Constraint, find
 from editing.history import Alternative, Entry, History, latent_array
 from editing.motion import EditConfig, EditError, Motion, Settings
 from editing.problems import EditPlan, decode, refused, upsert
+from editing.release import ReleaseCommands
 from editing.snapshot import Event, Snapshot
 from editing.whole_motion import TaskSeries, WholeMotionCommands
 
@@ -54,11 +55,11 @@ class Active:
     started: float = field(default_factory=time.perf_counter)
     goal: np.ndarray | None = None  # an import's joints (F, 22, 3): what the fit's detail offsets restore
     series: TaskSeries | None = None  # a task run for several seeds, one run after another
-    released: bool = False  # the mouse let go of this drag: commit after its next good step
 
 
-class Document(WholeMotionCommands):
-    """History, motion, active run, prefetch and gesture; its methods are the commands (also editing.whole_motion)."""
+class Document(WholeMotionCommands, ReleaseCommands):
+    """History, motion, active run, prefetch and gesture; its methods are the commands (also editing.whole_motion,
+    editing.release)."""
 
     def __init__(self, prior, history: History, publish: Callable[[Event], None], after_change: Callable[[], None]):
         self.prior, self.history = prior, history
@@ -131,7 +132,7 @@ class Document(WholeMotionCommands):
     def drop(self, epoch: int) -> None:
         """Abandon the active run if it was started before a cancel (epoch changed)."""
         if self.active is not None and self.active.epoch != epoch:
-            label, self.active = self.active.label, None
+            label, self.active, self.hurried = self.active.label, None, None
             self._publish(Event("cancel", self.snapshot(), f"cancelled {label}"))
 
     def step(self, epoch: int, cancelled: Callable[[], bool]) -> None:
@@ -141,12 +142,15 @@ class Document(WholeMotionCommands):
         if reason and not cancelled():
             self._finish(reason)
             return
-        with refused():
-            progress = a.run.step()
+        try:  # a release or a cancel abandons the step in flight: the run stays as it was
+            with refused():
+                progress = a.run.step(lambda: self.hurried is a or cancelled())
+        except Interrupted:
+            return
         # a drag shows its kinematic pose of the run's result; a reverted step keeps the last finite motion
         a.preview = drags.drag_preview(a.plan, a.run.preview) or a.run.preview or a.preview
-        self._publish(Event("step", self.snapshot(a.preview, progress)))
-        reason = a.run.reason or ("released" if a.released and a.run.last else "")
+        self._publish(Event("step", replace(self.snapshot(a.preview, progress), result=a.run.preview)))
+        reason = a.run.reason
         if reason and not cancelled():
             self._finish(reason)
 
@@ -191,7 +195,7 @@ class Document(WholeMotionCommands):
     def _finish(self, reason: str) -> None:
         """Commit the active run's newest shown latent as one entry."""
         a, self.active = self.active, None
-        if a.run.last is None and a.run.steps > 0 and reason != "superseded":
+        if a.run.last is None and a.run.steps > 0 and reason not in ("superseded", "released"):
             raise EditError(f"{a.label}: every optimisation step gave a non-finite motion, so nothing was "
                             f"changed; move the target closer or undo the last edits")
         info = {**a.info, "reason": reason, "steps": a.run.steps, "seconds": round(time.perf_counter() - a.started, 4)}
@@ -268,15 +272,6 @@ class Document(WholeMotionCommands):
         self.active.info.update(drags.reach_info(c, note))
         self.active.run.adopt(self.prefetched)
         self.prefetched = None
-
-    def release(self, epoch: int, key: str) -> None:
-        """The mouse let go of drag `key`: a kinematic drag commits after its next good step (its pose is shown)."""
-        self._enter(key)
-        a = self.active
-        if a is not None and a.kind == "edit" and a.key == key and a.settings.edit.kinematic:
-            a.released = True
-            if a.run.last:  # the newest target has a step already
-                self._finish("released")
 
     def grab(self, epoch: int, joint: int, frame: int, hold: tuple[int, int] | None, edit: EditConfig) -> None:
         """A handle was grabbed: open a gesture (its drags commit as one history entry) and compute the

@@ -222,18 +222,20 @@ class Session(TakeCommands, TaskCommands, FileCommands):
             self._snap = self._with_drag(self._snap)
 
     def _with_drag(self, snap: Snapshot) -> Snapshot:
-        """snap with the newest drag's pose as its preview (lock held; as it is without one)."""
-        shown = drags.shown_drag(snap.motion, snap.preview, self._dragging, self._settings.edit)
+        """snap with the newest drag's pose as its preview (lock held; as it is without one): the run's
+        newest result with the limb at the newest target, which is what a release commits."""
+        shown = drags.shown_drag(snap.motion, snap.result, self._dragging, self._settings.edit)
         return replace(snap, preview=shown or snap.preview, version=next(self._stamps))
 
     def release(self, joint: str | int, frame: int) -> None:
-        """Mouse-up after dragging `joint` at `frame`: the drag commits as soon as the step in flight ends
-        (a kinematic drag shows its final pose already), not `settle_s` later."""
+        """Mouse-up after dragging `joint` at `frame`: a kinematic drag commits the pose shown for its final
+        target at once (editing.release), its step in flight abandoned; not `settle_s` later."""
         if self._take is not None:  # a take's windows commit their drags when they settle
             return
         j = joint_index(joint)
         cid = cons.drag_id(j, int(frame))
         self._submit("edit", f"release {cons.JOINT_NAMES[j]}", lambda e: self._doc.release(e, cid), key=cid)
+        self._doc.hurry(cid)
 
     def grab(self, joint: str | int, frame: int, hold: tuple[int, int] | None = None) -> None:
         """Mouse-down on a handle: the drags of `joint` at `frame` that follow are one gesture (they commit

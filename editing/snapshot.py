@@ -35,6 +35,7 @@ class Snapshot:
     alternatives: tuple[str, ...] = ()  # labels of the current entry's alternatives (a task run for several seeds)
     chosen: int = 0  # the alternative the current entry shows
     seed_of: tuple[int, int] | None = None  # (k, n): the running task is on its k-th seed of n
+    result: Motion | None = None  # the running edit's newest decoded motion (a drag's preview is shaped from it)
 
     @property
     def shown(self) -> Motion | None:

@@ -11,12 +11,14 @@ steps where normalised-gradient DNO takes tens or hundreds. J comes from one for
 backward passes; Broyden's rank-one updates keep it usable along the path without recomputing it,
 and `reach_limited` keeps each step inside the region where the chain is close to linear.
 `solve_points` runs such steps after (or instead of) DNO; dno.optim.run.Run streams them.
+A `stop()` callable abandons a step in flight between Jacobian rows and candidate decodes
+(`Interrupted`), so an editor's worker is free again within one backward pass.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +26,18 @@ import torch
 
 BACKTRACK = (1.0, 0.5, 0.25)  # fractions of a Gauss-Newton step tried, longest first
 _POOLS: dict[int, ThreadPoolExecutor] = {}
+Stop = Callable[[], bool] | None  # true: abandon the step in flight (None: never)
+
+
+class Interrupted(Exception):
+    """A Jacobian or Gauss-Newton step abandoned because its `stop()` said so; nothing it would have
+    returned exists, so the caller's latent, residuals and Jacobian are as they were before it."""
+
+
+def check(stop: Stop) -> None:
+    """Raise Interrupted when stop() is true."""
+    if stop is not None and stop():
+        raise Interrupted("the step in flight was abandoned: its stop() said so")
 
 
 def _pool(threads: int) -> ThreadPoolExecutor:
@@ -55,25 +69,40 @@ class Residuals:
 
 
 def jacobian(joints_of: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, res: Residuals,
-             mask: torch.Tensor | None = None, threads: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+             mask: torch.Tensor | None = None, threads: int = 1,
+             stop: Stop = None) -> tuple[torch.Tensor, torch.Tensor]:
     """(J (R, F·D) float64, residuals (R,) float64) at z (1, F, D); mask (1, F, 1) zeroes the columns
     of latent frames the step may not change. threads > 1 computes rows on that many threads (the same
-    values: each row is its own backward pass)."""
+    values: each row is its own backward pass). stop() is asked before every row (Interrupted)."""
     n = len(res)
     zz = z.detach().clone().requires_grad_(True)
     with torch.enable_grad():
         r = res.of(joints_of(zz))[0]  # (R,)
+
+        def row(i: int) -> torch.Tensor:
+            check(stop)
+            # the graph is kept for every row on threads, as concurrent backward passes over one graph need
+            return torch.autograd.grad(r[i], zz, retain_graph=threads > 1 or i + 1 < n)[0]
+
         # one backward per row through the kept graph: on a CPU this beats R stacked copies of z
-        # (measured: 9 rows ≈ 1 forward + 9 backwards ≈ 0.6x the stacked batch) and torch.func.vmap;
-        # the graph is kept for every row, as concurrent backward passes over one graph need
-        if threads > 1 and n > 1:
-            rows = list(_pool(threads).map(lambda i: torch.autograd.grad(r[i], zz, retain_graph=True)[0], range(n)))
-        else:
-            rows = [torch.autograd.grad(r[i], zz, retain_graph=i + 1 < n)[0] for i in range(n)]
+        # (measured: 9 rows ≈ 1 forward + 9 backwards ≈ 0.6x the stacked batch) and torch.func.vmap
+        rows = _on_pool(row, n, threads) if threads > 1 and n > 1 else [row(i) for i in range(n)]
     jac = torch.cat(rows)  # (R, F, D)
     if mask is not None:
         jac = jac * mask
     return jac.flatten(1).double(), r.detach().double()
+
+
+def _on_pool(row: Callable[[int], torch.Tensor], n: int, threads: int) -> list[torch.Tensor]:
+    """row(0..n-1) on the pool of `threads`; when one raises (Interrupted), the rows not started are
+    cancelled, so an abandoned Jacobian leaves no backward passes queued behind it."""
+    futures: list[Future] = [_pool(threads).submit(row, i) for i in range(n)]
+    try:
+        return [f.result() for f in futures]
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        raise
 
 
 def lm_step(J: torch.Tensor, r: torch.Tensor, z_norm: float, damping: float = 1e-3,
@@ -155,19 +184,20 @@ def gn_step(joints_of: Callable[[torch.Tensor], torch.Tensor],
             evaluate: Callable[[torch.Tensor], tuple[torch.Tensor, bool, object]],
             z: torch.Tensor, r: torch.Tensor | None, jac: torch.Tensor | None, rows: Residuals,
             reach: float = 0.10, damping: float = 1e-3, mask: torch.Tensor | None = None,
-            threads: int = 1) -> Step:
+            threads: int = 1, stop: Stop = None) -> Step:
     """One Gauss-Newton step from latent z (1, F, D) with residuals r: a chord step on `jac` (kept
     current by Broyden updates) and, when that does not lower ‖r‖ or there is no `jac`, a step on a
     fresh Jacobian (rows on `threads` threads); each tries the BACKTRACK fractions. evaluate(z_new) →
     (residuals, finite, payload) decodes a candidate. A step is accepted only if it is finite and
-    lowers ‖r‖."""
+    lowers ‖r‖. stop() is asked before every Jacobian row and every candidate (Interrupted)."""
     payload, jacobians = None, 0
     for fresh in (jac is None, True):  # a failed chord step retries at once with a fresh Jacobian
         if fresh:
-            jac, r = jacobian(joints_of, z, rows, mask, threads)
+            jac, r = jacobian(joints_of, z, rows, mask, threads, stop)
             jacobians += 1
         d = lm_step(jac, reach_limited(r, rows, reach), float(z.norm()), damping).view_as(z).to(z.dtype)
         for alpha in BACKTRACK:
+            check(stop)
             z_new = z + alpha * d
             r_new, finite, payload = evaluate(z_new)
             if finite and float(r_new.norm()) < float(r.norm()):

@@ -17,7 +17,7 @@ import torch
 from dno.motion.motion import Motion
 from dno.motion.representation import joints_to_features
 from dno.optim.criteria import Criterion
-from dno.optim.gauss_newton import Residuals, gn_step, jacobian, same_rows
+from dno.optim.gauss_newton import Interrupted, Residuals, Stop, check, gn_step, jacobian, same_rows
 from dno.optim.optimize import DNO, DNOConfig, StepInfo
 from dno.prior.diffusion import ddim_sample, ddim_timesteps
 
@@ -205,16 +205,27 @@ class Run:
         self.polishing = False
         self.targeted = time.perf_counter()  # when the newest target arrived
 
-    def step(self) -> StepProgress:
-        """One Gauss-Newton or DNO step; `preview` shows what it decoded unless that was not finite."""
+    def step(self, stop: Stop = None) -> StepProgress:
+        """One Gauss-Newton or DNO step; `preview` shows what it decoded unless that was not finite.
+        stop() true while it runs abandons it between Jacobian rows, candidate decodes or before a DNO
+        step (dno.optim.gauss_newton.Interrupted is raised): the run is then as it was before the step."""
         if self.left <= 0 and self.polish_left > 0:
             self._start_polish()
+        counters = self.steps, self.left, self.gn_left
+        try:
+            return self._step(stop)
+        except Interrupted:
+            self.steps, self.left, self.gn_left = counters
+            raise
+
+    def _step(self, stop: Stop) -> StepProgress:
         self.steps += 1
         self.left -= 1
         if self.gn_left > 0:
             self.gn_left -= 1
-            info = self._gauss_newton()
+            info = self._gauss_newton(stop)
         else:
+            check(stop)
             z_in = self.dno.z[0].detach().numpy().copy()
             self._jac = None  # z moves without Gauss-Newton: a kept Jacobian would be stale
             info = self.dno.step()  # decodes z_in, then updates z
@@ -251,7 +262,7 @@ class Run:
         self._r = pre.r + torch.as_tensor(pre.residuals.targets - res.targets, dtype=pre.r.dtype)
         return True
 
-    def _gauss_newton(self) -> StepInfo:
+    def _gauss_newton(self, stop: Stop = None) -> StepInfo:
         """A Gauss-Newton step with backtracking, then a plain decode of the new latent (the info shows
         the updated motion; a rejected try is marked reverted, so it is never shown). The Jacobian is
         kept while chord steps keep reducing the residuals; when a fresh one fails too, DNO steps take
@@ -264,7 +275,7 @@ class Run:
 
         step = gn_step(lambda zz: self.prior.to_joints(self.dno.decode(zz)), evaluate, self.dno.z[:1], self._r,
                        self._jac, res, self.problem.gn_reach, self.problem.gn_damping, self.dno.grad_mask,
-                       self.problem.gn_threads)
+                       self.problem.gn_threads, stop)
         if step.accepted:
             self.dno.z, self._r, self._jac = step.z, step.r, step.jac
             self.shown_z, self.last = step.z[0].numpy().copy(), step.payload
