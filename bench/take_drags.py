@@ -83,10 +83,14 @@ def seam_ratio(s) -> float:
     return float(jerk[ramps].mean() / max(jerk[rest].mean(), 1e-12)) if ramps.any() and rest.any() else 1.0
 
 
-def _active_drags(s) -> list[tuple[int, int, np.ndarray]]:
-    """(joint, native frame, target (3,)) of every drag constraint the session holds now."""
-    return [(int(c.get("joint")), int(c.get("frame")), np.asarray(c.get("to"), np.float64))
-            for c in s.snapshot().constraints if c.kind == "drag"]
+Asked = dict[tuple[int, int], np.ndarray]  # (joint index, native frame the user dragged at) → its last target (3,)
+
+
+def _moved_constraints(s, asked: Asked) -> int:
+    """How many of the drags asked for sit at another frame among the session's drag constraints (a take's
+    drag is met on the prior's 20 fps grid and shown there, in the file's frames)."""
+    held = {(int(c.get("joint")), int(c.get("frame"))) for c in s.snapshot().constraints if c.kind == "drag"}
+    return len(set(asked) - held)
 
 
 def _target(s, joint: str, frame: int, rng: np.random.Generator) -> np.ndarray:
@@ -97,8 +101,9 @@ def _target(s, joint: str, frame: int, rng: np.random.Generator) -> np.ndarray:
 
 def _drag_places(s, places: int, rng: np.random.Generator) -> dict:
     """At each of `places` random frames: the right wrist (a region not yet fitted, usually), the right
-    wrist again at the same frame to a new target, the left wrist FOLLOW_S later: times and errors."""
-    fresh, fitted, errors = [], [], []
+    wrist again at the same frame to a new target, the left wrist FOLLOW_S later: times, the dragged
+    joint's distance from its target at the dragged frame right after each drag, and the drags asked."""
+    fresh, fitted, errors, asked = [], [], [], {}
     margin = int(5 * s.rig.fps)
     follow = int(round(FOLLOW_S * s.rig.fps))
     for f in rng.integers(margin, s.motion.frames - margin - follow, places):
@@ -108,21 +113,25 @@ def _drag_places(s, places: int, rng: np.random.Generator) -> dict:
             seconds = timed_drag(s, joint, frame, to)
             (fresh if len(s._doc.windows) > windows else fitted).append(seconds)
             errors.append(float(np.linalg.norm(s.motion.joints[frame, s.rig.index(joint)] - to)))
-    return {"fresh": fresh, "fitted": fitted, "errors": errors}
+            asked[(s.rig.index(joint), frame)] = to
+    return {"fresh": fresh, "fitted": fitted, "errors": errors, "asked": asked}
 
 
-def _in_file(s, path: Path) -> tuple[float, float]:
-    """The exported file read back by our reader, at the dragged frames: (largest distance of a dragged
-    joint from its target, largest distance of it from the session's shown joint), metres."""
+def _misses(joints: np.ndarray, asked: Asked) -> float:
+    """The largest distance of a dragged joint in joints (F, 22, 3) from its target at its dragged frame, m."""
+    return max((float(np.linalg.norm(joints[f, j] - to)) for (j, f), to in asked.items()), default=0.0)
+
+
+def _gaps(a: np.ndarray, b: np.ndarray, asked: Asked) -> float:
+    """The largest distance between the dragged joints of a and b (F, 22, 3) at their dragged frames, m."""
+    return max((float(np.linalg.norm(a[f, j] - b[f, j])) for j, f in asked), default=0.0)
+
+
+def _exported_joints(path: Path, fps: float) -> np.ndarray:
+    """The exported file read back by our reader: its t2m joints (F, 22, 3) at the file's rate."""
     from dno.motion.take import take_joints
 
-    drags = _active_drags(s)
-    if not drags:
-        return 0.0, 0.0
-    exported = take_joints(read_take(path), s.rig.fps)
-    to_target = max(float(np.linalg.norm(exported[f, j] - to)) for j, f, to in drags)
-    to_shown = max(float(np.linalg.norm(exported[f, j] - s.motion.joints[f, j])) for j, f, _ in drags)
-    return to_target, to_shown
+    return take_joints(read_take(path), fps)
 
 
 def measure_long(path: str, out_dir: str, places: int, prior: str | None, seed: int = 0) -> dict:
@@ -133,12 +142,14 @@ def measure_long(path: str, out_dir: str, places: int, prior: str | None, seed: 
     drags = _drag_places(s, places, rng)
     outside = outside_windows(s)
     unchanged = float(np.abs(s.motion.joints[outside] - source[outside]).max()) if len(outside) else 0.0
+    held = _misses(s.motion.joints, drags["asked"])
     export = Path(out_dir) / "long_edited.bvh"
     export_s = timed_export(s, export)
     rss = peak_rss_mb()  # before the checks below read the export back
     rows_in, rows_out = read_take(path).values, read_take(export).values
     rows_changed = float(np.abs(rows_out[outside].astype(np.float64) - rows_in[outside]).max()) if len(outside) else 0.0
-    to_target, to_shown = _in_file(s, export)
+    exported = _exported_joints(export, s.rig.fps)
+    to_target, to_shown = _misses(exported, drags["asked"]), _gaps(exported, s.motion.joints, drags["asked"])
     fitted = drags["fitted"]
     figures = {"file": str(path), "native_frames": s.motion.frames, "fps": s.rig.fps, "prior_load_s": round(prior_s, 2),
                "open_s": round(open_s, 3), "first_edit_s": round(drags["fresh"][0], 3),
@@ -150,7 +161,9 @@ def measure_long(path: str, out_dir: str, places: int, prior: str | None, seed: 
                "windows_fitted": len(s._doc.windows), "unchanged_max_m": unchanged,
                "unchanged_file_rows_max": rows_changed, "seam_jerk_ratio": round(seam_ratio(s), 3),
                "edit_in_source_rig_cm": float(f"{to_target * CM_PER_M:.3g}"),
+               "held_in_session_cm": float(f"{held * CM_PER_M:.3g}"),
                "export_vs_session_cm": float(f"{to_shown * CM_PER_M:.3g}"),
+               "drags_met_at_another_frame": _moved_constraints(s, drags["asked"]),
                "export_s": round(export_s, 3), "peak_rss_mb": rss}
     s.close()
     return figures
@@ -187,14 +200,17 @@ def measure_source_rig(path: str, out_dir: str, prior: str | None, offset: tuple
     export_s = timed_export(s, out / "rig_edited.bvh")
     take = read_take(path)
     view = take_view(take)  # the map and up axis the session guessed the same way (dno.motion.take)
-    to_target, _ = _in_file(s, out / "rig_edited.bvh")
+    asked = {(s.rig.index("right_wrist"), frame): to}
+    to_target = _misses(_exported_joints(out / "rig_edited.bvh", s.rig.fps), asked)
     outside = outside_windows(s)
     drags = [{"bone": str(view.joint_map[s.rig.joint_names[j]]), "frame": f, "to": t.tolist()}
-             for j, f, t in _active_drags(s)]
+             for (j, f), t in asked.items()]
     figures = {"file": str(path), "native_frames": s.motion.frames, "fps": s.rig.fps, "bones": take.num_joints,
                "open_s": round(open_s, 3), "edit_s": round(edit_s, 3), "export_s": round(export_s, 3),
                "roundtrip_reader_mm": _all_joints_mm(Path(path), out / "rig_unedited.bvh"),
-               "objective_reader_cm": float(f"{to_target * CM_PER_M:.3g}"),
+               "objective_reader_cm": float(f"{to_target * CM_PER_M:.3g}"), "frame": frame,
+               "objective_session_cm": float(f"{_misses(s.motion.joints, asked) * CM_PER_M:.3g}"),
+               "drags_met_at_another_frame": _moved_constraints(s, asked),
                "edit": {"up": view.up.tolist(), "metres_per_unit": take.metres_per_unit, "outside": outside.tolist(),
                         "drags": drags},
                "files": [str(path), str(out / "rig_unedited.bvh"), str(out / "rig_edited.bvh")]}

@@ -20,7 +20,10 @@ Keys:
 - drag {median_s, p95_s, objective_cm, max_cm, count}: the long take, drags in windows already fitted
   (the right wrist again at the same frame to a new target, then the left wrist 0.2 s later; at
   --drags random places), timed as first_edit_s; objective_cm is the median distance of the dragged
-  joint from its target on the committed motion the session shows (max_cm the largest), over all drags;
+  joint from its target at the frame it was dragged at, on the committed motion the session shows right
+  after that drag (max_cm the largest), over all drags. long.held_in_session_cm: the same at the end, for
+  every drag's last target (later drags may move earlier ones); long.drags_met_at_another_frame: drags
+  whose constraint the session holds at another frame (a take's drags are met on the prior's 20 fps grid);
 - unchanged_max_m: the largest change of any t2m joint, shown at the file's rate, on the native frames
   no touched window reaches (must be 0); unchanged_file_rows_max: the same frames' channel values in
   the exported file against the source's (file units);
@@ -30,13 +33,14 @@ Keys:
   largest distance of any joint on any frame from the source's, through our reader (the 30 s take and
   the source-rig take: the larger) and through Blender's importer (the source-rig take, every bone);
 - edit_in_source_rig_cm: the long take's export read back by our reader: the largest distance of a
-  dragged joint from its drag's target (every drag constraint the session holds at the end);
+  dragged joint from its drag's last target at the frame it was dragged at (long.export_vs_session_cm:
+  from the joint the session shows there);
 - export_s: the long take, `export_bvh` called → `wait()` returned (the file written);
 - peak_rss_mb: the long take's process (VmHWM after its export, before the checks read the file back);
 - blender_edit {outside_max_mm, objective_cm, ...}: the source-rig take, its right wrist dragged 11 cm
   at its middle frame, exported; Blender imports the source and the export: the largest bone-head
   difference on the frames outside the edit's windows (0 to the file's precision), and the dragged
-  bone's head from its target (bench.take_blender). null without Blender.
+  bone's head from its target at the dragged frame (bench.take_blender). null without Blender.
 Details per take under take_30s, long, source_rig; the machine's load before and after.
 """
 
