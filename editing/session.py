@@ -39,14 +39,13 @@ from editing.rig import Rig, rig_of
 from editing.session_files import FileCommands
 from editing.session_tasks import TaskCommands
 from editing.snapshot import Event, Snapshot
-from editing.take_document import TakeDocument
 from editing.take_project import file_hash, is_take_project
 from editing.take_session import TakeCommands
 from editing.worker import Command, Gate, Worker
 
 log = logging.getLogger(__name__)
 Listener = Callable[[Event], None]
-DECODING_FIELDS = ("ddim_steps", "content", "style", "guidance")  # the Settings fields `configure` changes
+DECODING_FIELDS = ("ddim_steps", "content", "style", "guidance", "student")  # the Settings fields `configure` changes
 EDIT_FIELDS = tuple(f.name for f in fields(EditConfig))
 
 
@@ -79,8 +78,7 @@ class Session(TakeCommands, TaskCommands, FileCommands):
         self._store = ProjectStore(self.prior, self.history, autosave)
         self._take = take  # (Take, TakeView) of a long take (Session.open), edited window by window
         self._doc = Document(self.prior, self.history, self._publish, self._store.autosave) if take is None \
-            else TakeDocument(self.prior, *take, self._publish, lambda: self._settings,
-                              lambda: self._store.autosave(self._doc))
+            else self._take_document(take)
         if take is not None:
             self._publish(Event("restore", self._doc.snapshot(), f"opened {take[0].source}"))
         self._worker = Worker(self._doc, gate, threads)
@@ -330,12 +328,15 @@ class Session(TakeCommands, TaskCommands, FileCommands):
 
     def configure(self, **changes) -> None:
         """Change settings of the commands issued from now on: EditConfig fields (lr, max_steps, tol_cm,
-        ...) and the decoding fields ddim_steps, content, style, guidance."""
+        ...) and the decoding fields ddim_steps, content, style, guidance, student (when the prior has one)."""
         unknown = sorted(set(changes) - set(DECODING_FIELDS) - set(EDIT_FIELDS))
         if unknown:
             raise EditError(f"unknown setting {', '.join(unknown)}; configure takes {', '.join(DECODING_FIELDS)} "
                             f"and the EditConfig fields {', '.join(EDIT_FIELDS)}")
         top = {k: v for k, v in changes.items() if k in DECODING_FIELDS}
+        if top.get("student") and not self.rig.student:
+            raise EditError("this prior carries no one-call student; load a prior file written by "
+                            "`python -m dno.prior.distill --export`, or attach one (dno.prior.distill.attach_student)")
         edit = {k: v for k, v in changes.items() if k not in DECODING_FIELDS}
         self._settings = replace(self._settings, **top).with_edit(**edit)
 

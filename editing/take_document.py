@@ -47,10 +47,12 @@ class TakeDocument:
 
     def __init__(self, prior, take: Take, view: TakeView, publish: Callable[[Event], None],
                  settings: Callable[[], Settings], after_change: Callable[[], None] = lambda: None,
-                 window_frames: int | None = None, ramp: int = RAMP_FRAMES):
+                 window_frames: int | None = None, ramp: int = RAMP_FRAMES,
+                 cancelled: Callable[[int], bool] = lambda epoch: False):
         self.prior, self.take, self.view = prior, take, view
         self._publish, self._settings = publish, settings  # settings(): the session's, for a window's fit
         self._after_change = after_change  # after every edit, undo and redo (the autosave)
+        self._cancelled = cancelled  # cancelled(epoch): a cancel came since `epoch` (the worker's)
         self.native_fps = snap_fps(take.fps)
         self.ratio = self.native_fps / FPS  # native frames per 20 fps frame
         self.native_source = take_joints(take, self.native_fps, view=view)  # (F, 22, 3) at the file's rate
@@ -203,8 +205,9 @@ class TakeDocument:
         if event.kind in ("commit", "restore"):
             self._after_change()
 
-    def window(self, epoch: int, frames: list[int], settings: Settings) -> Window:
-        """The window an edit of take frames `frames` goes to, fitted (on first touch) and made active."""
+    def window(self, epoch: int, frames: list[int], settings: Settings) -> Window | None:
+        """The window an edit of take frames `frames` goes to, fitted (on first touch) and made active;
+        None when a cancel interrupted its fit (the edit is dropped, as a cancel drops queued commands)."""
         if not frames:
             raise EditError("the edit reaches no frame of the take; place it over the motion")
         try:
@@ -213,7 +216,10 @@ class TakeDocument:
             raise EditError(str(e)) from None
         self._switch(self.windows.get(k))
         if k not in self.windows:
-            self.windows[k] = self._fit(epoch, k, settings)
+            fitted = self._fit(epoch, k, settings)
+            if fitted is None:
+                return None
+            self.windows[k] = fitted
         self.active = self.windows[k]
         return self.active
 
@@ -229,7 +235,9 @@ class TakeDocument:
         w.doc = Document(self.prior, History(WINDOW_HISTORY_BYTES), lambda ev: self._on_window(w, ev), lambda: None)
         return w
 
-    def _fit(self, epoch: int, k: int, settings: Settings) -> Window:
+    def _fit(self, epoch: int, k: int, settings: Settings) -> Window | None:
+        """Window k fitted to the current motion (inversion, then DNO steps, each after a check for a
+        cancel), or None when a cancel came meanwhile (nothing of it is kept)."""
         start, stop = self.grid[k]
         current = self.motion.joints[start:stop]
         placement = Placement.canonical(current)
@@ -239,10 +247,13 @@ class TakeDocument:
         settings = settings.with_edit(fit_steps=min(settings.edit.fit_steps, WINDOW_FIT_STEPS))
         try:
             w.doc.import_joints(epoch, goal, f"fit frames {start}-{stop - 1}", settings)
-            while w.doc.has_work():
-                w.doc.step(epoch, lambda: False)
+            while w.doc.has_work() and not self._cancelled(epoch):
+                w.doc.step(epoch, lambda: self._cancelled(epoch))
         finally:
             self.active = None
+        if self._cancelled(epoch):
+            self._publish(Event("cancel", self.snapshot(), f"cancelled fit frames {start}-{stop - 1}"))
+            return None
         errors = w.doc.take_errors()
         if errors or w.doc.motion is None:
             raise EditError(f"frames {start}-{stop - 1} of the take could not be fitted: "
@@ -275,15 +286,17 @@ class TakeDocument:
         c.terms(self.native_frames)  # validates before anything changes
         frames = sorted({self.to20(f) for f in c.edited_frames(self.shown.joints)})
         w = self.window(epoch, frames, replace(self._settings(), edit=edit))
-        w.doc.upsert(epoch, key, label, self._local(w, c), run, edit)
+        if w is not None:
+            w.doc.upsert(epoch, key, label, self._local(w, c), run, edit)
 
     def grab(self, epoch: int, joint: int, frame: int, hold: tuple[int, int] | None, edit: EditConfig) -> None:
         """Mouse-down: fit the window under native `frame` now if it has no latent yet, and prepare the drag."""
         frame, hold = self.to20(frame), None if hold is None else (self.to20(hold[0]), self.to20(hold[1]))
         frames = list(range(hold[0], hold[1] + 1)) if hold is not None else [frame]
         w = self.window(epoch, frames, replace(self._settings(), edit=edit))
-        local_hold = None if hold is None else (hold[0] - w.start, hold[1] - w.start)
-        w.doc.grab(epoch, joint, frame - w.start, local_hold, edit)
+        if w is not None:
+            local_hold = None if hold is None else (hold[0] - w.start, hold[1] - w.start)
+            w.doc.grab(epoch, joint, frame - w.start, local_hold, edit)
 
     def remove(self, epoch: int, cid: str) -> None:
         w = self._owner(cid)

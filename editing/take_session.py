@@ -44,10 +44,16 @@ class TakeCommands:
         self._worker.use(document)
         self._publish(Event("restore", document.snapshot(), "opened"))
 
+    def _take_document(self, take: tuple) -> TakeDocument:
+        """A document on take (Take, TakeView) for this session: its settings, autosave, and cancel (a
+        window's fit stops at a cancel: the worker's epoch moved on)."""
+        return TakeDocument(self.prior, *take, self._publish, lambda: self._settings,
+                            lambda: self._store.autosave(self._doc),
+                            cancelled=lambda epoch: self._worker.epoch != epoch)
+
     def _use_take(self, take: tuple, path: Path, digest: str) -> None:
         self._store.take_file = (path.resolve(), digest)
-        self._use(TakeDocument(self.prior, *take, self._publish, lambda: self._settings,
-                               lambda: self._store.autosave(self._doc)), take)
+        self._use(self._take_document(take), take)
 
     def _use_clip(self) -> None:
         if self._take is not None:

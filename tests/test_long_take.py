@@ -118,6 +118,27 @@ def test_an_edit_changes_only_its_window_and_blends_in(take_session):
     assert "features" not in vars(shown) and "features" not in vars(s.motion)  # never the whole take's (slow)
 
 
+def test_a_cancel_stops_a_windows_fit_and_keeps_nothing_of_it(take_session):
+    s = take_session
+    before = s.motion.joints.copy()
+    kinds: list[str] = []
+
+    def cancel_at_the_fits_first_step(event) -> None:
+        kinds.append(event.kind)
+        if event.kind == "step" and "cancel" not in kinds:
+            s.cancel()
+
+    remove = s.add_listener(cancel_at_the_fits_first_step)
+    frame = s.motion.frames // 2
+    s.drag("right_wrist", frame, tuple(before[frame, WRIST] + [0.0, 0.2, 0.0]))
+    s.wait()
+    remove()
+    assert "cancel" in kinds and "commit" not in kinds and not s._doc.windows  # the fit stopped, nothing kept
+    assert np.array_equal(s.motion.joints, before) and s.snapshot().error is None
+    _drag(s, frame)  # the next edit there fits the window again and commits
+    assert len(s._doc.windows) == 1 and np.abs(s.motion.joints[frame] - before[frame]).max() > 0.01
+
+
 def test_undo_redo_walk_the_edits_of_every_window(take_session):
     s = take_session
     source = s.motion.joints.copy()

@@ -211,9 +211,9 @@ class DNO:
         m = torch.as_tensor(np.asarray(mask, np.float32))
         if m.dim() == 1:
             m = m.view(1, -1, 1)
-        try:
-            torch.broadcast_shapes(m.shape, self.z.shape)
-        except RuntimeError as e:
+        try:  # numpy's check: torch.broadcast_shapes imports sympy on its first call (2 s of a first edit)
+            np.broadcast_shapes(tuple(m.shape), tuple(self.z.shape))
+        except ValueError as e:
             raise ValueError(f"grad_mask of shape {tuple(m.shape)} does not broadcast to z {tuple(self.z.shape)}; "
                              f"pass (F,) per latent frame or a tensor broadcastable to (B, F, D)") from e
         self.grad_mask = m
