@@ -227,9 +227,8 @@ class Session(TakeCommands, TaskCommands, FileCommands):
 
     def release(self, joint: str | int, frame: int) -> None:
         """Mouse-up after dragging `joint` at `frame`: a kinematic drag commits the pose shown for its final
-        target at once (editing.release), its step in flight abandoned; not `settle_s` later."""
-        if self._take is not None:  # a take's windows commit their drags when they settle
-            return
+        target at once (editing.release), its step in flight abandoned; not `settle_s` later (a take's
+        drag: in the window it runs in)."""
         j = joint_index(joint)
         cid = cons.drag_id(j, int(frame))
         self._submit("edit", f"release {cons.JOINT_NAMES[j]}", lambda e: self._doc.release(e, cid), key=cid)

@@ -298,6 +298,17 @@ class TakeDocument:
             local_hold = None if hold is None else (hold[0] - w.start, hold[1] - w.start)
             w.doc.grab(epoch, joint, frame - w.start, local_hold, edit)
 
+    def release(self, epoch: int, key: str) -> None:
+        """Mouse-up of drag `key`: the active window's drag commits what is shown (editing.release)."""
+        if self.active is not None:
+            self.active.doc.release(epoch, key)
+
+    def hurry(self, key: str) -> None:
+        """Any thread, as a release of `key` is queued: the active window's drag step in flight stops."""
+        w = self.active
+        if w is not None and w.doc is not None:
+            w.doc.hurry(key)
+
     def remove(self, epoch: int, cid: str) -> None:
         w = self._owner(cid)
         self._switch(w)

@@ -139,6 +139,24 @@ def test_a_cancel_stops_a_windows_fit_and_keeps_nothing_of_it(take_session):
     assert len(s._doc.windows) == 1 and np.abs(s.motion.joints[frame] - before[frame]).max() > 0.01
 
 
+def test_a_release_commits_a_takes_drag_at_once_with_the_wrist_at_the_target(tiny_prior, bandai_take):
+    edit = EditConfig(max_steps=500, tol_cm=0.0, fit_steps=3, settle_s=600.0)  # unreleased, it would run on
+    with Session.open(bandai_take, tiny_prior, settings=Settings(ddim_steps=2, edit=edit), autosave=False) as s:
+        doc = s._doc
+        k = doc.to20(s.motion.frames // 2) // 2 * 2  # a 20 fps frame on a native one (30 fps: the even ones)
+        frame = doc.to_native(k)
+        assert frame == k * doc.ratio  # the drag is met at the dragged frame itself
+        to = s.motion.joints[frame, WRIST] + np.array([0.05, 0.1, 0.0])
+        s.grab("right_wrist", frame)
+        s.drag("right_wrist", frame, tuple(to))
+        s.release("right_wrist", frame)
+        s.wait(timeout=120)
+        (w,) = doc.windows.values()
+        assert w.doc.history.current.info["reason"] == "released" and w.doc.active is None
+        assert np.linalg.norm(s.motion.joints[frame, WRIST] - to) < 0.01
+        assert s.snapshot().labels[-1].startswith("drag right_wrist")
+
+
 def test_undo_redo_walk_the_edits_of_every_window(take_session):
     s = take_session
     source = s.motion.joints.copy()
