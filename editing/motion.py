@@ -116,6 +116,10 @@ class Settings:
     classifier-free guidance scale; 1.0 (the labelled model alone) by default, as guidance slows drags
     (docs/EDIT_SETTINGS.md).
     detail: offsets added to every decoded motion of an imported document (see `Detail`), or None.
+    student: decode and optimise through the prior's one-call student of its sampler (dno.prior.distill)
+    instead of the ddim_steps chain (the prior must carry one); off by default: the current student is
+    far from its sampler's FID and glides as the chain does (assets/MODEL_CARD.md). Like ddim_steps, it
+    is part of what a latent means.
     """
 
     ddim_steps: int = 2
@@ -124,6 +128,7 @@ class Settings:
     guidance: float = 1.0
     edit: EditConfig = field(default_factory=EditConfig)
     detail: Detail | None = None
+    student: bool = False
 
     def __post_init__(self):
         if not 1 <= self.ddim_steps <= 1000:
@@ -150,7 +155,7 @@ class Settings:
     def decoding(self) -> Decoding:
         """How a latent of this document decodes, as dno.optim.run takes it."""
         offsets = self.detail.offsets if self.detail is not None else None
-        return Decoding(self.ddim_steps, self.content, self.style, self.guidance, offsets)
+        return Decoding(self.ddim_steps, self.content, self.style, self.guidance, offsets, self.student)
 
     def without_detail(self) -> Settings:
         return replace(self, detail=None) if self.detail is not None else self

@@ -1,6 +1,6 @@
 """What the session tells its callers about the skeleton it edits, so that the GUI and scripts
 never import dno/: joint names and parents, the frame rate, the longest motion the prior takes,
-and the label names it can generate."""
+the label names it can generate, and whether it carries a one-call student."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ class Rig:
     contents: tuple[str, ...]  # content labels `Session.generate` accepts
     styles: tuple[str, ...]  # style labels
     edit_fps: int = FPS  # the rate the prior edits at (max_frames counts these frames)
+    student: bool = False  # whether the prior carries a one-call student (Settings.student may be on)
 
     @property
     def joints(self) -> int:
@@ -35,4 +36,4 @@ class Rig:
 def rig_of(prior) -> Rig:
     """The Rig of a `dno.prior.prior.Prior`."""
     return Rig(tuple(JOINT_NAMES), tuple(int(p) for p in PARENTS), int(FPS), int(prior.model.cfg.max_frames),
-               tuple(prior.content_names), tuple(prior.style_names))
+               tuple(prior.content_names), tuple(prior.style_names), student=prior.student is not None)

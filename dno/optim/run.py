@@ -33,20 +33,34 @@ def set_threads(threads: int) -> None:
 
 @dataclass(frozen=True, eq=False)
 class Decoding:
-    """How a latent becomes a motion: the DDIM chain, the prior's labels and their guidance scale, and
-    detail offsets (F, 22, 3) metres added to every decoded joint (None: none)."""
+    """How a latent becomes a motion: the DDIM chain (or the prior's one-call student instead, which
+    ddim_steps and guidance do not apply to), the prior's labels and their guidance scale, and detail
+    offsets (F, 22, 3) metres added to every decoded joint (None: none)."""
 
     ddim_steps: int = 2
     content: str | None = None
     style: str | None = None
     guidance: float = 1.0
     offsets: np.ndarray | None = None
+    student: bool = False
 
 
 def denoiser_for(prior, decoding: Decoding):
-    """The (x_t, t) → x0 function of the decoding's labels (the plain model when unlabelled)."""
+    """The (x_t, t) → x0 function of the decoding's labels (the plain model when unlabelled), the
+    student's when the decoding asks for it (a DecodeError if the prior has none)."""
     cond = prior.label(decoding.content, decoding.style)
+    if decoding.student:
+        if prior.student is None:
+            raise DecodeError("this motion decodes through the prior's one-call student, and this prior has none: "
+                              "load a prior that carries one (`python -m dno.prior.distill --export`) or turn the "
+                              "student setting off")
+        return prior.student_denoiser(**cond)
     return prior.denoiser(**cond, guidance=decoding.guidance) if cond else prior.model
+
+
+def timesteps_for(prior, decoding: Decoding) -> list[int]:
+    """The diffusion steps of the decoding's chain: the student's one step, or ddim_steps evenly spaced."""
+    return [prior.student_t] if decoding.student else ddim_timesteps(decoding.ddim_steps)
 
 
 class DetailPrior:
@@ -86,7 +100,7 @@ def decode_motion(prior, z: np.ndarray, decoding: Decoding) -> Motion:
         raise DecodeError(f"a {z.shape[0]}-frame latent cannot carry the {len(detail)}-frame detail offsets")
     with torch.no_grad():
         x = ddim_sample(denoiser_for(prior, decoding), torch.from_numpy(np.array(z, np.float32))[None],
-                        ddim_timesteps(decoding.ddim_steps))
+                        timesteps_for(prior, decoding))
         joints = prior_for(prior, decoding).to_joints(x)[0].numpy()
         features = prior.denormalize(x)[0].numpy()
     if not (np.all(np.isfinite(joints)) and np.all(np.isfinite(features))):
@@ -187,6 +201,8 @@ class Run:
         start = None if problem.z_start is None else torch.from_numpy(np.array(problem.z_start))[None]
         prior = prior_for(prior, decoding)
         self.prior = prior
+        if decoding.student:  # the run decodes as its document does: DNO then calls the student once
+            problem = replace(problem, cfg=replace(problem.cfg, student=True))
         # the update moves only the latent frames of the edit's window, so an edit cannot rewrite
         # the latent far from where it acts
         self.dno = DNO(prior, problem.criterion, torch.from_numpy(np.array(z0, np.float32))[None], problem.cfg,

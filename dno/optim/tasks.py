@@ -229,13 +229,17 @@ def blend(a: np.ndarray, b: np.ndarray, window: int = 10, seed: int = 0, steps: 
 
 # --- motion → latent ------------------------------------------------------------------------
 
-def invert(prior, joints: np.ndarray, ddim_steps: int = 10) -> torch.Tensor:
-    """DDIM inversion of joints (B, F, 22, 3) (canonical placement) → z (B, F, 263)."""
+def invert(prior, joints: np.ndarray, ddim_steps: int = 10, student: bool = False) -> torch.Tensor:
+    """DDIM inversion of joints (B, F, 22, 3) (canonical placement) → z (B, F, 263) through the
+    ddim_steps chain; with student, through the prior's sampling chain (`Prior.sampling_timesteps`),
+    the chain `dno.prior.distill` teaches the student: the student's one call has no inverse, but it
+    approximates that chain, so that chain's inversion is where a fit through the student starts."""
     joints = _joints(joints, "joints")
     feats = np.stack([joints_to_features(j, prior.offsets) for j in joints])
     x0 = prior.normalize(torch.as_tensor(feats))
+    timesteps = prior.sampling_timesteps() if student else ddim_timesteps(ddim_steps)
     with torch.no_grad():
-        return ddim_invert(prior.model, x0, ddim_timesteps(ddim_steps))
+        return ddim_invert(prior.model, x0, timesteps)
 
 
 @dataclass(frozen=True)
@@ -255,18 +259,19 @@ def _mpjpe_cm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def fit_latent(prior, joints: np.ndarray, ddim_steps: int = 10, steps: int = 200, lr: float = 0.05,
-               warmup: int = 10, tol_cm: float = 0.0, callback=None, **cfg) -> LatentFit:
+               warmup: int = 10, tol_cm: float = 0.0, callback=None, student: bool = False, **cfg) -> LatentFit:
     """Motion → latent: DDIM inversion, then DNO on dense targets of every joint from there.
 
     Fit with the same `ddim_steps` that later edits use: a latent only decodes to the motion under
-    the chain it was fitted for. tol_cm > 0 stops once the RMS joint error is below it.
+    the chain it was fitted for. tol_cm > 0 stops once the RMS joint error is below it. student: fit
+    through the prior's one-call student, from the inversion of the chain it learned (`invert`).
     """
     joints = _joints(joints, "joints")
-    z0 = invert(prior, joints, ddim_steps)
+    z0 = invert(prior, joints, ddim_steps, student)
     with torch.no_grad():
-        inv = prior.to_joints(prior.decode(z0, ddim_steps)).numpy()
+        inv = prior.to_joints(prior.decode(z0, ddim_steps, student=student)).numpy()
     task = refinement(joints, steps=steps, ddim_steps=ddim_steps, z_init=z0, lr=lr, warmup=warmup,
-                      tol=(tol_cm / CM_PER_M) ** 2, **cfg)
+                      tol=(tol_cm / CM_PER_M) ** 2, student=student, **cfg)
     task = replace(task, name="fit")
     res = solve(prior, task, callback)
     return LatentFit(res.z, res.joints, _mpjpe_cm(inv, joints), _mpjpe_cm(res.joints, joints), res.steps)
