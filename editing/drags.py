@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import threading
 from dataclasses import replace
 
 import numpy as np
@@ -23,6 +24,9 @@ from editing.motion import Detail, EditConfig, Motion, Settings
 from editing.problems import EditPlan
 
 OUT_OF_REACH = "out of reach: moved to the reach limit"
+_REACHED: dict[tuple[int, Constraint], tuple[np.ndarray, tuple[Constraint, str]]] = {}  # within_reach's last answers
+_REACHED_LOCK = threading.Lock()
+REACHED_KEPT = 8  # answers kept: one drag target is asked about by the UI, the worker's update and each step
 
 
 def within_reach(c: Constraint, joints: np.ndarray) -> tuple[Constraint, str]:
@@ -30,12 +34,22 @@ def within_reach(c: Constraint, joints: np.ndarray) -> tuple[Constraint, str]:
     the reach sphere when beyond it), and a note saying so ("" when it was reachable); others as they are."""
     if c.kind != "drag":
         return c, ""
+    key = (id(joints), c)
+    with _REACHED_LOCK:
+        kept = _REACHED.get(key)
+    if kept is not None and kept[0] is joints:  # the same array (held by the entry, so its id is not reused)
+        return kept[1]
     lo, hi = c.get("hold")
-    drag = reach.local_drag(joints, None, c.get("joint"), lo, hi, c.get("to"), ramp=0, margin=0)
-    if not drag.projected:
-        return c, ""
-    moved = cons.drag(c.get("joint"), c.get("frame"), tuple(float(v) for v in drag.target), tuple(c.get("hold")))
-    return replace(moved, weight=c.weight, enabled=c.enabled), OUT_OF_REACH
+    drag = reach.local_drag(joints[lo:hi + 1], None, c.get("joint"), 0, hi - lo, c.get("to"), ramp=0, margin=0)
+    answer = c, ""
+    if drag.projected:
+        moved = cons.drag(c.get("joint"), c.get("frame"), tuple(float(v) for v in drag.target), tuple(c.get("hold")))
+        answer = replace(moved, weight=c.weight, enabled=c.enabled), OUT_OF_REACH
+    with _REACHED_LOCK:
+        _REACHED[key] = (joints, answer)
+        while len(_REACHED) > REACHED_KEPT:
+            del _REACHED[next(iter(_REACHED))]
+    return answer
 
 
 def reach_info(c: Constraint, note: str) -> dict:

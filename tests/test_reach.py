@@ -60,3 +60,21 @@ def test_falloff_and_descendants():
     w = falloff(30, 10, 12, 4)
     assert w[10:13].tolist() == [1.0, 1.0, 1.0] and w[16] == 0.0 and w[5] == 0.0 and 0 < w[14] < 1
     assert descendants(JOINT_NAMES.index("right_shoulder")) == [JOINT_NAMES.index("right_elbow"), WRIST]
+
+
+def test_within_reach_asks_only_the_held_frames_and_remembers_per_motion(synth_walk):
+    """The reach of a drag depends only on its held frames (the answer on the whole motion is the answer
+    on those frames alone), and a remembered answer is never given for another motion array."""
+    from editing import constraints as cons
+    from editing.drags import OUT_OF_REACH, within_reach
+
+    frame = 30
+    far = tuple(float(v) for v in synth_walk[frame, WRIST] + np.array([2.0, 0.0, 0.0]))
+    c = cons.drag(WRIST, frame, far, (29, 31))
+    whole = local_drag(synth_walk, None, WRIST, 29, 31, far, ramp=0, margin=0)
+    elbow = synth_walk[frame, limb(WRIST).moved[0]]
+    moved, note = within_reach(c, synth_walk)
+    assert note == OUT_OF_REACH and np.array_equal(np.asarray(moved.get("to"), np.float32), whole.target)
+    assert within_reach(c, synth_walk) == (moved, note)
+    closer = synth_walk + (np.asarray(far) - elbow).astype(np.float32)  # the elbow at the target: within reach
+    assert within_reach(c, closer) == (c, "")

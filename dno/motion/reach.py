@@ -65,14 +65,27 @@ def falloff(frames: int, lo: int, hi: int, ramp: int) -> np.ndarray:
     return np.where(gap >= ramp, 0.0, 0.5 + 0.5 * np.cos(np.pi * np.minimum(gap, ramp) / ramp))
 
 
+def _norm(v: np.ndarray, keepdims: bool = False) -> np.ndarray:
+    """|v| over the last axis: np.linalg.norm's values without its per-call overhead (this module makes
+    hundreds of small calls per drag update, on the UI thread)."""
+    return np.sqrt(np.add.reduce(v * v, axis=-1, keepdims=keepdims))
+
+
+def _cross(a: np.ndarray, b) -> np.ndarray:
+    """a x b over the last axis (3,): np.cross's values without its per-call overhead."""
+    a, b = np.asarray(a), np.asarray(b)
+    a0, a1, a2, b0, b1, b2 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
+    return np.stack(np.broadcast_arrays(a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), -1)
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+    return v / np.maximum(_norm(v, keepdims=True), 1e-9)
 
 
 def _rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(N, 3, 3) rotations taking directions a (N, 3) onto b (N, 3) (Rodrigues; identity when parallel)."""
     a, b = _unit(a), _unit(b)
-    axis, cos = np.cross(a, b), np.sum(a * b, -1)
+    axis, cos = _cross(a, b), np.sum(a * b, -1)
     k = np.zeros((len(a), 3, 3))
     k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
     k = k - k.transpose(0, 2, 1)
@@ -90,7 +103,7 @@ def _swing(pose: np.ndarray, pivot: int, joints: list[int], old: np.ndarray, new
 def project(root: np.ndarray, target: np.ndarray, length: np.ndarray) -> np.ndarray:
     """target (N, 3) moved onto the sphere of radius REACH·length (N,) about root (N, 3) when beyond it."""
     v = target - root
-    d = np.linalg.norm(v, axis=-1)
+    d = _norm(v)
     limit = REACH * length
     scale = np.where(d > limit, limit / np.maximum(d, 1e-9), 1.0)
     return root + v * scale[:, None]
@@ -102,7 +115,7 @@ def reach_length(joints: np.ndarray, lb: Limb) -> np.ndarray:
     while j != lb.root and j >= 0:
         chain.append(j)
         j = PARENTS[j]
-    return sum(np.linalg.norm(joints[:, c] - joints[:, PARENTS[c]], axis=-1) for c in chain)
+    return sum(_norm(joints[:, c] - joints[:, PARENTS[c]]) for c in chain)
 
 
 def _aim(pose: np.ndarray, lb: Limb, goal: np.ndarray) -> None:
@@ -115,14 +128,14 @@ def _aim(pose: np.ndarray, lb: Limb, goal: np.ndarray) -> None:
         _swing(pose, lb.root, list(lb.moved), pose[:, lb.end] - pose[:, lb.root], goal - pose[:, lb.root])
         return
     root, mid = TWO_BONE[lb.end]
-    l1 = np.linalg.norm(pose[:, mid] - pose[:, root], axis=-1)
-    l2 = np.linalg.norm(pose[:, lb.end] - pose[:, mid], axis=-1)
+    l1 = _norm(pose[:, mid] - pose[:, root])
+    l2 = _norm(pose[:, lb.end] - pose[:, mid])
     reach = goal - pose[:, root]
-    dist = np.clip(np.linalg.norm(reach, axis=-1), np.abs(l1 - l2) + 1e-6, l1 + l2)
+    dist = np.clip(_norm(reach), np.abs(l1 - l2) + 1e-6, l1 + l2)
     u = _unit(reach)
     bend = pose[:, mid] - pose[:, root]
     pole = bend - np.sum(bend * u, -1, keepdims=True) * u
-    pole = np.where(np.linalg.norm(pole, axis=-1, keepdims=True) > 1e-6, pole, np.cross(u, [1.0, 0.0, 0.0]))
+    pole = np.where(_norm(pole, keepdims=True) > 1e-6, pole, _cross(u, [1.0, 0.0, 0.0]))
     along = (l1**2 - l2**2 + dist**2) / (2 * dist)
     new_mid = pose[:, root] + along[:, None] * u + np.sqrt(np.maximum(l1**2 - along**2, 0))[:, None] * _unit(pole)
     below_mid = [j for j in lb.moved if j != mid]
@@ -140,7 +153,7 @@ def _keep_bones(pose: np.ndarray, start: np.ndarray, moved: list[int]) -> None:
     for j in moved:  # parents first
         p = PARENTS[j]
         if p >= 0:
-            length = np.linalg.norm(start[:, j] - start[:, p], axis=-1, keepdims=True)
+            length = _norm(start[:, j] - start[:, p], keepdims=True)
             pose[:, j] = pose[:, p] + _unit(pose[:, j] - pose[:, p]) * length
 
 
@@ -155,23 +168,27 @@ def _lean(pose: np.ndarray, lb: Limb, goal: np.ndarray, tries: int = 10) -> None
     for _ in range(tries):
         shoulder, pelvis = pose[:, lb.root], pose[:, 0]
         to_goal = goal - shoulder
-        dist = np.linalg.norm(to_goal, axis=-1)
-        extended = np.linalg.norm(pose[:, lb.end] - shoulder, axis=-1)  # an arm already straighter may stay so
+        dist = _norm(to_goal)
+        extended = _norm(pose[:, lb.end] - shoulder)  # an arm already straighter may stay so
         short = np.maximum(dist - np.maximum(REACH * reach_length(pose, lb), extended), 0.0)
         if not np.any(short > 1e-4):
             return
         want = shoulder + to_goal / np.maximum(dist, 1e-9)[:, None] * short[:, None]
         a, b = shoulder - pelvis, want - pelvis
-        axis = np.cross(a, b)
-        angle = np.minimum(np.arctan2(np.linalg.norm(axis, axis=-1), np.sum(a * b, -1)), LEAN_MAX - used)
+        axis = _cross(a, b)
+        angle = np.minimum(np.arctan2(_norm(axis), np.sum(a * b, -1)), LEAN_MAX - used)
         used += angle
-        k = _unit(axis)
+        turn = np.nonzero(angle > 1e-12)[0]  # the others are at LEAN_MAX (or aligned): the next tries keep them
+        if not len(turn):
+            return
+        k, angle = _unit(axis[turn]), angle[turn, None, None]
         skew = np.zeros((len(k), 3, 3))
         skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
         skew = skew - skew.transpose(0, 2, 1)
-        rot = np.eye(3)[None] + np.sin(angle)[:, None, None] * skew + (1 - np.cos(angle))[:, None, None] * skew @ skew
-        rel = pose[:, upper] - pelvis[:, None]
-        pose[:, upper] = pelvis[:, None] + np.einsum("nij,nkj->nki", rot, rel)
+        rot = np.eye(3)[None] + np.sin(angle) * skew + (1 - np.cos(angle)) * skew @ skew
+        part, centre = pose[turn], pelvis[turn, None]
+        part[:, upper] = centre + np.einsum("nij,nkj->nki", rot, part[:, upper] - centre)
+        pose[turn] = part
 
 
 @dataclass(frozen=True)
@@ -198,22 +215,21 @@ def local_drag(start: np.ndarray, result: np.ndarray | None, joint: int, lo: int
         rerooted = shape[:, moved] - shape[:, lb.root, None] + start[:, lb.root, None]
         pose[:, moved] += falloff(frames, lo, hi, margin)[:, None, None] * (rerooted - start[:, moved])
         _keep_bones(pose, start, moved)
-    aim = np.asarray(target, np.float64) - (pose[:, joint] - pose[:, lb.end])  # a toe: where its ankle goes
-    near = np.clip(np.arange(frames), lo, hi)
     weight = falloff(frames, lo, hi, ramp)
-    _lean(pose, lb, pose[:, lb.end] + weight[:, None] * (aim[near] - pose[near, lb.end]))
-    length = reach_length(pose, lb)
+    idx = np.nonzero(weight > 0)[0]  # the frames the drag moves (lo..hi and the ramp): a contiguous run
+    part, weight = pose[idx], weight[idx, None]
+    aim = np.asarray(target, np.float64) - (part[:, joint] - part[:, lb.end])  # a toe: where its ankle goes
+    near = np.clip(idx, lo, hi) - idx[0]  # the held frame nearest to each moved frame, in part
+    _lean(part, lb, part[:, lb.end] + weight * (aim[near] - part[near, lb.end]))
+    length = reach_length(part, lb)
     if lb.root == lb.end:
         aim_at = aim
     elif lb.end in TWO_BONE:
-        aim_at = project(pose[:, lb.root], aim, length)
+        aim_at = project(part[:, lb.root], aim, length)
     else:  # one bone: the joint can only be on its sphere about the root
-        aim_at = pose[:, lb.root] + _unit(aim - pose[:, lb.root]) * length[:, None]
-    goal = pose[:, lb.end] + weight[:, None] * (aim_at[near] - pose[near, lb.end])
-    idx = np.nonzero(weight > 0)[0]
-    part = pose[idx]
-    _aim(part, lb, goal[idx])
+        aim_at = part[:, lb.root] + _unit(aim - part[:, lb.root]) * length[:, None]
+    _aim(part, lb, part[:, lb.end] + weight * (aim_at[near] - part[near, lb.end]))
     pose[idx] = part
     shown = pose[lo, joint]
-    projected = bool(np.linalg.norm(aim_at[lo] - aim[lo]) > 1e-3)
+    projected = bool(np.linalg.norm(aim_at[lo - idx[0]] - aim[lo - idx[0]]) > 1e-3)
     return Drag(pose.astype(np.float32), shown.astype(np.float32), projected)
