@@ -1,10 +1,12 @@
 """Benchmark of the motion prior against real motion.
 
     python -m bench.prior --data DIR --n 256 --json OUT [--ckpt assets/prior.pt] [--seeds 3]
-                          [--ddim-steps K] [--timestep-shift S] [--frames 120] [--stride 10]
+                          [--ddim-steps K] [--timestep-shift S] [--frames 120] [--stride 10] [--eval DIR ...]
 
-Real windows come from DIR through the project's own BVH pipeline (`dno.prior.data.cached_windows`,
-under cache/), on `dno.prior.data.split_files`' train / validation split. Rows:
+Real windows come from DIR through the project's own take readers (`dno.prior.data.cached_windows`,
+under cache/), on `dno.prior.data.split_files`' train / validation split; with `--eval DIR2 [DIR3 ...]`
+the validation set is every take of those folders instead (e.g. ../shared/mocap/cmu and hdm05: motion
+the prior never saw), DIR's training windows still the training set and the normalisation. Rows:
 - samples: N prior samples per seed, as `Prior.sample` gives them (with its foot locking when the
   prior has it on; then `samples_chain` scores the same seeds' chain output without it). FID_k /
   FID_g against the validation windows; nn_dist is the median distance of each sample to its
@@ -14,7 +16,8 @@ under cache/), on `dno.prior.data.split_files`' train / validation split. Rows:
   to the training windows, i.e. what unseen real motion scores (samples should not be nearer).
 - floor: real vs real under the samples' own protocol: n training windows drawn at random (a
   perfect copy of the training distribution, at the samples' set size) against the same
-  validation windows, averaged over the seeds. `floor_val_halves` is the FID between the two halves
+  validation windows, averaged over the seeds (with --eval: how far the training data itself is
+  from the held-out folders). `floor_val_halves` is the FID between the two halves
   of the validation windows (split by take): near-duplicate takes of the same actors, contents and
   styles, a tighter figure that also reflects how alike those takes are.
 Every FID normalises features by the training windows' mean and std (one fixed scale for all rows:
@@ -38,7 +41,7 @@ import numpy as np
 
 from dno.evaluation import metrics
 from dno.motion.representation import mirror_joints
-from dno.prior.data import cached_windows, list_takes, split_files
+from dno.prior.data import cached_windows, list_held_out, list_takes, split_files
 
 KEYS = ("fid_k", "fid_g", "foot_skating", "jitter", "bone_len_std_cm", "nn_dist", "locomotion",
         "locomotion_skating", "planted_toe_speed")
@@ -151,12 +154,14 @@ def evaluate(real: RealSet, sampler: Sampler, n: int, seeds: int) -> dict:
 
 # --- real data, the prior, timing --------------------------------------------------------------
 
-def load_real(data_dir: Path, frames: int, stride: int) -> RealSet:
-    """Training and validation windows of DIR; the validation takes alternate between halves."""
+def load_real(data_dir: Path, frames: int, stride: int, held_out: list[Path] | None = None) -> RealSet:
+    """Training and validation windows of DIR; the validation takes alternate between halves. held_out:
+    folders whose every take is the validation set instead (DIR's training takes stay the training set)."""
     split = split_files(list_takes(data_dir, recursive=True))
-    val = split["val"]
+    val = list_held_out(held_out) if held_out else split["val"]
     if len(val) < 2:
-        raise ValueError(f"only {len(val)} validation takes in {data_dir}; the benchmark needs at least 2")
+        where = ", ".join(map(str, held_out)) if held_out else data_dir
+        raise ValueError(f"only {len(val)} validation takes in {where}; the benchmark needs at least 2")
     return RealSet(cached_windows(split["train"], frames, stride), cached_windows(val[0::2], frames, stride),
                    cached_windows(val[1::2], frames, stride))
 
@@ -244,6 +249,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--student", nargs="?", const="", default=None, metavar="PATH",
                     help="score the one-call student (dno.prior.distill) on the same latents: the prior file's "
                          "own, or PATH's (a distillation snapshot student_*.pt or a run's last.pt)")
+    ap.add_argument("--eval", type=Path, nargs="+", default=None, metavar="DIR",
+                    help="score against every take of these folders (held out: not split), normalised by "
+                         "--data's training windows, instead of --data's own validation split")
     ap.add_argument("--frames", type=int, default=120, help="window length (frames at 20 fps)")
     ap.add_argument("--stride", type=int, default=10, help="frames between real windows")
     ap.add_argument("--batch", type=int, default=64, help="samples per sampling batch")
@@ -271,7 +279,7 @@ def main(argv: list[str] | None = None) -> None:
     # Timed first, before the benchmark's own sampling has kept both cores busy for minutes.
     fwd_bwd_ms, load_at_timing = time_fwd_bwd(prior.student if student else prior.model, 120), os.getloadavg()[0]
     decode_ms = time_decode(prior, 120, args.ddim_steps, student)
-    real = load_real(args.data, args.frames, args.stride)
+    real = load_real(args.data, args.frames, args.stride, args.eval)
     sampler = prior_sampler(prior, args.frames, args.ddim_steps, args.batch, student)
     result = evaluate(real, sampler, args.n, args.seeds)
     result["fwd_bwd_ms_120"] = fwd_bwd_ms
@@ -280,6 +288,7 @@ def main(argv: list[str] | None = None) -> None:
     result["config"] = {"ckpt": str(args.ckpt or "assets/prior.pt"), "frames": args.frames, "stride": args.stride,
                         "ddim_steps": 1 if student else args.ddim_steps or prior.sample_steps or prior.ddim_steps,
                         "timestep_shift": prior.timestep_shift, "foot_lock": prior.foot_lock, "data": str(args.data),
+                        "eval": [str(d) for d in args.eval] if args.eval else None,
                         "student": args.student if student else None,
                         "load_avg_1min_at_timing": load_at_timing}
     print_table(result)

@@ -1,14 +1,16 @@
 """Evaluate DNO and the baselines on the paper's tasks, on validation clips read from BVH.
 
     python -m dno.evaluation.evaluate --task {refinement,completion,inbetween,blend,edit} [--joints 6|8|10]
-        [--noise 0.05] --methods dno,lgd,sdedit,raw,smooth,noprior --data DIR --clips N --seed S
+        [--noise 0.05] --methods dno,lgd,sdedit,raw,smooth,noprior --data DIR [--eval DIR ...] --clips N --seed S
         --json OUT [--ckpt FILE] [--ddim-steps K] [--steps N] [--lr LR] [--warmup W]
 
 Clips are `--frames`-frame windows of the validation takes of DIR (`dno.prior.data.split_files`), through
-the project's BVH pipeline. Columns (the paper's): MPJPE (cm) on the observed joints against the
-ground truth (refinement: the clean clip; completion: the observed joints; in-betweening: the
-key poses; blending: the targets outside the transition window; edit: all joints against the
-motion before the edit), FID_k against the training windows, foot skating ratio, jitter (m/s³).
+the project's take readers; with `--eval DIR2 [DIR3 ...]`, windows of every take of those folders (motion
+the prior never saw: ../shared/mocap/cmu, hdm05). Columns (the paper's): MPJPE (cm) on the observed
+joints against the ground truth (refinement: the clean clip; completion: the observed joints;
+in-betweening: the key poses; blending: the targets outside the transition window; edit: all joints
+against the motion before the edit), FID_k against the training windows (with --eval: against every
+window of the held-out folders), normalised by the training windows, foot skating ratio, jitter (m/s³).
 Edit adds objective_cm (distance at the edit target) and content_cm (root-relative joint
 displacement at frames more than CONTENT_MARGIN from the edit). mpjpe_local_cm is MPJPE with each frame's
 pelvis xz removed: the pose error without the drift of the root path, which the representation
@@ -38,7 +40,7 @@ from dno.motion.placement import ground_relative
 from dno.motion.skeleton import CM_PER_M, JOINT_NAMES, NUM_JOINTS, fk
 from dno.optim import baselines, tasks
 from dno.optim.criteria import CONTENT_MARGIN, Criterion, FootSkating, Grounded, JointTarget, RootPath
-from dno.prior.data import cached_windows, list_takes, split_files
+from dno.prior.data import cached_windows, list_held_out, list_takes, split_files
 
 TASKS = ("refinement", "completion", "inbetween", "blend", "edit")
 METHODS = ("dno", "dnofoot", "dnogn", "lgd", "sdedit", "raw", "smooth", "noprior")
@@ -56,14 +58,40 @@ class Problem:
     edit_frames: tuple[int, ...] = ()
 
 
-def load_clips(data: Path, frames: int, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(n validation clips (n, frames, 22, 3), training windows (M, frames, 22, 3) for FID)."""
+def load_clips(data: Path, frames: int, n: int, seed: int,
+               held_out: list[Path] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(n validation clips (n, frames, 22, 3), training windows (M, frames, 22, 3) for FID). held_out:
+    folders whose every take gives the clips instead of DIR's validation split."""
     split = split_files(list_takes(data, recursive=True))
-    val = cached_windows(split["val"], frames, 10)
+    val = cached_windows(list_held_out(held_out) if held_out else split["val"], frames, 10)
     if len(val) < n:
-        raise ValueError(f"only {len(val)} validation windows of {frames} frames in {data}; lower --clips")
+        where = ", ".join(map(str, held_out)) if held_out else data
+        raise ValueError(f"only {len(val)} validation windows of {frames} frames in {where}; lower --clips")
     idx = np.sort(np.random.default_rng(seed).choice(len(val), n, replace=False))
     return val[idx], cached_windows(split["train"], frames, 10)
+
+
+@dataclass(frozen=True)
+class FidReference:
+    """What FID_k compares with: kinetic features (M, 66) of the reference windows and (T, 66) of the
+    training windows, whose mean and std normalise every set."""
+
+    reference: np.ndarray
+    stats: np.ndarray
+
+    def fid_k(self, joints: np.ndarray) -> float:
+        """FID_k of windows (N, F, 22, 3) against the reference."""
+        return metrics.fid(metrics.kinetic_features(joints), self.reference, self.stats)
+
+
+def fid_reference(training: np.ndarray, args) -> FidReference:
+    """The training windows (M, F, 22, 3), or with --eval every window of the held-out folders,
+    normalised by the training windows either way."""
+    train_k = metrics.kinetic_features(training)
+    if not args.eval:
+        return FidReference(train_k, train_k)
+    held_out = cached_windows(list_held_out(args.eval), args.frames, 10)
+    return FidReference(metrics.kinetic_features(held_out), train_k)
 
 
 def _edit_target(clip: np.ndarray, i: int, rng: np.random.Generator) -> tuple[Criterion, int]:
@@ -172,13 +200,13 @@ def edit_figures(p: Problem, joints: np.ndarray) -> dict[str, float]:
     return {"objective_cm": objective, "content_cm": content}
 
 
-def figures(rows: dict[str, list], truth: list, observed: list, reference: np.ndarray) -> dict[str, dict]:
+def figures(rows: dict[str, list], truth: list, observed: list, reference: FidReference) -> dict[str, dict]:
     """The table: per row, MPJPE on the observed joints, FID_k, foot skating, jitter (+ edit extras)."""
     gt, mask = np.concatenate(truth), np.concatenate(observed)
     table = {}
     for name, parts in rows.items():
         motion = np.concatenate([m for m, _ in parts])
-        row = {"mpjpe_cm": metrics.mpjpe_cm(motion, gt, mask), "fid_k": metrics.fid_k(motion, reference),
+        row = {"mpjpe_cm": metrics.mpjpe_cm(motion, gt, mask), "fid_k": reference.fid_k(motion),
                "foot_skating": metrics.foot_skating_ratio(motion), "jitter": metrics.jitter(motion),
                "mpjpe_local_cm": metrics.mpjpe_cm(ground_relative(motion), ground_relative(gt), mask)}
         extras = [e for _, e in parts if e]
@@ -197,7 +225,8 @@ def print_table(task: str, table: dict[str, dict]) -> None:
 
 def evaluate(prior, args) -> dict:
     """Run every method on every clip batch of the task; the result's "rows" is the table."""
-    clips, reference = load_clips(args.data, args.frames, args.clips, args.seed)
+    clips, training = load_clips(args.data, args.frames, args.clips, args.seed, args.eval)
+    reference = fid_reference(training, args)
     rows: dict[str, list] = {}
     truth, observed, times = [], [], {}
     batch = 1 if args.task == "edit" else args.batch
@@ -210,7 +239,7 @@ def evaluate(prior, args) -> dict:
             for name, joints in run_method(prior, method, p, args).items():
                 rows.setdefault(name, []).append((joints, edit_figures(p, joints) if p.edit else None))
             times[method] = times.get(method, 0.0) + time.perf_counter() - start
-    table = {"real": {"mpjpe_cm": 0.0, "fid_k": metrics.fid_k(clips, reference),
+    table = {"real": {"mpjpe_cm": 0.0, "fid_k": reference.fid_k(clips),
                       "foot_skating": metrics.foot_skating_ratio(clips), "jitter": metrics.jitter(clips)}}
     table.update(figures(rows, truth, observed, reference))
     sd = [k for k in table if k.startswith("sdedit@")]
@@ -229,6 +258,9 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--noise", type=float, default=0.05, help="refinement: noise std per coordinate (m)")
     ap.add_argument("--methods", default="dno,lgd,sdedit,raw,smooth", help=f"comma list of {','.join(METHODS)}")
     ap.add_argument("--data", type=Path, required=True, help="folder of .bvh / .bvh.gz takes")
+    ap.add_argument("--eval", type=Path, nargs="+", default=None, metavar="DIR",
+                    help="clips from every take of these folders (held out, not split) instead of --data's "
+                         "validation split; FID_k against all their windows, normalised by --data's training windows")
     ap.add_argument("--clips", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, required=True)

@@ -19,7 +19,7 @@ import numpy as np
 
 from dno.motion.placement import HEADING_SIGMA, canonicalize
 from dno.motion.representation import SLICES, joints_to_features, mirror_joints
-from dno.motion.skeleton import Skeleton, derive_offsets, to_canonical
+from dno.motion.skeleton import JOINT_NAMES, Skeleton, derive_offsets, to_canonical
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_DATA = ROOT.parent / "shared" / "mocap" / "bandai"
@@ -56,22 +56,60 @@ def split_files(paths: list[Path]) -> dict[str, list[Path]]:
     return {k: sorted(v) for k, v in out.items()}
 
 
+TAKE_PATTERNS = ("*.bvh", "*.bvh.gz", "*.amc", "*.amc.gz")  # what `dno.motion.take.read_take` reads
+
+
 def list_takes(data_dir: Path = DEFAULT_DATA, recursive: bool = False) -> list[Path]:
-    """The .bvh and .bvh.gz files of data_dir (and its subfolders when recursive), sorted."""
+    """The takes (.bvh, .bvh.gz, .amc, .amc.gz) of data_dir (and its subfolders when recursive), sorted."""
     glob = data_dir.rglob if recursive else data_dir.glob
-    paths = sorted(list(glob("*.bvh.gz")) + list(glob("*.bvh")))
+    paths = sorted(p for pattern in TAKE_PATTERNS for p in glob(pattern))
     if not paths:
-        raise FileNotFoundError(f"no .bvh or .bvh.gz files in {data_dir}; pass --data DIR")
+        raise FileNotFoundError(f"no .bvh, .bvh.gz, .amc or .amc.gz files in {data_dir}; pass --data DIR")
     return paths
 
 
+def list_held_out(dirs: list[Path]) -> list[Path]:
+    """Every take of each folder of `dirs` (subfolders included): a held-out set, not split."""
+    return [p for d in dirs for p in list_takes(d, recursive=True)]
+
+
+def take_motion(path: Path) -> np.ndarray:
+    """Joints (F, 22, 3) float32 of a take at 20 fps, floor at 0, frame 0 facing +Z; not yet canonical.
+    Any take `read_take` reads (Bandai or CMU BVH, HDM05 ASF/AMC), mapped by its built-in or guessed
+    joint map (`collars_apart`), turned Y up (the same joints as `load_motion` on a Bandai file, to
+    float rounding)."""
+    from dno.motion.take import read_take, take_joints
+
+    take = read_take(path)
+    return canonicalize(take_joints(take, joint_map=collars_apart(take)))
+
+
+def collars_apart(take) -> dict:
+    """The joint map of a `dno.motion.take.Take`, each collar put halfway out to its shoulder when both
+    collars sit on one point: an ASF clavicle starts at the thorax, so a guessed HDM05 map has them on
+    the spine, where the canonical skeleton's IK (`to_canonical`) cannot tell left from right (NaN).
+    `dno.motion.joint_map.CMU_MAP` does the same for cgspeed BVH."""
+    from dno.motion.joint_map import map_matrix, resolve_joint_map
+    from dno.motion.take import rest_positions
+
+    mapping = resolve_joint_map(take.names, take.parents, take.offsets)
+    rest = map_matrix(take.names, mapping) @ rest_positions(take.offsets, take.parents)  # (22, 3)
+    left, right = (JOINT_NAMES.index(f"{side}_collar") for side in ("left", "right"))
+    width = np.linalg.norm(rest[JOINT_NAMES.index("left_shoulder")] - rest[JOINT_NAMES.index("right_shoulder")])
+    if np.linalg.norm(rest[left] - rest[right]) > 0.05 * width:
+        return mapping
+    for side in ("left", "right"):
+        collar, shoulder = mapping[f"{side}_collar"], mapping[f"{side}_shoulder"]
+        if isinstance(collar, str) and isinstance(shoulder, str):
+            mapping[f"{side}_collar"] = ((collar, 0.5), (shoulder, 0.5))
+    return mapping
+
+
 def load_raw(paths: list[Path]) -> list[np.ndarray]:
-    """Joints (F, 22, 3) of each take at 20 fps, floor at 0, facing +Z; not yet canonical."""
+    """`take_motion` of each take: joints (F, 22, 3) at 20 fps, floor at 0, facing +Z; not yet canonical."""
     from tqdm import tqdm
 
-    from dno.motion.retarget import load_motion
-
-    return [load_motion(p, canonical=False) for p in tqdm(paths, desc="parse BVH", unit="take")]
+    return [take_motion(p) for p in tqdm(paths, desc="read takes", unit="take")]
 
 
 def windows_from_files(paths: list[Path], frames: int, stride: int) -> np.ndarray:
