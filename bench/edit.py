@@ -13,14 +13,19 @@ import (cached under cache/). On each clip, through `editing.Session` exactly as
 Each clip is edited as an import leaves it: its latent plus the detail offsets that restore the
 captured clip exactly (`EditConfig.keep_detail`; --keep-detail 0 edits the plain fit), so
 "original" is the captured motion.
-Reported per kind: median and p95 time from the call to the commit, keys_cm (in-between and blend: the
-task's stop, RMS over its key points or targets), time to the first streamed
+Reported per kind: median and p95 time from the call to the commit, keys_cm (in-between and blend,
+measured on the committed motion the editor shows: the worse key pose's RMS error, or the RMS error
+of the blend's target frames outside the transition; run_keys_cm: the run's own objective before a
+warp; warp_cm: the farthest the warp moved a joint), time to the first streamed
 DNO step, iterations, objective error (RMS over the constraint's points), content displacement
 (root-relative joints at frames more than CONTENT_MARGIN from the edit) and root drift (pelvis xz there) against
 the motion before the edit, and foot skating / jitter of the results; "original" gives the same of
-the motions before editing. Drags also report `locality` (dno.evaluation.locality: objective_cm,
-content_p95_cm, pose_cm {median, p95} outside the wrist's chain, planted_foot_cm); --drag-cm sets
-their length, --generated N repeats them on N motions sampled by the prior (no detail offsets).
+the motions before editing, and reference_foot_skating / reference_jitter the same of each trial's
+reference (the clip; a blend's target); seam_jitter is the jitter over a blend's transition and 3
+frames either side (reference: the target's hard cut there). Drags also report `locality`
+(dno.evaluation.locality: objective_cm, content_p95_cm, pose_cm {median, p95} outside the wrist's
+chain, planted_foot_cm); --drag-cm sets their length, --generated N repeats them on N motions sampled
+by the prior (no detail offsets).
 ms_per_step is one DNO step of the edit settings, reference_ms_per_step
 one of the paper's (10 DDIM steps, Adam), both on a 120-frame latent in this process.
 """
@@ -160,22 +165,43 @@ def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, 
     s.wait()
     edited, info = s.motion.joints, s.history.current.info
     before = {"inbetween": clip, "blend": np.concatenate([original, align_after(original[None], other[None])[0]])}
+    reference = before.get(kind, original)
     margin = BLEND_WINDOW if kind == "blend" else CONTENT_MARGIN  # a blend keeps everything outside its transition
-    pose, root = metrics.content_displacement_cm(edited, before.get(kind, original), frames, margin)
+    pose, root = metrics.content_displacement_cm(edited, reference, frames, margin)
     return {"seconds": timer.commit, "first_ms": (timer.first or np.nan) * 1000,
             "change_ms": (timer.change or np.nan) * 1000, "steps": info.get("steps", 0),
             "objective_cm": info.get("objective_cm", np.nan), "content_cm": pose, "root_drift_cm": root,
             "foot_skating": metrics.foot_skating_ratio(edited[None]), "jitter": metrics.jitter(edited[None]),
-            "reason": info.get("reason", ""),
+            "reference_foot_skating": metrics.foot_skating_ratio(reference),
+            "reference_jitter": metrics.jitter(reference),
+            "reason": info.get("reason", ""), **task_figures(kind, edited, reference, info),
             "figures": locality.drag_figures(original, edited, JOINT_NAMES.index(joint), frame, frame, target)
             if kind == "drag" else None}
+
+
+def task_figures(kind: str, edited: np.ndarray, reference: np.ndarray, info: dict) -> dict:
+    """An in-between's or blend's figures on the motion shown (edited, reference: (F, 22, 3)); {} for other kinds."""
+    if kind not in ("inbetween", "blend"):
+        return {}
+    rms = lambda a, b: float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=-1))) * CM_PER_M)  # noqa: E731
+    out = {"run_keys_cm": info.get("run_objective_cm", info.get("objective_cm", np.nan)),
+           "warp_cm": info.get("warp_cm", 0.0)}
+    if kind == "inbetween":
+        return {"keys_cm": max(rms(edited[k], reference[k]) for k in (0, -1)), **out}
+    lo, hi = FRAMES - BLEND_WINDOW // 2, FRAMES + BLEND_WINDOW - BLEND_WINDOW // 2  # tasks.blend's transition
+    outside, seam = np.r_[0:lo, hi:len(edited)], slice(lo - 3, hi + 3)
+    return {"keys_cm": rms(edited[outside], reference[outside]), **out, "seam_jitter": metrics.jitter(edited[seam]),
+            "reference_seam_jitter": metrics.jitter(reference[seam])}
 
 
 def summary(rows: list[dict], tol_cm: float) -> dict:
     col = lambda k: np.array([r[k] for r in rows], float)  # noqa: E731
     sec = col("seconds")
-    return {"n": len(rows), "median_s": float(np.median(sec)), "p95_s": float(np.percentile(sec, 95)),
-            "keys_cm": float(np.median(col("objective_cm"))),
+    tasks = {k: float(np.median(col(k))) for k in ("keys_cm", "run_keys_cm", "warp_cm", "seam_jitter",
+                                                    "reference_seam_jitter") if k in rows[0]}
+    if "keys_cm" in tasks:
+        tasks["keys_converged"] = float(np.mean(col("keys_cm") <= tol_cm))
+    return {"n": len(rows), "median_s": float(np.median(sec)), "p95_s": float(np.percentile(sec, 95)), **tasks,
             "first_update_ms": float(np.nanmedian(col("first_ms"))),
             "first_update_p95_ms": float(np.nanpercentile(col("first_ms"), 95)),
             "first_change_ms": float(np.nanmedian(col("change_ms"))),
@@ -186,6 +212,8 @@ def summary(rows: list[dict], tol_cm: float) -> dict:
             "root_drift_cm": float(np.median(col("root_drift_cm"))),
             "root_drift_p95_cm": float(np.percentile(col("root_drift_cm"), 95)),
             "foot_skating": float(np.mean(col("foot_skating"))), "jitter": float(np.mean(col("jitter"))),
+            "reference_foot_skating": float(np.mean(col("reference_foot_skating"))),
+            "reference_jitter": float(np.mean(col("reference_jitter"))),
             **({"locality": locality.summarise([r["figures"] for r in rows])} if rows[0]["figures"] else {})}
 
 

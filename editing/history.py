@@ -13,7 +13,7 @@ import numpy as np
 
 from dno.motion.representation import FEATURE_DIM
 from editing.constraints import Constraint
-from editing.motion import Settings, readonly
+from editing.motion import Detail, Settings, readonly
 
 DEFAULT_LIMIT_BYTES = 256 * 1024 * 1024
 
@@ -21,12 +21,14 @@ DEFAULT_LIMIT_BYTES = 256 * 1024 * 1024
 @dataclass(frozen=True, eq=False)
 class Alternative:
     """One result of a task run for several seeds: what its entry becomes when this one is chosen.
-    z (F, 263) float32, read-only."""
+    z (F, 263) float32, read-only; detail: the offsets its motion is shown with (a warped in-between or
+    blend), None for none."""
 
     z: np.ndarray
     seed: int
     label: str
     info: dict = field(default_factory=dict)
+    detail: Detail | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "z", readonly(self.z))
@@ -60,13 +62,16 @@ class Entry:
     @property
     def nbytes(self) -> int:
         detail = self.settings.detail.offsets.nbytes if self.settings.detail is not None else 0
-        others = sum(int(a.z.nbytes) for i, a in enumerate(self.alternatives) if i != self.chosen)
+        others = sum(int(a.z.nbytes) + (a.detail.offsets.nbytes if a.detail is not None else 0)
+                     for i, a in enumerate(self.alternatives) if i != self.chosen)
         return int(self.z.nbytes) + others + detail + 512 * (1 + len(self.constraints))  # latents dominate
 
     def choose(self, index: int, serial: int) -> Entry:
-        """This entry showing alternative `index` instead (same constraints, settings and alternatives)."""
+        """This entry showing alternative `index` instead (same constraints, settings but the alternative's
+        detail, and alternatives)."""
         alt = self.alternatives[index]
-        return replace(self, z=alt.z, seed=alt.seed, label=alt.label, info=dict(alt.info), chosen=index, serial=serial)
+        return replace(self, z=alt.z, settings=replace(self.settings, detail=alt.detail), seed=alt.seed,
+                       label=alt.label, info=dict(alt.info), chosen=index, serial=serial)
 
     def same_state(self, other: Entry) -> bool:
         """Same latent, constraints and settings (label, info and serial aside)."""

@@ -67,17 +67,21 @@ class EditConfig:
     task_lr: float = 0.05
     task_gn_iterations: int = 12  # in-between: Gauss-Newton steps on the key poses (docs/EDIT_SETTINGS.md)
     task_tol_cm: float = 3.0  # tasks with a stop (in-between keys, blend targets) end once within this
+    task_warp_steps: int = 10  # in-between, blend: this many DNO steps, then a motion warp meets the keys (0: long run)
+    task_warm_lr: float = 0.02  # ... their lr from a warm start (the current latent), task_lr from noise
+    warp_ramp: int = 30  # frames over which an in-between's warp eases out from each key (docs/EDIT_SETTINGS.md)
     fit_steps: int = 150  # import: DNO fit after inversion
     fit_tol_cm: float = 1.0
     keep_detail: bool = True  # imports keep what the fit misses as offsets on every decoded motion (Detail)
 
     def __post_init__(self):
         if self.lr <= 0 or self.max_steps < 1 or self.gn_threads < 1 or self.tol_cm < 0 or self.task_steps < 1 \
-                or self.fit_steps < 0 or self.optimizer not in ("adam", "sgd") \
+                or self.fit_steps < 0 or self.task_warp_steps < 0 or self.warp_ramp < 1 \
+                or self.optimizer not in ("adam", "sgd") \
                 or self.solver not in ("gauss-newton", "dno"):
             raise EditError(f"invalid EditConfig {self}: lr > 0, max_steps >= 1, gn_threads >= 1, tol_cm >= 0, "
-                            f"task_steps >= 1, fit_steps >= 0, optimizer 'adam' or 'sgd', solver 'gauss-newton' "
-                            f"or 'dno' are required")
+                            f"task_steps >= 1, fit_steps >= 0, task_warp_steps >= 0, warp_ramp >= 1, optimizer "
+                            f"'adam' or 'sgd', solver 'gauss-newton' or 'dno' are required")
 
 
 @dataclass(frozen=True, eq=False)

@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import functools
 import operator
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from dno.motion.skeleton import NUM_JOINTS
+from dno.motion import warp
+from dno.motion.skeleton import CM_PER_M, NUM_JOINTS
 from dno.optim import tasks
 from dno.optim.criteria import ContentPreservation, Criterion, Jerk
 from dno.optim.gauss_newton import Residuals, keyframe_rows
@@ -164,16 +166,31 @@ def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | Non
                    polish_iterations=cfg.task_gn_iterations)
 
 
+def warp_problem(settings: Settings, criterion: Criterion, stop: Criterion, seed: int, lambda_decorr: float,
+                 warm: bool) -> Problem:
+    """A task's short run before its motion warp (`warp_keys`, `warp_seam`): `task_warp_steps` DNO steps
+    (lr decaying by a cosine; `task_warm_lr` from a warm start, which it should not leave far), ending on
+    the step whose stop is lowest, or once the stop is within `task_tol_cm`."""
+    cfg = settings.edit
+    steps = cfg.task_warp_steps
+    dno_cfg = DNOConfig(steps=steps, lr=cfg.task_warm_lr if warm else cfg.task_lr, warmup=min(2, steps - 1),
+                        lambda_decorr=lambda_decorr, ddim_steps=settings.ddim_steps, seed=seed)
+    return Problem(criterion, stop, (cfg.task_tol_cm / 100.0) ** 2, steps, dno_cfg, keep_best=True)
+
+
 def inbetween_problem(settings: Settings, start: np.ndarray, end: np.ndarray, frames: int, seed: int,
                       warm: bool = False) -> tuple[Problem, tuple[Constraint, ...]]:
     """Keyframe poses (22, 3) at the first and last of `frames`, with a Jerk term as
-    dno.optim.tasks.inbetween's. From a fresh latent: DNO steps, then Gauss-Newton steps on both key
+    dno.optim.tasks.inbetween's. With `task_warp_steps`: a short DNO run (`warp_problem`) that a warp
+    finishes (`warp_keys`). Without: from a fresh latent, DNO steps, then Gauss-Newton steps on both key
     poses; from a `warm` start (a latent that already decodes near the keys, `inbetween_start`):
     Gauss-Newton steps on the key poses first, DNO steps if they stall, then Gauss-Newton again.
     Returns (problem, keys)."""
     keys = (cons.keyframe(0, start), cons.keyframe(frames - 1, end))
-    rows = keyframe_rows(np.array([0, frames - 1]), np.stack([start, end]))
     criterion = constraint_criterion(keys, frames) + Jerk(weight=tasks.INBETWEEN_JERK)
+    if settings.edit.task_warp_steps > 0:
+        return warp_problem(settings, criterion, worst_stop(keys, frames), seed, tasks.SPARSE_DECORR, warm), keys
+    rows = keyframe_rows(np.array([0, frames - 1]), np.stack([start, end]))
     problem = task_problem(settings, criterion, worst_stop(keys, frames), seed, rows,
                            lambda_decorr=tasks.SPARSE_DECORR)
     if warm:
@@ -187,26 +204,99 @@ def inbetween_start(prior, settings: Settings, current: np.ndarray | None, start
     """The start latent (F, 263) of an in-between and whether it is warm: the current motion's latent z
     (F, 263; None when it has another length) with the seed's noise mixed in away from the keys
     (dno.optim.tasks.warm_latent), or the seed's plain noise, whichever decodes closer to the key poses
-    start, end (22, 3)."""
+    start, end (22, 3): the warm one under `settings` (the document's, with its detail: a warm run edits
+    the motion the user sees), the noise without detail."""
     noise = random_latent(frames, seed)
     if current is None or len(current) != frames:
         return noise, False
     warm = tasks.warm_latent(current[None], seed)[0].numpy()
     keys = np.stack([start, end])
 
-    def error(z: np.ndarray) -> float:
+    def error(z: np.ndarray, under: Settings) -> float:
         try:
-            return float(np.linalg.norm(decode(prior, z, settings).joints[[0, -1]] - keys, axis=-1).mean())
+            return float(np.linalg.norm(decode(prior, z, under).joints[[0, -1]] - keys, axis=-1).mean())
         except EditError:  # decodes to a non-finite motion
             return np.inf
 
-    return (warm, True) if error(warm) <= error(noise) else (noise, False)
+    return (warm, True) if error(warm, settings) <= error(noise, settings.without_detail()) else (noise, False)
+
+
+BLEND_BAND = 15  # frames of targets either side of the transition that a warped blend's short run aims at
 
 
 def blend_problem(settings: Settings, joints: np.ndarray, other: np.ndarray, window: int, seed: int) -> Problem:
-    """joints (F, 22, 3) followed by other (F', 22, 3) placed where it ends, over a `window`-frame transition."""
-    task, _ = tasks.blend(joints[None], other[None], window=window, seed=seed)
-    return task_problem(settings, task.criterion, task.stop, seed, lambda_decorr=task.cfg.lambda_decorr)
+    """joints (F, 22, 3) followed by other (F', 22, 3) placed where it ends, over a `window`-frame
+    transition: the paper's blend, or with `task_warp_steps` its short run that `warp_seam` finishes. That
+    run aims only at the BLEND_BAND target frames either side of the transition and changes only the latent
+    frames near it (what the warp keeps of the result is the transition; the target holds the rest)."""
+    task, target = tasks.blend(joints[None], other[None], window=window, seed=seed)
+    if settings.edit.task_warp_steps <= 0:
+        return task_problem(settings, task.criterion, task.stop, seed, lambda_decorr=task.cfg.lambda_decorr)
+    lo, hi = _transition(task.observed[0])
+    near = np.zeros(target.shape[1], bool)
+    near[max(0, lo - BLEND_BAND):hi + BLEND_BAND] = True
+    aim = tasks.dense_target(target, task.observed & near[None, :, None])
+    problem = warp_problem(settings, aim + Jerk(weight=tasks.BLEND_JERK), aim, seed, task.cfg.lambda_decorr, False)
+    return replace(problem, frame_mask=window_mask(target.shape[1], list(range(lo, hi)), BLEND_BAND + window))
+
+
+def _transition(observed: np.ndarray) -> tuple[int, int]:
+    """The frames [lo, hi) of a blend's transition: the frames of observed (F, 22) that hold no target."""
+    outside = observed.any(axis=-1)
+    return int(np.argmin(outside)), len(outside) - int(np.argmin(outside[::-1]))
+
+
+# A warp (dno.motion.warp) takes a task run's result (the Motion it decoded, which the user saw) to the
+# joints to commit (the result's own shape, the task's keys or targets exactly), their stop error (cm) and
+# the farthest it moved a joint where the result's motion shows (cm).
+Warp = Callable[[Motion], tuple[np.ndarray, float, float]]
+
+
+def _rms_cm(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((np.asarray(a, np.float64) - b) ** 2, axis=-1))) * CM_PER_M)
+
+
+def _largest_cm(offsets: np.ndarray) -> float:
+    return float(np.linalg.norm(offsets, axis=-1).max(initial=0.0)) * CM_PER_M
+
+
+def warp_keys(start: np.ndarray, end: np.ndarray, ramp: int) -> Warp:
+    """An in-between's warp: the result moved onto poses start, end (22, 3) at its first and last frames,
+    easing out over `ramp` frames (at most the motion's length) from each; the error is the worse key's RMS."""
+    poses = np.stack([start, end]).astype(np.float32)
+
+    def apply(result: Motion) -> tuple[np.ndarray, float, float]:
+        keys = [0, result.frames - 1]
+        offsets = warp.key_offsets(result.joints, keys, poses, min(ramp, result.frames - 1))
+        joints = result.joints + offsets
+        return joints, max(_rms_cm(joints[k], p) for k, p in zip(keys, poses, strict=True)), _largest_cm(offsets)
+
+    return apply
+
+
+def warp_seam(joints: np.ndarray, other: np.ndarray, window: int) -> Warp:
+    """A blend's warp: joints (F, 22, 3) then other (F', 22, 3) placed where it ends (`tasks.blend`'s
+    target) exactly outside the `window`-frame transition, the result's motion inside it joined to both
+    sides by a cubic displacement; the error is the RMS over the frames outside, the warp's size the
+    largest displacement inside."""
+    task, target = tasks.blend(joints[None], other[None], window=window, steps=1)
+    outside = task.observed[0].any(axis=-1)  # (F + F',) frames the target holds
+    (lo, hi), target = _transition(task.observed[0]), target[0]
+
+    def apply(result: Motion) -> tuple[np.ndarray, float, float]:
+        offsets = warp.seam_offsets(result.joints, target, lo, hi)
+        blended = result.joints + offsets
+        return blended, _rms_cm(blended[outside], target[outside]), _largest_cm(offsets[lo:hi])
+
+    return apply
+
+
+def warped(settings: Settings, result: Motion, joints: np.ndarray) -> Settings:
+    """The settings whose detail offsets make the latent `result` was decoded from (under `settings`)
+    show joints (F, 22, 3) instead; the plain decode is the result minus the settings' detail, so no
+    decode runs."""
+    old = settings.detail.offsets if settings.detail is not None else 0.0
+    return replace(settings, detail=Detail(np.asarray(joints, np.float32) - (result.joints - old)))
 
 
 def blend_start(current: np.ndarray, frames: int, seed: int) -> tuple[np.ndarray, bool]:

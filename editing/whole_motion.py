@@ -1,7 +1,9 @@
 """The whole-motion commands of `editing.document.Document`: generate, in-between, blend, complete,
 refine, import and load a latent. Each makes a new history entry from a fresh or given latent and
 runs to the end before the next command is taken. A task run for several seeds (`seeds`) runs
-them one after another and commits once: one entry whose alternatives are the seeds' results."""
+them one after another and commits once: one entry whose alternatives are the seeds' results.
+In-between and blend end with a motion warp (editing.problems.Warp) of each run's result: the keys
+or targets met exactly, committed as detail offsets of the run's latent (as imports keep theirs)."""
 
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ from editing import problems
 from editing.constraints import Constraint
 from editing.history import Alternative
 from editing.motion import EditConfig, EditError, Motion, Settings
-from editing.problems import refused
+from editing.problems import Warp, refused
 
 
 @dataclass(eq=False)
@@ -29,6 +31,8 @@ class TaskSeries:
     settings: Settings
     seeds: tuple[int, ...]
     start_of: Callable[[int], tuple[np.ndarray, bool]] | None = None  # (start latent, warm) of a seed; None: noise
+    warp: Warp | None = None  # what each result is warped to before it is kept (None: the result as it is)
+    warm_settings: Settings | None = None  # the settings of a warm start's run (None: `settings`)
     done: list[Alternative] = field(default_factory=list)
 
     def label_of(self, k: int) -> str:
@@ -63,11 +67,13 @@ class WholeMotionCommands:
 
     def _run_task(self, epoch: int, label: str, frames: int, problem_of: Callable[[int, bool], Problem],
                   constraints: tuple[Constraint, ...], settings: Settings, seeds: tuple[int, ...],
-                  start_of: Callable[[int], tuple[np.ndarray, bool]] | None = None) -> None:
+                  start_of: Callable[[int], tuple[np.ndarray, bool]] | None = None, warp: Warp | None = None,
+                  warm: bool = False) -> None:
         """A new motion per seed, from the seed's noise or `start_of(seed)`: no imported detail (the
-        task's targets hold what the user sees)."""
+        task's targets hold what the user sees), except that a warm start (`warm` allows it) edits the
+        motion the user sees, its detail included; each result then warped by `warp`, if given."""
         series = TaskSeries(label, frames, problem_of, constraints, settings.without_detail(), tuple(seeds),
-                            start_of=start_of)
+                            start_of=start_of, warp=warp, warm_settings=settings if warm else None)
         self._start_seed(epoch, series)
 
     def _start_seed(self, epoch: int, series: TaskSeries) -> None:
@@ -75,18 +81,34 @@ class WholeMotionCommands:
         seed = series.seeds[k]
         z0, warm = (problems.random_latent(series.frames, seed), False) if series.start_of is None \
             else series.start_of(seed)
+        settings = series.warm_settings if warm and series.warm_settings is not None else series.settings
         self._start("task", None, series.label_of(k), z0, series.problem_of(seed, warm), series.constraints,
-                    series.settings, seed, epoch, series=series)
+                    settings, seed, epoch, series=series)
 
     def _seed_done(self, a, info: dict) -> None:
         """A series' run (`a`, the finished Active) ended: start the next seed, or commit them all as one entry."""
         series = a.series
-        series.done.append(Alternative(a.run.shown_z, a.seed, a.label, info))
+        settings, info = self._warped(a, info)
+        series.done.append(Alternative(a.run.shown_z, a.seed, a.label, info, settings.detail))
         if len(series.done) < len(series.seeds):
             self._start_seed(a.epoch, series)
             return
         last, alternatives = series.done[-1], tuple(series.done) if len(series.done) > 1 else ()
-        self._commit(last.z, a.constraints, a.settings, last.label, last.seed, last.info, alternatives=alternatives)
+        self._commit(last.z, a.constraints, replace(series.settings, detail=last.detail), last.label, last.seed,
+                     last.info, alternatives=alternatives)
+
+    @staticmethod
+    def _warped(a, info: dict) -> tuple[Settings, dict]:
+        """The settings that show the finished run `a`'s result warped by its series' warp, and its info
+        with the objective measured on what they show (the run's own as run_objective_cm) and the farthest
+        the warp moved a joint where the result shows (warp_cm); without a warp, the run's."""
+        warp, result = a.series.warp, a.run.preview
+        if warp is None or result is None:
+            return a.settings, info
+        joints, objective_cm, warp_cm = warp(result)
+        return problems.warped(a.settings, result, joints), {**info, "run_objective_cm": info.get("objective_cm"),
+                                                             "objective_cm": round(objective_cm, 4),
+                                                             "warp_cm": round(warp_cm, 2)}
 
     @staticmethod
     def _seeds(seed: int, count: int) -> tuple[int, ...]:
@@ -126,10 +148,12 @@ class WholeMotionCommands:
         settings = replace(settings, edit=edit)
         _, keys = problems.inbetween_problem(settings, start, end, frames, seed)
         current = self._working()[1] if motion.frames == frames else None
+        warp = problems.warp_keys(start, end, edit.warp_ramp) if edit.task_warp_steps > 0 else None
         self._run_task(epoch, f"in-between ({frames} frames)", frames,
                        lambda s, warm: problems.inbetween_problem(settings, start, end, frames, s, warm)[0], keys,
                        settings, seeds,
-                       lambda s: problems.inbetween_start(self.prior, settings, current, start, end, frames, s))
+                       lambda s: problems.inbetween_start(self.prior, settings, current, start, end, frames, s),
+                       warp, warm=True)
 
     def blend(self, epoch: int, other: np.ndarray | Callable[[], np.ndarray], window: int, seed: int,
               edit: EditConfig, count: int = 1) -> None:
@@ -141,9 +165,10 @@ class WholeMotionCommands:
         motion, settings = self._task_base(self._pending()[0].frames + len(other))
         settings = replace(settings, edit=edit)
         current = self._working()[1]
+        warp = problems.warp_seam(motion.joints, other, window) if edit.task_warp_steps > 0 else None
         self._run_task(epoch, f"blend (+{len(other)} frames)", motion.frames + len(other),
                        lambda s, _: problems.blend_problem(settings, motion.joints, other, window, s), (), settings,
-                       seeds, lambda s: problems.blend_start(current, motion.frames + len(other), s))
+                       seeds, lambda s: problems.blend_start(current, motion.frames + len(other), s), warp)
 
     def complete(self, epoch: int, joints: tuple[int, ...], seed: int, edit: EditConfig, count: int = 1) -> None:
         """A new motion that keeps only the chosen joints (every frame) of the current one."""

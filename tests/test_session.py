@@ -185,7 +185,7 @@ def test_pins_keyframes_toggles_and_removal(session):
 
 
 def test_whole_motion_tasks_run_to_the_end_before_the_next_command(session, tiny_session):
-    session.configure(task_gn_iterations=8)
+    session.configure(task_gn_iterations=8, task_warp_steps=0)  # the long run and its Gauss-Newton polish
     session.inbetween(frames=12)
     session.drag("head", 3, (0.0, 1.6, 0.2))  # queued behind the task, not superseding it
     session.wait()
@@ -346,10 +346,10 @@ def test_a_project_with_damaged_detail_offsets_is_refused_with_a_clear_error(tmp
 
 
 def test_an_inbetween_in_the_editor_meets_its_key_tolerance(tiny_prior):
-    """The editor's defaults on the tiny prior: an in-between from the current motion's first pose to its
-    last one moved 10 cm starts from the current latent and ends within the task tolerance at the keys,
-    by Gauss-Newton steps (a DNO-only run takes hundreds of steps)."""
-    s = Session(tiny_prior, settings=Settings(ddim_steps=2), threads=1, autosave=False)
+    """Without the warp (task_warp_steps 0) on the tiny prior: an in-between from the current motion's first
+    pose to its last one moved 10 cm starts from the current latent and ends within the task tolerance at
+    the keys, by Gauss-Newton steps (a DNO-only run takes hundreds of steps)."""
+    s = Session(tiny_prior, settings=Settings(ddim_steps=2).with_edit(task_warp_steps=0), threads=1, autosave=False)
     try:
         s.generate(seed=3, frames=F)
         s.wait()

@@ -42,7 +42,7 @@ def contact_runs(flags: np.ndarray, min_run: int = MIN_RUN) -> list[tuple[int, i
     return [(int(a), int(b)) for a, b in zip(edges[0::2], edges[1::2], strict=True) if b - a >= min_run]
 
 
-def _hermite(p0: np.ndarray, m0: np.ndarray, p1: np.ndarray, m1: np.ndarray, s: np.ndarray,
+def hermite(p0: np.ndarray, m0: np.ndarray, p1: np.ndarray, m1: np.ndarray, s: np.ndarray,
              length: float) -> np.ndarray:
     """Cubic Hermite curve (len(s), 3) from p0 (slope m0 per frame) to p1 (slope m1), s in [0, 1]."""
     s = s[:, None]
@@ -75,15 +75,15 @@ def _corrections(toe: np.ndarray, runs: list[tuple[int, int]], anchors: np.ndarr
     for (_, b), (a, _) in zip(runs[:-1], runs[1:], strict=True):
         length = a - (b - 1)
         s = (np.arange(b, a) - (b - 1)) / length
-        delta[b:a] = _hermite(delta[b - 1], slope(b - 2, b - 1), delta[a], slope(a, a + 1), s, length)
+        delta[b:a] = hermite(delta[b - 1], slope(b - 2, b - 1), delta[a], slope(a, a + 1), s, length)
     first, last, zero = runs[0][0], runs[-1][1] - 1, np.zeros(3)
     lo, hi = max(first - blend, 0), min(last + blend, frames - 1)
     if lo < first:
         s = (np.arange(lo, first) - (first - blend - 1)) / (blend + 1)
-        delta[lo:first] = _hermite(zero, zero, delta[first], slope(first, first + 1), s, blend + 1)
+        delta[lo:first] = hermite(zero, zero, delta[first], slope(first, first + 1), s, blend + 1)
     if hi > last:
         s = (np.arange(last + 1, hi + 1) - last) / (blend + 1)
-        delta[last + 1:hi + 1] = _hermite(delta[last], slope(last - 1, last), zero, zero, s, blend + 1)
+        delta[last + 1:hi + 1] = hermite(delta[last], slope(last - 1, last), zero, zero, s, blend + 1)
     if sigma > 0:
         delta = gaussian_filter1d(delta, sigma, axis=0, mode="nearest")
     if max_shift > 0:  # saturate: identity up to max_shift / 2, then easing towards max_shift

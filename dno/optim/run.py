@@ -137,6 +137,7 @@ class Problem:
     polish: Residuals | None = None  # point rows for Gauss-Newton steps after the DNO budget (tasks)
     polish_iterations: int = 0
     settle_s: float = 0.0  # > 0: the run ends this long after its newest target (the shown pose is kinematic)
+    keep_best: bool = False  # a spent budget ends on the step of the lowest stop loss, not the last (short task runs)
 
 
 def window_mask(frames: int, edited: list[int], window: int) -> np.ndarray | None:
@@ -220,6 +221,7 @@ class Run:
         self.polish_left = problem.polish_iterations if problem.polish is not None else 0
         self.polishing = False
         self.targeted = time.perf_counter()  # when the newest target arrived
+        self._best: tuple[float, np.ndarray, StepInfo | None, Motion | None] = (math.inf, self.shown_z, None, None)
 
     def step(self, stop: Stop = None) -> StepProgress:
         """One Gauss-Newton or DNO step; `preview` shows what it decoded unless that was not finite.
@@ -249,7 +251,16 @@ class Run:
                 self.shown_z, self.last = z_in, info
         if not info.reverted:
             self.preview = Motion(info.joints[0], self.prior.denormalize(info.x[0]).numpy())
+        if self.problem.keep_best:
+            self._show_best()
         return self._progress(info)
+
+    def _show_best(self) -> None:
+        """Remember the shown step of the lowest stop loss; once the budget is spent, show that one."""
+        if self.objective < self._best[0]:
+            self._best = (self.objective, self.shown_z, self.last, self.preview)
+        if self.left <= 0 and self.polish_left <= 0 and self._best[2] is not None:
+            _, self.shown_z, self.last, self.preview = self._best
 
     def _progress(self, info: StepInfo) -> StepProgress:
         row = int(info.best_trial[0]) * len(info.best_trial)  # rows are trial * B + sample; sample 0

@@ -1,0 +1,133 @@
+"""In-between and blend end with a motion warp (dno.motion.warp, editing.problems.warp_keys / warp_seam):
+exact keys and targets on the motion the editor shows, one history entry, undo exact; on the tiny prior."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dno.motion.warp import ease, key_offsets, seam_offsets
+from dno.optim.tasks import align_after
+from tests import synth
+
+F = 16
+
+
+@pytest.fixture(scope="module")
+def walk() -> np.ndarray:
+    return synth.motion(40, 1).astype(np.float32)
+
+
+def test_key_offsets_meet_the_keys_and_leave_frames_beyond_the_ramp(walk):
+    poses = walk[[0, 39]] + np.array([0.1, 0.02, -0.05], np.float32)
+    offsets = key_offsets(walk, [0, 39], poses, ramp=12)
+    assert np.allclose((walk + offsets)[[0, 39]], poses, atol=1e-6)
+    assert not offsets[12:28].any()  # more than `ramp` frames from both keys: the motion's own
+    steps = np.linalg.norm(np.diff(offsets, axis=0), axis=-1).max()
+    assert steps < 0.02  # 11.6 cm (|0.1, 0.02, -0.05|) spread over the ramp, no jump
+    assert ease(0.0) == 1.0 and ease(1.0) == 0.0 and ease(0.5) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="one pose per key"):
+        key_offsets(walk, [0, 40], poses)
+
+
+def test_key_offsets_of_keys_closer_than_the_ramp_are_still_exact(walk):
+    poses = walk[[10, 14]] + np.array([0.0, 0.1, 0.0], np.float32)
+    assert np.allclose((walk + key_offsets(walk, [10, 14], poses, ramp=10))[[10, 14]], poses, atol=1e-5)
+
+
+def test_seam_offsets_keep_the_target_outside_and_join_it_smoothly(walk):
+    target = np.concatenate([walk[:20], walk[20:] + np.array([0.3, 0.0, 0.2], np.float32)])  # a hard cut
+    result = walk + np.array([0.0, 0.0, 0.05], np.float32) * np.arange(40)[:, None, None] / 40  # drifting
+    offsets = seam_offsets(result, target, 15, 25)
+    blended = result + offsets
+    assert np.allclose(blended[:15], target[:15], atol=1e-6) and np.allclose(blended[25:], target[25:], atol=1e-6)
+    added = np.linalg.norm(np.diff(offsets, axis=0), axis=-1).max(axis=-1)  # (39,) what the warp adds per frame
+    assert added[14:25].max() < 0.07  # the 36 cm cut spread over the transition, at most ~1.5x its mean
+    assert added[13] < 0.01 and added[25] < 0.01  # ... and joined at the slope of either side (the drift, 1.25 mm)
+    with pytest.raises(ValueError, match="at least one side"):
+        seam_offsets(result, target, 0, 40)
+
+
+def _keys_cm(joints: np.ndarray, start: np.ndarray, end: np.ndarray) -> float:
+    """The worse key's RMS error (cm) of joints (F, 22, 3) at its first and last frames."""
+    return max(float(np.sqrt(np.mean(np.sum((joints[k] - p) ** 2, -1)))) * 100 for k, p in ((0, start), (-1, end)))
+
+
+def test_an_inbetween_shows_its_keys_exactly_as_one_entry_and_undoes_exactly(tiny_session):
+    s = tiny_session()
+    s.generate(seed=3, frames=F)
+    s.wait()
+    before = s.motion.joints.copy()
+    start, end = before[0], before[-1] + np.array([0.15, 0.0, 0.1], np.float32)
+    s.inbetween(start, end, seed=1)
+    s.wait()
+    entry = s.history.current
+    assert len(s.history.entries) == 2 and entry.settings.detail is not None
+    assert _keys_cm(s.motion.joints, start, end) < 0.01  # the keys on the motion shown, not the run's ~cm
+    assert entry.info["objective_cm"] < 0.01 and entry.info["run_objective_cm"] > 0.5 and entry.info["warp_cm"] > 0
+    shown = s.motion.joints.copy()
+    s.undo()
+    s.wait()
+    assert np.array_equal(s.motion.joints, before)
+    s.redo()
+    s.wait()
+    assert np.array_equal(s.motion.joints, shown)
+
+
+def test_an_inbetween_for_two_seeds_keeps_each_alternatives_warp(tiny_session):
+    s = tiny_session()
+    s.generate(seed=3, frames=F)
+    s.wait()
+    start, end = s.motion.joints[0], s.motion.joints[-1] + np.array([0.0, 0.0, 0.2], np.float32)
+    s.inbetween(start, end, seed=5, count=2)
+    s.wait()
+    entry = s.history.current
+    assert len(s.history.entries) == 2 and len(entry.alternatives) == 2
+    a, b = entry.alternatives
+    assert a.detail is not None and b.detail is not None and a.detail != b.detail
+    last = s.motion.joints.copy()
+    s.choose(0)
+    s.wait()
+    assert len(s.history.entries) == 2 and s.history.current.settings.detail == a.detail
+    assert _keys_cm(s.motion.joints, start, end) < 0.01 and not np.array_equal(s.motion.joints, last)
+
+
+def test_a_blend_keeps_both_inputs_outside_its_transition(tiny_session):
+    s = tiny_session()
+    s.generate(seed=3, frames=F)
+    s.wait()
+    first = s.motion.joints.copy()
+    other = synth.motion(12, 2).astype(np.float32)
+    s.blend(other, window=4, seed=1)
+    s.wait()
+    shown, placed = s.motion.joints, align_after(first[None], other[None])[0]
+    lo, hi = F - 2, F + 2  # dno.optim.tasks.blend's transition of 4 frames around the seam
+    assert shown.shape == (F + 12, 22, 3) and len(s.history.entries) == 2
+    assert np.allclose(shown[:lo], first[:lo], atol=1e-5) and np.allclose(shown[hi:], placed[hi - F:], atol=1e-5)
+    assert np.linalg.norm(np.diff(shown[lo - 1:hi + 1], axis=0), axis=-1).max() < 0.25  # joined, no jump
+    s.undo()
+    s.wait()
+    assert np.array_equal(s.motion.joints, first)
+
+
+def test_the_tasks_panels_inbetween_for_two_seeds_lands_as_one_entry_the_history_panel_offers(studio_of):
+    """The Tasks panel's in-between (the call its button makes) for 2 seeds, headless: one entry, its keys
+    (the motion's own first and last poses) met on what the viewport shows, alternative 0 picked in History."""
+    from app import events as ev
+    from app.panels import tasks
+
+    hs = studio_of(frames=F)
+    start, end = hs.state.snap.motion.joints[[0, -1]]
+    f = tasks.form(hs.state)
+    f.count, f.seed = 2, 4
+    tasks._run(hs.state, f, "in-between", lambda seed, n: hs.state.session.inbetween(seed=seed, count=n))
+    hs.settle()
+    hs.play([], then=2)
+    snap = hs.state.snap
+    assert len(snap.labels) == 2 and len(snap.alternatives) == 2 and snap.chosen == 1
+    assert _keys_cm(snap.motion.joints, start, end) < 0.01
+    x0, y0, x1, y1 = hs.state.rects["history alternative 0"]
+    hs.play(ev.click(x0 + 8, (y0 + y1) / 2))
+    hs.settle()
+    snap = hs.state.snap
+    assert snap.chosen == 0 and len(snap.labels) == 2 and _keys_cm(snap.motion.joints, start, end) < 0.01
