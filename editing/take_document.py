@@ -34,7 +34,7 @@ from editing.history import History
 from editing.motion import EditConfig, EditError, Settings
 from editing.snapshot import Event, Snapshot
 from editing.take_project import TakeProject, WindowRecord
-from editing.take_window import TakeMotion, Window, move_constraint
+from editing.take_window import TakeMotion, Window, move_constraint, native_rows
 
 WINDOW_HISTORY_BYTES = 64 * 1024 * 1024  # undo memory of one window's document
 WINDOW_FRAMES = 196  # frames of a window (at most the prior's max_frames)
@@ -90,20 +90,13 @@ class TakeDocument:
     def native(self, joints: np.ndarray) -> TakeMotion:
         """joints (F20, 22, 3) at 20 fps → the take's t2m joints at its own rate: the native source plus
         the change, linearly resampled, on the native frames it reaches (the others keep their bits)."""
-        delta = np.asarray(joints, np.float64) - self.source
-        touched = np.flatnonzero(np.abs(delta).max(axis=(1, 2)) > 0)
-        out = np.array(self.native_source)
-        if len(touched):
-            first, last = self.to_native(touched[0] - 1), self.to_native(touched[-1] + 1)
-            t = np.arange(first, last + 1) / self.ratio
-            i0 = np.clip(np.floor(t + 1e-9).astype(int), 0, self.frames - 1)
-            i1 = np.minimum(i0 + 1, self.frames - 1)
-            w = np.clip(t - i0, 0.0, 1.0)[:, None, None]
-            step = delta[i0] * (1 - w) + delta[i1] * w
-            moved = np.abs(step).max(axis=(1, 2)) > 0
-            rows = np.arange(first, last + 1)[moved]
-            out[rows] = (out[rows] + step[moved]).astype(out.dtype)
-        return TakeMotion(out, self.prior.offsets)
+        rows = native_rows(self.native_source, self.source, self.ratio, joints, np.arange(self.native_frames))
+        return TakeMotion(rows, self.prior.offsets)
+
+    def _native_span(self, lo: int, hi: int) -> np.ndarray:
+        """The native frames whose shown values depend on 20 fps frames [lo, hi) (and a frame more each side)."""
+        return np.arange(max(0, int(np.floor((lo - 1) * self.ratio))),
+                         min(self.native_frames, int(np.ceil(hi * self.ratio)) + 1))
 
     def labels(self) -> list[str]:
         return [f"open {self.take.source}"] + [label for _, label in self._order]
@@ -170,13 +163,28 @@ class TakeDocument:
 
     # --- windows ------------------------------------------------------------------------------
 
-    def _compose(self, override: tuple[Window, np.ndarray] | None = None) -> np.ndarray:
-        """source plus every window's weighted change (window w shown with joints `override` if given)."""
+    def _compose(self, lo: int = 0, hi: int | None = None, override: tuple[Window, np.ndarray] | None = None
+                 ) -> np.ndarray:
+        """20 fps frames [lo, hi) (default all), (hi - lo, 22, 3): source plus the weighted change of each window
+        reaching them (window w as joints `override` if given), added in the whole take's order: its values."""
+        hi = self.frames if hi is None else hi
         layers = []
         for w in self.windows.values():
-            joints = override[1] if override is not None and override[0] is w else w.doc.motion.joints
-            layers.append((w.start, w.weights, w.delta(joints)))
-        return blend(self.source, layers)
+            a, b = max(lo, w.start), min(hi, w.stop)
+            if a < b:
+                joints = override[1] if override is not None and override[0] is w else w.doc.motion.joints
+                part = slice(a - w.start, b - w.start)
+                layers.append((a - lo, w.weights[part], w.delta(joints)[part]))
+        return blend(self.source[lo:hi], layers)
+
+    def _with_window(self, w: Window, joints: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(20 fps joints (F20, 22, 3), shown joints (N, 22, 3)) of the take with window w's frames composed
+        anew (its motion, or `joints`): only the frames w reaches are computed, the rest are copied."""
+        motion, shown = np.array(self.motion.joints), np.array(self.shown.joints)
+        motion[w.start:w.stop] = self._compose(w.start, w.stop, None if joints is None else (w, joints))
+        rows = self._native_span(w.start, w.stop)
+        shown[rows] = native_rows(self.native_source, self.source, self.ratio, motion, rows)
+        return motion, shown
 
     def _on_window(self, w: Window, event: Event) -> None:
         """A window document's event → the take's: its motion composed into the take."""
@@ -184,11 +192,11 @@ class TakeDocument:
             self._publish(Event(event.kind, self.snapshot(event.snapshot.last_step), event.message))
             return
         if event.kind == "step" and event.snapshot.preview is not None:
-            self.preview = self.native(self._compose((w, event.snapshot.preview.joints)))
+            self.preview = TakeMotion(self._with_window(w, event.snapshot.preview.joints)[1], self.prior.offsets)
         elif event.kind in ("commit", "restore", "cancel"):
+            motion, shown = self._with_window(w)
             self.preview = None
-            self.motion = TakeMotion(self._compose(), self.prior.offsets)
-            self.shown = self.native(self.motion.joints)
+            self.motion, self.shown = TakeMotion(motion, self.prior.offsets), TakeMotion(shown, self.prior.offsets)
             index = w.doc.history.index
             if event.kind == "commit" and index > w.index_seen:
                 del self._order[self._pos:]
@@ -215,12 +223,9 @@ class TakeDocument:
         except ValueError as e:
             raise EditError(str(e)) from None
         self._switch(self.windows.get(k))
-        if k not in self.windows:
-            fitted = self._fit(epoch, k, settings)
-            if fitted is None:
-                return None
+        if k not in self.windows and (fitted := self._fit(epoch, k, settings)) is not None:
             self.windows[k] = fitted
-        self.active = self.windows[k]
+        self.active = self.windows.get(k)
         return self.active
 
     def _switch(self, w: Window | None) -> None:
@@ -236,8 +241,7 @@ class TakeDocument:
         return w
 
     def _fit(self, epoch: int, k: int, settings: Settings) -> Window | None:
-        """Window k fitted to the current motion (inversion, then DNO steps, each after a check for a
-        cancel), or None when a cancel came meanwhile (nothing of it is kept)."""
+        """Window k fitted to the current motion, or None when a cancel came before a fit step (nothing kept)."""
         start, stop = self.grid[k]
         current = self.motion.joints[start:stop]
         placement = Placement.canonical(current)
@@ -305,8 +309,7 @@ class TakeDocument:
 
     def hurry(self, key: str) -> None:
         """Any thread, as a release of `key` is queued: the active window's drag step in flight stops."""
-        w = self.active
-        if w is not None and w.doc is not None:
+        if (w := self.active) is not None:
             w.doc.hurry(key)
 
     def remove(self, epoch: int, cid: str) -> None:

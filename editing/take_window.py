@@ -53,6 +53,25 @@ class Window:
         return self.placement.vectors_to_world(np.asarray(joints, np.float64) - self.fitted)
 
 
+def native_rows(native_source: np.ndarray, source: np.ndarray, ratio: float, joints: np.ndarray,
+                rows: np.ndarray) -> np.ndarray:
+    """The shown (native-rate) joints (len(rows), 22, 3) of native frames `rows`: native_source (N, 22, 3)
+    there plus the change of the 20 fps joints (F20, 22, 3) against source (F20, 22, 3), linearly
+    resampled (`ratio` native frames per 20 fps frame); a row no change reaches keeps its bits. Each row
+    depends only on the two 20 fps frames around it, so rows recomputed for a part of the take are the
+    values a whole-take pass gives."""
+    t = rows / ratio
+    i0 = np.clip(np.floor(t + 1e-9).astype(int), 0, len(source) - 1)
+    i1 = np.minimum(i0 + 1, len(source) - 1)
+    w = np.clip(t - i0, 0.0, 1.0)[:, None, None]
+    step = (np.asarray(joints[i0], np.float64) - source[i0]) * (1 - w) + (np.asarray(joints[i1], np.float64)
+                                                                           - source[i1]) * w
+    out = np.array(native_source[rows])
+    moved = np.abs(step).max(axis=(1, 2)) > 0
+    out[moved] = (out[moved] + step[moved]).astype(out.dtype)
+    return out
+
+
 def move_constraint(c: Constraint, frame: Callable[[int], int], point: Callable, ground: Callable) -> Constraint:
     """`c` with its frames mapped by `frame` and its points (x, y, z) / ground points (x, z) mapped: a
     pin's points are resampled over its new frame range, a root path keeps one point per frame."""

@@ -157,6 +157,19 @@ def test_a_release_commits_a_takes_drag_at_once_with_the_wrist_at_the_target(tin
         assert s.snapshot().labels[-1].startswith("drag right_wrist")
 
 
+def test_a_window_update_gives_the_whole_take_values_bit_for_bit(take_session):
+    s, doc = take_session, take_session._doc
+    middle = sum(doc.grid[2]) // 2  # window 2, then 1 (in its core, not 2's: they overlap), then 2 again
+    for frame20 in (middle, doc.grid[2][0] - 12, middle + 3):
+        _drag(s, doc.to_native(frame20), up=0.1)
+    s.undo()
+    s.wait()
+    assert sorted(doc.windows) == [1, 2] and doc.grid[1][1] > doc.grid[2][0]
+    whole = doc._compose()
+    assert np.array_equal(doc.motion.joints, whole)
+    assert np.array_equal(doc.shown.joints.view(np.int32), doc.native(whole).joints.view(np.int32))
+
+
 def test_undo_redo_walk_the_edits_of_every_window(take_session):
     s = take_session
     source = s.motion.joints.copy()
