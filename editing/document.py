@@ -147,8 +147,8 @@ class Document(WholeMotionCommands, ReleaseCommands):
                 progress = a.run.step(lambda: self.hurried is a or cancelled())
         except Interrupted:
             return
-        # a drag shows its kinematic pose of the run's result; a reverted step keeps the last finite motion
-        a.preview = drags.drag_preview(a.plan, a.run.preview) or a.run.preview or a.preview
+        # a drag shows its kinematic pose of the run's result, a task its warped result; a reverted step keeps the last
+        a.preview = drags.drag_preview(a.plan, a.run.preview) or self._warped_preview(a) or a.run.preview or a.preview
         self._publish(Event("step", replace(self.snapshot(a.preview, progress), result=a.run.preview)))
         reason = a.run.reason
         if reason and not cancelled():

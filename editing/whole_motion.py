@@ -98,6 +98,12 @@ class WholeMotionCommands:
                      last.info, alternatives=alternatives)
 
     @staticmethod
+    def _warped_preview(a) -> Motion | None:
+        """What a running task shows: its run's newest result warped as its commit will be (None without a warp)."""
+        warp, result = a.series.warp if a.series is not None else None, a.run.preview
+        return None if warp is None or result is None else Motion(warp(result)[0], result.features)
+
+    @staticmethod
     def _warped(a, info: dict) -> tuple[Settings, dict]:
         """The settings that show the finished run `a`'s result warped by its series' warp, and its info
         with the objective measured on what they show (the run's own as run_objective_cm) and the farthest

@@ -59,8 +59,13 @@ def test_an_inbetween_shows_its_keys_exactly_as_one_entry_and_undoes_exactly(tin
     s.wait()
     before = s.motion.joints.copy()
     start, end = before[0], before[-1] + np.array([0.15, 0.0, 0.1], np.float32)
+    shown_while_running = []
+    s.add_listener(lambda e: shown_while_running.append(e.snapshot.preview.joints) if e.kind == "step"
+                   and e.snapshot.last_step is not None else None)
     s.inbetween(start, end, seed=1)
     s.wait()
+    assert len(shown_while_running) == tiny_session.RUN_STEPS  # each step's result, warped as it will commit
+    assert max(_keys_cm(j, start, end) for j in shown_while_running) < 0.01
     entry = s.history.current
     assert len(s.history.entries) == 2 and entry.settings.detail is not None
     assert _keys_cm(s.motion.joints, start, end) < 0.01  # the keys on the motion shown, not the run's ~cm
