@@ -16,7 +16,7 @@ from dno.evaluation import metrics
 from dno.evaluation.evaluate import fid_reference
 from dno.motion.retarget import load_motion
 from dno.motion.skeleton import JOINT_NAMES, Skeleton, to_canonical
-from dno.prior.data import list_held_out, list_takes, split_files, take_motion, windows_from_files
+from dno.prior.data import list_held_out, list_takes, on_the_floor, split_files, take_motion, windows_from_files
 
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
 BANDAI = [p for kind in ("walk", "run") for p in sorted((MOCAP / "bandai").glob(f"dataset-1_{kind}_*.bvh.gz"))[:8]]
@@ -36,6 +36,15 @@ def test_hdm05_takes_are_listed_and_reach_the_canonical_skeleton():
     collars = [JOINT_NAMES.index("left_collar"), JOINT_NAMES.index("right_collar")]
     assert np.linalg.norm(joints[:, collars[0]] - joints[:, collars[1]], axis=-1).min() > 0.05
     assert np.isfinite(to_canonical(joints, Skeleton.load().offsets)).all()  # NaN with both collars on one point
+
+
+def test_a_take_retargeted_onto_the_canonical_skeleton_stays_on_the_floor():
+    offsets = Skeleton.load().offsets
+    cmu = to_canonical(take_motion(MOCAP / "cmu" / "002_01.bvh.gz"), offsets)
+    assert cmu[..., 1].min() > 0.05  # the actor's legs are longer than the canonical skeleton's
+    assert on_the_floor(cmu)[..., 1].min() == pytest.approx(0.0, abs=1e-6)
+    bandai = to_canonical(take_motion(BANDAI[0]), offsets)
+    assert on_the_floor(bandai) is bandai  # within a centimetre: left bit for bit
 
 
 @pytest.fixture(scope="module")

@@ -112,13 +112,27 @@ def load_raw(paths: list[Path]) -> list[np.ndarray]:
     return [take_motion(p) for p in tqdm(paths, desc="read takes", unit="take")]
 
 
+REFLOOR_M = 0.01  # a retargeted take whose lowest joint left the floor by more than this is put back on it
+
+
+def on_the_floor(joints: np.ndarray) -> np.ndarray:
+    """A take (F, 22, 3) retargeted onto the canonical bone lengths (`to_canonical`, which keeps the
+    pelvis where it was) with its lowest joint back at y = 0: an actor whose legs are longer than the
+    canonical skeleton's (CMU, HDM05: 7-20 cm) would float. Within REFLOOR_M (Bandai: under 1 mm) the
+    take is left as it is, bit for bit, so windows cached before stay valid."""
+    lowest = float(joints[..., 1].min())
+    if abs(lowest) <= REFLOOR_M:
+        return joints
+    return joints - np.array([0.0, lowest, 0.0], dtype=joints.dtype)
+
+
 def windows_from_files(paths: list[Path], frames: int, stride: int) -> np.ndarray:
     """Real windows (N, frames, 22, 3) float32 on the canonical skeleton, each re-canonicalised
     (frame 0 at the origin facing +Z, floor of the take at 0). Takes shorter than `frames` give none."""
     offsets = Skeleton.load().offsets
     out = []
     for joints in load_raw(paths):
-        joints = to_canonical(joints, offsets)
+        joints = on_the_floor(to_canonical(joints, offsets))
         for s in range(0, len(joints) - frames + 1, stride):
             out.append(canonicalize(joints[s : s + frames], floor=False, sigma=HEADING_SIGMA))
     if not out:
