@@ -38,8 +38,9 @@ from editing.take_window import TakeMotion, Window, move_constraint, native_rows
 
 WINDOW_HISTORY_BYTES = 64 * 1024 * 1024  # undo memory of one window's document
 WINDOW_FRAMES = 196  # frames of a window (at most the prior's max_frames)
-WINDOW_FIT_STEPS = 5  # DNO steps of a window's fit at most (its detail offsets restore the rest exactly):
-# the first edit in a region waits for the fit, so a short one keeps it near a drag's time
+WINDOW_FIT_STEPS = 0  # DNO steps of a window's fit at most: its detail offsets restore the take exactly, so the fit
+# only sets the pose the prior's change starts from, which steps hardly move (4 windows, load 10: 0 steps 0.5 s, pose
+# miss 11.1 cm, root path 5.0 m; 2 steps 1.3 s, 11.4 cm, 4.9 m; 5 steps 2.3 s, 10.3 cm, 1.7 m): docs/TAKES.md
 
 
 class TakeDocument:

@@ -14,7 +14,7 @@ import pytest
 
 from dno.motion.take import read_take, take_joints, write_take
 from dno.optim.windows import Placement, blend, blend_weights, core, pick_window, window_grid
-from editing import EditConfig, EditError, Session, Settings
+from editing import EditConfig, EditError, Session, Settings, take_document
 
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
 WRIST = 21
@@ -118,7 +118,8 @@ def test_an_edit_changes_only_its_window_and_blends_in(take_session):
     assert "features" not in vars(shown) and "features" not in vars(s.motion)  # never the whole take's (slow)
 
 
-def test_a_cancel_stops_a_windows_fit_and_keeps_nothing_of_it(take_session):
+def test_a_cancel_stops_a_windows_fit_and_keeps_nothing_of_it(take_session, monkeypatch):
+    monkeypatch.setattr(take_document, "WINDOW_FIT_STEPS", 3)  # a fit of several steps (the default has none)
     s = take_session
     before = s.motion.joints.copy()
     kinds: list[str] = []
