@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from dno.motion.bvh import Bvh, BvhError, parse_bvh, read_bvh, write_bvh
+from dno.motion.bvh import Bvh, BvhError, euler_matrices, parse_bvh, read_bvh, write_bvh
 from dno.motion.skeleton import JOINT_NAMES, PARENTS
 
 # A hip with 6 channels, a knee with 3 (Z Y X) and an End Site. Line numbers matter below.
@@ -231,3 +231,10 @@ def test_windows_line_ends_and_a_byte_order_mark_read_the_same(tmp_path) -> None
     (tmp_path / "bom.bvh").write_bytes(b"\xef\xbb\xbf" + TINY.encode())
     for name in ("crlf.bvh", "bom.bvh"):
         np.testing.assert_array_equal(read_bvh(tmp_path / name).values, parse_bvh(TINY).values)
+
+
+@pytest.mark.parametrize("order", ["ZXY", "ZYX", "XYZ", "XZY", "YXZ", "YZX", "ZX", "Y"])
+def test_euler_matrices_are_scipys_intrinsic_rotations(order):
+    angles = np.random.default_rng(len(order)).uniform(-360, 360, (500, len(order)))
+    expected = Rotation.from_euler(order, angles, degrees=True).as_matrix()
+    assert np.abs(euler_matrices(order, angles) - expected).max() < 1e-14
