@@ -22,7 +22,8 @@ DNO step, iterations, objective error (RMS over the constraint's points), conten
 the motion before the edit, and foot skating / jitter of the results; "original" gives the same of
 the motions before editing, and reference_foot_skating / reference_jitter the same of each trial's
 reference (the clip; a blend's target); seam_jitter is the jitter over a blend's transition and 3
-frames either side (reference: the target's hard cut there). Drags also report `locality`
+frames either side (reference: the target's hard cut there); planted_slide_cm how far planted toes slide
+within their contact runs (p95; reference: the same of the reference). Drags also report `locality`
 (dno.evaluation.locality: objective_cm, content_p95_cm, pose_cm {median, p95} outside the wrist's
 chain, planted_foot_cm); --drag-cm sets their length, --generated N repeats them on N motions sampled
 by the prior (no detail offsets).
@@ -44,6 +45,7 @@ import numpy as np
 import torch
 
 from dno.evaluation import locality, metrics
+from dno.motion.footlock import contact_runs
 from dno.motion.representation import FEATURE_DIM
 from dno.motion.skeleton import CM_PER_M, JOINT_NAMES
 from dno.optim.criteria import CONTENT_MARGIN, JointTarget
@@ -179,13 +181,26 @@ def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, 
             if kind == "drag" else None}
 
 
+def planted_slide_cm(joints: np.ndarray) -> float:
+    """How far planted feet slide in joints (F, 22, 3): the 95th percentile over contact runs (a toe below
+    metrics.SKATE_HEIGHT on consecutive frames) of the farthest the toe gets over the floor from where
+    the run began (cm); 0 without contacts. Slides slower than foot_skating's 0.5 m/s count too."""
+    travel = []
+    for (toe,) in metrics.TOE_JOINTS:
+        for a, b in contact_runs(joints[:, toe, 1] < metrics.SKATE_HEIGHT):
+            ground = joints[a:b, toe][:, [0, 2]]
+            travel.append(np.linalg.norm(ground - ground[0], axis=-1).max())
+    return float(np.percentile(travel, 95)) * CM_PER_M if travel else 0.0
+
+
 def task_figures(kind: str, edited: np.ndarray, reference: np.ndarray, info: dict) -> dict:
     """An in-between's or blend's figures on the motion shown (edited, reference: (F, 22, 3)); {} for other kinds."""
     if kind not in ("inbetween", "blend"):
         return {}
     rms = lambda a, b: float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=-1))) * CM_PER_M)  # noqa: E731
     out = {"run_keys_cm": info.get("run_objective_cm", info.get("objective_cm", np.nan)),
-           "warp_cm": info.get("warp_cm", 0.0)}
+           "warp_cm": info.get("warp_cm", 0.0), "planted_slide_cm": planted_slide_cm(edited),
+           "reference_planted_slide_cm": planted_slide_cm(reference)}
     if kind == "inbetween":
         return {"keys_cm": max(rms(edited[k], reference[k]) for k in (0, -1)), **out}
     lo, hi = FRAMES - BLEND_WINDOW // 2, FRAMES + BLEND_WINDOW - BLEND_WINDOW // 2  # tasks.blend's transition
@@ -198,7 +213,8 @@ def summary(rows: list[dict], tol_cm: float) -> dict:
     col = lambda k: np.array([r[k] for r in rows], float)  # noqa: E731
     sec = col("seconds")
     tasks = {k: float(np.median(col(k))) for k in ("keys_cm", "run_keys_cm", "warp_cm", "seam_jitter",
-                                                    "reference_seam_jitter") if k in rows[0]}
+                                                    "reference_seam_jitter", "planted_slide_cm",
+                                                    "reference_planted_slide_cm") if k in rows[0]}
     if "keys_cm" in tasks:
         tasks["keys_converged"] = float(np.mean(col("keys_cm") <= tol_cm))
     return {"n": len(rows), "median_s": float(np.median(sec)), "p95_s": float(np.percentile(sec, 95)), **tasks,

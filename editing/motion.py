@@ -69,6 +69,7 @@ class EditConfig:
     task_tol_cm: float = 3.0  # tasks with a stop (in-between keys, blend targets) end once within this
     task_warp_steps: int = 10  # in-between, blend: this many DNO steps, then a motion warp meets the keys (0: long run)
     task_warm_lr: float = 0.02  # ... their lr from a warm start (the current latent), task_lr from noise
+    task_warp_s: float = 4.0  # ... and those steps stop once they have run this long (a loaded machine; 0: no limit)
     warp_ramp: int = 30  # frames over which an in-between's warp eases out from each key (docs/EDIT_SETTINGS.md)
     fit_steps: int = 150  # import: DNO fit after inversion
     fit_tol_cm: float = 1.0

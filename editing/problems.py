@@ -169,13 +169,14 @@ def task_problem(settings: Settings, criterion: Criterion, stop: Criterion | Non
 def warp_problem(settings: Settings, criterion: Criterion, stop: Criterion, seed: int, lambda_decorr: float,
                  warm: bool) -> Problem:
     """A task's short run before its motion warp (`warp_keys`, `warp_seam`): `task_warp_steps` DNO steps
-    (lr decaying by a cosine; `task_warm_lr` from a warm start, which it should not leave far), ending on
-    the step whose stop is lowest, or once the stop is within `task_tol_cm`."""
+    (lr decaying by a cosine; `task_warm_lr` from a warm start, which it should not leave far) or as many
+    as `task_warp_s` allows, ending on the step whose stop is lowest, or once the stop is within `task_tol_cm`."""
     cfg = settings.edit
     steps = cfg.task_warp_steps
     dno_cfg = DNOConfig(steps=steps, lr=cfg.task_warm_lr if warm else cfg.task_lr, warmup=min(2, steps - 1),
                         lambda_decorr=lambda_decorr, ddim_steps=settings.ddim_steps, seed=seed)
-    return Problem(criterion, stop, (cfg.task_tol_cm / 100.0) ** 2, steps, dno_cfg, keep_best=True)
+    return Problem(criterion, stop, (cfg.task_tol_cm / 100.0) ** 2, steps, dno_cfg, keep_best=True,
+                   time_budget_s=cfg.task_warp_s)
 
 
 def inbetween_problem(settings: Settings, start: np.ndarray, end: np.ndarray, frames: int, seed: int,

@@ -76,7 +76,7 @@ class TinySessions:
 
         steps = self.RUN_STEPS
         edit = EditConfig(max_steps=steps, tol_cm=0.0, task_steps=steps, task_warp_steps=steps, task_tol_cm=0.0,
-                          fit_steps=steps, settle_s=0.0)
+                          task_warp_s=0.0, fit_steps=steps, settle_s=0.0)
         kw.setdefault("autosave", False)
         session = Session(self.prior, settings=Settings(ddim_steps=2, edit=edit), threads=1, gate=gate, **kw)
         self._made.append(session)

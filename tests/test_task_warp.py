@@ -79,6 +79,18 @@ def test_an_inbetween_shows_its_keys_exactly_as_one_entry_and_undoes_exactly(tin
     assert np.array_equal(s.motion.joints, shown)
 
 
+def test_a_task_out_of_time_ends_on_its_best_step_and_still_meets_its_keys(tiny_session):
+    s = tiny_session()
+    s.generate(seed=3, frames=F)
+    s.configure(task_warp_steps=50, task_warp_s=1e-9)  # every step ends after the time budget
+    s.wait()
+    start, end = s.motion.joints[0], s.motion.joints[-1] + np.array([0.1, 0.0, 0.0], np.float32)
+    s.inbetween(start, end, seed=2)
+    s.wait()
+    info = s.history.current.info
+    assert info["reason"] == "time" and info["steps"] == 1 and _keys_cm(s.motion.joints, start, end) < 0.01
+
+
 def test_an_inbetween_for_two_seeds_keeps_each_alternatives_warp(tiny_session):
     s = tiny_session()
     s.generate(seed=3, frames=F)

@@ -138,6 +138,7 @@ class Problem:
     polish_iterations: int = 0
     settle_s: float = 0.0  # > 0: the run ends this long after its newest target (the shown pose is kinematic)
     keep_best: bool = False  # a spent budget ends on the step of the lowest stop loss, not the last (short task runs)
+    time_budget_s: float = 0.0  # > 0: the budget is also spent once a step ends this long after the run began
 
 
 def window_mask(frames: int, edited: list[int], window: int) -> np.ndarray | None:
@@ -220,7 +221,8 @@ class Run:
         self.steps = 0
         self.polish_left = problem.polish_iterations if problem.polish is not None else 0
         self.polishing = False
-        self.targeted = time.perf_counter()  # when the newest target arrived
+        self.targeted = self.began = time.perf_counter()  # when the newest target arrived, when the run began
+        self.timed_out = False  # a step ended after time_budget_s
         self._best: tuple[float, np.ndarray, StepInfo | None, Motion | None] = (math.inf, self.shown_z, None, None)
 
     def step(self, stop: Stop = None) -> StepProgress:
@@ -251,6 +253,7 @@ class Run:
                 self.shown_z, self.last = z_in, info
         if not info.reverted:
             self.preview = Motion(info.joints[0], self.prior.denormalize(info.x[0]).numpy())
+        self.timed_out = 0 < self.problem.time_budget_s <= time.perf_counter() - self.began
         if self.problem.keep_best:
             self._show_best()
         return self._progress(info)
@@ -259,7 +262,7 @@ class Run:
         """Remember the shown step of the lowest stop loss; once the budget is spent, show that one."""
         if self.objective < self._best[0]:
             self._best = (self.objective, self.shown_z, self.last, self.preview)
-        if self.left <= 0 and self.polish_left <= 0 and self._best[2] is not None:
+        if (self.timed_out or self.left <= 0 and self.polish_left <= 0) and self._best[2] is not None:
             _, self.shown_z, self.last, self.preview = self._best
 
     def _progress(self, info: StepInfo) -> StepProgress:
@@ -366,7 +369,7 @@ class Run:
 
     @property
     def reason(self) -> str:
-        """Why the run is over ("tol" | "steps"), or "" while it should go on."""
+        """Why the run is over ("tol" | "steps" | "time"), or "" while it should go on."""
         if self.problem.tol > 0 and self.objective ** 2 <= self.problem.tol and self._anchors_hold():
             return "tol"
-        return "steps" if self.left <= 0 and self.polish_left <= 0 else ""
+        return "steps" if self.left <= 0 and self.polish_left <= 0 else "time" if self.timed_out else ""
