@@ -263,12 +263,14 @@ def _largest_cm(offsets: np.ndarray) -> float:
 
 def warp_keys(start: np.ndarray, end: np.ndarray, ramp: int) -> Warp:
     """An in-between's warp: the result moved onto poses start, end (22, 3) at its first and last frames,
-    easing out over `ramp` frames (at most the motion's length) from each; the error is the worse key's RMS."""
+    easing out over `ramp` frames (at most the motion's length) from each, a planted foot held where it
+    stands (dno.motion.warp.planted_feet); the error is the worse key's RMS."""
     poses = np.stack([start, end]).astype(np.float32)
 
     def apply(result: Motion) -> tuple[np.ndarray, float, float]:
         keys = [0, result.frames - 1]
-        offsets = warp.key_offsets(result.joints, keys, poses, min(ramp, result.frames - 1))
+        offsets = warp.key_offsets(result.joints, keys, poses, min(ramp, result.frames - 1),
+                                   warp.planted_feet(result.joints))
         joints = result.joints + offsets
         return joints, max(_rms_cm(joints[k], p) for k, p in zip(keys, poses, strict=True)), _largest_cm(offsets)
 

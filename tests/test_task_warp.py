@@ -30,6 +30,19 @@ def test_key_offsets_meet_the_keys_and_leave_frames_beyond_the_ramp(walk):
         key_offsets(walk, [0, 40], poses)
 
 
+def test_key_offsets_hold_a_planted_foot_over_the_floor_and_still_meet_the_keys(walk):
+    planted = np.zeros((40, 2), bool)
+    planted[5:15, 0] = True  # the left foot (ankle 7, toe 10) stands on frames 5..14
+    poses = walk[[0, 39]] + np.array([0.1, 0.0, 0.1], np.float32)
+    offsets = key_offsets(walk, [0, 39], poses, ramp=30, planted=planted)
+    assert np.allclose((walk + offsets)[[0, 39]], poses, atol=1e-6)
+    ground = offsets[5:15][:, [7, 10]][..., [0, 2]]
+    assert np.abs(ground - ground[0]).max() < 1e-6  # the warp does not slide the planted foot
+    plain = key_offsets(walk, [0, 39], poses, ramp=30)[5:15, 10, 0]
+    assert plain.max() - plain.min() > 0.01  # ... where a warp blind to contacts moves it by 1.5 cm
+    assert np.allclose(offsets[:, 11], key_offsets(walk, [0, 39], poses, ramp=30)[:, 11])  # the other foot swings
+
+
 def test_key_offsets_of_keys_closer_than_the_ramp_are_still_exact(walk):
     poses = walk[[10, 14]] + np.array([0.0, 0.1, 0.0], np.float32)
     assert np.allclose((walk + key_offsets(walk, [10, 14], poses, ramp=10))[[10, 14]], poses, atol=1e-5)
