@@ -10,11 +10,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
 _UP = np.array([0.0, 1.0, 0.0])
 _MAX_PITCH = math.radians(89.0)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 @dataclass(frozen=True)
@@ -33,7 +39,9 @@ class Camera:
     """An orbit camera looking at `target` from `distance` metres.
 
     yaw rotates about +Y (yaw = 0 puts the eye on the +Z side, looking at the character's front),
-    pitch is the elevation of the eye above the target's horizontal plane (radians).
+    pitch is the elevation of the eye above the target's horizontal plane (radians). A camera is
+    immutable, so its eye, basis and matrices are computed once and returned read-only (a UI frame
+    asks for them a dozen times).
     """
 
     target: tuple[float, float, float] = (0.0, 0.9, 0.0)
@@ -46,28 +54,35 @@ class Camera:
 
     # ---- matrices -------------------------------------------------------------------------
 
-    @property
+    @cached_property
     def eye(self) -> np.ndarray:
         cp = math.cos(self.pitch)
         offset = np.array([cp * math.sin(self.yaw), math.sin(self.pitch), cp * math.cos(self.yaw)])
-        return np.asarray(self.target, dtype=np.float64) + self.distance * offset
+        return _frozen(np.asarray(self.target, dtype=np.float64) + self.distance * offset)
 
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(right, up, forward) unit vectors in world space; forward points from the eye to the target."""
+        return self._basis
+
+    @cached_property
+    def _basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         forward = np.asarray(self.target, dtype=np.float64) - self.eye
         forward /= np.linalg.norm(forward)
         right = np.cross(forward, _UP)
         right /= np.linalg.norm(right)
-        return right, np.cross(right, forward), forward
+        return _frozen(right), _frozen(np.cross(right, forward)), _frozen(forward)
 
     def view_matrix(self) -> np.ndarray:
         """World -> view (4, 4); the camera looks down -Z in view space."""
+        return self._view
+
+    @cached_property
+    def _view(self) -> np.ndarray:
         right, up, forward = self.basis()
-        eye = self.eye
         m = np.eye(4)
         m[0, :3], m[1, :3], m[2, :3] = right, up, -forward
-        m[:3, 3] = -m[:3, :3] @ eye
-        return m
+        m[:3, 3] = -m[:3, :3] @ self.eye
+        return _frozen(m)
 
     def projection_matrix(self, aspect: float) -> np.ndarray:
         """View -> clip (4, 4), OpenGL convention (NDC depth in [-1, 1])."""
@@ -80,7 +95,15 @@ class Camera:
         return m
 
     def view_projection(self, size: tuple[int, int]) -> np.ndarray:
-        return self.projection_matrix(size[0] / size[1]) @ self.view_matrix()
+        key = (size[0], size[1])
+        kept = self._view_projections.get(key)
+        if kept is None:
+            kept = self._view_projections[key] = _frozen(self.projection_matrix(size[0] / size[1]) @ self.view_matrix())
+        return kept
+
+    @cached_property
+    def _view_projections(self) -> dict[tuple[float, float], np.ndarray]:
+        return {}
 
     # ---- pixel <-> world ------------------------------------------------------------------
 

@@ -119,6 +119,7 @@ class Renderer:
         self._gl: _GL | None = None
         self._fg: Foreground | None = None
         self._backdrop = BackdropCache()
+        self._frame_key: tuple | None = None  # what the frame uniforms were last set for
 
     @property
     def gl(self) -> _GL:
@@ -130,7 +131,7 @@ class Renderer:
         for obj in (self._gl, self._fg, self._backdrop):
             if obj is not None:
                 obj.release()
-        self._gl = self._fg = None
+        self._gl = self._fg = self._frame_key = None
 
     def _foreground(self, size: tuple[int, int]) -> Foreground:
         if self._fg is None or self._fg.size != size:
@@ -172,6 +173,12 @@ class Renderer:
     # ---- per-frame state ------------------------------------------------------------------
 
     def _set_frame_uniforms(self, scene: Scene, size: tuple[int, int]) -> None:
+        """The uniforms of the camera, lights, palette and size (the programs keep them: skipped when
+        those are the last frame's, as while a drag or a run changes only the pose)."""
+        key = (scene.camera, size, scene.palette, scene.show_ground)
+        if key == self._frame_key and self._gl is not None:
+            return
+        self._frame_key = key
         gl, cam, pal = self.gl, scene.camera, scene.palette
         vp = cam.view_projection(size)
         eye = tuple(cam.eye)

@@ -263,3 +263,15 @@ def test_render_imports_neither_torch_nor_dno():
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
     for path in (ROOT / "render").glob("*.py"):
         assert not re.search(r"^\s*(import|from)\s+(torch|dno)\b", path.read_text(), re.MULTILINE), path
+
+
+def test_a_camera_computes_its_matrices_once_and_hands_them_out_read_only():
+    cam = Camera(target=(0.2, 1.0, -0.3), yaw=0.4, pitch=0.2, distance=3.0)
+    vp = cam.view_projection((640, 480))
+    assert vp is cam.view_projection((640, 480)) and cam.basis()[0] is cam.basis()[0]
+    with pytest.raises(ValueError):
+        vp[0, 0] = 0.0  # a caller cannot change what the next caller gets
+    moved = cam.orbit(0.3, 0.0)  # a new camera: its own matrices
+    fresh = moved.projection_matrix(640 / 480) @ moved.view_matrix()
+    np.testing.assert_array_equal(moved.view_projection((640, 480)), fresh)
+    assert not np.allclose(moved.view_projection((640, 480)), vp)
