@@ -49,11 +49,12 @@ class TakeDocument:
     def __init__(self, prior, take: Take, view: TakeView, publish: Callable[[Event], None],
                  settings: Callable[[], Settings], after_change: Callable[[], None] = lambda: None,
                  window_frames: int | None = None, ramp: int = RAMP_FRAMES,
-                 cancelled: Callable[[int], bool] = lambda epoch: False):
+                 cancelled: Callable[[int], bool] = lambda epoch: False, waiting: Callable[[], bool] = lambda: False):
         self.prior, self.take, self.view = prior, take, view
         self._publish, self._settings = publish, settings  # settings(): the session's, for a window's fit
         self._after_change = after_change  # after every edit, undo and redo (the autosave)
         self._cancelled = cancelled  # cancelled(epoch): a cancel came since `epoch` (the worker's)
+        self._waiting = waiting  # waiting(): commands are queued behind the one running
         self.native_fps = snap_fps(take.fps)
         self.ratio = self.native_fps / FPS  # native frames per 20 fps frame
         self.native_source = take_joints(take, self.native_fps, view=view)  # (F, 22, 3) at the file's rate
@@ -93,11 +94,6 @@ class TakeDocument:
         the change, linearly resampled, on the native frames it reaches (the others keep their bits)."""
         rows = native_rows(self.native_source, self.source, self.ratio, joints, np.arange(self.native_frames))
         return TakeMotion(rows, self.prior.offsets)
-
-    def _native_span(self, lo: int, hi: int) -> np.ndarray:
-        """The native frames whose shown values depend on 20 fps frames [lo, hi) (and a frame more each side)."""
-        return np.arange(max(0, int(np.floor((lo - 1) * self.ratio))),
-                         min(self.native_frames, int(np.ceil(hi * self.ratio)) + 1))
 
     def labels(self) -> list[str]:
         return [f"open {self.take.source}"] + [label for _, label in self._order]
@@ -183,7 +179,8 @@ class TakeDocument:
         anew (its motion, or `joints`): only the frames w reaches are computed, the rest are copied."""
         motion, shown = np.array(self.motion.joints), np.array(self.shown.joints)
         motion[w.start:w.stop] = self._compose(w.start, w.stop, None if joints is None else (w, joints))
-        rows = self._native_span(w.start, w.stop)
+        rows = np.arange(max(0, int(np.floor((w.start - 1) * self.ratio))),  # the native frames between w's 20 fps
+                         min(self.native_frames, int(np.ceil(w.stop * self.ratio)) + 1))  # ones (one more each side)
         shown[rows] = native_rows(self.native_source, self.source, self.ratio, motion, rows)
         return motion, shown
 
@@ -295,13 +292,15 @@ class TakeDocument:
             w.doc.upsert(epoch, key, label, self._local(w, c), run, edit)
 
     def grab(self, epoch: int, joint: int, frame: int, hold: tuple[int, int] | None, edit: EditConfig) -> None:
-        """Mouse-down: fit the window under native `frame` now if it has no latent yet, and prepare the drag."""
+        """Mouse-down: fit the window under native `frame` now if it has no latent yet, and open the gesture, its
+        Jacobian prepared unless the drag is waiting already (its run computes one; a release needs none)."""
         frame, hold = self.to20(frame), None if hold is None else (self.to20(hold[0]), self.to20(hold[1]))
         frames = list(range(hold[0], hold[1] + 1)) if hold is not None else [frame]
         w = self.window(epoch, frames, replace(self._settings(), edit=edit))
         if w is not None:
             local_hold = None if hold is None else (hold[0] - w.start, hold[1] - w.start)
-            w.doc.grab(epoch, joint, frame - w.start, local_hold, edit)
+            ahead = replace(edit, solver="dno") if self._waiting() else edit  # "dno": no Jacobian to prepare
+            w.doc.grab(epoch, joint, frame - w.start, local_hold, ahead)
 
     def release(self, epoch: int, key: str) -> None:
         """Mouse-up of drag `key`: the active window's drag commits what is shown (editing.release)."""

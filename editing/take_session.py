@@ -45,11 +45,12 @@ class TakeCommands:
         self._publish(Event("restore", document.snapshot(), "opened"))
 
     def _take_document(self, take: tuple) -> TakeDocument:
-        """A document on take (Take, TakeView) for this session: its settings, autosave, and cancel (a
-        window's fit stops at a cancel: the worker's epoch moved on)."""
+        """A document on take (Take, TakeView) for this session: its settings, autosave, cancel (a window's
+        fit stops at a cancel: the worker's epoch moved on) and the worker's queue (a grab with the drag
+        already waiting computes no Jacobian ahead of it)."""
         return TakeDocument(self.prior, *take, self._publish, lambda: self._settings,
                             lambda: self._store.autosave(self._doc),
-                            cancelled=lambda epoch: self._worker.epoch != epoch)
+                            cancelled=lambda epoch: self._worker.epoch != epoch, waiting=lambda: self._worker.waiting())
 
     def _use_take(self, take: tuple, path: Path, digest: str) -> None:
         self._store.take_file = (path.resolve(), digest)

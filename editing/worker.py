@@ -147,6 +147,11 @@ class Worker:
             self._cv.notify_all()
             return dropped
 
+    def waiting(self) -> bool:
+        """Commands are queued (any thread): what the worker starts now delays them."""
+        with self._cv:
+            return bool(self._queue)
+
     def idle(self) -> bool:
         """No queued command, no active run and nothing executing."""
         with self._cv:

@@ -171,6 +171,28 @@ def test_a_window_update_gives_the_whole_take_values_bit_for_bit(take_session):
     assert np.array_equal(doc.shown.joints.view(np.int32), doc.native(whole).joints.view(np.int32))
 
 
+def test_a_grab_prepares_no_jacobian_when_its_drag_is_queued_already(tiny_prior, bandai_take, monkeypatch):
+    from editing import document
+    from editing.worker import Gate
+
+    prepared = []
+    real = document.prefetch
+    monkeypatch.setattr(document, "prefetch", lambda *a: prepared.append(a[2].residuals is not None) or real(*a))
+    edit = EditConfig(max_steps=3, tol_cm=0.0, fit_steps=3)
+    with Session.open(bandai_take, tiny_prior, settings=Settings(ddim_steps=2, edit=edit), autosave=False,
+                      gate=Gate()) as s:
+        frame = s.motion.frames // 2
+        s.grab("right_wrist", frame)  # the worker waits at the gate: the drag and release queue behind the grab
+        s.drag("right_wrist", frame, tuple(s.motion.joints[frame, WRIST] + [0.0, 0.1, 0.0]))
+        s.release("right_wrist", frame)
+        s.gate.open()
+        s.wait()
+        assert not any(prepared) and s.snapshot().labels[-1].startswith("drag right_wrist")
+        s.grab("right_wrist", frame + 3)  # alone: its Jacobian is prepared while the user has not moved
+        s.wait()
+        assert prepared[-1]
+
+
 def test_undo_redo_walk_the_edits_of_every_window(take_session):
     s = take_session
     source = s.motion.joints.copy()
