@@ -109,6 +109,17 @@ def test_the_session_generates_edits_and_saves_through_the_student(student_prior
         plain.wait()
 
 
+def test_an_import_fits_through_the_student(student_prior, session_on, synth_walk):
+    s = session_on(student_prior, student=True)
+    s.import_motion(synth_walk[:FRAMES], label="walk")
+    s.wait()
+    entry = s.history.current
+    assert entry.settings.student and entry.info.get("steps", 0) > 0
+    shown = s.motion.joints  # the fit through the student plus the detail offsets: the clip itself
+    plain = decode_motion(student_prior, entry.z, Decoding(student=True)).joints
+    np.testing.assert_allclose(plain + entry.settings.detail.offsets, shown, atol=1e-5)
+
+
 def test_configure_refuses_the_student_when_the_prior_has_none(tiny_prior, session_on):
     s = session_on(tiny_prior)
     assert not s.rig.student
