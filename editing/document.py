@@ -145,7 +145,8 @@ class Document(WholeMotionCommands, ReleaseCommands):
         try:  # a release or a cancel abandons the step in flight: the run stays as it was
             with refused():
                 progress = a.run.step(lambda: self.hurried is a or cancelled())
-        except Interrupted:
+        except Interrupted:  # once: a hurry that came after its release (a new run of that key) costs one step
+            self.hurried = None
             return
         # a drag shows its kinematic pose of the run's result, a task its warped result; a reverted step keeps the last
         a.preview = drags.drag_preview(a.plan, a.run.preview) or self._warped_preview(a) or a.run.preview or a.preview

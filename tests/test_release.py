@@ -177,3 +177,19 @@ def test_a_plain_prior_drag_runs_on_after_the_release(tiny_prior, one_torch_thre
         assert s.history.current.info["reason"] == "steps" and s.history.current.info["steps"] == 4
     finally:
         s.close()
+
+
+def test_a_hurry_that_comes_after_its_release_costs_the_next_run_one_step_at_most(tiny_prior, one_torch_thread):
+    """Session.release queues the release, then hurries: if the worker ran the release and a new drag of the
+    same handle before the hurry landed, that new run loses one step, and goes on stepping."""
+    s = _session(tiny_prior, Gate())
+    try:
+        s.generate(seed=1, frames=F)
+        Gate.allow(s.gate, 1, s._worker.idle)
+        s.drag("right_wrist", 8, _target(s, 8, (0.05, 0.15, 0.05)))
+        Gate.allow(s.gate, 2, s._worker.idle)  # start, one step
+        s._doc.hurry(cons.drag_id(WRIST, 8))  # as if its release had run already
+        Gate.allow(s.gate, 4, s._worker.idle)  # the step abandoned once, then three steps
+        assert s.snapshot().busy and s.snapshot().step == 4
+    finally:
+        s.close()
