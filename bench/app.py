@@ -21,6 +21,8 @@ Scenarios, each while the session's worker streams a DNO run into the viewport:
            edit is (dno.evaluation.locality: objective_cm, content_p95_cm, pose_cm, planted_foot_cm);
            on the default motion, and with --open FILE also on that BVH (`follow_opened`).
   unreachable - a console drag 2 m away: `s_to_settle`, `projected`, the note the entry carries.
+  tasks  - the Tasks panel's in-between and blend on the default motion (bench.app_tasks): `median_s`
+           to the commit and `keys_cm` on the motion then shown, for `inbetween` and `blend`.
 `redrawn_*` are the same figures over only the frames that changed the picture (a frame where
 nothing changed draws nothing); `steps_streamed` counts the optimisation steps the UI showed.
 Frame times are inflated while other jobs use the cores: `load_before` / `load_after` record them.
@@ -43,6 +45,7 @@ from app import events as ev
 from app.demo import draw_curve, go_to_frame, place_obstacle
 from app.headless import HeadlessStudio
 from app.host import DEFAULT_MOTION, Host
+from bench import app_tasks
 from dno.evaluation import locality
 from dno.motion.skeleton import CM_PER_M
 from editing import constraints as cons
@@ -65,7 +68,7 @@ def _stats(ms: list[float]) -> dict:
 
 
 PERIOD_S = 1 / 60
-SCENARIOS = ("follow", "unreachable", "drag", "orbit")
+SCENARIOS = ("follow", "unreachable", "tasks", "drag", "orbit")
 
 
 def _frame(hs: HeadlessStudio, events: list) -> float:
@@ -254,6 +257,8 @@ def run(prior: Path | None, size: tuple[int, int], frames: int, warmup: int, tim
                 out["follow"] = follow(hs, timeout)
             if "unreachable" in scenarios:
                 out["unreachable"] = unreachable(hs, timeout)
+            if "tasks" in scenarios:
+                out |= app_tasks.tasks(hs, _frame, timeout)
             if opened is not None and "follow" in scenarios:  # the same drags on an opened BVH (detail offsets)
                 hs.state.session.import_motion(opened, frames=120)
                 hs.settle(timeout)
