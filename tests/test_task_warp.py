@@ -161,3 +161,23 @@ def test_the_tasks_panels_inbetween_for_two_seeds_lands_as_one_entry_the_history
     hs.settle()
     snap = hs.state.snap
     assert snap.chosen == 0 and len(snap.labels) == 2 and _keys_cm(snap.motion.joints, start, end) < 0.01
+
+
+def test_a_warped_alternative_saves_and_reopens_as_shown(tiny_session, tmp_path):
+    from editing import Session
+
+    s = tiny_session()
+    s.generate(seed=3, frames=F)
+    s.wait()
+    start, end = s.motion.joints[0], s.motion.joints[-1] + np.array([0.1, 0.0, 0.0], np.float32)
+    s.inbetween(start, end, seed=5, count=2)
+    s.choose(0)
+    s.save(tmp_path / "warped")
+    s.wait()
+    reopened = Session.open(tmp_path / "warped.dno", s.prior, threads=1, autosave=False)
+    reopened.wait()
+    try:
+        assert np.array_equal(reopened.motion.joints, s.motion.joints)
+        assert _keys_cm(reopened.motion.joints, start, end) < 0.01  # the chosen seed's warp, not the last's
+    finally:
+        reopened.close()
