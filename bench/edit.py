@@ -7,7 +7,8 @@ import (cached under cache/). On each clip, through `editing.Session` exactly as
 - drag: a wrist 15 cm in a random direction at a random frame in [30, 90), after `Session.grab` (the
   mouse-down hint the GUI sends before the first move; --no-grab measures without it);
 - path: the pelvis 30 cm sideways on the ground at a random frame in [30, 90);
-- inbetween: a new motion between the clip's first and last poses;
+- inbetween: a new motion between the clip's first and last poses; inbetween_resized: the same over
+  RESIZED_FRAMES frames (another length than the clip's; no content figures);
 - blend: the clip, then the first BLEND_FRAMES frames of the next clip placed where it ends, over a
   BLEND_WINDOW-frame transition; content is measured against that target outside the transition.
 Each clip is edited as an import leaves it: its latent plus the detail offsets that restore the
@@ -60,6 +61,7 @@ from editing.problems import decode, with_detail
 FRAMES = 120
 BLEND_FRAMES = 60  # frames of the motion a blend appends (120 + 60 within the prior's 196)
 BLEND_WINDOW = 10  # frames of a blend's transition
+RESIZED_FRAMES = 150  # frames of an inbetween_resized: an in-between of another length than the clip's
 CACHE = Path(__file__).resolve().parent.parent / "cache"
 
 
@@ -159,17 +161,19 @@ def trial(s: Session, timer: Timer, z: np.ndarray, kind: str, clip: np.ndarray, 
         timer.start(original)
         s.blend(other, window=BLEND_WINDOW, seed=int(rng.integers(1 << 30)))
         frames = [FRAMES - 1, FRAMES]
-    else:
+    else:  # inbetween; inbetween_resized: RESIZED_FRAMES frames between the same poses
+        length = FRAMES if kind == "inbetween" else RESIZED_FRAMES
         timer.start(original)
-        s.inbetween(clip[0], clip[-1], FRAMES, seed=int(rng.integers(1 << 30)))
-        frames = [0, FRAMES - 1]
+        s.inbetween(clip[0], clip[-1], length, seed=int(rng.integers(1 << 30)))
+        frames = [0, length - 1]
     timer.done.wait()
     s.wait()
     edited, info = s.motion.joints, s.history.current.info
     before = {"inbetween": clip, "blend": np.concatenate([original, align_after(original[None], other[None])[0]])}
     reference = before.get(kind, original)
     margin = BLEND_WINDOW if kind == "blend" else CONTENT_MARGIN  # a blend keeps everything outside its transition
-    pose, root = metrics.content_displacement_cm(edited, reference, frames, margin)
+    pose, root = metrics.content_displacement_cm(edited, reference, frames, margin) \
+        if len(edited) == len(reference) else (np.nan, np.nan)  # a resized in-between has no content to keep
     return {"seconds": timer.commit, "first_ms": (timer.first or np.nan) * 1000,
             "change_ms": (timer.change or np.nan) * 1000, "steps": info.get("steps", 0),
             "objective_cm": info.get("objective_cm", np.nan), "content_cm": pose, "root_drift_cm": root,
@@ -195,13 +199,13 @@ def planted_slide_cm(joints: np.ndarray) -> float:
 
 def task_figures(kind: str, edited: np.ndarray, reference: np.ndarray, info: dict) -> dict:
     """An in-between's or blend's figures on the motion shown (edited, reference: (F, 22, 3)); {} for other kinds."""
-    if kind not in ("inbetween", "blend"):
+    if kind not in ("inbetween", "inbetween_resized", "blend"):
         return {}
     rms = lambda a, b: float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=-1))) * CM_PER_M)  # noqa: E731
     out = {"run_keys_cm": info.get("run_objective_cm", info.get("objective_cm", np.nan)),
            "warp_cm": info.get("warp_cm", 0.0), "planted_slide_cm": planted_slide_cm(edited),
            "reference_planted_slide_cm": planted_slide_cm(reference)}
-    if kind == "inbetween":
+    if kind != "blend":
         return {"keys_cm": max(rms(edited[k], reference[k]) for k in (0, -1)), **out}
     lo, hi = FRAMES - BLEND_WINDOW // 2, FRAMES + BLEND_WINDOW - BLEND_WINDOW // 2  # tasks.blend's transition
     outside, seam = np.r_[0:lo, hi:len(edited)], slice(lo - 3, hi + 3)
@@ -292,7 +296,7 @@ def main(argv: list[str] | None = None) -> None:
     rng = np.random.default_rng(args.seed)
     out: dict = {}
     for kind in args.kinds.split(","):
-        once = kind in ("inbetween", "blend")
+        once = kind in ("inbetween", "inbetween_resized", "blend")
         rows = [trial(s, timer, latent_array(z), kind, clip, rng, not args.no_grab,
                       clips[(i + 1) % len(clips)][:BLEND_FRAMES], args.drag_cm / CM_PER_M)
                 for i, (z, clip) in enumerate(zip(zs, clips, strict=True)) for _ in range(1 if once else args.trials)]

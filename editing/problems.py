@@ -200,16 +200,37 @@ def inbetween_problem(settings: Settings, start: np.ndarray, end: np.ndarray, fr
     return problem, keys
 
 
+def stretch(frames: int, to: int) -> np.ndarray:
+    """(to,) indices into `frames` frames spread evenly over `to` frames (the nearest frame; the first and
+    last map to the first and last)."""
+    return np.round(np.linspace(0, frames - 1, to)).astype(int)
+
+
+def resampled(settings: Settings, frames: int) -> Settings:
+    """`settings` for a motion of `frames` frames: detail offsets of another length resampled in time
+    (linearly, so retiming adds no steps to them), a latent resampled by `stretch` then decodes near the
+    motion the user sees, retimed."""
+    detail = settings.detail
+    if detail is None or detail.frames == frames:
+        return settings
+    at = np.linspace(0, detail.frames - 1, frames)
+    lo = np.minimum(np.floor(at).astype(int), detail.frames - 2)
+    w = (at - lo)[:, None, None]
+    offsets = (1 - w) * detail.offsets[lo] + w * detail.offsets[lo + 1]
+    return replace(settings, detail=Detail(offsets.astype(np.float32)))
+
+
 def inbetween_start(prior, settings: Settings, current: np.ndarray | None, start: np.ndarray, end: np.ndarray,
                     frames: int, seed: int) -> tuple[np.ndarray, bool]:
-    """The start latent (F, 263) of an in-between and whether it is warm: the current motion's latent z
-    (F, 263; None when it has another length) with the seed's noise mixed in away from the keys
-    (dno.optim.tasks.warm_latent), or the seed's plain noise, whichever decodes closer to the key poses
-    start, end (22, 3): the warm one under `settings` (the document's, with its detail: a warm run edits
-    the motion the user sees), the noise without detail."""
+    """The start latent (F, 263) of an in-between and whether it is warm: the current motion's latent
+    (F0, 263; resampled in time to `frames` when F0 differs, `stretch`) with the seed's noise mixed in
+    away from the keys (dno.optim.tasks.warm_latent), or the seed's plain noise, whichever decodes closer
+    to the key poses start, end (22, 3): the warm one under `settings` (the document's, its detail
+    `resampled` alike: a warm run edits the motion the user sees), the noise without detail."""
     noise = random_latent(frames, seed)
-    if current is None or len(current) != frames:
+    if current is None:
         return noise, False
+    current = np.asarray(current, np.float32)[stretch(len(current), frames)]
     warm = tasks.warm_latent(current[None], seed)[0].numpy()
     keys = np.stack([start, end])
 
@@ -219,10 +240,11 @@ def inbetween_start(prior, settings: Settings, current: np.ndarray | None, start
         except EditError:  # decodes to a non-finite motion
             return np.inf
 
-    return (warm, True) if error(warm, settings) <= error(noise, settings.without_detail()) else (noise, False)
+    warm_settings = resampled(settings, frames)
+    return (warm, True) if error(warm, warm_settings) <= error(noise, settings.without_detail()) else (noise, False)
 
 
-BLEND_BAND = 15  # frames of targets either side of the transition that a warped blend's short run aims at
+BLEND_BAND = 6  # frames of targets either side of the transition that a warped blend's short run aims at
 
 
 def blend_problem(settings: Settings, joints: np.ndarray, other: np.ndarray, window: int, seed: int) -> Problem:
@@ -302,12 +324,15 @@ def warped(settings: Settings, result: Motion, joints: np.ndarray) -> Settings:
     return replace(settings, detail=Detail(np.asarray(joints, np.float32) - (result.joints - old)))
 
 
-def blend_start(current: np.ndarray, frames: int, seed: int) -> tuple[np.ndarray, bool]:
-    """The start latent (frames, 263) of a blend after the current motion's latent (F, 263): that latent
-    for its own frames, the seed's noise for the added ones (the first part starts where it is); not
-    warm (a blend has no point rows)."""
-    noise = random_latent(frames, seed)
-    return np.concatenate([np.asarray(current, np.float32), noise[len(current):]]), False
+def blend_start(current: np.ndarray, appended: np.ndarray, seed: int) -> tuple[np.ndarray, bool]:
+    """The start latent (F + F', 263) of a blend: the current motion's latent (F, 263) for its own frames
+    (the first part starts where it is), then `appended` (F', 263: the other motion's `fit_start`, nearer
+    its poses than noise) with the seed's noise mixed in as sqrt(1 - m²) z + m ε, m = tasks.WARM_MIX (seeds
+    still give different alternatives); not warm (a blend has no point rows)."""
+    m = tasks.WARM_MIX
+    noise = random_latent(len(current) + len(appended), seed)[len(current):]
+    mixed = np.sqrt(1 - m * m) * np.asarray(appended, np.float32) + m * noise
+    return np.concatenate([np.asarray(current, np.float32), mixed.astype(np.float32)]), False
 
 
 def complete_problem(settings: Settings, joints: np.ndarray, keep: tuple[int, ...], seed: int) -> Problem:

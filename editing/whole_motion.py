@@ -151,9 +151,9 @@ class WholeMotionCommands:
         motion, settings = self._task_base(frames)
         start = motion.joints[0] if start is None else np.asarray(start, np.float32)
         end = motion.joints[-1] if end is None else np.asarray(end, np.float32)
-        settings = replace(settings, edit=edit)
+        settings = problems.resampled(replace(settings, edit=edit), frames)  # a warm start's detail, retimed
         _, keys = problems.inbetween_problem(settings, start, end, frames, seed)
-        current = self._working()[1] if motion.frames == frames else None
+        current = self._working()[1]
         warp = problems.warp_keys(start, end, edit.warp_ramp) if edit.task_warp_steps > 0 else None
         self._run_task(epoch, f"in-between ({frames} frames)", frames,
                        lambda s, warm: problems.inbetween_problem(settings, start, end, frames, s, warm)[0], keys,
@@ -171,10 +171,12 @@ class WholeMotionCommands:
         motion, settings = self._task_base(self._pending()[0].frames + len(other))
         settings = replace(settings, edit=edit)
         current = self._working()[1]
+        with refused():
+            appended = problems.fit_start(self.prior, np.asarray(other, np.float32), settings.without_detail())
         warp = problems.warp_seam(motion.joints, other, window) if edit.task_warp_steps > 0 else None
         self._run_task(epoch, f"blend (+{len(other)} frames)", motion.frames + len(other),
                        lambda s, _: problems.blend_problem(settings, motion.joints, other, window, s), (), settings,
-                       seeds, lambda s: problems.blend_start(current, motion.frames + len(other), s), warp)
+                       seeds, lambda s: problems.blend_start(current, appended, s), warp)
 
     def complete(self, epoch: int, joints: tuple[int, ...], seed: int, edit: EditConfig, count: int = 1) -> None:
         """A new motion that keeps only the chosen joints (every frame) of the current one."""

@@ -181,3 +181,33 @@ def test_a_warped_alternative_saves_and_reopens_as_shown(tiny_session, tmp_path)
         assert _keys_cm(reopened.motion.joints, start, end) < 0.01  # the chosen seed's warp, not the last's
     finally:
         reopened.close()
+
+
+def test_an_inbetween_of_another_length_starts_warm_from_the_motion_retimed(tiny_prior):
+    """The current latent and its detail, resampled to the new length, decode near the keys (the motion's
+    own first and last poses), so the run starts there instead of from noise."""
+    from editing import Settings
+    from editing.problems import decode, inbetween_start, random_latent, resampled, stretch, with_detail
+
+    joints, z = synth.motion(F, 1).astype(np.float32), random_latent(F, 3)
+    settings = with_detail(tiny_prior, z, Settings(), joints)  # as an import leaves it: the motion shown exactly
+    assert stretch(F, 24)[[0, -1]].tolist() == [0, F - 1] and np.all(np.diff(stretch(F, 24)) >= 0)
+    assert resampled(settings, 24).detail.frames == 24 and resampled(settings, F) is settings
+    z0, warm = inbetween_start(tiny_prior, settings, z, joints[0], joints[-1], 24, seed=1)
+    assert warm and z0.shape == (24, 263)
+    assert np.allclose(z0[[0, -1]], z[[0, -1]])  # the seed's noise only away from the keys
+    keys = np.stack([joints[0], joints[-1]])
+    warm_cm = np.linalg.norm(decode(tiny_prior, z0, resampled(settings, 24)).joints[[0, -1]] - keys, axis=-1).mean()
+    noise_cm = np.linalg.norm(decode(tiny_prior, random_latent(24, 1), Settings()).joints[[0, -1]] - keys,
+                              axis=-1).mean()
+    assert warm_cm < noise_cm
+
+
+def test_a_blend_starts_its_appended_frames_from_the_other_motions_latent():
+    from editing.problems import blend_start, random_latent
+
+    current, appended = random_latent(F, 3), random_latent(12, 4)
+    z0, warm = blend_start(current, appended, seed=1)
+    assert not warm and z0.shape == (F + 12, 263) and np.array_equal(z0[:F], current)
+    assert np.corrcoef(z0[F:].ravel(), appended.ravel())[0, 1] > 0.9  # the other's latent, the seed's noise mixed in
+    assert not np.allclose(blend_start(current, appended, seed=2)[0][F:], z0[F:])  # seeds still differ
