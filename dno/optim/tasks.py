@@ -233,7 +233,8 @@ def invert(prior, joints: np.ndarray, ddim_steps: int = 10, student: bool = Fals
     """DDIM inversion of joints (B, F, 22, 3) (canonical placement) → z (B, F, 263) through the
     ddim_steps chain; with student, through the prior's sampling chain (`Prior.sampling_timesteps`),
     the chain `dno.prior.distill` teaches the student: the student's one call has no inverse, but it
-    approximates that chain, so that chain's inversion is where a fit through the student starts."""
+    approximates that chain. Measured (bench.import_fit, assets/MODEL_CARD.md): through the current
+    student that start is worse than the 2-step chain's inversion (median 82 cm against 13 cm)."""
     joints = _joints(joints, "joints")
     feats = np.stack([joints_to_features(j, prior.offsets) for j in joints])
     x0 = prior.normalize(torch.as_tensor(feats))
