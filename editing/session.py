@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from editing import constraints as cons
-from editing import drags, files
+from editing import drags, files, take_frames
 from editing.constraints import find
 from editing.document import Builder, Document
 from editing.history import DEFAULT_LIMIT_BYTES, History
@@ -213,8 +213,6 @@ class Session(TakeCommands, TaskCommands, FileCommands):
     def _show_drag(self, c: cons.Constraint) -> None:
         """Show the drag's kinematic pose at once, on the caller's thread (numpy, a few ms), so the joint is
         at the target before the worker's next step; the worker's snapshots then carry the newest target."""
-        if self._take is not None:  # a take's window documents shape their own drags; reshaping the whole take
-            return  # (minutes of frames, and its features) on every mouse move took seconds
         with self._lock:
             self._dragging = c
             self._snap = self._with_drag(self._snap)
@@ -222,7 +220,9 @@ class Session(TakeCommands, TaskCommands, FileCommands):
     def _with_drag(self, snap: Snapshot) -> Snapshot:
         """snap with the newest drag's pose as its preview (lock held; as it is without one): the run's
         newest result with the limb at the newest target, which is what a release commits."""
-        shown = drags.shown_drag(snap.motion, snap.result, self._dragging, self._settings.edit)
+        c, edit = self._dragging, self._settings.edit
+        shown = take_frames.shown_drag(snap.motion, snap.preview, c, edit, self.rig) if self._take is not None \
+            else drags.shown_drag(snap.motion, snap.result, c, edit)  # a take: until its window's run shows its own
         return replace(snap, preview=shown or snap.preview, version=next(self._stamps))
 
     def release(self, joint: str | int, frame: int) -> None:

@@ -11,7 +11,7 @@ changes against its fit, moved back to the world and weighted by its blend weigh
 all windows in the order they were made, each undone in its own window's history.
 
 Frame numbers in and out are the file's own (native) frames and the snapshot's motion is the take's
-t2m joints at the file's rate (`shown`); the windows work at 20 fps (`to20`, `native`). It speaks the
+t2m joints at the file's rate (`shown`); the windows work at 20 fps (`grid20`, `native`). It speaks the
 worker's protocol (editing.worker.Steppable) and the commands Session queues.
 """
 
@@ -28,13 +28,14 @@ from dno.motion.retarget import resample, snap_fps
 from dno.motion.skeleton import FPS
 from dno.motion.take import Take, TakeView, take_joints
 from dno.optim.windows import RAMP_FRAMES, Placement, blend, blend_weights, pick_window, window_grid
-from editing.constraints import Constraint, check_weight, find
+from editing.constraints import Constraint, check_weight, drag_id, find
 from editing.document import Document
 from editing.history import History
 from editing.motion import EditConfig, EditError, Settings
 from editing.snapshot import Event, Snapshot
+from editing.take_frames import NativeGrid
 from editing.take_project import TakeProject, WindowRecord
-from editing.take_window import TakeMotion, Window, move_constraint, native_rows
+from editing.take_window import TakeMotion, Window, native_rows
 
 WINDOW_HISTORY_BYTES = 64 * 1024 * 1024  # undo memory of one window's document
 WINDOW_FRAMES = 196  # frames of a window (at most the prior's max_frames)
@@ -63,6 +64,7 @@ class TakeDocument:
         self.source = resample(self.native_source, self.native_fps, FPS).astype(np.float32)
         self.frames = len(self.source)
         self.native_frames = len(self.native_source)
+        self.grid20 = NativeGrid(self.native_source, self.source, self.ratio)  # native frames ↔ the windows'
         self.window_frames = min(int(window_frames or WINDOW_FRAMES), int(prior.model.cfg.max_frames))
         self.grid = window_grid(self.frames, self.window_frames)
         self.ramp = min(ramp, self.window_frames // 6)  # cores (window minus ramps) overlap: any frame is in one
@@ -81,14 +83,6 @@ class TakeDocument:
 
     # --- reading ------------------------------------------------------------------------------
 
-    def to20(self, frame: int) -> int:
-        """The 20 fps frame nearest native frame `frame`."""
-        return min(int(round(frame / self.ratio)), self.frames - 1)
-
-    def to_native(self, frame: int) -> int:
-        """The native frame nearest 20 fps frame `frame`."""
-        return min(int(round(frame * self.ratio)), self.native_frames - 1)
-
     def native(self, joints: np.ndarray) -> TakeMotion:
         """joints (F20, 22, 3) at 20 fps → the take's t2m joints at its own rate: the native source plus
         the change, linearly resampled, on the native frames it reaches (the others keep their bits)."""
@@ -103,8 +97,7 @@ class TakeDocument:
         out = []
         for w in self.windows.values():
             src = w.doc.active.constraints if w.doc.active is not None else w.doc.history.current.constraints
-            out += [move_constraint(c, lambda f, w=w: self.to_native(f + w.start), w.placement.to_world,
-                                    w.placement.ground_to_world) for c in src]
+            out += [self.grid20.to_take(c, w.start, w.placement) for c in src]
         return tuple(out)
 
     def snapshot(self, last_step=None) -> Snapshot:
@@ -265,8 +258,8 @@ class TakeDocument:
         return w
 
     def _local(self, w: Window, c: Constraint) -> Constraint:
-        """A constraint in take (native) frames and world coordinates → window frames and placement."""
-        return move_constraint(c, lambda f: self.to20(f) - w.start, w.placement.to_local, w.placement.ground_to_local)
+        """A constraint in take (native) frames and world coordinates → window frames and placement (take_frames)."""
+        return self.grid20.to_window(c, w.start, w.placement)
 
     def _owner(self, cid: str) -> Window:
         for w in self.windows.values():
@@ -286,21 +279,21 @@ class TakeDocument:
             self._switch(None)
         c = source(self.shown, self.constraints()) if callable(source) else source
         c.terms(self.native_frames)  # validates before anything changes
-        frames = sorted({self.to20(f) for f in c.edited_frames(self.shown.joints)})
-        w = self.window(epoch, frames, replace(self._settings(), edit=edit))
+        w = self.window(epoch, self.grid20.edited20(c, self.shown.joints), replace(self._settings(), edit=edit))
         if w is not None:
             w.doc.upsert(epoch, key, label, self._local(w, c), run, edit)
 
     def grab(self, epoch: int, joint: int, frame: int, hold: tuple[int, int] | None, edit: EditConfig) -> None:
         """Mouse-down: fit the window under native `frame` now if it has no latent yet, and open the gesture, its
         Jacobian prepared unless the drag is waiting already (its run computes one; a release needs none)."""
-        frame, hold = self.to20(frame), None if hold is None else (self.to20(hold[0]), self.to20(hold[1]))
-        frames = list(range(hold[0], hold[1] + 1)) if hold is not None else [frame]
-        w = self.window(epoch, frames, replace(self._settings(), edit=edit))
+        native, (lo, hi) = frame, self.grid20.span(*(hold or (frame, frame)))  # as the drag's window constraint
+        w = self.window(epoch, list(range(lo, hi + 1)), replace(self._settings(), edit=edit))
         if w is not None:
-            local_hold = None if hold is None else (hold[0] - w.start, hold[1] - w.start)
             ahead = replace(edit, solver="dno") if self._waiting() else edit  # "dno": no Jacobian to prepare
-            w.doc.grab(epoch, joint, frame - w.start, local_hold, ahead)
+            w.doc.grab(epoch, joint, min(max(self.grid20.to20(native), lo), hi) - w.start, (lo - w.start, hi - w.start),
+                       ahead)
+            if w.doc.gesture is not None:  # the gesture is the session's drag id, in the file's frames
+                w.doc.gesture = drag_id(joint, native)
 
     def release(self, epoch: int, key: str) -> None:
         """Mouse-up of drag `key`: the active window's drag commits what is shown (editing.release)."""

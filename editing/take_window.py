@@ -29,6 +29,10 @@ class TakeMotion:
     def frames(self) -> int:
         return len(self.joints)
 
+    def with_joints(self, joints: np.ndarray) -> TakeMotion:
+        """The same take with other joints (F, 22, 3)."""
+        return TakeMotion(joints, self._offsets)
+
     @cached_property
     def features(self) -> np.ndarray:
         return joints_to_features(self.joints, self._offsets)
@@ -60,16 +64,24 @@ def native_rows(native_source: np.ndarray, source: np.ndarray, ratio: float, joi
     resampled (`ratio` native frames per 20 fps frame); a row no change reaches keeps its bits. Each row
     depends only on the two 20 fps frames around it, so rows recomputed for a part of the take are the
     values a whole-take pass gives."""
-    t = rows / ratio
-    i0 = np.clip(np.floor(t + 1e-9).astype(int), 0, len(source) - 1)
-    i1 = np.minimum(i0 + 1, len(source) - 1)
-    w = np.clip(t - i0, 0.0, 1.0)[:, None, None]
+    i0, i1, w = grid_pairs(rows, ratio, len(source))
+    w = w[:, None, None]
     step = (np.asarray(joints[i0], np.float64) - source[i0]) * (1 - w) + (np.asarray(joints[i1], np.float64)
                                                                            - source[i1]) * w
     out = np.array(native_source[rows])
     moved = np.abs(step).max(axis=(1, 2)) > 0
     out[moved] = (out[moved] + step[moved]).astype(out.dtype)
     return out
+
+
+def grid_pairs(rows: np.ndarray, ratio: float, frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 20 fps frames i0 (len(rows),), i1 = i0 + 1 (both clamped to the take's `frames`) around native
+    frames `rows` and the weight w of i1: the shown row is (1 - w)·[i0] + w·[i1] (`ratio` native frames
+    per 20 fps frame)."""
+    t = np.asarray(rows) / ratio
+    i0 = np.clip(np.floor(t + 1e-9).astype(int), 0, frames - 1)
+    i1 = np.minimum(i0 + 1, frames - 1)
+    return i0, i1, np.clip(t - i0, 0.0, 1.0)
 
 
 def move_constraint(c: Constraint, frame: Callable[[int], int], point: Callable, ground: Callable) -> Constraint:

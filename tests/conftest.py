@@ -29,6 +29,7 @@ settings.register_profile("dno", deadline=None)
 settings.load_profile("dno")
 
 TINY = replace(TINY_TRAIN, max_frames=64)  # dno.prior.train's smoke-test size, windows up to 64 frames
+MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"  # the shared takes (bandai, cmu, hdm05)
 
 
 @functools.cache
@@ -182,3 +183,12 @@ def studio_of(headless_gl, project_paths, tiny_session):
     yield make
     for studio in made:
         studio.release()
+
+
+@pytest.fixture(scope="session")
+def bandai_take() -> Path:
+    """The first Bandai walk take of the shared mocap folder (30 fps, longer than the tiny prior's window)."""
+    files = sorted((MOCAP / "bandai").glob("*walk*.bvh.gz"))
+    if not files:
+        pytest.skip(f"no Bandai takes in {MOCAP / 'bandai'}")
+    return files[0]

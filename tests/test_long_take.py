@@ -7,7 +7,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,16 +15,7 @@ from dno.motion.take import read_take, take_joints, write_take
 from dno.optim.windows import Placement, blend, blend_weights, core, pick_window, window_grid
 from editing import EditConfig, EditError, Session, Settings, take_document
 
-MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
 WRIST = 21
-
-
-@pytest.fixture(scope="module")
-def bandai_take() -> Path:
-    files = sorted((MOCAP / "bandai").glob("*walk*.bvh.gz"))
-    if not files:
-        pytest.skip(f"no Bandai takes in {MOCAP / 'bandai'}")
-    return files[0]
 
 
 @pytest.fixture
@@ -144,8 +134,8 @@ def test_a_release_commits_a_takes_drag_at_once_with_the_wrist_at_the_target(tin
     edit = EditConfig(max_steps=500, tol_cm=0.0, fit_steps=3, settle_s=600.0)  # unreleased, it would run on
     with Session.open(bandai_take, tiny_prior, settings=Settings(ddim_steps=2, edit=edit), autosave=False) as s:
         doc = s._doc
-        k = doc.to20(s.motion.frames // 2) // 2 * 2  # a 20 fps frame on a native one (30 fps: the even ones)
-        frame = doc.to_native(k)
+        k = doc.grid20.to20(s.motion.frames // 2) // 2 * 2  # a 20 fps frame on a native one (30 fps: the even ones)
+        frame = doc.grid20.to_native(k)
         assert frame == k * doc.ratio  # the drag is met at the dragged frame itself
         to = s.motion.joints[frame, WRIST] + np.array([0.05, 0.1, 0.0])
         s.grab("right_wrist", frame)
@@ -162,7 +152,7 @@ def test_a_window_update_gives_the_whole_take_values_bit_for_bit(take_session):
     s, doc = take_session, take_session._doc
     middle = sum(doc.grid[2]) // 2  # window 2, then 1 (in its core, not 2's: they overlap), then 2 again
     for frame20 in (middle, doc.grid[2][0] - 12, middle + 3):
-        _drag(s, doc.to_native(frame20), up=0.1)
+        _drag(s, doc.grid20.to_native(frame20), up=0.1)
     s.undo()
     s.wait()
     assert sorted(doc.windows) == [1, 2] and doc.grid[1][1] > doc.grid[2][0]
@@ -181,7 +171,7 @@ def test_a_grab_prepares_no_jacobian_when_its_drag_is_queued_already(tiny_prior,
     edit = EditConfig(max_steps=3, tol_cm=0.0, fit_steps=3)
     with Session.open(bandai_take, tiny_prior, settings=Settings(ddim_steps=2, edit=edit), autosave=False,
                       gate=Gate()) as s:
-        frame = s.motion.frames // 2
+        frame = s._doc.grid20.to_native(s._doc.frames // 2 // 2 * 2)  # on a 20 fps frame: drags of 3 point rows
         s.grab("right_wrist", frame)  # the worker waits at the gate: the drag and release queue behind the grab
         s.drag("right_wrist", frame, tuple(s.motion.joints[frame, WRIST] + [0.0, 0.1, 0.0]))
         s.release("right_wrist", frame)
@@ -227,7 +217,7 @@ def test_export_goes_onto_the_source_rig_with_untouched_frames_exact(take_sessio
     assert out.names == source.names and out.channels == source.channels and out.frame_time == source.frame_time
     assert out.num_frames == source.num_frames
     w = next(iter(s._doc.windows.values()))
-    native = list(range(s._doc.to_native(w.start) - 1))
+    native = list(range(s._doc.grid20.to_native(w.start) - 1))
     assert np.array_equal(out.values[native], unedited.values[native])  # the source's values, as the writer writes them
     assert np.abs(out.values[native] - source.values[native]).max() < 1e-9
     edited = take_joints(out, 30.0)
