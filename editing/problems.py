@@ -223,13 +223,14 @@ def resampled(settings: Settings, frames: int) -> Settings:
 def inbetween_start(prior, settings: Settings, current: np.ndarray | None, start: np.ndarray, end: np.ndarray,
                     frames: int, seed: int) -> tuple[np.ndarray, bool]:
     """The start latent (F, 263) of an in-between and whether it is warm: the current motion's latent
-    (F0, 263; resampled in time to `frames` when F0 differs, `stretch`) with the seed's noise mixed in
-    away from the keys (dno.optim.tasks.warm_latent), or the seed's plain noise, whichever decodes closer
-    to the key poses start, end (22, 3): the warm one under `settings` (the document's, its detail
-    `resampled` alike: a warm run edits the motion the user sees), the noise without detail."""
+    (F0, 263; resampled in time to `frames` when F0 differs, `stretch`, for a warped in-between) with the
+    seed's noise mixed in away from the keys (dno.optim.tasks.warm_latent), or the seed's plain noise,
+    whichever decodes closer to the key poses start, end (22, 3): the warm one under `settings` (the
+    document's, its detail `resampled` alike: a warm run edits the motion the user sees), the noise without
+    detail."""
     noise = random_latent(frames, seed)
-    if current is None:
-        return noise, False
+    if current is None or len(current) != frames and settings.edit.task_warp_steps <= 0:
+        return noise, False  # the long path (no warp) starts warm only at the document's own length, as measured
     current = np.asarray(current, np.float32)[stretch(len(current), frames)]
     warm = tasks.warm_latent(current[None], seed)[0].numpy()
     keys = np.stack([start, end])
