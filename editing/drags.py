@@ -57,19 +57,37 @@ def reach_info(c: Constraint, note: str) -> dict:
     return {"projected": bool(note), "note": note} if c.kind == "drag" else {}
 
 
-def drag_pose(start: np.ndarray, result: np.ndarray | None, c: Constraint, cfg: EditConfig) -> reach.Drag:
+def held_by(constraints, c: Constraint, frames: int, offset: int = 0) -> tuple[reach.Held, ...]:
+    """The joints the enabled drags and pins of `constraints` other than c hold (dno.motion.reach.Held), on
+    frames 0..frames-1 of a motion whose frame 0 is their frame `offset`; those held elsewhere are left out."""
+    held = []
+    for other in constraints:
+        if not other.enabled or other.id == c.id or other.kind not in ("drag", "pin"):
+            continue
+        lo, hi = (f - offset for f in other.get("hold"))
+        if lo < 0 or hi >= frames:
+            continue
+        points = np.asarray(other.get("points") if other.kind == "pin" else [other.get("to")] * (hi - lo + 1))
+        held.append(reach.Held(int(other.get("joint")), lo, hi, points.astype(np.float64)))
+    return tuple(held)
+
+
+def drag_pose(start: np.ndarray, result: np.ndarray | None, c: Constraint, cfg: EditConfig,
+              constraints=()) -> reach.Drag:
     """What a drag shows and commits: start (F, 22, 3) with the dragged limb shaped by the prior's
     result (F, 22, 3; None: the start's own) and put at the target (dno.motion.reach.local_drag); the
-    rest of the body is the start's."""
+    rest of the body is the start's, the joints the other drags and pins of `constraints` hold kept there."""
     lo, hi = c.get("hold")
-    return reach.local_drag(start, result, c.get("joint"), lo, hi, c.get("to"), cfg.ramp, CONTENT_MARGIN)
+    return reach.local_drag(start, result, c.get("joint"), lo, hi, c.get("to"), cfg.ramp, CONTENT_MARGIN,
+                            held_by(constraints, c, len(start)))
 
 
 def drag_preview(plan: EditPlan, result: Motion | None) -> Motion | None:
     """The motion to show for a running drag edit (its start with the limb at the target), None for other edits."""
     if plan is None or plan.changed.kind != "drag" or not plan.settings.edit.kinematic:
         return None
-    shaped = drag_pose(plan.motion.joints, None if result is None else result.joints, plan.changed, plan.settings.edit)
+    shaped = drag_pose(plan.motion.joints, None if result is None else result.joints, plan.changed, plan.settings.edit,
+                       plan.constraints)
     return Motion(shaped.joints, plan.motion.features)
 
 
@@ -81,7 +99,8 @@ def drag_commit(plan: EditPlan | None, result: Motion | None, settings: Settings
     if drag_preview(plan, result) is None:
         return settings, {}
     decoded = plan.motion if result is None else result
-    shaped = drag_pose(plan.motion.joints, None if result is None else result.joints, plan.changed, plan.settings.edit)
+    shaped = drag_pose(plan.motion.joints, None if result is None else result.joints, plan.changed, plan.settings.edit,
+                       plan.constraints)
     old = plan.settings.detail.offsets if plan.settings.detail is not None else 0.0
     detail = Detail(shaped.joints - (np.asarray(decoded.joints) - old).astype(np.float32))
     joint, (lo, hi) = plan.changed.get("joint"), plan.changed.get("hold")
@@ -89,14 +108,16 @@ def drag_commit(plan: EditPlan | None, result: Motion | None, settings: Settings
     return replace(plan.settings, detail=detail), {"objective_cm": round(float(reached) * CM_PER_M, 4)}
 
 
-def shown_drag(motion: Motion | None, shown: Motion | None, c: Constraint | None, cfg: EditConfig) -> Motion | None:
+def shown_drag(motion: Motion | None, shown: Motion | None, c: Constraint | None, cfg: EditConfig,
+               constraints=()) -> Motion | None:
     """The pose to show for drag c of the committed motion while its run streams `shown` (None before a
-    step): the kinematic drag pose of that result; None without a drag, a motion or `cfg.kinematic`."""
+    step): the kinematic drag pose of that result, the joints the other drags and pins of `constraints` hold
+    kept there; None without a drag, a motion or `cfg.kinematic`."""
     if c is None or motion is None or not cfg.kinematic or c.get("hold")[1] >= motion.frames:
         return None
     result = shown if shown is not None and shown.frames == motion.frames else None
     c, _ = within_reach(c, motion.joints)
-    shaped = drag_pose(motion.joints, None if result is None else result.joints, c, cfg)
+    shaped = drag_pose(motion.joints, None if result is None else result.joints, c, cfg, constraints)
     return Motion(shaped.joints, motion.features)
 
 

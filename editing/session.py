@@ -221,8 +221,9 @@ class Session(TakeCommands, TaskCommands, FileCommands):
         """snap with the newest drag's pose as its preview (lock held; as it is without one): the run's
         newest result with the limb at the newest target, which is what a release commits."""
         c, edit = self._dragging, self._settings.edit
-        shown = take_frames.shown_drag(snap.motion, snap.preview, c, edit, self.rig) if self._take is not None \
-            else drags.shown_drag(snap.motion, snap.result, c, edit)  # a take: until its window's run shows its own
+        shown = take_frames.shown_drag(snap.motion, snap.preview, c, edit, self.rig, snap.constraints) \
+            if self._take is not None else drags.shown_drag(snap.motion, snap.result, c, edit, snap.constraints)
+        # a take: until its window's run shows its own
         return replace(snap, preview=shown or snap.preview, version=next(self._stamps))
 
     def release(self, joint: str | int, frame: int) -> None:

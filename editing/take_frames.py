@@ -23,6 +23,7 @@ import numpy as np
 from dno.motion import reach
 from dno.optim.criteria import CONTENT_MARGIN
 from editing.constraints import Constraint
+from editing.drags import held_by
 from editing.motion import EditConfig
 from editing.take_window import TakeMotion, grid_pairs, move_constraint
 
@@ -120,17 +121,19 @@ class NativeGrid:
 
 
 def shown_drag(motion: TakeMotion | None, preview: TakeMotion | None, c: Constraint | None, cfg: EditConfig,
-               rig) -> TakeMotion | None:
+               rig, constraints=()) -> TakeMotion | None:
     """The take to show for drag c (native frames, world) of the shown motion until its window's run shows a
     preview of its own (during the window's first fit): the kinematic drag (dno.motion.reach) on the native
     frames around it, its ramps scaled to the file's rate (rig: editing.rig.Rig, fps / edit_fps); None
-    without a drag, a motion or `cfg.kinematic`, or once there is a preview."""
+    without a drag, a motion or `cfg.kinematic`, or once there is a preview. The joints the other drags and
+    pins of `constraints` (native frames, world) hold stay there."""
     ratio = rig.fps / rig.edit_fps
     if c is None or motion is None or preview is not None or not cfg.kinematic or c.get("hold")[1] >= motion.frames:
         return None
     (lo, hi), ramp, margin = c.get("hold"), int(np.ceil(cfg.ramp * ratio)), int(np.ceil(CONTENT_MARGIN * ratio))
     a, b = max(lo - ramp - margin, 0), min(hi + ramp + margin + 1, motion.frames)
-    part = reach.local_drag(motion.joints[a:b], None, c.get("joint"), lo - a, hi - a, c.get("to"), ramp, margin)
+    part = reach.local_drag(motion.joints[a:b], None, c.get("joint"), lo - a, hi - a, c.get("to"), ramp, margin,
+                            held_by(constraints, c, b - a, a))
     joints = np.array(motion.joints)
     joints[a:b] = part.joints
     return motion.with_joints(joints)

@@ -8,7 +8,9 @@ hip-knee-ankle, the bend plane kept from the pose) or a one-bone swing (elbow, k
 spine) puts the joint at the target over the held frames, the target's displacement spread over
 `ramp` neighbouring frames. A wrist target beyond the arm's reach first leans the upper body about
 the pelvis (at most LEAN_MAX; the legs and feet stay); what is still beyond the reach is projected
-onto the arm's reach sphere.
+onto the arm's reach sphere. The joints other constraints hold (`Held`: another drag's or a pin's
+joint on its frames) are put back at their targets after that, by their own limb's IK, eased over `ramp`
+frames about their held frames, so a lean does not move a wrist dragged or pinned nearby.
 numpy only; about a millisecond for a 120-frame motion.
 """
 
@@ -157,10 +159,10 @@ def _keep_bones(pose: np.ndarray, start: np.ndarray, moved: list[int]) -> None:
             pose[:, j] = pose[:, p] + _unit(pose[:, j] - pose[:, p]) * length
 
 
-def _lean(pose: np.ndarray, lb: Limb, goal: np.ndarray, tries: int = 10) -> None:
+def _lean(pose: np.ndarray, lb: Limb, goal: np.ndarray, tries: int = 10, limit=LEAN_MAX) -> None:
     """For an arm whose end goal (N, 3) lies beyond its reach: lean the upper body of pose (N, 22, 3)
-    about the pelvis (at most LEAN_MAX in all, a few tries as each lean changes the direction) so the
-    shoulder comes towards the goal; the pelvis, legs and feet stay."""
+    about the pelvis (at most `limit` in all, rad, one or (N,) per frame; a few tries as each lean changes
+    the direction) so the shoulder comes towards the goal; the pelvis, legs and feet stay."""
     if lb.end not in ARMS or lb.root == lb.end:
         return
     used = np.zeros(len(pose))
@@ -176,7 +178,7 @@ def _lean(pose: np.ndarray, lb: Limb, goal: np.ndarray, tries: int = 10) -> None
         want = shoulder + to_goal / np.maximum(dist, 1e-9)[:, None] * short[:, None]
         a, b = shoulder - pelvis, want - pelvis
         axis = _cross(a, b)
-        angle = np.minimum(np.arctan2(_norm(axis), np.sum(a * b, -1)), LEAN_MAX - used)
+        angle = np.minimum(np.arctan2(_norm(axis), np.sum(a * b, -1)), limit - used)
         used += angle
         turn = np.nonzero(angle > 1e-12)[0]  # the others are at LEAN_MAX (or aligned): the next tries keep them
         if not len(turn):
@@ -192,6 +194,86 @@ def _lean(pose: np.ndarray, lb: Limb, goal: np.ndarray, tries: int = 10) -> None
 
 
 @dataclass(frozen=True)
+class Held:
+    """A joint another constraint holds, which a drag keeps there: `joint` at points (hi - lo + 1, 3) on
+    frames lo..hi (a drag's target repeated, a pin's points)."""
+
+    joint: int
+    lo: int
+    hi: int
+    points: np.ndarray
+
+
+def _reach_goal(part: np.ndarray, lb: Limb, aim: np.ndarray) -> np.ndarray:
+    """(N, 3) where the limb's end of part (N, 22, 3) can go for aim (N, 3): the aim itself (the pelvis),
+    its projection onto the reach sphere (two bones) or onto the bone's sphere about the root (one bone)."""
+    length = reach_length(part, lb)
+    if lb.root == lb.end:
+        return aim
+    if lb.end in TWO_BONE:
+        return project(part[:, lb.root], aim, length)
+    return part[:, lb.root] + _unit(aim - part[:, lb.root]) * length[:, None]
+
+
+def _keep_held(pose: np.ndarray, part: np.ndarray, idx: np.ndarray, dragged: Limb, held: Held, ramp: int) -> bool:
+    """Put held's joint of part (the drag's frames idx of pose, (N, 22, 3)) back where pose (F, 22, 3, before
+    the drag) has it, moved onto held's points on its frames, eased over `ramp` frames about them, by its own
+    limb's IK (True); nothing when its limb shares a joint the drag puts (the new drag wins) or the drag left it."""
+    lb = limb(held.joint)
+    owned = {dragged.end} if dragged.root == dragged.end else set(dragged.moved)
+    chain = [lb.root, *lb.moved]
+    if lb.root == lb.end or owned & set(lb.moved) or not np.any(part[:, chain] != pose[idx][:, chain]):
+        return False
+    weight = falloff(len(pose), held.lo, held.hi, ramp)[idx]
+    rows = np.nonzero(weight > 0)[0]
+    if not len(rows):
+        return False
+    frames, near = idx[rows], np.clip(idx[rows], held.lo, held.hi)
+    wanted = pose[frames, held.joint] + (np.asarray(held.points, np.float64)[near - held.lo] - pose[near, held.joint])
+    sub = part[rows]
+    aim = wanted - (sub[:, held.joint] - sub[:, lb.end])  # a toe: where its ankle goes
+    goal = aim if lb.end in TWO_BONE else _reach_goal(sub, lb, aim)  # IK straightens a limb short of it: its best
+    _aim(sub, lb, sub[:, lb.end] + weight[rows, None] * (goal - sub[:, lb.end]))
+    part[rows] = sub
+    return True
+
+
+def _slip(pose: np.ndarray, part: np.ndarray, idx: np.ndarray, held: Held) -> float:
+    """How much farther (m) held's joint is from its points in part (frames idx of pose, (N, 22, 3)) than in
+    pose (F, 22, 3), at most over its held frames (0 when none is among idx)."""
+    rows = np.nonzero((idx >= held.lo) & (idx <= held.hi))[0]
+    if not len(rows):
+        return 0.0
+    points = np.asarray(held.points, np.float64)[idx[rows] - held.lo]
+    after = _norm(part[rows, held.joint] - points)
+    return float(np.max(after - _norm(pose[idx[rows], held.joint] - points)))
+
+
+def _solve(pose: np.ndarray, idx: np.ndarray, lb: Limb, aim: np.ndarray, weight: np.ndarray, near: np.ndarray,
+           held: tuple[Held, ...], ramp: int, limit=LEAN_MAX) -> tuple[np.ndarray, np.ndarray, list[Held]]:
+    """The drag on frames idx of pose (F, 22, 3): the lean (at most `limit`), the limb's end aimed (aim (N, 3),
+    weight (N, 1), near: the held frame of each, in idx) and the held joints put back. Returns the frames'
+    joints (N, 22, 3), the end's goals within reach (N, 3) and the held joints put back."""
+    part = pose[idx]
+    _lean(part, lb, part[:, lb.end] + weight * (aim[near] - part[near, lb.end]), limit=limit)
+    aim_at = _reach_goal(part, lb, aim)
+    _aim(part, lb, part[:, lb.end] + weight * (aim_at[near] - part[near, lb.end]))
+    kept = [h for h in held if _keep_held(pose, part, idx, lb, h, ramp)]
+    return part, aim_at, kept
+
+
+def _lean_cap(frames: int, idx: np.ndarray, lo: int, hi: int, slipped: list[Held], ramp: int) -> np.ndarray:
+    """(N,) the lean each of frames idx may take so that the slipped held joints stay within their limbs'
+    reach: none on their held frames, easing back to LEAN_MAX over `ramp` frames, or over the frames
+    between them and the drag's held frames lo..hi when those are fewer."""
+    cap = np.full(len(idx), LEAN_MAX)
+    for h in slipped:
+        gap = max(h.lo - hi, lo - h.hi, 0)
+        cap = np.minimum(cap, LEAN_MAX * (1.0 - falloff(frames, h.lo, h.hi, min(ramp, gap))[idx]))
+    return cap
+
+
+@dataclass(frozen=True)
 class Drag:
     """A kinematic drag's outcome: joints (F, 22, 3), the target the joint was put at (3,) (the asked
     one, or its projection onto the limb's reach) and whether it was projected."""
@@ -202,10 +284,11 @@ class Drag:
 
 
 def local_drag(start: np.ndarray, result: np.ndarray | None, joint: int, lo: int, hi: int, target,
-               ramp: int = 10, margin: int = 20) -> Drag:
+               ramp: int = 10, margin: int = 20, held: tuple[Held, ...] = ()) -> Drag:
     """The drag of `joint` to target (3,) over frames lo..hi of start (F, 22, 3), with the limb shaped by
     an optimiser's result (F, 22, 3) (None: the start's own) faded out over `margin` frames; the
-    target's displacement eases in over `ramp` frames either side."""
+    target's displacement eases in over `ramp` frames either side; the joints `held` by other
+    constraints are put back at their points (frames of start)."""
     start = np.asarray(start, np.float64)
     lb, frames = limb(joint), len(start)
     pose = start.copy()
@@ -220,15 +303,11 @@ def local_drag(start: np.ndarray, result: np.ndarray | None, joint: int, lo: int
     part, weight = pose[idx], weight[idx, None]
     aim = np.asarray(target, np.float64) - (part[:, joint] - part[:, lb.end])  # a toe: where its ankle goes
     near = np.clip(idx, lo, hi) - idx[0]  # the held frame nearest to each moved frame, in part
-    _lean(part, lb, part[:, lb.end] + weight * (aim[near] - part[near, lb.end]))
-    length = reach_length(part, lb)
-    if lb.root == lb.end:
-        aim_at = aim
-    elif lb.end in TWO_BONE:
-        aim_at = project(part[:, lb.root], aim, length)
-    else:  # one bone: the joint can only be on its sphere about the root
-        aim_at = part[:, lb.root] + _unit(aim - part[:, lb.root]) * length[:, None]
-    _aim(part, lb, part[:, lb.end] + weight * (aim_at[near] - part[near, lb.end]))
+    part, aim_at, kept = _solve(pose, idx, lb, aim, weight, near, held, ramp)
+    slipped = [h for h in kept if _slip(pose, part, idx, h) > 1e-4] if lb.end in ARMS else []
+    if slipped:  # a lean took another held arm beyond its reach: lean less about its frames
+        cap = _lean_cap(frames, idx, lo, hi, slipped, ramp)
+        part, aim_at, _ = _solve(pose, idx, lb, aim, weight, near, held, ramp, cap)
     pose[idx] = part
     shown = pose[lo, joint]
     projected = bool(np.linalg.norm(aim_at[lo - idx[0]] - aim[lo - idx[0]]) > 1e-3)
