@@ -37,12 +37,15 @@ def _session(path: Path, prior: Path | None):
     return s, t1 - t0, time.perf_counter() - t1
 
 
-def timed_drag(s, joint: str, frame: int, to: np.ndarray) -> float:
-    """Mouse-down (grab), one drag to `to` and mouse-up (release), waited for until committed: seconds."""
+def timed_drag(s, joint: str, frame: int, to: np.ndarray, release: bool = True) -> float:
+    """Mouse-down (grab), one drag to `to` and mouse-up (release), waited for until committed: seconds.
+    Without `release` the mouse is held still: the run goes on until it ends by itself (its tolerance,
+    its steps, or settle_s after the last target), which times the prior's own run, not the IK commit."""
     t0 = time.perf_counter()
     s.grab(joint, frame)
     s.drag(joint, frame, tuple(float(v) for v in to))
-    s.release(joint, frame)
+    if release:
+        s.release(joint, frame)
     s.wait()
     return time.perf_counter() - t0
 
@@ -103,18 +106,22 @@ def _drag_places(s, places: int, rng: np.random.Generator) -> dict:
     """At each of `places` random frames: the right wrist (a region not yet fitted, usually), the right
     wrist again at the same frame to a new target, the left wrist FOLLOW_S later: times, the dragged
     joint's distance from its target at the dragged frame right after each drag, and the drags asked."""
-    fresh, fitted, errors, asked = [], [], [], {}
+    fresh, fitted, held, errors, asked = [], [], [], [], {}
     margin = int(5 * s.rig.fps)
     follow = int(round(FOLLOW_S * s.rig.fps))
     for f in rng.integers(margin, s.motion.frames - margin - follow, places):
-        for joint, frame in (("right_wrist", int(f)), ("right_wrist", int(f)), ("left_wrist", int(f) + follow)):
+        for joint, frame, release in (("right_wrist", int(f), True), ("right_wrist", int(f), True),
+                                      ("left_wrist", int(f) + follow, True), ("left_wrist", int(f) + follow, False)):
             to = _target(s, joint, frame, rng)
             windows = len(s._doc.windows)
-            seconds = timed_drag(s, joint, frame, to)
-            (fresh if len(s._doc.windows) > windows else fitted).append(seconds)
+            seconds = timed_drag(s, joint, frame, to, release)
+            if not release:
+                held.append(seconds)
+            else:
+                (fresh if len(s._doc.windows) > windows else fitted).append(seconds)
             errors.append(float(np.linalg.norm(s.motion.joints[frame, s.rig.index(joint)] - to)))
             asked[(s.rig.index(joint), frame)] = to
-    return {"fresh": fresh, "fitted": fitted, "errors": errors, "asked": asked}
+    return {"fresh": fresh, "fitted": fitted, "held": held, "errors": errors, "asked": asked}
 
 
 def _misses(joints: np.ndarray, asked: Asked) -> float:
@@ -158,6 +165,8 @@ def measure_long(path: str, out_dir: str, places: int, prior: str | None, seed: 
                         "p95_s": round(float(np.percentile(fitted, 95)), 3),
                         "objective_cm": float(f"{np.median(drags['errors']) * CM_PER_M:.3g}"),
                         "max_cm": float(f"{np.max(drags['errors']) * CM_PER_M:.3g}"), "count": len(fitted)},
+               "drag_held": {"median_s": round(float(np.median(drags["held"])), 3),
+                             "max_s": round(float(np.max(drags["held"])), 3), "count": len(drags["held"])},
                "windows_fitted": len(s._doc.windows), "unchanged_max_m": unchanged,
                "unchanged_file_rows_max": rows_changed, "seam_jerk_ratio": round(seam_ratio(s), 3),
                "edit_in_source_rig_cm": float(f"{to_target * CM_PER_M:.3g}"),

@@ -19,7 +19,11 @@ Keys:
   drag committed; fresh_edit_s lists every drag that fitted a new window;
 - drag {median_s, p95_s, objective_cm, max_cm, count}: the long take, drags in windows already fitted
   (the right wrist again at the same frame to a new target, then the left wrist 0.2 s later; at
-  --drags random places), timed as first_edit_s; objective_cm is the median distance of the dragged
+  --drags random places), timed as first_edit_s (a script releases at once, so these commit the kinematic
+  drag with the prior's steps that ran before the release); long.drag_held {median_s, max_s}: the left
+  wrist once more at each place with the mouse held still (no release) until the run ends by itself
+  (its tolerance, steps, or settle_s after the target): the prior's own run. objective_cm is the median
+  distance of the dragged
   joint from its target at the frame it was dragged at, on the committed motion the session shows right
   after that drag (max_cm the largest), over all drags. long.held_in_session_cm: the same at the end, for
   every drag's last target (later drags may move earlier ones); long.drags_met_at_another_frame: drags
