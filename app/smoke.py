@@ -3,7 +3,11 @@ plain shortcut key among the text: the document must not change), drag a joint w
 events (through the glfw window's event path), wait for the edit to commit, save a screenshot of
 the window's framebuffer and print a JSON summary.
 
-    DISPLAY=:99 python -m app.smoke --prior PRIOR.pt --out shot.png
+    DISPLAY=:99 python -m app.smoke --prior PRIOR.pt --out shot.png [--open TAKE.bvh --export OUT.bvh]
+
+With --open the window opens that file (a long take opens as a take); with --export, after the drag
+commits, Ctrl+Z undoes it through the window's keys and the undone document is exported there (the
+call the File menu makes), so the run shows a take opened, edited, undone and written back.
 """
 
 from __future__ import annotations
@@ -35,8 +39,8 @@ class SmokeDriver:
     wait, capture, quit."""
 
     def __init__(self, out: Path, joint: str = "right_wrist", delta: tuple[float, float] = (50, -60),
-                 timeout: float = 240.0) -> None:
-        self.out, self.joint, self.delta = out, joint, delta
+                 timeout: float = 240.0, export: Path | None = None) -> None:
+        self.out, self.joint, self.delta, self.export = out, joint, delta, export
         self.deadline = time.monotonic() + timeout
         self.phase, self.plan, self.result = "load", [], {}
         self._capture = False
@@ -66,6 +70,20 @@ class SmokeDriver:
             if self.plan:
                 return self.plan.pop(0)
             self.phase = "settle"
+        if self.phase == "settle" and idle and state.snap.version == state.session.snapshot().version \
+                and self.export is not None:
+            self.result["edited"] = {"labels": list(state.snap.labels),
+                                     "constraints": [c.id for c in state.snap.constraints]}
+            self.phase, self.plan = "undo", ev.chord(imgui.Key.left_ctrl, imgui.Key.z) + [[], []]
+        if self.phase == "undo" and self.plan:
+            return self.plan.pop(0)
+        if self.phase == "undo" and idle and state.snap.version == state.session.snapshot().version:
+            state.session.export_bvh(self.export)
+            state.session.wait()
+            self.result["exported"] = str(self.export)
+            self.phase = "settle"
+            self.export = None
+            return []
         if self.phase == "settle" and idle and state.snap.version == state.session.snapshot().version:
             self.phase, self._capture = "capture", True
             studio.canvas.invalidate()
@@ -95,7 +113,7 @@ class SmokeDriver:
         rgb = np.frombuffer(screen.read(viewport=(0, 0, w, h), components=3, alignment=1), np.uint8)
         save_png(self.out, rgb.reshape(h, w, 3)[::-1])
         snap = studio.state.snap
-        self.result.update(out=str(self.out), size=[w, h], labels=list(snap.labels),
+        self.result.update(out=str(self.out), size=[w, h], labels=list(snap.labels), index=snap.index,
                            constraints=[c.id for c in snap.constraints])
         self._capture, self.phase = False, "done"
 
@@ -107,10 +125,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--prior", type=Path, default=None)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--size", type=int, nargs=2, default=(1280, 760))
+    p.add_argument("--open", type=Path, default=None, help="a motion or take to open instead of the default motion")
+    p.add_argument("--export", type=Path, default=None, help="after the drag: undo it (Ctrl+Z) and export here")
     args = p.parse_args(argv)
-    host = Host.for_prior(args.prior, autosave=False, find_recoverable=False)
+    host = Host.for_prior(args.prior, args.open, autosave=False, find_recoverable=False)
     host.start()
-    driver = SmokeDriver(args.out)
+    driver = SmokeDriver(args.out, export=args.export)
     try:
         run(host, tuple(args.size), "DNO Studio (smoke)", driver=driver, ini_path=args.out.with_suffix(".ini"))
     except WindowUnavailable as e:
