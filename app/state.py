@@ -198,8 +198,7 @@ class AppState:
             self.result = Result(snap.job, snap.objective_cm, snap.step, time.perf_counter() - self._job_started)
         elif self._was_busy and self.result is not None:
             # done: show what the committed entry reached (a drag's kinematic pose), not the prior's last step
-            history = getattr(self.session, "history", None)
-            entry = history.current if history is not None else None
+            entry = self.session.current_entry
             reached = entry.info.get("objective_cm") if entry is not None else None
             if reached is not None:
                 self.result = replace(self.result, objective_cm=float(reached))

@@ -23,6 +23,21 @@ from editing.take_project import check_source, file_hash, is_take_project, load_
 class TakeCommands:
     """Session methods about takes (they use the session's prior, store, worker and document)."""
 
+    @property
+    def is_take(self) -> bool:
+        """Whether the session edits a long take (window by window) rather than a clip."""
+        return isinstance(self._doc, TakeDocument)
+
+    @property
+    def current_entry(self):
+        """The history entry the shown edit ended on (its info: objective_cm, note, ...): the session's; on a
+        take, the current entry of the window edited last (its constraints in that window's own frames).
+        None before any edit."""
+        if not self.is_take:
+            return self.history.current
+        window = self._doc.active
+        return window.doc.history.current if window is not None else None
+
     @classmethod
     def _take_project(cls, path: Path, prior, allow_other_prior: bool, project: Path | None, **kw):
         """A session on the take a take project (or its autosave) at `path` edits, its edits restored (queued)."""

@@ -72,3 +72,14 @@ def test_open_play_edit_undo_and_export_a_long_take_in_the_editor(studio_of, tak
     s.session.wait()
     out = read_take(tmp_path / "out.bvh")
     assert out.names == take.names and out.num_frames == take.num_frames and out.frame_time == take.frame_time
+
+
+def test_the_timeline_leaves_out_an_end_number_that_would_cover_the_one_before():
+    from app.panels.timeline import label_x
+
+    # 1,323 frames: the tick of 1300 lies 10 px before the strip's end, so its number goes left of the
+    # tick, onto 1250's (which ends 3 px before it): it is left out, as the 1250/1300 overlap showed
+    assert label_x(1000.0, 28.0, 1010.0, previous_end=975.0) is None
+    assert label_x(1000.0, 28.0, 1010.0, previous_end=900.0) == 1000.0 - 2 - 28.0  # room: left of its tick
+    assert label_x(500.0, 28.0, 1010.0, previous_end=450.0) == 502.0  # the usual place, right of the tick
+    assert label_x(500.0, 28.0, 1010.0, previous_end=None) == 502.0

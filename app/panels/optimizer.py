@@ -64,7 +64,7 @@ def status(state: AppState) -> None:
 def miss(state: AppState) -> None:
     """Why the last edit ended above its tolerance (the entry's note), and what to do: undo, relax the
     other constraint of a conflict (half its weight), or continue a drag whose steps ran out."""
-    entry = state.session.history.current
+    entry = state.session.current_entry
     note = entry.info.get("note", "") if entry is not None else ""
     if not note:
         return
@@ -72,6 +72,8 @@ def miss(state: AppState) -> None:
     record(state, "run note")
     if imgui.button("Undo"):
         state.act("undo", state.session.undo)
+    if state.session.is_take:  # the entry's constraints are in its window's frames: undo only
+        return
     weaker = [c for c in entry.constraints if note.endswith(f" and {c.label}")]
     if weaker:
         imgui.same_line()

@@ -190,7 +190,8 @@ def _interact(state: AppState, left: float, width: float, view: View) -> None:
 
 def _ticks(dl, col, left: float, top: float, bottom: float, width: float, view: View):
     """Tick marks and frame numbers of the frames in view; a number that would cross the strip's right
-    edge is drawn left of its tick. Returns the last number's rectangle (x0, y0, x1, y1), None without."""
+    edge is drawn left of its tick, or left out where it would cover the number before it (label_x).
+    Returns the last number's rectangle (x0, y0, x1, y1), None without."""
     steps = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000, 20000, 50000)
     step = next((s for s in steps if width / view.span * s >= 40), steps[-1])
     last = None
@@ -203,10 +204,18 @@ def _ticks(dl, col, left: float, top: float, bottom: float, width: float, view: 
                     col((0.6, 0.63, 0.7, 0.7 if major else 0.35)), 1.0)
         if major:
             size = imgui.calc_text_size(str(f))
-            tx = x + 2 if x + 2 + size.x <= left + width - 2 else x - 2 - size.x
-            dl.add_text(imgui.ImVec2(tx, top + 2), col((0.6, 0.63, 0.7, 0.8)), str(f))
-            last = (tx, top + 2, tx + size.x, top + 2 + size.y)
+            tx = label_x(x, size.x, left + width, last[2] if last is not None else None)
+            if tx is not None:
+                dl.add_text(imgui.ImVec2(tx, top + 2), col((0.6, 0.63, 0.7, 0.8)), str(f))
+                last = (tx, top + 2, tx + size.x, top + 2 + size.y)
     return last
+
+
+def label_x(x: float, text_w: float, right: float, previous_end: float | None) -> float | None:
+    """Where a tick's number starts: right of its tick at x, left of it where it would cross the strip's
+    right edge; None (left out) where it would then cover the number before it, which ends at previous_end."""
+    tx = x + 2 if x + 2 + text_w <= right - 2 else x - 2 - text_w
+    return None if previous_end is not None and tx < previous_end + 4 else tx
 
 
 def _markers(state: AppState, dl, col, left: float, top: float, width: float, view: View) -> None:
