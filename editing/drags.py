@@ -18,7 +18,6 @@ import numpy as np
 from dno.motion import reach
 from dno.motion.skeleton import CM_PER_M
 from dno.optim.criteria import CONTENT_MARGIN
-from editing import constraints as cons
 from editing.constraints import Constraint
 from editing.motion import Detail, EditConfig, Motion, Settings
 from editing.problems import EditPlan
@@ -43,8 +42,8 @@ def within_reach(c: Constraint, joints: np.ndarray) -> tuple[Constraint, str]:
     drag = reach.local_drag(joints[lo:hi + 1], None, c.get("joint"), 0, hi - lo, c.get("to"), ramp=0, margin=0)
     answer = c, ""
     if drag.projected:
-        moved = cons.drag(c.get("joint"), c.get("frame"), tuple(float(v) for v in drag.target), tuple(c.get("hold")))
-        answer = replace(moved, weight=c.weight, enabled=c.enabled), OUT_OF_REACH
+        to = tuple(float(v) for v in drag.target)  # every other param (a take's native frames) and the id kept
+        answer = replace(c, params=tuple((k, to if k == "to" else v) for k, v in c.params)), OUT_OF_REACH
     with _REACHED_LOCK:
         _REACHED[key] = (joints, answer)
         while len(_REACHED) > REACHED_KEPT:

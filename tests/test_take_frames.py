@@ -122,13 +122,15 @@ def test_a_takes_drag_is_shown_at_the_cursor_while_its_window_is_not_fitted_yet(
         assert np.linalg.norm(s.motion.joints[frame, WRIST] - to) < MET_M
 
 
-def test_a_takes_out_of_reach_drag_leaves_its_note_on_the_current_entry(tiny_prior, bandai_take):
+def test_a_takes_out_of_reach_drag_leaves_its_note_on_the_current_entry_and_keeps_its_frame(tiny_prior,
+                                                                                            bandai_take):
     """The Optimizer panel shows a miss's reason from `Session.current_entry`: on a take, the entry of the
     window edited last (the session's own history stays empty there)."""
     edit = EditConfig(max_steps=3, tol_cm=0.0, fit_steps=3)
     with Session.open(bandai_take, tiny_prior, settings=Settings(ddim_steps=2, edit=edit), autosave=False) as s:
         assert s.is_take and s.current_entry is None
-        frame = 3 * 40
+        ratio, n = s._doc.ratio, s.motion.frames  # a frame the nearest grid frame does not map back to
+        frame = next(f for f in range(n // 3, n) if round(round(f / ratio) * ratio) != f)
         to = s.motion.joints[frame, WRIST] + np.array([2.0, 0.5, 0.0])  # 2 m away: beyond arm and lean
         s.grab("right_wrist", frame)
         s.drag("right_wrist", frame, tuple(to))
@@ -137,3 +139,5 @@ def test_a_takes_out_of_reach_drag_leaves_its_note_on_the_current_entry(tiny_pri
         entry = s.current_entry
         assert entry is not None and entry.info.get("note", "").startswith("out of reach"), entry and entry.info
         assert s.history.current is None  # why the panel must not read the session's history on a take
+        shown = s.snapshot().constraints  # moved onto the reach sphere, it keeps the native frame it was made at
+        assert [c.label for c in shown] == [f"drag right_wrist @ {frame}"], [c.id for c in shown]
