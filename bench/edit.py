@@ -53,6 +53,8 @@ from dno.optim.criteria import CONTENT_MARGIN, JointTarget
 from dno.optim.optimize import DNO, DNOConfig
 from dno.optim.tasks import align_after
 from dno.prior.data import cached_windows, list_takes, split_files
+from dno.prior.distill import attach_student
+from dno.prior.prior import load_prior
 from editing import EditConfig, Session, Settings
 from editing.files import prepare_joints
 from editing.history import latent_array
@@ -78,6 +80,8 @@ def fitted_latents(s: Session, clips: np.ndarray) -> tuple[np.ndarray, list[floa
     """Latents (n, 120, 263) of the clips by the session's import, and their fit MPJPE (cm) before
     detail offsets, cached per prior and settings."""
     fit = (s.settings.ddim_steps, s.settings.edit.fit_steps, s.settings.edit.fit_tol_cm)
+    if s.settings.student:  # through the student: its own fits (the key of the chain's fits is unchanged)
+        fit += ("student", repr((s.prior.info or {}).get("student")))
     key = hashlib.sha256(clips.tobytes() + s.prior_id.encode() + repr(fit).encode()).hexdigest()[:16]
     path = CACHE / f"bench_edit_fit_{key}.npz"
     if path.exists():
@@ -268,6 +272,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--clips", type=int, default=8)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default assets/prior.pt)")
+    ap.add_argument("--student", type=Path, default=None,
+                    help="edit through this one-call student (dno.prior.distill snapshot; Settings.student)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--ddim-steps", type=int, default=Settings().ddim_steps)
     ap.add_argument("--threads", type=int, default=1, help="torch threads of the session worker")
@@ -286,9 +292,12 @@ def main(argv: list[str] | None = None) -> None:
     args = parse(argv)
     edit = EditConfig(**{f: (bool(getattr(args, f)) if isinstance(v, bool) else getattr(args, f))
                          for f, v in EditConfig().__dict__.items()})
-    settings = Settings(ddim_steps=args.ddim_steps, edit=edit)
+    settings = Settings(ddim_steps=args.ddim_steps, edit=edit, student=args.student is not None)
     load = {"loadavg_before": os.getloadavg()}
-    s = Session(args.ckpt, settings=settings, autosave=False, threads=args.threads)
+    prior = load_prior(args.ckpt)
+    if args.student is not None:
+        attach_student(prior, args.student)
+    s = Session(prior, settings=settings, autosave=False, threads=args.threads)
     clips = load_clips(args.data, args.clips, args.seed)
     zs, fit_cm = fitted_latents(s, clips)
     timer = Timer()
@@ -329,7 +338,8 @@ def main(argv: list[str] | None = None) -> None:
     load["loadavg_after"] = os.getloadavg()
     out["config"] = {"ddim_steps": args.ddim_steps, "threads": args.threads, "grab": not args.no_grab,
                      "clips": args.clips, "trials": args.trials,
-                     "prior": str(args.ckpt or "assets/prior.pt"), "prior_id": s.prior_id, "edit": edit.__dict__,
+                     "prior": str(args.ckpt or "assets/prior.pt"), "student": str(args.student or ""),
+                     "prior_id": s.prior_id, "edit": edit.__dict__,
                      "fit_cm": fit_cm}
     out["machine"] = {**load, "cpus": os.cpu_count()}
     text = json.dumps(out, indent=1)
