@@ -95,3 +95,9 @@ def test_hovering_a_handle_names_the_joint(hs):
     assert hs.state.hovered == 20 and hs.studio.viewport.tooltip == "left_wrist"
     hs.hover(xy[0] + 300, xy[1] + 200)
     assert hs.studio.viewport.tooltip is None
+
+
+def test_status_lines_count_steps_in_english():
+    from app.panels.common import steps_text
+
+    assert [steps_text(n) for n in (0, 1, 2, 40)] == ["0 steps", "1 step", "2 steps", "40 steps"]

@@ -97,3 +97,8 @@ def heading(text: str) -> None:
     imgui.spacing()
     imgui.text_disabled(text.upper())
     imgui.separator()
+
+
+def steps_text(n: int) -> str:
+    """'1 step', '0 steps', '12 steps': a run's step count as the status lines say it."""
+    return f"{n} step" if n == 1 else f"{n} steps"

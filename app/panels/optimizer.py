@@ -9,7 +9,7 @@ import numpy as np
 from imgui_bundle import imgui, implot
 
 from app import theme
-from app.panels.common import heading, record, tip
+from app.panels.common import heading, record, steps_text, tip
 from app.state import AppState
 
 
@@ -57,7 +57,7 @@ def status(state: AppState) -> None:
             colour = theme.GOOD if r.objective_cm <= max(state.session.settings.edit.tol_cm, 0.5) else theme.ACCENT
             imgui.text_colored(imgui.ImVec4(*colour), f"{r.objective_cm:.2f} cm")
             imgui.same_line()
-        imgui.text_wrapped(f"{r.job}: {r.steps} steps, {r.seconds:.1f} s")
+        imgui.text_wrapped(f"{r.job}: {steps_text(r.steps)}, {r.seconds:.1f} s")
         miss(state)
 
 

@@ -13,7 +13,7 @@ from imgui_bundle import imgui
 from app import theme
 from app.gizmo import Gizmo
 from app.imgui_gl import ImGuiRenderer
-from app.panels.common import Row, button_width, checkbox_width, record, tip
+from app.panels.common import Row, button_width, checkbox_width, record, steps_text, tip
 from app.panels.optimizer import job_progress
 from app.scene import build_scene
 from app.shortcuts import shortcut, toggle_pin
@@ -229,7 +229,8 @@ def overlay(state: AppState, origin: tuple[float, float], size: tuple[int, int])
     if snap is not None and snap.busy:
         status, colour = f"optimising: {snap.job}   {job_progress(state)[1]}", theme.ACCENT
     elif r is not None and r.objective_cm is not None:
-        status, colour = f"{r.job}: {r.objective_cm:.2f} cm after {r.steps} steps ({r.seconds:.1f} s)", theme.MUTED
+        status = f"{r.job}: {r.objective_cm:.2f} cm after {steps_text(r.steps)} ({r.seconds:.1f} s)"
+        colour = theme.MUTED
     if status is not None:
         top = y + size[1] - line - 6
         _text(dl, (x + 10, top), status, colour)
