@@ -142,7 +142,7 @@ class Session(TakeCommands, TaskCommands, FileCommands):
         """The skeleton, frame rate, window length and label names this session edits with."""
         if self._rig is None:  # a take plays and numbers its frames at the file's own rate
             rig = rig_of(self.prior)
-            self._rig = rig if self._take is None else replace(rig, fps=self._doc.native_fps)
+            self._rig = rig if not self.is_take else replace(rig, fps=self._doc.native_fps)
         return self._rig
 
     @property
@@ -222,7 +222,7 @@ class Session(TakeCommands, TaskCommands, FileCommands):
         newest result with the limb at the newest target, which is what a release commits."""
         c, edit = self._dragging, self._settings.edit
         shown = take_frames.shown_drag(snap.motion, snap.preview, c, edit, self.rig, snap.constraints) \
-            if self._take is not None else drags.shown_drag(snap.motion, snap.result, c, edit, snap.constraints)
+            if self.is_take else drags.shown_drag(snap.motion, snap.result, c, edit, snap.constraints)
         # a take: until its window's run shows its own
         return replace(snap, preview=shown or snap.preview, version=next(self._stamps))
 

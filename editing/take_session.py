@@ -26,7 +26,7 @@ class TakeCommands:
     @property
     def is_take(self) -> bool:
         """Whether the session edits a long take (window by window) rather than a clip."""
-        return isinstance(self._doc, TakeDocument)
+        return self._take is not None  # set with the document it goes with (_use)
 
     @property
     def current_entry(self):
@@ -72,7 +72,7 @@ class TakeCommands:
         self._use(self._take_document(take), take)
 
     def _use_clip(self) -> None:
-        if self._take is not None:
+        if self.is_take:
             self.history.restore([], -1)
             self._use(Document(self.prior, self.history, self._publish, self._store.autosave), None)
 
@@ -100,9 +100,9 @@ class TakeCommands:
     def _rig_choice(self, rig: str | None, features: bool = False) -> str:
         if rig not in (None, "source", "t2m"):
             raise EditError(f"rig must be 'source' (the take's own) or 't2m' (the prior's 22 joints), got {rig!r}")
-        if rig == "source" and self._take is None:
+        if rig == "source" and not self.is_take:
             raise EditError("this session edits a clip, not a take: it exports on the t2m rig only (rig='t2m')")
-        return rig or ("source" if self._take is not None and not features else "t2m")
+        return rig or ("source" if self.is_take and not features else "t2m")
 
     def _take_edit(self) -> tuple[np.ndarray, np.ndarray]:
         """(original, edited) t2m joints (F20, 22, 3) of the take (worker thread)."""
