@@ -19,8 +19,8 @@ from dno.motion import reach
 from dno.motion.skeleton import CM_PER_M
 from dno.optim.criteria import CONTENT_MARGIN
 from editing.constraints import Constraint
-from editing.motion import Detail, EditConfig, Motion, Settings
-from editing.problems import EditPlan
+from editing.motion import EditConfig, Motion, Settings
+from editing.problems import EditPlan, warped
 
 OUT_OF_REACH = "out of reach: moved to the reach limit"
 _REACHED: dict[tuple[int, Constraint], tuple[np.ndarray, tuple[Constraint, str]]] = {}  # within_reach's last answers
@@ -81,9 +81,14 @@ def drag_pose(start: np.ndarray, result: np.ndarray | None, c: Constraint, cfg: 
                             held_by(constraints, c, len(start)))
 
 
+def _kinematic_drag(plan: EditPlan | None) -> bool:
+    """Whether plan is a drag edit shown and committed as its kinematic pose."""
+    return plan is not None and plan.changed.kind == "drag" and plan.settings.edit.kinematic
+
+
 def drag_preview(plan: EditPlan, result: Motion | None) -> Motion | None:
     """The motion to show for a running drag edit (its start with the limb at the target), None for other edits."""
-    if plan is None or plan.changed.kind != "drag" or not plan.settings.edit.kinematic:
+    if not _kinematic_drag(plan):
         return None
     shaped = drag_pose(plan.motion.joints, None if result is None else result.joints, plan.changed, plan.settings.edit,
                        plan.constraints)
@@ -95,16 +100,14 @@ def drag_commit(plan: EditPlan | None, result: Motion | None, settings: Settings
     offsets, the import's mechanism) and the objective that pose reaches, for the entry's info; for
     other edits (`settings`, {}). result is the latent's decoded motion (None: the run never stepped,
     so the latent is the plan's start); the plain decode is that minus the old detail, so no decode runs."""
-    if drag_preview(plan, result) is None:
+    if not _kinematic_drag(plan):
         return settings, {}
     decoded = plan.motion if result is None else result
     shaped = drag_pose(plan.motion.joints, None if result is None else result.joints, plan.changed, plan.settings.edit,
                        plan.constraints)
-    old = plan.settings.detail.offsets if plan.settings.detail is not None else 0.0
-    detail = Detail(shaped.joints - (np.asarray(decoded.joints) - old).astype(np.float32))
     joint, (lo, hi) = plan.changed.get("joint"), plan.changed.get("hold")
     reached = np.linalg.norm(shaped.joints[lo:hi + 1, joint] - np.asarray(plan.changed.get("to")), axis=-1).max()
-    return replace(plan.settings, detail=detail), {"objective_cm": round(float(reached) * CM_PER_M, 4)}
+    return warped(plan.settings, decoded, shaped.joints), {"objective_cm": round(float(reached) * CM_PER_M, 4)}
 
 
 def shown_drag(motion: Motion | None, shown: Motion | None, c: Constraint | None, cfg: EditConfig,
