@@ -84,13 +84,18 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(_norm(v, keepdims=True), 1e-9)
 
 
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) cross-product matrices of v (N, 3): _skew(v) @ x = v x x."""
+    k = np.zeros((len(v), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    return k - k.transpose(0, 2, 1)
+
+
 def _rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(N, 3, 3) rotations taking directions a (N, 3) onto b (N, 3) (Rodrigues; identity when parallel)."""
     a, b = _unit(a), _unit(b)
     axis, cos = _cross(a, b), np.sum(a * b, -1)
-    k = np.zeros((len(a), 3, 3))
-    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
-    k = k - k.transpose(0, 2, 1)
+    k = _skew(axis)
     scale = 1.0 / np.maximum(1.0 + cos, 1e-9)
     return np.eye(3)[None] + k + k @ k * scale[:, None, None]
 
@@ -183,10 +188,7 @@ def _lean(pose: np.ndarray, lb: Limb, goal: np.ndarray, tries: int = 10, limit=L
         turn = np.nonzero(angle > 1e-12)[0]  # the others are at LEAN_MAX (or aligned): the next tries keep them
         if not len(turn):
             return
-        k, angle = _unit(axis[turn]), angle[turn, None, None]
-        skew = np.zeros((len(k), 3, 3))
-        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-        skew = skew - skew.transpose(0, 2, 1)
+        skew, angle = _skew(_unit(axis[turn])), angle[turn, None, None]
         rot = np.eye(3)[None] + np.sin(angle) * skew + (1 - np.cos(angle)) * skew @ skew
         part, centre = pose[turn], pelvis[turn, None]
         part[:, upper] = centre + np.einsum("nij,nkj->nki", rot, part[:, upper] - centre)
