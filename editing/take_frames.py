@@ -53,12 +53,13 @@ class NativeGrid:
         j0, j1, w = grid_pairs(np.array([last]), self.ratio, self.frames)
         return int(i0[0]), int(j1[0] if w[0] > 1e-9 else j0[0])
 
-    def shift(self, frame: int, joints) -> np.ndarray:
-        """(len(joints), 3) the native source at `frame` minus the resample of the 20 fps source there: what
-        a change held equal on the two grid frames around `frame` leaves of the native curve."""
-        i0, i1, w = (v[0] for v in grid_pairs(np.array([frame]), self.ratio, self.frames))
-        lerp = self.source[i0, joints] * (1.0 - w) + self.source[i1, joints] * w
-        return np.asarray(self.native_source[frame, joints], np.float64) - lerp
+    def shift(self, frames, joint: int) -> np.ndarray:
+        """(len(frames), 3) joint `joint`'s native source at native `frames` minus the resample of the 20 fps
+        source there: what a change held equal on the two grid frames around each leaves of the native curve."""
+        frames = np.asarray(frames)
+        i0, i1, w = grid_pairs(frames, self.ratio, self.frames)
+        lerp = self.source[i0, joint] * (1.0 - w[:, None]) + self.source[i1, joint] * w[:, None]
+        return np.asarray(self.native_source[frames, joint], np.float64) - lerp
 
     def edited20(self, c: Constraint, shown: np.ndarray) -> list[int]:
         """The 20 fps frames constraint c (native frames) reaches, given the shown joints (N, 22, 3)."""
@@ -80,7 +81,7 @@ class NativeGrid:
         if c.kind == "drag":
             frame = int(q["frame"])
             q["frame"] = min(max(self.to20(frame), lo), hi) - start
-            q["to"] = np.asarray(q["to"], np.float64) - self.shift(frame, [joint])[0]
+            q["to"] = np.asarray(q["to"], np.float64) - self.shift([frame], joint)[0]
         else:  # a pin: each grid frame the source plus the change the held native frames need at its time
             frame = first
             change = np.asarray(q["points"], np.float64) - self.native_source[first:last + 1, joint]
@@ -106,14 +107,14 @@ class NativeGrid:
         q["hold"] = [first, last]
         if c.kind == "drag":
             q["frame"] = frame
-            q["to"] = placement.to_world(np.asarray(q["to"], np.float64)) + self.shift(frame, [joint])[0]
+            q["to"] = placement.to_world(np.asarray(q["to"], np.float64)) + self.shift([frame], joint)[0]
         else:  # a pin: what the take shows on each held native frame when the window meets the pin
             natives = np.arange(first, last + 1)
             grid = placement.to_world(np.asarray(q["points"], np.float64))  # one per grid frame of the window's hold
             i0, i1, w = grid_pairs(natives, self.ratio, self.frames)
             lo = self.span(first, last)[0]
             lerp = grid[i0 - lo] * (1 - w[:, None]) + grid[np.minimum(i1 - lo, len(grid) - 1)] * w[:, None]
-            q["points"] = lerp + np.stack([self.shift(f, [joint])[0] for f in natives])
+            q["points"] = lerp + self.shift(natives, joint)
         for key in ("to", "points"):
             if key in q:
                 q[key] = np.round(np.asarray(q[key], np.float64), 6).tolist()
