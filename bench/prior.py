@@ -41,7 +41,7 @@ import numpy as np
 
 from dno.evaluation import metrics
 from dno.motion.representation import mirror_joints
-from dno.prior.data import cached_windows, list_held_out, list_takes, split_files
+from dno.prior.data import cached_windows, train_val_takes
 
 KEYS = ("fid_k", "fid_g", "foot_skating", "jitter", "bone_len_std_cm", "nn_dist", "locomotion",
         "locomotion_skating", "planted_toe_speed")
@@ -157,12 +157,10 @@ def evaluate(real: RealSet, sampler: Sampler, n: int, seeds: int) -> dict:
 def load_real(data_dir: Path, frames: int, stride: int, held_out: list[Path] | None = None) -> RealSet:
     """Training and validation windows of DIR; the validation takes alternate between halves. held_out:
     folders whose every take is the validation set instead (DIR's training takes stay the training set)."""
-    split = split_files(list_takes(data_dir, recursive=True))
-    val = list_held_out(held_out) if held_out else split["val"]
+    train, val, where = train_val_takes(data_dir, held_out)
     if len(val) < 2:
-        where = ", ".join(map(str, held_out)) if held_out else data_dir
         raise ValueError(f"only {len(val)} validation takes in {where}; the benchmark needs at least 2")
-    return RealSet(cached_windows(split["train"], frames, stride), cached_windows(val[0::2], frames, stride),
+    return RealSet(cached_windows(train, frames, stride), cached_windows(val[0::2], frames, stride),
                    cached_windows(val[1::2], frames, stride))
 
 

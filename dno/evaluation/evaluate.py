@@ -40,7 +40,7 @@ from dno.motion.placement import ground_relative
 from dno.motion.skeleton import CM_PER_M, JOINT_NAMES, NUM_JOINTS, fk
 from dno.optim import baselines, tasks
 from dno.optim.criteria import CONTENT_MARGIN, Criterion, FootSkating, Grounded, JointTarget, RootPath
-from dno.prior.data import cached_windows, list_held_out, list_takes, split_files
+from dno.prior.data import cached_windows, list_held_out, train_val_takes
 
 TASKS = ("refinement", "completion", "inbetween", "blend", "edit")
 METHODS = ("dno", "dnofoot", "dnogn", "lgd", "sdedit", "raw", "smooth", "noprior")
@@ -62,13 +62,12 @@ def load_clips(data: Path, frames: int, n: int, seed: int,
                held_out: list[Path] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(n validation clips (n, frames, 22, 3), training windows (M, frames, 22, 3) for FID). held_out:
     folders whose every take gives the clips instead of DIR's validation split."""
-    split = split_files(list_takes(data, recursive=True))
-    val = cached_windows(list_held_out(held_out) if held_out else split["val"], frames, 10)
+    train, val_takes, where = train_val_takes(data, held_out)
+    val = cached_windows(val_takes, frames, 10)
     if len(val) < n:
-        where = ", ".join(map(str, held_out)) if held_out else data
         raise ValueError(f"only {len(val)} validation windows of {frames} frames in {where}; lower --clips")
     idx = np.sort(np.random.default_rng(seed).choice(len(val), n, replace=False))
-    return val[idx], cached_windows(split["train"], frames, 10)
+    return val[idx], cached_windows(train, frames, 10)
 
 
 @dataclass(frozen=True)

@@ -73,6 +73,16 @@ def list_held_out(dirs: list[Path]) -> list[Path]:
     return [p for d in dirs for p in list_takes(d, recursive=True)]
 
 
+def train_val_takes(data_dir: Path, held_out: list[Path] | None = None) -> tuple[list[Path], list[Path], str]:
+    """(training takes, validation takes, where the validation takes come from) of data_dir's split
+    (`split_files`, subfolders included); with held_out, every take of those folders (`list_held_out`) is
+    the validation set instead, data_dir's training takes still the training set."""
+    split = split_files(list_takes(data_dir, recursive=True))
+    if held_out:
+        return split["train"], list_held_out(held_out), ", ".join(map(str, held_out))
+    return split["train"], split["val"], str(data_dir)
+
+
 def take_motion(path: Path) -> np.ndarray:
     """Joints (F, 22, 3) float32 of a take at 20 fps, floor at 0, frame 0 facing +Z; not yet canonical.
     Any take `read_take` reads (Bandai or CMU BVH, HDM05 ASF/AMC), mapped by its built-in or guessed
