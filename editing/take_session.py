@@ -20,6 +20,13 @@ from editing.take_document import TakeDocument
 from editing.take_project import check_source, file_hash, is_take_project, load_take_project
 
 
+def _project_take(path: Path, prior) -> tuple:
+    """A take project's record and its source take (files.open_take), the source checked against its hash."""
+    proj = load_take_project(path)
+    check_source(proj, path)
+    return proj, files.open_take(proj.take_path, int(prior.model.cfg.max_frames), proj.joint_map or None, True)
+
+
 class TakeCommands:
     """Session methods about takes (they use the session's prior, store, worker and document)."""
 
@@ -44,9 +51,7 @@ class TakeCommands:
         from dno.prior.prior import Prior, load_prior
 
         prior = prior if isinstance(prior, Prior) else load_prior(prior)
-        proj = load_take_project(path)
-        check_source(proj, path)
-        take = files.open_take(proj.take_path, int(prior.model.cfg.max_frames), proj.joint_map or None, True)
+        proj, take = _project_take(path, prior)
         s = cls(prior, take=take, **kw)
         s._store.take_file = (proj.take_path, proj.take_hash)
         s._submit("io", f"open {path.name}", lambda e: s._store.load_take(s._doc, path, allow_other_prior, project))
@@ -91,9 +96,7 @@ class TakeCommands:
             self._use_clip()
             self._store.load(self._doc, path, allow_other_prior, path)
             return
-        proj = load_take_project(path)
-        check_source(proj, path)
-        take = files.open_take(proj.take_path, int(self.prior.model.cfg.max_frames), proj.joint_map or None, True)
+        proj, take = _project_take(path, self.prior)
         self._use_take(take, proj.take_path, proj.take_hash)
         self._store.load_take(self._doc, path, allow_other_prior, path)
 
