@@ -16,7 +16,7 @@ import numpy as np
 from app.headless import HeadlessStudio
 from app.panels import tasks as panel
 from dno.motion.skeleton import CM_PER_M
-from dno.optim.tasks import align_after
+from dno.optim.tasks import align_after, blend_transition
 
 TRIALS = 3  # seeds of each task
 BLEND_FRAMES = 40  # frames of the file a blend appends: the current motion's first ones
@@ -44,7 +44,7 @@ def tasks(hs: HeadlessStudio, frame: Callable, timeout: float) -> dict:
     """The in-between and blend of the Tasks panel on the current motion, TRIALS seeds each (each undone)."""
     s, f = hs.state, panel.form(hs.state)
     before = np.array(s.session.motion.joints)
-    lo, hi = len(before) - BLEND_WINDOW // 2, len(before) + BLEND_WINDOW - BLEND_WINDOW // 2  # tasks.blend's
+    lo, hi = blend_transition(len(before), BLEND_WINDOW)
     target = np.concatenate([before, align_after(before[None], before[None, :BLEND_FRAMES])[0]])
     outside = np.r_[0:lo, hi:len(target)]
     rows: dict[str, list] = {"inbetween": [], "blend": []}

@@ -51,7 +51,7 @@ from dno.motion.representation import FEATURE_DIM
 from dno.motion.skeleton import CM_PER_M, JOINT_NAMES
 from dno.optim.criteria import CONTENT_MARGIN, JointTarget
 from dno.optim.optimize import DNO, DNOConfig
-from dno.optim.tasks import align_after
+from dno.optim.tasks import align_after, blend_transition
 from dno.prior.data import cached_windows, list_takes, split_files
 from dno.prior.distill import attach_student
 from dno.prior.prior import load_prior
@@ -211,7 +211,7 @@ def task_figures(kind: str, edited: np.ndarray, reference: np.ndarray, info: dic
            "reference_planted_slide_cm": planted_slide_cm(reference)}
     if kind != "blend":
         return {"keys_cm": max(rms(edited[k], reference[k]) for k in (0, -1)), **out}
-    lo, hi = FRAMES - BLEND_WINDOW // 2, FRAMES + BLEND_WINDOW - BLEND_WINDOW // 2  # tasks.blend's transition
+    lo, hi = blend_transition(FRAMES, BLEND_WINDOW)
     outside, seam = np.r_[0:lo, hi:len(edited)], slice(lo - 3, hi + 3)
     return {"keys_cm": rms(edited[outside], reference[outside]), **out, "seam_jitter": metrics.jitter(edited[seam]),
             "reference_seam_jitter": metrics.jitter(reference[seam])}

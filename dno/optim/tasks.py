@@ -208,6 +208,12 @@ def align_after(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack(out).astype(np.float32)
 
 
+def blend_transition(seam: int, window: int) -> tuple[int, int]:
+    """The frames [start, stop) of `blend`'s `window`-frame transition around the seam (a's frame count),
+    where the blend has no targets."""
+    return max(0, seam - window // 2), seam + (window - window // 2)
+
+
 def blend(a: np.ndarray, b: np.ndarray, window: int = 10, seed: int = 0, steps: int = BLEND_STEPS,
           ddim_steps: int = 10, jerk: float = BLEND_JERK, **cfg) -> tuple[Task, np.ndarray]:
     """Blend a then b (appendix B): dense targets on both except a `window`-frame transition around the
@@ -217,7 +223,8 @@ def blend(a: np.ndarray, b: np.ndarray, window: int = 10, seed: int = 0, steps: 
     target = np.concatenate([a, align_after(a, b)], axis=1)
     seam = a.shape[1]
     observed = np.ones(target.shape[:3], bool)
-    observed[:, max(0, seam - window // 2) : seam + (window - window // 2)] = False
+    start, stop = blend_transition(seam, window)
+    observed[:, start:stop] = False
     cfg.setdefault("lambda_decorr", BLEND_DECORR)
     config = DNOConfig(steps=steps, ddim_steps=ddim_steps, lambda_cont=0.0, perturb=0.0,
                        seed=seed, **cfg)
