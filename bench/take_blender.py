@@ -17,10 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dno.motion.skeleton import CM_PER_M
+from dno.motion.skeleton import CM_PER_M, MM_PER_M
 
 SCRIPT = Path(__file__).resolve().parent / "blender_bvh.py"
-MM_PER_M = 1000.0
 BLENDER_TIMEOUT_S = 1800
 
 

@@ -15,11 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from bench.take_files import peak_rss_mb
-from dno.motion.skeleton import CM_PER_M
+from dno.motion.skeleton import CM_PER_M, MM_PER_M
 from dno.motion.take import read_take, take_view
 from dno.optim.windows import core
 
-MM_PER_M = 1000.0
 FOLLOW_S = 0.2  # the third drag of a place: the other wrist this long after the first
 
 

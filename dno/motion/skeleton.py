@@ -17,6 +17,7 @@ import numpy as np
 
 FPS = 20
 CM_PER_M = 100.0  # centimetres per metre: figures in cm are `metres * CM_PER_M`, back `cm / CM_PER_M`
+MM_PER_M = 1000.0  # millimetres per metre, as CM_PER_M
 JOINT_NAMES: tuple[str, ...] = (
     "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
     "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
