@@ -190,8 +190,11 @@ class AppState:
         if snap.busy and (not self._was_busy or (old is not None and old.job != snap.job)):
             self.loss = LossTrace(snap.job)
             self._job_started = time.perf_counter()
-            if snap.motion is not None:
-                self.ghost = np.asarray(snap.motion.joints)
+            # the motion before this job: the snapshot the UI had before it (a job may commit before the UI
+            # sees it busy, as a drag's release does: its first busy snapshot already holds the edit)
+            before = old.motion if old is not None and old.motion is not None else snap.motion
+            if before is not None:
+                self.ghost = np.asarray(before.joints)
         if snap.busy and snap.last_step is not None:
             self.loss.add(snap.last_step)
         if snap.busy:
