@@ -247,6 +247,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--student", nargs="?", const="", default=None, metavar="PATH",
                     help="score the one-call student (dno.prior.distill) on the same latents: the prior file's "
                          "own, or PATH's (a distillation snapshot student_*.pt or a run's last.pt)")
+    ap.add_argument("--student-refine-t", type=int, default=None, metavar="T",
+                    help="with --student: the teacher's second call at step T after the student's "
+                         "(Prior.student_refine_t; 0: one call; default: the file's own)")
     ap.add_argument("--eval", type=Path, nargs="+", default=None, metavar="DIR",
                     help="score against every take of these folders (held out: not split), normalised by "
                          "--data's training windows, instead of --data's own validation split")
@@ -270,8 +273,10 @@ def main(argv: list[str] | None = None) -> None:
     if args.student:
         from dno.prior.distill import attach_student
 
-        attach_student(prior, args.student)
+        attach_student(prior, args.student, args.student_refine_t)
     student = args.student is not None
+    if student and args.student_refine_t is not None:
+        prior.student_refine_t = args.student_refine_t
     if student and prior.student is None:
         ap.error(f"{args.ckpt or 'assets/prior.pt'} carries no student; pass --student PATH")
     # Timed first, before the benchmark's own sampling has kept both cores busy for minutes.
@@ -284,10 +289,11 @@ def main(argv: list[str] | None = None) -> None:
     result["decode_ms_120"] = decode_ms  # one sample's decode: the sampling chain, or the student's call
     # Other jobs on the 2 cores slow the timing down; the load average says how busy they were.
     result["config"] = {"ckpt": str(args.ckpt or "assets/prior.pt"), "frames": args.frames, "stride": args.stride,
-                        "ddim_steps": 1 if student else args.ddim_steps or prior.sample_steps or prior.ddim_steps,
+                        "ddim_steps": len(prior.student_timesteps()) if student else args.ddim_steps or prior.sample_steps or prior.ddim_steps,
                         "timestep_shift": prior.timestep_shift, "foot_lock": prior.foot_lock, "data": str(args.data),
                         "eval": [str(d) for d in args.eval] if args.eval else None,
                         "student": args.student if student else None,
+                        "student_refine_t": prior.student_refine_t if student else None,
                         "load_avg_1min_at_timing": load_at_timing}
     print_table(result)
     args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -95,3 +95,32 @@ def test_the_student_decodes_in_one_call_and_dno_optimises_through_it(run_dir, t
     assert calls == {"student": 5, "teacher": 0} and losses[-1] < losses[0]
     with pytest.raises(ValueError, match="no student"):
         replace(tiny_prior).decode(z, student=True)
+
+
+def test_the_two_call_chain_is_the_students_call_then_the_teachers(run_dir, tiny_prior, tmp_path):
+    prior = attach_student(replace(tiny_prior), run_dir / "student_00006.pt", refine_t=400)
+    assert prior.student_timesteps() == [999, 400]
+    prior.save(tmp_path / "two_call.pt")
+    loaded = load_prior(tmp_path / "two_call.pt")
+    assert loaded.student_refine_t == 400
+    calls = {"student": 0, "teacher": 0}
+    loaded.student.register_forward_hook(lambda *a: calls.__setitem__("student", calls["student"] + 1))
+    loaded.model.register_forward_hook(lambda *a: calls.__setitem__("teacher", calls["teacher"] + 1))
+    z = latents(1, 2, 24)
+    x = loaded.decode(z, student=True)
+    assert calls == {"student": 1, "teacher": 1}
+    with torch.no_grad():  # the student's motion noised back to step 400 along its own DDIM direction
+        from dno.prior.diffusion import ALPHA_BAR, ddim_step
+
+        first = loaded.student(z, torch.full((2,), 999))
+        x_t = ddim_step(z, first, ALPHA_BAR[999].float(), ALPHA_BAR[400].float())
+        want = loaded.model(x_t, torch.full((2,), 400))
+    torch.testing.assert_close(x, want)
+    assert not torch.allclose(x, first, atol=1e-3)
+    one_call = attach_student(replace(tiny_prior), tmp_path / "two_call.pt", refine_t=0)
+    assert one_call.student_timesteps() == [999]
+    torch.testing.assert_close(one_call.decode(z, student=True), first, atol=1e-5, rtol=1e-5)
+    dno = DNO(loaded, JointTarget.at(24, [(12, 21, (0.2, 0.9, 0.0))]), z[:1], DNOConfig(steps=2, warmup=0, student=True))
+    calls.update(student=0, teacher=0)
+    dno.step()
+    assert calls == {"student": 1, "teacher": 1}

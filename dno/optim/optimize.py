@@ -157,7 +157,7 @@ class DNO:
         cfg = cfg or DNOConfig()
         self.prior, self.criterion, self.cfg, self.stop = prior, criterion, cfg, stop
         self.denoise = denoiser or (prior.student_denoiser() if cfg.student else prior.model)
-        self.timesteps = [prior.student_t] if cfg.student else ddim_timesteps(cfg.ddim_steps)
+        self.timesteps = prior.student_timesteps() if cfg.student else ddim_timesteps(cfg.ddim_steps)
         self.batch = z_init.shape[0]
         self.gen = torch.Generator().manual_seed(cfg.seed)
         z0 = z_init.detach().float()

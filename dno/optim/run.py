@@ -59,8 +59,8 @@ def denoiser_for(prior, decoding: Decoding):
 
 
 def timesteps_for(prior, decoding: Decoding) -> list[int]:
-    """The diffusion steps of the decoding's chain: the student's one step, or ddim_steps evenly spaced."""
-    return [prior.student_t] if decoding.student else ddim_timesteps(decoding.ddim_steps)
+    """The diffusion steps of the decoding's chain: the student's chain (one call, or two), or ddim_steps evenly spaced."""
+    return prior.student_timesteps() if decoding.student else ddim_timesteps(decoding.ddim_steps)
 
 
 class DetailPrior:

@@ -300,11 +300,14 @@ def train_student(run_dir: Path, teacher: Prior, cfg: DistillConfig, log) -> Stu
 
 # --- the student as part of a prior ----------------------------------------------------------------
 
-def attach_student(prior: Prior, path: Path | str) -> Prior:
+def attach_student(prior: Prior, path: Path | str, refine_t: int | None = None) -> Prior:
     """The prior with the student of `path` (a snapshot `student_*.pt`, a run's `last.pt`: its EMA, or
-    a prior file that carries one) as `prior.student`, in float32, eval mode."""
+    a prior file that carries one) as `prior.student`, in float32, eval mode. refine_t: the teacher's
+    second call of the student's chain (`Prior.student_refine_t`; 0: none; None: the file's own)."""
     state = torch.load(path, map_location="cpu", weights_only=False)
     about = {"step": state.get("step"), "distill_config": state.get("distill_config")}
+    if "dmd_config" in state:  # a distribution-matching snapshot (dno.prior.dmd)
+        about["dmd_config"] = state["dmd_config"]
     if "distill_config" in state and "ema" in state:  # a run's checkpoint
         about["train_seconds"] = round(state["elapsed"], 1)
         state = {"student_config": state["model_config"], "student": state["ema"],
@@ -315,7 +318,8 @@ def attach_student(prior: Prior, path: Path | str) -> Prior:
         raise ValueError(f"{path} holds no student; pass a distillation snapshot (student_*.pt), a run's last.pt "
                          f"or a prior file written by `python -m dno.prior.distill --export`")
     prior.student, prior.student_t = student_of(state)
-    if about["distill_config"] is not None:  # a distillation's own file: the prior file will say how it was made
+    prior.student_refine_t = int(state.get("student_refine_t", 0) if refine_t is None else refine_t)
+    if about["distill_config"] is not None or "dmd_config" in about:  # a distillation's own file: the prior file will say how it was made
         prior.info = {**(prior.info or {}), "student": about}
     return prior
 

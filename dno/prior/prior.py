@@ -76,6 +76,10 @@ class Prior:
     # `sample(..., student=True)` call it once, at diffusion step student_t, instead of a DDIM chain.
     student: Denoiser | None = None
     student_t: int = NUM_TRAIN_STEPS - 1
+    # > 0: the student's chain has a second call, the teacher's own at this diffusion step, on the
+    # student's motion noised back along z (one DDIM step from student_t): it restores the detail a
+    # one-call regression averages away, for the cost of a 2-step chain (assets/MODEL_CARD.md).
+    student_refine_t: int = 0
 
     def normalize(self, feats: torch.Tensor) -> torch.Tensor:
         return (feats - self.mean) / self.std
@@ -102,25 +106,30 @@ class Prior:
         return guided
 
     def student_denoiser(self, content: int | None = None, style: int | None = None) -> Denoise:
-        """The student as an (x, t) → x0 function of label indices; no guidance: the teacher's chain,
-        guided or not, is what it learned, in one call."""
+        """The student's chain as an (x, t) → x0 function of label indices: the student at student_t,
+        the teacher (unguided) at the other step of `student_timesteps`; no guidance: the teacher's
+        chain, guided or not, is what the student learned."""
         if self.student is None:
             raise ValueError("this prior has no student; distil one with `python -m dno.prior.distill` "
                              "(--export writes a prior file that carries it)")
-        if content is None and style is None:
-            return self.student
+        labels = content is not None or style is not None
 
-        def labelled(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-            return self.student(x, t, *label_tensors(x.shape[0], content, style))
+        def chain(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+            net = self.student if int(t[0]) == self.student_t else self.model
+            return net(x, t, *label_tensors(x.shape[0], content, style)) if labels else net(x, t)
 
-        return labelled
+        return chain
+
+    def student_timesteps(self) -> list[int]:
+        """The student chain's diffusion steps: its own call, then the teacher's at student_refine_t if set."""
+        return [self.student_t, self.student_refine_t] if self.student_refine_t > 0 else [self.student_t]
 
     def decode(self, z: torch.Tensor, steps: int | None = None, student: bool = False, **cond) -> torch.Tensor:
         """Latent z (B, F, 263) → normalised x0 (B, F, 263) by deterministic DDIM (`steps` evenly spaced
         steps), or with `student` by the student's one call (steps and guidance do not apply)."""
         if student:
             cond.pop("guidance", None)
-            return ddim_sample(self.student_denoiser(**cond), z, [self.student_t])
+            return ddim_sample(self.student_denoiser(**cond), z, self.student_timesteps())
         return ddim_sample(self.denoiser(**cond), z, ddim_timesteps(steps or self.ddim_steps))
 
     def sampling_timesteps(self, steps: int | None = None) -> list[int]:
@@ -173,7 +182,8 @@ class Prior:
     def save(self, path: Path, half: bool = True) -> None:
         """The prior file (fp16 weights when half); a student, if any, rides along (`student_state`)."""
         state = weights_of(self.model, half)
-        student = student_state(self.student, self.student_t, half) if self.student is not None else {}
+        student = ({**student_state(self.student, self.student_t, half), "student_refine_t": self.student_refine_t}
+                   if self.student is not None else {})
         torch.save({**student, "model_config": self.model.cfg.to_dict(), "model": state, "mean": self.mean,
                     "std": self.std, "offsets": self.offsets, "content_names": self.content_names,
                     "style_names": self.style_names,
@@ -235,4 +245,5 @@ def load_prior(path: Path | str | None = None) -> Prior:
                   bool(ck.get("foot_lock", False)))
     if "student" in ck:
         prior.student, prior.student_t = student_of(ck)
+        prior.student_refine_t = int(ck.get("student_refine_t", 0))
     return prior
