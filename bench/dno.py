@@ -1,6 +1,7 @@
 """Speed of DNO: ms per step, steps to converge per task, and what reaches a 2 cm drag fastest.
 
     python -m bench.dno --json OUT [--ckpt FILE] [--data DIR] [--clips N] [--ddim-steps K]
+                        [--student PATH [--student-refine-t T]]
 
 - ms_per_step: median wall time of one DNO step (decode through the DDIM chain, criterion,
   backward, normalised Adam) at 120 frames, batch 1, 2 threads, for the shipped prior at its own
@@ -13,6 +14,8 @@
 - drag_sweep: single-joint drags (right wrist, 15 cm, middle frame, with content preservation)
   from prior samples, for lr × warm-up × DDIM steps: median / p95 steps and seconds to 2 cm and
   the time of the first step. Other jobs on the 2 cores inflate every time; load_avg says how much.
+- student (with --student): DNO through the one-call student against the 4- and 2-step chains, in the
+  same run (bench.dno_student).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from dno.optim.criteria import CONTENT_MARGIN, JointTarget, RootPath
 from dno.optim.optimize import DNO, DNOConfig
 from dno.prior.model import Denoiser, ModelConfig
 from dno.prior.prior import Prior, load_prior
+from dno.prior.student_option import add_student_options, use_student
 
 REFERENCE = ModelConfig(width=512, layers=8, heads=4, ff=1024, dropout=0.0, max_frames=196)
 FRAMES = 120
@@ -40,11 +44,12 @@ DRAG_CM = 15.0
 WRIST = JOINT_NAMES.index("right_wrist")
 
 
-def ms_per_step(prior: Prior, ddim_steps: int, frames: int = FRAMES, warmup: int = 3, iters: int = 10) -> float:
-    """Median ms of one DNO step on a single-joint target, batch 1."""
+def ms_per_step(prior: Prior, ddim_steps: int, frames: int = FRAMES, warmup: int = 3, iters: int = 10,
+                student: bool = False) -> float:
+    """Median ms of one DNO step on a single-joint target, batch 1 (through the prior's student chain when student)."""
     z = tasks.random_latent(1, frames, 0)
     crit = JointTarget.at(frames, [(frames // 2, WRIST, (0.3, 1.5, 0.3))])
-    dno = DNO(prior, crit, z, DNOConfig(steps=10_000, warmup=0, ddim_steps=ddim_steps))
+    dno = DNO(prior, crit, z, DNOConfig(steps=10_000, warmup=0, ddim_steps=ddim_steps, student=student))
     times = []
     for i in range(warmup + iters):
         start = time.perf_counter()
@@ -108,14 +113,14 @@ def drag_sweep(prior: Prior, drags: int, grid: list[tuple[int, float, int]], max
     return out
 
 
-def _first_within(values: list[float], tol: float) -> int | None:
+def first_within(values: list[float], tol: float) -> int | None:
     """1-based index of the first value ≤ tol (None: never)."""
     hit = [i for i, v in enumerate(values) if v <= tol]
     return hit[0] + 1 if hit else None
 
 
-def _recorded(prior: Prior, task: tasks.Task) -> tuple[list[float], list[float]]:
-    """Run a task; per step (mean criterion, mean RMS stop error in cm)."""
+def recorded(prior: Prior, task: tasks.Task) -> tuple[list[float], list[float], np.ndarray]:
+    """Run a task; per step (mean criterion, mean RMS stop error in cm), and the result's joints (B, F, 22, 3)."""
     crit, stop = [], []
 
     def record(info):
@@ -123,32 +128,36 @@ def _recorded(prior: Prior, task: tasks.Task) -> tuple[list[float], list[float]]
         if info.stop_loss is not None:
             stop.append(float(np.sqrt(np.maximum(info.stop_loss, 0)).mean() * CM_PER_M))
 
-    tasks.solve(prior, task, record)
-    return crit, stop
+    return crit, stop, tasks.solve(prior, task, record).joints
+
+
+def noisy_clips(clips: np.ndarray) -> np.ndarray:
+    """The refinement input: clips (B, F, 22, 3) plus seeded Gaussian noise of 5 cm per coordinate."""
+    return clips + np.random.default_rng(0).normal(0, 0.05, clips.shape).astype(np.float32)
 
 
 def steps_to_converge(prior: Prior, clips: np.ndarray, ddim_steps: int) -> dict:
     """Per task (paper step counts): steps to the tolerance (RMS cm) or to within 5% of the final loss."""
     out = {}
-    noisy = clips + np.random.default_rng(0).normal(0, 0.05, clips.shape).astype(np.float32)
+    noisy = noisy_clips(clips)
     frames = clips.shape[1]
     for name, task in {"refinement": tasks.refinement(noisy, ddim_steps=ddim_steps),
                        "completion6": tasks.completion(clips, 6, ddim_steps=ddim_steps)}.items():
-        crit, _ = _recorded(prior, task)
-        out[name] = {"steps": _first_within(crit, crit[-1] * 1.05), "of": len(crit), "rule": "within 5% of final"}
+        crit, _, _ = recorded(prior, task)
+        out[name] = {"steps": first_within(crit, crit[-1] * 1.05), "of": len(crit), "rule": "within 5% of final"}
         print(name, out[name], flush=True)
     inb = tasks.inbetween(clips[:, 0], clips[:, -1], frames, ddim_steps=ddim_steps)
-    _, stop = _recorded(prior, inb)
-    out["inbetween"] = {"steps": _first_within(stop, 3.0), "of": len(stop), "rule": "RMS key-pose error <= 3 cm"}
+    _, stop, _ = recorded(prior, inb)
+    out["inbetween"] = {"steps": first_within(stop, 3.0), "of": len(stop), "rule": "RMS key-pose error <= 3 cm"}
     z = tasks.random_latent(1, frames, 7)
     with torch.no_grad():
         joints = prior.to_joints(prior.decode(z, ddim_steps)).numpy()
     f = frames // 2
     path = RootPath(np.array([f]), joints[:, [f], 0][:, :, [0, 2]] + 0.3)
-    _, stop = _recorded(prior, tasks.edit(prior, z, path, [f], ddim_steps=ddim_steps))
-    out["path_edit"] = {"steps": _first_within(stop, 2.0), "of": len(stop), "rule": "pelvis within 2 cm"}
-    _, stop = _recorded(prior, tasks.edit(prior, *drag_problem(prior, 0, ddim_steps), ddim_steps=ddim_steps))
-    out["joint_edit"] = {"steps": _first_within(stop, 2.0), "of": len(stop), "rule": "wrist within 2 cm"}
+    _, stop, _ = recorded(prior, tasks.edit(prior, z, path, [f], ddim_steps=ddim_steps))
+    out["path_edit"] = {"steps": first_within(stop, 2.0), "of": len(stop), "rule": "pelvis within 2 cm"}
+    _, stop, _ = recorded(prior, tasks.edit(prior, *drag_problem(prior, 0, ddim_steps), ddim_steps=ddim_steps))
+    out["joint_edit"] = {"steps": first_within(stop, 2.0), "of": len(stop), "rule": "wrist within 2 cm"}
     for k in ("inbetween", "path_edit", "joint_edit"):
         print(k, out[k], flush=True)
     return out
@@ -163,14 +172,22 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--drags", type=int, default=4, help="drags per sweep setting")
     ap.add_argument("--max-steps", type=int, default=150, help="sweep: give up on a drag after this many steps")
     ap.add_argument("--ddim-steps", type=int, default=None, help="shipped DDIM steps (default: the prior's)")
-    ap.add_argument("--skip", default="", help="comma list of sections to skip: converge,sweep")
+    ap.add_argument("--skip", default="",
+                    help="comma list of sections to skip: converge,sweep (with --student also student_converge)")
     ap.add_argument("--threads", type=int, default=2, help="torch CPU threads (the timing also reports 1)")
+    add_student_options(ap, "also time DNO steps and converge refinement and in-betweening (bench.dno_student)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     prior = load_prior(args.ckpt)
+    try:
+        student = use_student(prior, args.student, args.student_refine_t, args.ckpt)
+    except ValueError as e:
+        ap.error(str(e))
     k = args.ddim_steps or prior.ddim_steps
     result = {"config": {"ckpt": str(args.ckpt or "assets/prior.pt"), "ddim_steps": k, "frames": FRAMES,
                          "model": prior.model.cfg.to_dict(), "reference_model": REFERENCE.to_dict()}}
+    if student:
+        result["config"].update(student=args.student, student_timesteps=prior.student_timesteps())
     result["ms_per_step"] = ms_per_step(prior, k)
     result["reference_ms_per_step"] = ms_per_step(reference_prior(prior), 10)
     result["speedup"] = result["reference_ms_per_step"] / result["ms_per_step"]
@@ -181,10 +198,18 @@ def main(argv: list[str] | None = None) -> None:
     result["load_avg_1min_at_timing"] = os.getloadavg()[0]
     print({k2: result[k2] for k2 in ("ms_per_step", "reference_ms_per_step", "ms_per_step_by_ddim")}, flush=True)
     skip = set(args.skip.split(","))
-    if "converge" not in skip:
+    if student:
+        from bench import dno_student
+
+        result["student"] = {"ms_per_step": dno_student.student_speed(prior)}
+        print(result["student"], flush=True)
+    if "converge" not in skip or (student and "student_converge" not in skip):
         from dno.evaluation.evaluate import load_clips
 
         clips, _ = load_clips(args.data, FRAMES, args.clips, 0)
+    if student and "student_converge" not in skip:
+        result["student"]["steps_to_converge"] = dno_student.student_converge(prior, clips)
+    if "converge" not in skip:
         result["steps_to_converge"] = steps_to_converge(prior, clips, k)
     if "sweep" not in skip:
         grid = [(n, lr, w) for n in (1, 2, 4) for lr, w in ((0.05, 50), (0.02, 10), (0.05, 10), (0.1, 0))]

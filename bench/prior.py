@@ -42,6 +42,7 @@ import numpy as np
 from dno.evaluation import metrics
 from dno.motion.representation import mirror_joints
 from dno.prior.data import cached_windows, train_val_takes
+from dno.prior.student_option import add_student_options, use_student
 
 KEYS = ("fid_k", "fid_g", "foot_skating", "jitter", "bone_len_std_cm", "nn_dist", "locomotion",
         "locomotion_skating", "planted_toe_speed")
@@ -244,12 +245,7 @@ def main(argv: list[str] | None = None) -> None:
                     help="DDIM spacing shift of the samples (default: the prior's own setting)")
     ap.add_argument("--no-foot-lock", action="store_true",
                     help="score the chain's samples only, without the prior's foot locking (dno.motion.footlock)")
-    ap.add_argument("--student", nargs="?", const="", default=None, metavar="PATH",
-                    help="score the one-call student (dno.prior.distill) on the same latents: the prior file's "
-                         "own, or PATH's (a distillation snapshot student_*.pt or a run's last.pt)")
-    ap.add_argument("--student-refine-t", type=int, default=None, metavar="T",
-                    help="with --student: the teacher's second call at step T after the student's "
-                         "(Prior.student_refine_t; 0: one call; default: the file's own)")
+    add_student_options(ap, "score the samples (the same latents)")
     ap.add_argument("--eval", type=Path, nargs="+", default=None, metavar="DIR",
                     help="score against every take of these folders (held out: not split), normalised by "
                          "--data's training windows, instead of --data's own validation split")
@@ -270,15 +266,10 @@ def main(argv: list[str] | None = None) -> None:
         prior.timestep_shift = args.timestep_shift
     if args.no_foot_lock:
         prior.foot_lock = False
-    if args.student:
-        from dno.prior.distill import attach_student
-
-        attach_student(prior, args.student, args.student_refine_t)
-    student = args.student is not None
-    if student and args.student_refine_t is not None:
-        prior.student_refine_t = args.student_refine_t
-    if student and prior.student is None:
-        ap.error(f"{args.ckpt or 'assets/prior.pt'} carries no student; pass --student PATH")
+    try:
+        student = use_student(prior, args.student, args.student_refine_t, args.ckpt)
+    except ValueError as e:
+        ap.error(str(e))
     # Timed first, before the benchmark's own sampling has kept both cores busy for minutes.
     fwd_bwd_ms, load_at_timing = time_fwd_bwd(prior.student if student else prior.model, 120), os.getloadavg()[0]
     decode_ms = time_decode(prior, 120, args.ddim_steps, student)

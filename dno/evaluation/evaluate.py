@@ -3,6 +3,7 @@
     python -m dno.evaluation.evaluate --task {refinement,completion,inbetween,blend,edit} [--joints 6|8|10]
         [--noise 0.05] --methods dno,lgd,sdedit,raw,smooth,noprior --data DIR [--eval DIR ...] --clips N --seed S
         --json OUT [--ckpt FILE] [--ddim-steps K] [--steps N] [--lr LR] [--warmup W]
+        [--student PATH [--student-refine-t T]]
 
 Clips are `--frames`-frame windows of the validation takes of DIR (`dno.prior.data.split_files`), through
 the project's take readers; with `--eval DIR2 [DIR3 ...]`, windows of every take of those folders (motion
@@ -20,6 +21,9 @@ A method that does not apply to a task (e.g. SDEdit without a full input motion)
 to the criterion: no sliding foot in contact, and some foot on the floor (not hovering) at every frame.
 "dnogn" (not in the paper) is DNO followed by --gn-iterations Gauss-Newton steps on the task's point
 constraints (key poses, sparse joint targets; `dno.optim.tasks.polish`), where it has any.
+With --student the DNO methods (DNO_METHODS; the edit task's latent fit too) decode and optimise
+through the prior's one-call student chain (`Prior.student_timesteps`) instead of the DDIM chain; the
+baselines keep the chain. seconds_per_clip is each method's wall time per clip.
 """
 
 from __future__ import annotations
@@ -41,9 +45,11 @@ from dno.motion.skeleton import CM_PER_M, JOINT_NAMES, NUM_JOINTS, fk
 from dno.optim import baselines, tasks
 from dno.optim.criteria import CONTENT_MARGIN, Criterion, FootSkating, Grounded, JointTarget, RootPath
 from dno.prior.data import cached_windows, list_held_out, train_val_takes
+from dno.prior.student_option import add_student_options, use_student
 
 TASKS = ("refinement", "completion", "inbetween", "blend", "edit")
-METHODS = ("dno", "dnofoot", "dnogn", "lgd", "sdedit", "raw", "smooth", "noprior")
+DNO_METHODS = ("dno", "dnofoot", "dnogn")  # the methods that optimise a latent (through the student with --student)
+METHODS = (*DNO_METHODS, "lgd", "sdedit", "raw", "smooth", "noprior")
 
 
 @dataclass(frozen=True)
@@ -124,7 +130,7 @@ def build(prior, name: str, clips: np.ndarray, args, offset: int) -> Problem:
         half = f // 2
         t, target = tasks.blend(clips[:, :half], np.roll(clips, 1, axis=0)[:, :half], **jerk, **kw)
         return Problem(t, target, t.observed, target)
-    fit = tasks.fit_latent(prior, clips, args.ddim_steps, steps=args.fit_steps)
+    fit = tasks.fit_latent(prior, clips, args.ddim_steps, steps=args.fit_steps, student=args.dno.get("student", False))
     print(f"edit: fitted latents to {b} clips, MPJPE {fit.inversion_cm.mean():.2f} cm (inversion) → "
           f"{fit.fit_cm.mean():.2f} cm (DNO fit)", flush=True)
     rng = np.random.default_rng(seed)
@@ -158,7 +164,7 @@ def run_method(prior, method: str, p: Problem, args) -> dict[str, np.ndarray]:
     """Joints (B, F, 22, 3) per row name (SDEdit gives one row per start step)."""
     crit, name = p.task.criterion, p.task.name
     to_joints = lambda x: prior.to_joints(x).numpy()  # noqa: E731
-    if method in ("dno", "dnofoot", "dnogn"):
+    if method in DNO_METHODS:
         task = p.task
         if method == "dnofoot":  # not in the paper: DNO with a foot-contact term added to the criterion
             feet = FootSkating(weight=args.foot_weight) + Grounded(weight=args.foot_weight)
@@ -286,6 +292,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--foot-weight", type=float, default=30.0, help="dnofoot: weight of the foot terms")
     ap.add_argument("--gn-iterations", type=int, default=8, help="dnogn: Gauss-Newton steps after DNO")
     ap.add_argument("--save-motions", action="store_true", help="also write every row's joints to OUT.npz")
+    add_student_options(ap, f"run the DNO methods ({', '.join(DNO_METHODS)})")
     args = ap.parse_args(argv)
     args.methods = [m for m in args.methods.split(",") if m]
     bad = [m for m in args.methods if m not in METHODS]
@@ -297,20 +304,32 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
+def prepare(prior, args: argparse.Namespace) -> None:
+    """Settle what parse leaves to the prior: the DDIM steps (default the prior's) and, with --student,
+    the student on the prior (in place) and `student` in the DNO settings (args.dno)."""
+    args.ddim_steps = args.ddim_steps or prior.ddim_steps
+    if use_student(prior, args.student, args.student_refine_t, args.ckpt):
+        args.dno["student"] = True
+        args.student_timesteps = prior.student_timesteps()
+
+
 def main(argv: list[str] | None = None) -> None:
     args = parse(argv)
     from dno.prior.prior import load_prior
 
     torch.set_num_threads(args.threads)
     prior = load_prior(args.ckpt)
-    args.ddim_steps = args.ddim_steps or prior.ddim_steps
+    try:
+        prepare(prior, args)
+    except ValueError as e:
+        raise SystemExit(f"evaluate: {e}") from e
     result = evaluate(prior, args)
     result["config"] = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
     result["config"]["load_avg_1min"] = os.getloadavg()[0]
     result["counts"] = {"clips": args.clips}
     print_table(args.task, result["rows"])
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(result, indent=1))
+    args.json.write_text(json.dumps(result, indent=1, default=str))  # default: --eval's list of Paths
     print(f"wrote {args.json}")
 
 

@@ -132,10 +132,11 @@ def edit(prior, z: torch.Tensor, target: Criterion, edited_frames: list[int], fr
     current motion away from `edited_frames` (root path and ground-relative pose, weights ramping
     over `ramp` frames; hold_root keeps the whole pelvis path) and λ_cont ‖z − z_start‖ (the paper's
     latent penalty; alone it lets a joint drag slide the root, hence the explicit content term).
-    The stop criterion is `target`.
+    The stop criterion is `target`. With student=True (a DNOConfig keyword) the current motion is the
+    student's decode of z, the chain the edit then optimises through.
     """
     with torch.no_grad():
-        reference = prior.to_joints(prior.decode(z, ddim_steps)).numpy()
+        reference = prior.to_joints(prior.decode(z, ddim_steps, student=cfg.get("student", False))).numpy()
     keep = ContentPreservation.around(reference, edited_frames, ramp, free_joints, hold_root,
                                       pose_weight=content_weight, root_weight=content_weight)
     criterion = target + keep if content_weight > 0 else target

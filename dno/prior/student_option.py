@@ -1,0 +1,37 @@
+"""The `--student [PATH]` and `--student-refine-t T` options of the entry points that can decode
+through a prior's one-call student (`dno.prior.distill`): bench.prior, bench.dno, dno.evaluation.evaluate."""
+
+from __future__ import annotations
+
+import argparse
+
+from dno.prior.prior import Prior
+
+
+def add_student_options(ap: argparse.ArgumentParser, what: str) -> None:
+    """Add --student [PATH] (None: off; "": the prior file's own student) and --student-refine-t T;
+    `what` says what goes through the student (e.g. "score the samples")."""
+    ap.add_argument("--student", nargs="?", const="", default=None, metavar="PATH",
+                    help=f"{what} through the one-call student (dno.prior.distill): the prior file's own, or "
+                         "PATH's (a distillation snapshot student_*.pt, a run's last.pt, or a prior file carrying one)")
+    ap.add_argument("--student-refine-t", type=int, default=None, metavar="T",
+                    help="with --student: the teacher's second call at step T after the student's "
+                         "(Prior.student_refine_t; 0: one call; default: the file's own)")
+
+
+def use_student(prior: Prior, path: str | None, refine_t: int | None, ckpt: object = None) -> bool:
+    """Put the student of `path` on the prior (in place; "" keeps the prior file's own) with the refine
+    step refine_t (None: the file's own); whether the student is on (path not None). ckpt names the
+    prior file in the error raised when it is asked for and there is none."""
+    if path is None:
+        return False
+    if path:
+        from dno.prior.distill import attach_student
+
+        attach_student(prior, path, refine_t)
+    if prior.student is None:
+        raise ValueError(f"{ckpt or 'assets/prior.pt'} carries no student; pass --student PATH "
+                         "(e.g. assets/student.pt)")
+    if refine_t is not None:
+        prior.student_refine_t = refine_t
+    return True
