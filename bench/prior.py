@@ -279,8 +279,9 @@ def main(argv: list[str] | None = None) -> None:
     result["fwd_bwd_ms_120"] = fwd_bwd_ms
     result["decode_ms_120"] = decode_ms  # one sample's decode: the sampling chain, or the student's call
     # Other jobs on the 2 cores slow the timing down; the load average says how busy they were.
+    calls = len(prior.student_timesteps()) if student else args.ddim_steps or prior.sample_steps or prior.ddim_steps
     result["config"] = {"ckpt": str(args.ckpt or "assets/prior.pt"), "frames": args.frames, "stride": args.stride,
-                        "ddim_steps": len(prior.student_timesteps()) if student else args.ddim_steps or prior.sample_steps or prior.ddim_steps,
+                        "ddim_steps": calls,
                         "timestep_shift": prior.timestep_shift, "foot_lock": prior.foot_lock, "data": str(args.data),
                         "eval": [str(d) for d in args.eval] if args.eval else None,
                         "student": args.student if student else None,

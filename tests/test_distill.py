@@ -120,7 +120,8 @@ def test_the_two_call_chain_is_the_students_call_then_the_teachers(run_dir, tiny
     one_call = attach_student(replace(tiny_prior), tmp_path / "two_call.pt", refine_t=0)
     assert one_call.student_timesteps() == [999]
     torch.testing.assert_close(one_call.decode(z, student=True), first, atol=1e-5, rtol=1e-5)
-    dno = DNO(loaded, JointTarget.at(24, [(12, 21, (0.2, 0.9, 0.0))]), z[:1], DNOConfig(steps=2, warmup=0, student=True))
+    target = JointTarget.at(24, [(12, 21, (0.2, 0.9, 0.0))])
+    dno = DNO(loaded, target, z[:1], DNOConfig(steps=2, warmup=0, student=True))
     calls.update(student=0, teacher=0)
     dno.step()
     assert calls == {"student": 1, "teacher": 1}

@@ -66,3 +66,21 @@ def test_a_run_trains_the_fake_and_resumes_to_the_same_weights(teacher, tmp_path
     with torch.no_grad():
         torch.testing.assert_close(carried.decode(latents(0, 1, 24), student=True),
                                    whole.ema(latents(0, 1, 24), torch.full((1,), 999)), atol=2e-3, rtol=1e-2)
+
+
+def test_the_adversarial_run_trains_its_critic_and_resumes_to_the_same_weights(teacher, tmp_path):
+    from dno.prior.adversarial import AdversarialConfig, Critic, train_adversarial
+
+    assert Critic(16)(torch.zeros(3, 30, 263)).shape == (3, 8)
+    pairs_dir, prior = teacher
+    cfg = AdversarialConfig(pairs=12, pair_batch=4, val_chunks=1, real="teacher", steps=4, batch=2, lr=1e-3,
+                            warmup=1, width=16, save_every=2, snapshot_every=2)
+    whole = train_adversarial(tmp_path / "whole", prior, pairs_dir, cfg, log=lambda line: None)
+    assert [row["step"] for row in whole.log] == [1, 2, 3, 4] and all(row["critic"] > 0 for row in whole.log)
+    train_adversarial(tmp_path / "split", prior, pairs_dir, replace(cfg, stop_at=2), log=lambda line: None)
+    resumed = train_adversarial(tmp_path / "split", prior, pairs_dir, cfg, log=lambda line: None)
+    for a, b in zip(whole.ema.state_dict().values(), resumed.ema.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b)
+    for a, b in zip(whole.critic.state_dict().values(), resumed.critic.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b)
+    assert not torch.equal(whole.ema.state_dict()["out_conv.weight"], prior.student.state_dict()["out_conv.weight"])

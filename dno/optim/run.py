@@ -59,7 +59,7 @@ def denoiser_for(prior, decoding: Decoding):
 
 
 def timesteps_for(prior, decoding: Decoding) -> list[int]:
-    """The diffusion steps of the decoding's chain: the student's chain (one call, or two), or ddim_steps evenly spaced."""
+    """The diffusion steps of the decoding's chain: the student's (one call or two), or ddim_steps evenly spaced."""
     return prior.student_timesteps() if decoding.student else ddim_timesteps(decoding.ddim_steps)
 
 

@@ -319,9 +319,22 @@ def attach_student(prior: Prior, path: Path | str, refine_t: int | None = None) 
                          f"or a prior file written by `python -m dno.prior.distill --export`")
     prior.student, prior.student_t = student_of(state)
     prior.student_refine_t = int(state.get("student_refine_t", 0) if refine_t is None else refine_t)
-    if about["distill_config"] is not None or "dmd_config" in about:  # a distillation's own file: the prior file will say how it was made
+    if about["distill_config"] is not None or "dmd_config" in about:  # a training's own file: the prior says how
         prior.info = {**(prior.info or {}), "student": about}
     return prior
+
+
+def run_logger(run_dir: Path):
+    """A log(line) that prints the line with the time and appends it to run_dir/log.txt (made if missing)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+    def log(line: str) -> None:
+        stamped = f"{time.strftime('%H:%M:%S')} {line}"
+        print(stamped, flush=True)
+        with open(run_dir / "log.txt", "a") as f:
+            f.write(stamped + "\n")
+
+    return log
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -346,14 +359,7 @@ def main(argv: list[str] | None = None) -> None:
     cfg = DistillConfig(**{f.name: tuple(v) if isinstance(v := getattr(args, f.name), list) else v
                            for f in fields(DistillConfig)})
     torch.set_num_threads(args.threads)
-    args.run_dir.mkdir(parents=True, exist_ok=True)
-
-    def log(line: str) -> None:
-        stamped = f"{time.strftime('%H:%M:%S')} {line}"
-        print(stamped, flush=True)
-        with open(args.run_dir / "log.txt", "a") as f:
-            f.write(stamped + "\n")
-
+    log = run_logger(args.run_dir)
     teacher = load_prior(args.teacher)
     log(f"config {json.dumps(asdict(cfg))}")
     if args.phase in ("all", "pairs"):

@@ -33,8 +33,17 @@ import torch
 from dno.motion.representation import FEATURE_DIM, SLICES
 from dno.motion.skeleton import FOOT_JOINTS
 from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS
-from dno.prior.distill import (UNITS, DistillConfig, attach_student, distill_losses, draw_batch, load_pairs,
-                               student_call, validation_error)
+from dno.prior.distill import (
+    UNITS,
+    DistillConfig,
+    attach_student,
+    distill_losses,
+    draw_batch,
+    load_pairs,
+    run_logger,
+    student_call,
+    validation_error,
+)
 from dno.prior.prior import Prior, load_prior, student_state
 
 
@@ -64,8 +73,8 @@ class DMDConfig:
     seed: int = 0
 
     def distill(self) -> DistillConfig:
-        return DistillConfig(pairs=self.pairs, pair_batch=self.pair_batch, val_chunks=self.val_chunks, target=self.target,
-                             w_pos=0.1, w_contact_still=self.w_contact_still)
+        return DistillConfig(pairs=self.pairs, pair_batch=self.pair_batch, val_chunks=self.val_chunks,
+                             target=self.target, w_pos=0.1, w_contact_still=self.w_contact_still)
 
 
 def noised(x: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
@@ -183,8 +192,8 @@ def train_dmd(run_dir: Path, teacher: Prior, pairs_dir: Path, cfg: DMDConfig, lo
         fake_loss = [fake_step(run, teacher, x.detach(), gen) for _ in range(cfg.fake_updates)]
         run.step += 1
         run.elapsed = elapsed0 + time.time() - t0
-        run.log.append({"step": run.step, "frames": frames, **{k: round(float(v.detach()), 4) for k, v in terms.items()},
-                        "fake": round(fake_loss[-1], 4)})
+        losses = {k: round(float(v.detach()), 4) for k, v in terms.items()}
+        run.log.append({"step": run.step, "frames": frames, **losses, "fake": round(fake_loss[-1], 4)})
         if run.step % cfg.save_every == 0 or run.step == end:
             row = {**run.log[-1], **validation_error(teacher, run.ema, val_pairs, dcfg),
                    "s_per_step": round((time.time() - last_report) / cfg.save_every, 2),
@@ -212,14 +221,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     cfg = replace(DMDConfig(), **{f.name: getattr(args, f.name) for f in fields(DMDConfig)})
     torch.set_num_threads(args.threads)
-    args.run_dir.mkdir(parents=True, exist_ok=True)
-
-    def log(line: str) -> None:
-        stamped = f"{time.strftime('%H:%M:%S')} {line}"
-        print(stamped, flush=True)
-        with open(args.run_dir / "log.txt", "a") as f:
-            f.write(stamped + "\n")
-
+    log = run_logger(args.run_dir)
     teacher = attach_student(load_prior(args.teacher), args.init)
     log(f"config {json.dumps(asdict(cfg))} init {args.init}")
     train_dmd(args.run_dir, teacher, args.pairs_dir, cfg, log)
