@@ -82,6 +82,8 @@ def fitted_latents(s: Session, clips: np.ndarray) -> tuple[np.ndarray, list[floa
     fit = (s.settings.ddim_steps, s.settings.edit.fit_steps, s.settings.edit.fit_tol_cm)
     if s.settings.student:  # through the student: its own fits (the key of the chain's fits is unchanged)
         fit += ("student", repr((s.prior.info or {}).get("student")))
+        if s.prior.student_refine_t:  # a two-call chain fits its own latents
+            fit += ("refine_t", s.prior.student_refine_t)
     key = hashlib.sha256(clips.tobytes() + s.prior_id.encode() + repr(fit).encode()).hexdigest()[:16]
     path = CACHE / f"bench_edit_fit_{key}.npz"
     if path.exists():
@@ -274,6 +276,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default assets/prior.pt)")
     ap.add_argument("--student", type=Path, default=None,
                     help="edit through this one-call student (dno.prior.distill snapshot; Settings.student)")
+    ap.add_argument("--student-refine-t", type=int, default=None, metavar="T",
+                    help="with --student: the teacher's second call at step T (Prior.student_refine_t; 0: none)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--ddim-steps", type=int, default=Settings().ddim_steps)
     ap.add_argument("--threads", type=int, default=1, help="torch threads of the session worker")
@@ -296,7 +300,7 @@ def main(argv: list[str] | None = None) -> None:
     load = {"loadavg_before": os.getloadavg()}
     prior = load_prior(args.ckpt)
     if args.student is not None:
-        attach_student(prior, args.student)
+        attach_student(prior, args.student, args.student_refine_t)
     s = Session(prior, settings=settings, autosave=False, threads=args.threads)
     clips = load_clips(args.data, args.clips, args.seed)
     zs, fit_cm = fitted_latents(s, clips)
@@ -339,6 +343,7 @@ def main(argv: list[str] | None = None) -> None:
     out["config"] = {"ddim_steps": args.ddim_steps, "threads": args.threads, "grab": not args.no_grab,
                      "clips": args.clips, "trials": args.trials,
                      "prior": str(args.ckpt or "assets/prior.pt"), "student": str(args.student or ""),
+                     "student_refine_t": prior.student_refine_t if args.student else None,
                      "prior_id": s.prior_id, "edit": edit.__dict__,
                      "fit_cm": fit_cm}
     out["machine"] = {**load, "cpus": os.cpu_count()}

@@ -64,6 +64,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--data", type=Path, required=True, help="folder of takes (bench.edit's clips)")
     ap.add_argument("--clips", type=int, default=8)
     ap.add_argument("--student", type=Path, required=True, help="the student (dno.prior.distill.attach_student)")
+    ap.add_argument("--student-refine-t", type=int, default=None, metavar="T",
+                    help="the teacher's second call at step T (Prior.student_refine_t; 0: none; default: the file's)")
     ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default assets/prior.pt)")
     ap.add_argument("--steps", type=int, default=EditConfig().fit_steps, help="DNO fit steps (the editor's)")
     ap.add_argument("--rows", default="chain,student,student_editor_start", help="which fits to run (comma list)")
@@ -75,7 +77,7 @@ def main(argv: list[str] | None = None) -> None:
     from dno.prior.prior import load_prior
 
     torch.set_num_threads(args.threads)
-    prior = attach_student(load_prior(args.ckpt), args.student)
+    prior = attach_student(load_prior(args.ckpt), args.student, args.student_refine_t)
     clips = load_clips(args.data, args.clips, 0)
     settings = Settings(edit=EditConfig(fit_steps=args.steps))
     def editor_start(student: bool) -> torch.Tensor:
