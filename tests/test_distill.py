@@ -125,3 +125,12 @@ def test_the_two_call_chain_is_the_students_call_then_the_teachers(run_dir, tiny
     calls.update(student=0, teacher=0)
     dno.step()
     assert calls == {"student": 1, "teacher": 1}
+
+
+def test_the_shipped_prior_carries_the_shipped_student_and_its_two_call_chain():
+    from dno.prior.prior import ASSET, STUDENT_ASSET
+
+    prior = load_prior()
+    assert STUDENT_ASSET.exists() and prior.student is not None
+    assert prior.student_timesteps() == [999, 300]
+    assert load_prior(ASSET).student is None  # a named prior file carries only what it holds

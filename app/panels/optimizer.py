@@ -190,17 +190,18 @@ def settings(state: AppState) -> None:
     imgui.pop_item_width()
 
 
-STUDENT_HINT = ("New motions (generate, import) decode and optimise through the prior's one-call student of "
-                "its sampler instead of the DDIM chain. A latent keeps the decoding it was made with.")
-NO_STUDENT_HINT = "This prior carries no one-call student (python -m dno.prior.distill --export writes one)"
+STUDENT_HINT = ("New motions (generate, import) decode and optimise through the prior's distilled student of "
+                "its sampler (its call, then one teacher call: the cost of 2 DDIM steps, far closer to the "
+                "sampler's motion) instead of the DDIM chain. A latent keeps the decoding it was made with.")
+NO_STUDENT_HINT = "This prior carries no distilled student (python -m dno.prior.distill --export writes one)"
 
 
 def student_option(state: AppState) -> None:
-    """The one-call student checkbox (Settings.student), disabled when the prior has no student."""
+    """The distilled student's checkbox (Settings.student), disabled when the prior has no student."""
     session = state.session
     available = session.rig.student
     imgui.begin_disabled(not available)
-    c, v = imgui.checkbox("One-call student", session.settings.student and available)
+    c, v = imgui.checkbox("Distilled student", session.settings.student and available)
     imgui.end_disabled()
     record(state, "student checkbox")
     tip(STUDENT_HINT if available else NO_STUDENT_HINT)

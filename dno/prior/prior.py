@@ -17,6 +17,9 @@ from dno.prior.diffusion import NUM_TRAIN_STEPS, Denoise, ddim_sample, ddim_time
 from dno.prior.model import Denoiser, ModelConfig
 
 ASSET = Path(__file__).resolve().parents[2] / "assets" / "prior.pt"
+# The shipped student of ASSET's sampler (an fp16 snapshot of `dno.prior.distill`, with its student_refine_t):
+# `load_prior()` attaches it, so the editor's student setting is there to turn on.
+STUDENT_ASSET = ASSET.parent / "student.pt"
 
 
 # HumanML3D's `feat_bias` groups: their std is divided by the bias, so in normalised space the root
@@ -230,10 +233,12 @@ def rescaled(prior: Prior, factor: np.ndarray) -> Prior:
 
 
 def load_prior(path: Path | str | None = None) -> Prior:
-    """Load a prior file (default: the shipped assets/prior.pt) in float32, eval mode.
+    """Load a prior file (default: the shipped assets/prior.pt, with the shipped student attached) in
+    float32, eval mode.
 
     A training checkpoint (runs/*/last.pt) also loads: its EMA weights are used.
     """
+    shipped = path is None
     path = Path(path or ASSET)
     if not path.exists():
         raise FileNotFoundError(f"no prior at {path}; train one with `python -m dno.prior.train` or pass --ckpt")
@@ -243,6 +248,8 @@ def load_prior(path: Path | str | None = None) -> Prior:
                   list(ck["content_names"]), list(ck["style_names"]), int(ck.get("ddim_steps", 10)), ck.get("info"),
                   float(ck.get("timestep_shift", 1.0)), int(ck.get("sample_steps", 0)),
                   bool(ck.get("foot_lock", False)))
+    if "student" not in ck and shipped and STUDENT_ASSET.exists():
+        ck = torch.load(STUDENT_ASSET, map_location="cpu", weights_only=False)
     if "student" in ck:
         prior.student, prior.student_t = student_of(ck)
         prior.student_refine_t = int(ck.get("student_refine_t", 0))
