@@ -134,3 +134,21 @@ def test_the_shipped_prior_carries_the_shipped_student_and_its_two_call_chain():
     assert STUDENT_ASSET.exists() and prior.student is not None
     assert prior.student_timesteps() == [999, 300]
     assert load_prior(ASSET).student is None  # a named prior file carries only what it holds
+
+
+def test_training_the_two_call_chain_regresses_its_output_and_snapshots_carry_it(run_dir, tiny_prior, tmp_path):
+    from dno.prior.distill import chain_call
+
+    cfg = replace(CFG, refine_t=400, steps=4, save_every=2, snapshot_every=4)
+    split = tmp_path / "two"
+    (split / "pairs").mkdir(parents=True)
+    for chunk in (run_dir / "pairs").glob("chunk_*.npz"):
+        (split / "pairs" / chunk.name).write_bytes(chunk.read_bytes())
+    run = train_student(split, tiny_prior, cfg, log=lambda line: None)
+    prior = attach_student(replace(tiny_prior), split / "student_00004.pt")
+    assert prior.student_refine_t == 400
+    z = latents(2, 2, 24)
+    with torch.no_grad():
+        want = chain_call(tiny_prior, run.ema, z, cfg)
+    torch.testing.assert_close(prior.decode(z, student=True), want, atol=2e-3, rtol=1e-2)
+    assert not torch.allclose(want, chain_call(tiny_prior, run.ema, z, replace(cfg, refine_t=0)), atol=1e-3)

@@ -31,7 +31,7 @@ import torch
 
 from dno.motion.representation import FEATURE_DIM, SLICES, joints_to_features
 from dno.motion.skeleton import FOOT_JOINTS
-from dno.prior.diffusion import ddim_sample, ddim_timesteps
+from dno.prior.diffusion import ALPHA_BAR, ddim_sample, ddim_step, ddim_timesteps
 from dno.prior.model import Denoiser
 from dno.prior.prior import Prior, load_prior, student_of, student_state
 from dno.prior.train import TrainConfig, joint_terms
@@ -56,6 +56,7 @@ class DistillConfig:
     # training
     target: str = "locked"  # "locked": the sampler's foot-locked output as features; "chain": the chain's own
     student_t: int = 999  # the diffusion step the student is called at
+    refine_t: int = 0  # > 0: train the two-call chain (the teacher's call at refine_t after the student's)
     steps: int = 1600
     stop_at: int = 0  # > 0: end at this step (the lr schedule still spans `steps`)
     batch: int = 16
@@ -174,6 +175,17 @@ def student_call(student: torch.nn.Module, z: torch.Tensor, t: int, content: tor
     return student(z, tt, content, style)
 
 
+def chain_call(teacher: Prior, student: torch.nn.Module, z: torch.Tensor, cfg: DistillConfig,
+               content: torch.Tensor | None = None, style: torch.Tensor | None = None) -> torch.Tensor:
+    """The student's chain on z (B, F, 263): its call, then with cfg.refine_t the frozen teacher's call at
+    that step on the student's motion noised back along z (`Prior.student_refine_t`), differentiable."""
+    x0 = student_call(student, z, cfg.student_t, content, style)
+    if cfg.refine_t <= 0:
+        return x0
+    x_t = ddim_step(z, x0, ALPHA_BAR[cfg.student_t].float(), ALPHA_BAR[cfg.refine_t].float())
+    return student_call(teacher.model, x_t, cfg.refine_t, content, style)
+
+
 def distill_losses(prior: Prior, pred: torch.Tensor, target: torch.Tensor,
                    cfg: DistillConfig) -> dict[str, torch.Tensor]:
     """Loss terms between the student's output and the target, both (B, F, 263) normalised."""
@@ -202,7 +214,7 @@ def validation_error(prior: Prior, student: torch.nn.Module, val: dict[int, Pair
     feat, joint, n = 0.0, 0.0, 0
     with torch.no_grad():
         for group in val.values():
-            pred = student_call(student, group.z, cfg.student_t, group.content, group.style)
+            pred = chain_call(prior, student, group.z, cfg, group.content, group.style)
             target = group.target.float()
             feat += float((pred - target).square().mean()) * len(pred)
             dist = (prior.to_joints(pred) - prior.to_joints(target)).norm(dim=-1).mean()
@@ -254,7 +266,8 @@ class StudentRun:
 
     def snapshot(self, path: Path, cfg: DistillConfig) -> None:
         """The EMA student alone, fp16: what `attach_student` reads and `--export` ships."""
-        torch.save({**student_state(self.ema, cfg.student_t), "step": self.step, "distill_config": asdict(cfg)}, path)
+        torch.save({**student_state(self.ema, cfg.student_t), "student_refine_t": cfg.refine_t, "step": self.step,
+                    "distill_config": asdict(cfg)}, path)
 
 
 def train_student(run_dir: Path, teacher: Prior, cfg: DistillConfig, log) -> StudentRun:
@@ -269,7 +282,7 @@ def train_student(run_dir: Path, teacher: Prior, cfg: DistillConfig, log) -> Stu
     while run.step < end:
         rng = np.random.default_rng([cfg.seed, run.step])  # a resumed run draws the same batches
         batch = draw_batch(train_pairs, cfg.batch, rng)
-        pred = student_call(run.student, batch.z, cfg.student_t, batch.content, batch.style)
+        pred = chain_call(teacher, run.student, batch.z, cfg, batch.content, batch.style)
         terms = distill_losses(teacher, pred, batch.target, cfg)
         for group in run.opt.param_groups:
             group["lr"] = lr_at(run.step, cfg)
@@ -311,7 +324,8 @@ def attach_student(prior: Prior, path: Path | str, refine_t: int | None = None) 
     if "distill_config" in state and "ema" in state:  # a run's checkpoint
         about["train_seconds"] = round(state["elapsed"], 1)
         state = {"student_config": state["model_config"], "student": state["ema"],
-                 "student_t": state["distill_config"]["student_t"]}
+                 "student_t": state["distill_config"]["student_t"],
+                 "student_refine_t": state["distill_config"].get("refine_t", 0)}
     elif "student" in state and "student_config" not in state:  # a snapshot written before student_state
         state = {**state, "student_config": state["model_config"]}
     if "student" not in state:
