@@ -233,13 +233,13 @@ def rescaled(prior: Prior, factor: np.ndarray) -> Prior:
 
 
 def load_prior(path: Path | str | None = None) -> Prior:
-    """Load a prior file (default: the shipped assets/prior.pt, with the shipped student attached) in
-    float32, eval mode.
+    """Load a prior file (default: the shipped assets/prior.pt, which gets the shipped student attached)
+    in float32, eval mode.
 
     A training checkpoint (runs/*/last.pt) also loads: its EMA weights are used.
     """
-    shipped = path is None
     path = Path(path or ASSET)
+    shipped = path.resolve() == ASSET
     if not path.exists():
         raise FileNotFoundError(f"no prior at {path}; train one with `python -m dno.prior.train` or pass --ckpt")
     ck = torch.load(path, map_location="cpu", weights_only=False)
