@@ -52,7 +52,7 @@ def test_a_run_trains_the_fake_and_resumes_to_the_same_weights(teacher, tmp_path
     whole = train_dmd(tmp_path / "whole", prior, pairs_dir, CFG, log=lambda line: None)
     fake_losses = [row["fake"] for row in whole.log]
     assert len(fake_losses) == 6 and all(v > 0 for v in fake_losses)
-    moved = [not torch.equal(a, b) for a, b in zip(whole.fake.state_dict().values(),
+    moved = [not torch.equal(a, b) for a, b in zip(whole.other.state_dict().values(),
                                                      prior.model.state_dict().values(), strict=True)]
     assert any(moved)
     first = train_dmd(tmp_path / "split", prior, pairs_dir, replace(CFG, stop_at=3), log=lambda line: None)
@@ -81,6 +81,6 @@ def test_the_adversarial_run_trains_its_critic_and_resumes_to_the_same_weights(t
     resumed = train_adversarial(tmp_path / "split", prior, pairs_dir, cfg, log=lambda line: None)
     for a, b in zip(whole.ema.state_dict().values(), resumed.ema.state_dict().values(), strict=True):
         torch.testing.assert_close(a, b)
-    for a, b in zip(whole.critic.state_dict().values(), resumed.critic.state_dict().values(), strict=True):
+    for a, b in zip(whole.other.state_dict().values(), resumed.other.state_dict().values(), strict=True):
         torch.testing.assert_close(a, b)
     assert not torch.equal(whole.ema.state_dict()["out_conv.weight"], prior.student.state_dict()["out_conv.weight"])

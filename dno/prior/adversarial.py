@@ -16,12 +16,8 @@ loss on both; then one critic step. Resumable (`last.pt`), fp16 EMA snapshots `s
 
 from __future__ import annotations
 
-import argparse
 import copy
-import json
-import os
-import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -30,17 +26,9 @@ from torch import nn
 
 from dno.motion.representation import FEATURE_DIM
 from dno.prior.data import load_takes
-from dno.prior.distill import (
-    DistillConfig,
-    attach_student,
-    distill_losses,
-    draw_batch,
-    load_pairs,
-    run_logger,
-    student_call,
-    validation_error,
-)
-from dno.prior.prior import Prior, load_prior, student_state
+from dno.prior.distill import DistillConfig, distill_losses, draw_batch, student_call
+from dno.prior.finetune import FineTuneRun, cli, fine_tune
+from dno.prior.prior import Prior
 
 REALS = ("data", "teacher")
 
@@ -111,124 +99,52 @@ class RealWindows:
         return self.prior.normalize(torch.from_numpy(feats).float())
 
 
-@dataclass
-class AdversarialRun:
-    student: nn.Module
-    ema: nn.Module
-    critic: Critic
-    opt: torch.optim.Optimizer
-    opt_critic: torch.optim.Optimizer
-    step: int = 0
-    elapsed: float = 0.0
-    log: list | None = None
-    PARTS = ("student", "ema", "critic", "opt", "opt_critic")
-
-    @staticmethod
-    def start(teacher: Prior, cfg: AdversarialConfig, ckpt: Path) -> AdversarialRun:
-        student = copy.deepcopy(teacher.student).train().requires_grad_(True)
-        ema = copy.deepcopy(teacher.student).eval().requires_grad_(False)
-        torch.manual_seed(cfg.seed)
-        critic = Critic(cfg.width)
-        opt = torch.optim.AdamW(student.parameters(), lr=cfg.lr, weight_decay=0.0, betas=(0.5, 0.999))
-        opt_critic = torch.optim.AdamW(critic.parameters(), lr=cfg.lr_critic, weight_decay=0.0, betas=(0.5, 0.999))
-        run = AdversarialRun(student, ema, critic, opt, opt_critic, log=[])
-        if ckpt.exists():
-            state = torch.load(ckpt, map_location="cpu", weights_only=False)
-            for name in AdversarialRun.PARTS:
-                getattr(run, name).load_state_dict(state[name])
-            run.step, run.elapsed, run.log = state["step"], state["elapsed"], state["log"]
-        return run
-
-    def save(self, ckpt: Path, cfg: AdversarialConfig, student_t: int) -> None:
-        tmp = ckpt.with_suffix(".tmp")
-        torch.save({**{n: getattr(self, n).state_dict() for n in self.PARTS}, "step": self.step,
-                    "elapsed": self.elapsed, "log": self.log, "adversarial_config": asdict(cfg),
-                    "student_t": student_t}, tmp)
-        os.replace(tmp, ckpt)  # atomic: a crash mid-save keeps the previous checkpoint
-
-    def snapshot(self, path: Path, cfg: AdversarialConfig, student_t: int) -> None:
-        torch.save({**student_state(self.ema, student_t), "step": self.step, "adversarial_config": asdict(cfg)},
-                   path)
+def start(teacher: Prior, cfg: AdversarialConfig) -> FineTuneRun:
+    """A run whose student starts from teacher.student, with a fresh critic (seeded by cfg.seed)."""
+    student = copy.deepcopy(teacher.student).train().requires_grad_(True)
+    ema = copy.deepcopy(teacher.student).eval().requires_grad_(False)
+    torch.manual_seed(cfg.seed)
+    critic = Critic(cfg.width)
+    opt = torch.optim.AdamW(student.parameters(), lr=cfg.lr, weight_decay=0.0, betas=(0.5, 0.999))
+    opt_critic = torch.optim.AdamW(critic.parameters(), lr=cfg.lr_critic, weight_decay=0.0, betas=(0.5, 0.999))
+    return FineTuneRun(student, ema, critic, opt, opt_critic, "adversarial_config")
 
 
-def critic_step(run: AdversarialRun, real: torch.Tensor, fake: torch.Tensor) -> float:
-    """One hinge-loss step of the critic: real (B, F, 263) above +1, the student's (detached) below -1."""
-    loss = torch.relu(1 - run.critic(real)).mean() + torch.relu(1 + run.critic(fake.detach())).mean()
-    run.opt_critic.zero_grad(set_to_none=True)
+def critic_step(run: FineTuneRun, real: torch.Tensor, fake: torch.Tensor) -> float:
+    """One hinge-loss step of the critic (run.other): real (B, F, 263) above +1, the student's (detached) below -1."""
+    loss = torch.relu(1 - run.other(real)).mean() + torch.relu(1 + run.other(fake.detach())).mean()
+    run.opt_other.zero_grad(set_to_none=True)
     loss.backward()
-    run.opt_critic.step()
+    run.opt_other.step()
     return float(loss.detach())
 
 
 def train_adversarial(run_dir: Path, teacher: Prior, pairs_dir: Path, cfg: AdversarialConfig, log,
-                      reals: RealWindows | None = None) -> AdversarialRun:
-    dcfg = cfg.distill()
-    train_pairs = load_pairs(pairs_dir, dcfg, range(dcfg.chunks - dcfg.val_chunks))
-    val_pairs = load_pairs(pairs_dir, dcfg, range(dcfg.chunks - dcfg.val_chunks, dcfg.chunks))
+                      reals: RealWindows | None = None) -> FineTuneRun:
+    """Resumable: the pairs' regression plus the critic's loss until cfg.steps (or stop_at)."""
+    dcfg, st = cfg.distill(), teacher.student_t
     if cfg.real == "data" and reals is None:
         reals = RealWindows(teacher)
-    st = teacher.student_t
-    run_dir.mkdir(parents=True, exist_ok=True)
-    run = AdversarialRun.start(teacher, cfg, run_dir / "last.pt")
-    if run.step == 0:
-        log(f"start: {json.dumps(validation_error(teacher, run.ema, val_pairs, dcfg))} (the initial student)")
-    end = min(cfg.steps, cfg.stop_at) if cfg.stop_at > 0 else cfg.steps
-    t0, elapsed0, last_report = time.time(), run.elapsed, time.time()
-    while run.step < end:
-        rng = np.random.default_rng([cfg.seed, run.step])
-        gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
-        batch = draw_batch(train_pairs, cfg.batch, rng)
+
+    def step(run: FineTuneRun, pairs, rng: np.random.Generator, gen: torch.Generator) -> dict[str, float]:
+        batch = draw_batch(pairs, cfg.batch, rng)
         frames = batch.z.shape[1]
         z = torch.randn(cfg.batch, frames, FEATURE_DIM, generator=gen)
         pred = student_call(run.student, torch.cat([batch.z, z]), st)
-        reg = distill_losses(teacher, pred[: cfg.batch], batch.target, dcfg)
-        terms = {"reg": cfg.w_reg * reg["total"], "adv": -cfg.w_adv * run.critic(pred).mean()}
-        for group in run.opt.param_groups:
-            group["lr"] = cfg.lr * min(1.0, (run.step + 1) / cfg.warmup)
-        run.opt.zero_grad(set_to_none=True)
-        sum(terms.values()).backward()
-        torch.nn.utils.clip_grad_norm_(run.student.parameters(), 1.0)
-        run.opt.step()
-        with torch.no_grad():
-            for pe, pm in zip(run.ema.parameters(), run.student.parameters(), strict=True):
-                pe.lerp_(pm, 1 - cfg.ema)
+        terms = {"reg": cfg.w_reg * distill_losses(teacher, pred[: cfg.batch], batch.target, dcfg)["total"],
+                 "adv": -cfg.w_adv * run.other(pred).mean()}
+        run.update_student(sum(terms.values()), cfg.lr * min(1.0, (run.step + 1) / cfg.warmup), cfg.ema)
         real = reals.batch(2 * cfg.batch, frames, rng) if cfg.real == "data" else \
-            draw_batch(train_pairs, 2 * cfg.batch, rng).target
-        critic_loss = critic_step(run, real, pred)
-        run.step += 1
-        run.elapsed = elapsed0 + time.time() - t0
-        losses = {k: round(float(v.detach()), 4) for k, v in terms.items()}
-        run.log.append({"step": run.step, "frames": frames, **losses, "critic": round(critic_loss, 4)})
-        if run.step % cfg.save_every == 0 or run.step == end:
-            row = {**run.log[-1], **validation_error(teacher, run.ema, val_pairs, dcfg),
-                   "s_per_step": round((time.time() - last_report) / cfg.save_every, 2),
-                   "elapsed_s": round(run.elapsed)}
-            run.log[-1] = row
-            run.save(run_dir / "last.pt", cfg, st)
-            log(json.dumps(row))
-            last_report = time.time()
-        if run.step % cfg.snapshot_every == 0 or run.step == end:
-            run.snapshot(run_dir / f"student_{run.step:05d}.pt", cfg, st)
-    return run
+            draw_batch(pairs, 2 * cfg.batch, rng).target
+        critic = critic_step(run, real, pred)
+        return {"frames": frames, **{k: float(v.detach()) for k, v in terms.items()}, "critic": critic}
+
+    return fine_tune(run_dir, teacher, pairs_dir, cfg, log, start(teacher, cfg), step)
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description="An adversarial loss for the one-call student.")
-    ap.add_argument("--run-dir", type=Path, default=Path("runs/gan"), help="run folder (resumes)")
-    ap.add_argument("--pairs-dir", type=Path, default=Path("runs/student"),
-                    help="the distillation run whose cached pairs the regression uses")
-    ap.add_argument("--init", type=Path, required=True,
-                    help="the student to start from (a snapshot student_*.pt or a prior file that carries one)")
-    ap.add_argument("--teacher", type=Path, default=None, help="the teacher prior (default assets/prior.pt)")
-    ap.add_argument("--threads", type=int, default=1)
-    for f in fields(AdversarialConfig):
-        ap.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
-    args = ap.parse_args(argv)
-    cfg = replace(AdversarialConfig(), **{f.name: getattr(args, f.name) for f in fields(AdversarialConfig)})
-    torch.set_num_threads(args.threads)
-    log = run_logger(args.run_dir)
-    teacher = attach_student(load_prior(args.teacher), args.init)
-    log(f"config {json.dumps(asdict(cfg))} init {args.init}")
+    args, cfg, teacher, log = cli(argv, "An adversarial loss for the one-call student.", AdversarialConfig,
+                                  "runs/gan")
     train_adversarial(args.run_dir, teacher, args.pairs_dir, cfg, log)
 
 
