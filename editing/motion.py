@@ -122,7 +122,7 @@ class Settings:
     (docs/EDIT_SETTINGS.md).
     detail: offsets added to every decoded motion of an imported document (see `Detail`), or None.
     student: decode and optimise through the prior's distilled student of its sampler (dno.prior.distill;
-    `Prior.student_timesteps`: the shipped one calls the student, then the teacher once at step 300)
+    `Prior.student_timesteps`: the shipped one calls the student, then the teacher once at step 200)
     instead of the ddim_steps chain (the prior must carry one). Off by default: its motion is far more
     natural than the 2-step chain's, but imports fit it worse and in-betweens keep less of the clip
     (assets/MODEL_CARD.md). Like ddim_steps, it is part of what a latent means.

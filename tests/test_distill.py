@@ -132,8 +132,8 @@ def test_the_shipped_prior_carries_the_shipped_student_and_its_two_call_chain():
 
     prior = load_prior()
     assert STUDENT_ASSET.exists() and prior.student is not None
-    assert prior.student_timesteps() == [999, 300]
-    assert load_prior(ASSET).student_timesteps() == [999, 300]  # named, the shipped file gets it too
+    assert prior.student_timesteps() == [999, 200]
+    assert load_prior(ASSET).student_timesteps() == [999, 200]  # named, the shipped file gets it too
 
 
 def test_training_the_two_call_chain_regresses_its_output_and_snapshots_carry_it(run_dir, tiny_prior, tmp_path):
