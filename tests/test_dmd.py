@@ -38,9 +38,9 @@ def test_the_matching_gradient_is_the_fake_x0_minus_the_teachers(teacher):
     x.grad = None
     dm_loss(prior, shifted, x, t, noise).backward()
     with torch.no_grad():
-        from dno.prior.dmd import noised
+        from dno.prior.diffusion import q_sample
 
-        xt = noised(x, t, noise)
+        xt = q_sample(x, t, noise)
         real = prior.model(xt, t)
         norm = (x - real).abs().mean(dim=(1, 2), keepdim=True)
         want = (xt - real) / norm / x.numel()

@@ -38,6 +38,7 @@ from dno.prior.train import TrainConfig, joint_terms
 
 PAIR_SEED = 10**6  # chunk k's latents are drawn with seed PAIR_SEED + k: never bench.prior's seeds (1000 s + b)
 TARGETS = ("locked", "chain")
+FINE_TUNE_CONFIGS = ("dmd_config", "adversarial_config")  # what dno.prior.finetune's snapshots say made them
 
 
 @dataclass(frozen=True)
@@ -192,12 +193,21 @@ def distill_losses(prior: Prior, pred: torch.Tensor, target: torch.Tensor,
     out = {"feat": (pred - target).square().mean()}
     terms, vp = joint_terms(prior, pred, target, cfg, UNITS)
     out.update(terms)
-    # the student's own contact flags, detached: it cannot dodge the term by marking no contact
-    own_contact = prior.denormalize(pred)[:, :-1, SLICES["contact"]].detach().clamp(0, 1)
-    foot_speed2 = vp[:, :, list(FOOT_JOINTS)].square().sum(-1)  # (B, F-1, 4)
-    out["contact_still"] = cfg.w_contact_still * (foot_speed2 * own_contact).mean() / UNITS.vel_unit**2
+    out["contact_still"] = cfg.w_contact_still * contact_still(prior, pred, vp)
     out["total"] = sum(out.values())
     return out
+
+
+def contact_still(prior: Prior, x: torch.Tensor, vel: torch.Tensor | None = None) -> torch.Tensor:
+    """The feet's mean squared speed where x (B, F, 263) itself marks contact, in 1 cm/frame units; vel: x's
+    joint velocities (B, F-1, 22, 3) when already at hand. The contact flags are detached (clamped to
+    [0, 1]): the student cannot dodge the term by marking no contact."""
+    if vel is None:
+        joints = prior.to_joints(x)
+        vel = joints[:, 1:] - joints[:, :-1]
+    own_contact = prior.denormalize(x)[:, :-1, SLICES["contact"]].detach().clamp(0, 1)
+    foot_speed2 = vel[:, :, list(FOOT_JOINTS)].square().sum(-1)  # (B, F-1, 4)
+    return (foot_speed2 * own_contact).mean() / UNITS.vel_unit**2
 
 
 def draw_batch(pairs: dict[int, PairSet], size: int, rng: np.random.Generator) -> PairSet:
@@ -266,7 +276,7 @@ class StudentRun:
 
     def snapshot(self, path: Path, cfg: DistillConfig) -> None:
         """The EMA student alone, fp16: what `attach_student` reads and `--export` ships."""
-        torch.save({**student_state(self.ema, cfg.student_t), "student_refine_t": cfg.refine_t, "step": self.step,
+        torch.save({**student_state(self.ema, cfg.student_t, refine_t=cfg.refine_t), "step": self.step,
                     "distill_config": asdict(cfg)}, path)
 
 
@@ -318,9 +328,8 @@ def attach_student(prior: Prior, path: Path | str, refine_t: int | None = None) 
     a prior file that carries one) as `prior.student`, in float32, eval mode. refine_t: the teacher's
     second call of the student's chain (`Prior.student_refine_t`; 0: none; None: the file's own)."""
     state = torch.load(path, map_location="cpu", weights_only=False)
-    about = {"step": state.get("step"), "distill_config": state.get("distill_config")}
-    if "dmd_config" in state:  # a distribution-matching snapshot (dno.prior.dmd)
-        about["dmd_config"] = state["dmd_config"]
+    about = {"step": state.get("step"), "distill_config": state.get("distill_config"),
+             **{k: state[k] for k in FINE_TUNE_CONFIGS if k in state}}
     if "distill_config" in state and "ema" in state:  # a run's checkpoint
         about["train_seconds"] = round(state["elapsed"], 1)
         state = {"student_config": state["model_config"], "student": state["ema"],
@@ -331,9 +340,10 @@ def attach_student(prior: Prior, path: Path | str, refine_t: int | None = None) 
     if "student" not in state:
         raise ValueError(f"{path} holds no student; pass a distillation snapshot (student_*.pt), a run's last.pt "
                          f"or a prior file written by `python -m dno.prior.distill --export`")
-    prior.student, prior.student_t = student_of(state)
-    prior.student_refine_t = int(state.get("student_refine_t", 0) if refine_t is None else refine_t)
-    if about["distill_config"] is not None or "dmd_config" in about:  # a training's own file: the prior says how
+    prior.student, prior.student_t, prior.student_refine_t = student_of(state)
+    if refine_t is not None:
+        prior.student_refine_t = refine_t
+    if about["distill_config"] is not None or about.keys() & FINE_TUNE_CONFIGS:  # a training's file: the prior says how
         prior.info = {**(prior.info or {}), "student": about}
     return prior
 

@@ -26,10 +26,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dno.motion.representation import FEATURE_DIM, SLICES
-from dno.motion.skeleton import FOOT_JOINTS
-from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS
-from dno.prior.distill import UNITS, DistillConfig, distill_losses, draw_batch, student_call
+from dno.motion.representation import FEATURE_DIM
+from dno.prior.diffusion import NUM_TRAIN_STEPS, q_sample
+from dno.prior.distill import DistillConfig, contact_still, distill_losses, draw_batch, student_call
 from dno.prior.finetune import FineTuneRun, cli, fine_tune
 from dno.prior.prior import Prior
 
@@ -64,29 +63,16 @@ class DMDConfig:
                              target=self.target, w_pos=0.1, w_contact_still=self.w_contact_still)
 
 
-def noised(x: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-    ab = ALPHA_BAR[t].float()[:, None, None]
-    return ab.sqrt() * x + (1 - ab).sqrt() * noise
-
-
 def dm_loss(teacher: Prior, fake: torch.nn.Module, x: torch.Tensor, t: torch.Tensor,
             noise: torch.Tensor) -> torch.Tensor:
     """DMD's distribution-matching loss of the student's motions x (B, F, 263): its gradient in x is
     (fake x0 - teacher x0) / mean |x - teacher x0|, per sample."""
     with torch.no_grad():
-        xt = noised(x.detach(), t, noise)
+        xt = q_sample(x.detach(), t, noise)
         real, fake_x0 = teacher.model(xt, t), fake(xt, t)
         norm = (x.detach() - real).abs().mean(dim=(1, 2), keepdim=True).clamp(min=1e-3)
         grad = (fake_x0 - real) / norm
     return 0.5 * (x - (x.detach() - grad)).square().mean()
-
-
-def contact_still(teacher: Prior, x: torch.Tensor) -> torch.Tensor:
-    """The feet's squared speed where x itself (detached) marks contact, in 1 cm/frame units."""
-    joints = teacher.to_joints(x)
-    vel = joints[:, 1:, list(FOOT_JOINTS)] - joints[:, :-1, list(FOOT_JOINTS)]
-    contact = teacher.denormalize(x)[:, :-1, SLICES["contact"]].detach().clamp(0, 1)
-    return (vel.square().sum(-1) * contact).mean() / UNITS.vel_unit**2
 
 
 def start(teacher: Prior, cfg: DMDConfig) -> FineTuneRun:
@@ -103,7 +89,7 @@ def fake_step(run: FineTuneRun, x: torch.Tensor, gen: torch.Generator) -> float:
     """One denoising step of the fake score (run.other) on the student's motions x (detached)."""
     t = torch.randint(0, NUM_TRAIN_STEPS, (x.shape[0],), generator=gen)
     noise = torch.randn(x.shape, generator=gen)
-    loss = (run.other(noised(x, t, noise), t) - x).square().mean()
+    loss = (run.other(q_sample(x, t, noise), t) - x).square().mean()
     run.opt_other.zero_grad(set_to_none=True)
     loss.backward()
     torch.nn.utils.clip_grad_norm_(run.other.parameters(), 1.0)

@@ -129,7 +129,7 @@ class Prior:
 
     def decode(self, z: torch.Tensor, steps: int | None = None, student: bool = False, **cond) -> torch.Tensor:
         """Latent z (B, F, 263) → normalised x0 (B, F, 263) by deterministic DDIM (`steps` evenly spaced
-        steps), or with `student` by the student's one call (steps and guidance do not apply)."""
+        steps), or with `student` by the student's chain (`student_timesteps`; steps and guidance do not apply)."""
         if student:
             cond.pop("guidance", None)
             return ddim_sample(self.student_denoiser(**cond), z, self.student_timesteps())
@@ -185,7 +185,7 @@ class Prior:
     def save(self, path: Path, half: bool = True) -> None:
         """The prior file (fp16 weights when half); a student, if any, rides along (`student_state`)."""
         state = weights_of(self.model, half)
-        student = ({**student_state(self.student, self.student_t, half), "student_refine_t": self.student_refine_t}
+        student = (student_state(self.student, self.student_t, half, self.student_refine_t)
                    if self.student is not None else {})
         torch.save({**student, "model_config": self.model.cfg.to_dict(), "model": state, "mean": self.mean,
                     "std": self.std, "offsets": self.offsets, "content_names": self.content_names,
@@ -200,9 +200,10 @@ def weights_of(model: torch.nn.Module, half: bool = True) -> dict[str, torch.Ten
     return {k: (v.half() if half and v.is_floating_point() else v) for k, v in model.state_dict().items()}
 
 
-def student_state(student: Denoiser, student_t: int, half: bool = True) -> dict:
-    """The entries a prior file (or a distillation snapshot) holds for a student."""
-    return {"student_config": student.cfg.to_dict(), "student": weights_of(student, half), "student_t": student_t}
+def student_state(student: Denoiser, student_t: int, half: bool = True, refine_t: int = 0) -> dict:
+    """The entries a prior file (or a distillation snapshot) holds for a student and its chain's second call."""
+    return {"student_config": student.cfg.to_dict(), "student": weights_of(student, half), "student_t": student_t,
+            "student_refine_t": refine_t}
 
 
 def denoiser_of(config: dict, weights: dict[str, torch.Tensor]) -> Denoiser:
@@ -212,9 +213,11 @@ def denoiser_of(config: dict, weights: dict[str, torch.Tensor]) -> Denoiser:
     return model.eval().requires_grad_(False)
 
 
-def student_of(state: dict) -> tuple[Denoiser, int]:
-    """The student (frozen, float32) and its step from `student_state`'s entries."""
-    return denoiser_of(state["student_config"], state["student"]), int(state["student_t"])
+def student_of(state: dict) -> tuple[Denoiser, int, int]:
+    """The student (frozen, float32), its step and its chain's second call (0: none; files from before it
+    have none) from `student_state`'s entries."""
+    return (denoiser_of(state["student_config"], state["student"]), int(state["student_t"]),
+            int(state.get("student_refine_t", 0)))
 
 
 def rescaled(prior: Prior, factor: np.ndarray) -> Prior:
@@ -251,6 +254,5 @@ def load_prior(path: Path | str | None = None) -> Prior:
     if "student" not in ck and shipped and STUDENT_ASSET.exists():
         ck = torch.load(STUDENT_ASSET, map_location="cpu", weights_only=False)
     if "student" in ck:
-        prior.student, prior.student_t = student_of(ck)
-        prior.student_refine_t = int(ck.get("student_refine_t", 0))
+        prior.student, prior.student_t, prior.student_refine_t = student_of(ck)
     return prior
