@@ -25,7 +25,7 @@ import torch
 from torch import nn
 
 from dno.motion.representation import FEATURE_DIM
-from dno.prior.data import load_takes
+from dno.prior.data import draw_windows, load_takes
 from dno.prior.distill import DistillConfig, distill_losses, draw_batch, student_call
 from dno.prior.finetune import FineTuneRun, cli, fine_tune
 from dno.prior.prior import Prior
@@ -92,10 +92,7 @@ class RealWindows:
         self.features, self.lengths, self.prior = takes.features, takes.lengths(), prior
 
     def batch(self, size: int, frames: int, rng: np.random.Generator) -> torch.Tensor:
-        weight = np.clip(self.lengths - frames + 1, 0, None).astype(np.float64)
-        idx = rng.choice(len(weight), size=size, p=weight / weight.sum())
-        starts = [int(rng.integers(0, self.lengths[i] - frames + 1)) for i in idx]
-        feats = np.stack([self.features[i][s : s + frames] for i, s in zip(idx, starts, strict=True)])
+        feats, _ = draw_windows(self.features, self.lengths, size, frames, rng)
         return self.prior.normalize(torch.from_numpy(feats).float())
 
 

@@ -268,11 +268,18 @@ class WindowSampler:
     def batch(self, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(features (size, L, 263), content (size,), style (size,))."""
         length = int(self.rng.integers(self.min_frames, self.max_frames + 1))
-        weight = np.clip(self.lengths - length + 1, 0, None).astype(np.float64)
-        idx = self.rng.choice(len(weight), size=size, p=weight / weight.sum())
-        starts = [int(self.rng.integers(0, self.lengths[i] - length + 1)) for i in idx]
-        feats = np.stack([self.takes.features[i][s : s + length] for i, s in zip(idx, starts, strict=True)])
+        feats, idx = draw_windows(self.takes.features, self.lengths, size, length, self.rng)
         return feats, self.takes.content[idx], self.takes.style[idx]
+
+
+def draw_windows(features: list[np.ndarray], lengths: np.ndarray, size: int, length: int,
+                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """size windows of `length` frames (size, length, 263) from takes of at least that many frames (their
+    features, lengths (N,)), each take weighted by its count of windows, and the takes drawn (size,)."""
+    weight = np.clip(lengths - length + 1, 0, None).astype(np.float64)
+    idx = rng.choice(len(weight), size=size, p=weight / weight.sum())
+    starts = [int(rng.integers(0, lengths[i] - length + 1)) for i in idx]
+    return np.stack([features[i][s : s + length] for i, s in zip(idx, starts, strict=True)]), idx
 
 
 def main(argv: list[str] | None = None) -> None:
