@@ -348,6 +348,24 @@ def attach_student(prior: Prior, path: Path | str, refine_t: int | None = None) 
     return prior
 
 
+def add_config_options(ap: argparse.ArgumentParser, config_type: type) -> None:
+    """An option --field-name per field of the dataclass config_type: a flag for a bool, ints for a tuple."""
+    for f in fields(config_type):
+        kind = type(f.default)
+        if kind is bool:
+            ap.add_argument(f"--{f.name.replace('_', '-')}", action="store_true")
+        elif kind is tuple:
+            ap.add_argument(f"--{f.name.replace('_', '-')}", type=int, nargs="+", default=list(f.default))
+        else:
+            ap.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default)
+
+
+def config_from(args: argparse.Namespace, config_type: type):
+    """The config_type of the options `add_config_options` added (lists back to tuples)."""
+    return config_type(**{f.name: tuple(v) if isinstance(v := getattr(args, f.name), list) else v
+                          for f in fields(config_type)})
+
+
 def run_logger(run_dir: Path):
     """A log(line) that prints the line with the time and appends it to run_dir/log.txt (made if missing)."""
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -371,17 +389,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--student", type=Path, default=None,
                     help="with --export: the student to ship (a snapshot student_*.pt; default: the run's last EMA)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (one core: the others are shared)")
-    for f in fields(DistillConfig):
-        kind = type(f.default)
-        if kind is bool:
-            ap.add_argument(f"--{f.name.replace('_', '-')}", action="store_true")
-        elif kind is tuple:
-            ap.add_argument(f"--{f.name.replace('_', '-')}", type=int, nargs="+", default=list(f.default))
-        else:
-            ap.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default)
+    add_config_options(ap, DistillConfig)
     args = ap.parse_args(argv)
-    cfg = DistillConfig(**{f.name: tuple(v) if isinstance(v := getattr(args, f.name), list) else v
-                           for f in fields(DistillConfig)})
+    cfg = config_from(args, DistillConfig)
     torch.set_num_threads(args.threads)
     log = run_logger(args.run_dir)
     teacher = load_prior(args.teacher)

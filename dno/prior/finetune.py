@@ -13,13 +13,21 @@ import json
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from dno.prior.distill import PairSet, attach_student, load_pairs, run_logger, validation_error
+from dno.prior.distill import (
+    PairSet,
+    add_config_options,
+    attach_student,
+    config_from,
+    load_pairs,
+    run_logger,
+    validation_error,
+)
 from dno.prior.prior import Prior, load_prior, student_state
 
 PARTS = ("student", "ema", "other", "opt", "opt_other")
@@ -117,10 +125,9 @@ def cli(argv: list[str] | None, description: str, config_type: type, run_dir: st
                     help="the student to start from (a snapshot student_*.pt or a prior file that carries one)")
     ap.add_argument("--teacher", type=Path, default=None, help="the teacher prior (default assets/prior.pt)")
     ap.add_argument("--threads", type=int, default=1)
-    for f in fields(config_type):
-        ap.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
+    add_config_options(ap, config_type)
     args = ap.parse_args(argv)
-    cfg = replace(config_type(), **{f.name: getattr(args, f.name) for f in fields(config_type)})
+    cfg = config_from(args, config_type)
     torch.set_num_threads(args.threads)
     log = run_logger(args.run_dir)
     teacher = attach_student(load_prior(args.teacher), args.init, refine_t=0)
