@@ -53,8 +53,8 @@ from dno.optim.criteria import CONTENT_MARGIN, JointTarget
 from dno.optim.optimize import DNO, DNOConfig
 from dno.optim.tasks import align_after, blend_transition
 from dno.prior.data import cached_windows, list_takes, split_files
-from dno.prior.distill import attach_student
 from dno.prior.prior import load_prior
+from dno.prior.student_option import add_student_options, use_student
 from editing import EditConfig, Session, Settings
 from editing.files import prepare_joints
 from editing.history import latent_array
@@ -274,10 +274,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--clips", type=int, default=8)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default assets/prior.pt)")
-    ap.add_argument("--student", type=Path, default=None,
-                    help="edit through this one-call student (dno.prior.distill snapshot; Settings.student)")
-    ap.add_argument("--student-refine-t", type=int, default=None, metavar="T",
-                    help="with --student: the teacher's second call at step T (Prior.student_refine_t; 0: none)")
+    add_student_options(ap, "edit (Settings.student)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--ddim-steps", type=int, default=Settings().ddim_steps)
     ap.add_argument("--threads", type=int, default=1, help="torch threads of the session worker")
@@ -299,8 +296,10 @@ def main(argv: list[str] | None = None) -> None:
     settings = Settings(ddim_steps=args.ddim_steps, edit=edit, student=args.student is not None)
     load = {"loadavg_before": os.getloadavg()}
     prior = load_prior(args.ckpt)
-    if args.student is not None:
-        attach_student(prior, args.student, args.student_refine_t)
+    try:
+        use_student(prior, args.student, args.student_refine_t, args.ckpt)
+    except ValueError as e:
+        raise SystemExit(f"bench.edit: {e}") from e
     s = Session(prior, settings=settings, autosave=False, threads=args.threads)
     clips = load_clips(args.data, args.clips, args.seed)
     zs, fit_cm = fitted_latents(s, clips)
@@ -343,7 +342,7 @@ def main(argv: list[str] | None = None) -> None:
     out["config"] = {"ddim_steps": args.ddim_steps, "threads": args.threads, "grab": not args.no_grab,
                      "clips": args.clips, "trials": args.trials,
                      "prior": str(args.ckpt or "assets/prior.pt"), "student": str(args.student or ""),
-                     "student_refine_t": prior.student_refine_t if args.student else None,
+                     "student_refine_t": prior.student_refine_t if settings.student else None,
                      "prior_id": s.prior_id, "edit": edit.__dict__,
                      "fit_cm": fit_cm}
     out["machine"] = {**load, "cpus": os.cpu_count()}

@@ -32,6 +32,7 @@ import torch
 from bench.edit import load_clips
 from dno.motion.skeleton import CM_PER_M
 from dno.optim import tasks
+from dno.prior.student_option import add_student_options, use_student
 from editing import EditConfig, Settings
 from editing.problems import fit_start
 
@@ -63,21 +64,24 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description="Import fit error: the 2-step chain vs the one-call student.")
     ap.add_argument("--data", type=Path, required=True, help="folder of takes (bench.edit's clips)")
     ap.add_argument("--clips", type=int, default=8)
-    ap.add_argument("--student", type=Path, required=True, help="the student (dno.prior.distill.attach_student)")
-    ap.add_argument("--student-refine-t", type=int, default=None, metavar="T",
-                    help="the teacher's second call at step T (Prior.student_refine_t; 0: none; default: the file's)")
+    add_student_options(ap, "fit the student rows")
     ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default assets/prior.pt)")
     ap.add_argument("--steps", type=int, default=EditConfig().fit_steps, help="DNO fit steps (the editor's)")
     ap.add_argument("--rows", default="chain,student,student_editor_start", help="which fits to run (comma list)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", type=Path, required=True)
     args = ap.parse_args(argv)
+    if args.student is None:
+        ap.error("--student is required: the student whose rows are fitted (a path, or alone: the prior file's own)")
 
-    from dno.prior.distill import attach_student
     from dno.prior.prior import load_prior
 
     torch.set_num_threads(args.threads)
-    prior = attach_student(load_prior(args.ckpt), args.student, args.student_refine_t)
+    prior = load_prior(args.ckpt)
+    try:
+        use_student(prior, args.student, args.student_refine_t, args.ckpt)
+    except ValueError as e:
+        ap.error(str(e))
     clips = load_clips(args.data, args.clips, 0)
     settings = Settings(edit=EditConfig(fit_steps=args.steps))
     def editor_start(student: bool) -> torch.Tensor:
