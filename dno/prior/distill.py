@@ -31,9 +31,9 @@ import torch
 
 from dno.motion.representation import FEATURE_DIM, SLICES, joints_to_features
 from dno.motion.skeleton import FOOT_JOINTS
-from dno.prior.diffusion import ALPHA_BAR, ddim_sample, ddim_step, ddim_timesteps
+from dno.prior.diffusion import ddim_sample, ddim_timesteps
 from dno.prior.model import Denoiser
-from dno.prior.prior import Prior, load_prior, student_of, student_state
+from dno.prior.prior import Prior, load_prior, student_chain, student_of, student_state
 from dno.prior.train import TrainConfig, joint_terms
 
 PAIR_SEED = 10**6  # chunk k's latents are drawn with seed PAIR_SEED + k: never bench.prior's seeds (1000 s + b)
@@ -180,11 +180,10 @@ def chain_call(teacher: Prior, student: torch.nn.Module, z: torch.Tensor, cfg: D
                content: torch.Tensor | None = None, style: torch.Tensor | None = None) -> torch.Tensor:
     """The student's chain on z (B, F, 263): its call, then with cfg.refine_t the frozen teacher's call at
     that step on the student's motion noised back along z (`Prior.student_refine_t`), differentiable."""
-    x0 = student_call(student, z, cfg.student_t, content, style)
-    if cfg.refine_t <= 0:
-        return x0
-    x_t = ddim_step(z, x0, ALPHA_BAR[cfg.student_t].float(), ALPHA_BAR[cfg.refine_t].float())
-    return student_call(teacher.model, x_t, cfg.refine_t, content, style)
+    def net(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        return (student if int(t[0]) == cfg.student_t else teacher.model)(x, t, content, style)
+
+    return ddim_sample(net, z, student_chain(cfg.student_t, cfg.refine_t))
 
 
 def distill_losses(prior: Prior, pred: torch.Tensor, target: torch.Tensor,

@@ -125,7 +125,7 @@ class Prior:
 
     def student_timesteps(self) -> list[int]:
         """The student chain's diffusion steps: its own call, then the teacher's at student_refine_t if set."""
-        return [self.student_t, self.student_refine_t] if self.student_refine_t > 0 else [self.student_t]
+        return student_chain(self.student_t, self.student_refine_t)
 
     def decode(self, z: torch.Tensor, steps: int | None = None, student: bool = False, **cond) -> torch.Tensor:
         """Latent z (B, F, 263) → normalised x0 (B, F, 263) by deterministic DDIM (`steps` evenly spaced
@@ -193,6 +193,11 @@ class Prior:
                     "ddim_steps": self.ddim_steps, "timestep_shift": self.timestep_shift,
                     "sample_steps": self.sample_steps, "foot_lock": self.foot_lock,
                     "info": self.info or {}}, path)
+
+
+def student_chain(student_t: int, refine_t: int = 0) -> list[int]:
+    """A student chain's DDIM steps: the student's call at student_t, then (refine_t > 0) the teacher's at refine_t."""
+    return [student_t, refine_t] if refine_t > 0 else [student_t]
 
 
 def weights_of(model: torch.nn.Module, half: bool = True) -> dict[str, torch.Tensor]:
