@@ -79,7 +79,7 @@ def load_clips(data: Path, n: int, seed: int) -> np.ndarray:
 def fitted_latents(s: Session, clips: np.ndarray) -> tuple[np.ndarray, list[float]]:
     """Latents (n, 120, 263) of the clips by the session's import, and their fit MPJPE (cm) before
     detail offsets, cached per prior and settings."""
-    fit = (s.settings.ddim_steps, s.settings.edit.fit_steps, s.settings.edit.fit_tol_cm)
+    fit = (s.settings.ddim_steps, s.settings.edit.fit_steps, s.settings.edit.fit_tol_cm, s.settings.edit.fit_lead_steps)
     if s.settings.student:  # through the student: its own fits (the key of the chain's fits is unchanged)
         fit += ("student", repr((s.prior.info or {}).get("student")))
         if s.prior.student_refine_t:  # a two-call chain fits its own latents

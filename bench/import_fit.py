@@ -1,20 +1,16 @@
-"""How well an import's latent fit reproduces a captured clip: the editor's 2-step chain vs the one-call student.
+"""How well an import's latent fit reproduces a captured clip, through the editor's 2-step chain and the student.
 
-    python -m bench.import_fit --data DIR --clips 8 --student PATH --json OUT [--ckpt FILE] [--steps 150] [--rows ...]
+    python -m bench.import_fit --data DIR --clips 8 --json OUT [--student [PATH]] [--ckpt FILE]
+                               [--steps 150] [--lead-steps 50] [--rows chain,student] [--seed 0]
 
-Clips are bench.edit's (`bench.edit.load_clips`: 120-frame validation windows of DIR, seed 0). Each row
-fits every clip's latent by DNO on dense targets of every joint, with the editor's import settings
-(`editing.EditConfig`: fit_steps steps at lr 0.05, 10 warm-up steps, a stop at fit_tol_cm), from:
-- chain: the editor's start (`editing.problems.fit_start`: the 2-step chain's DDIM inversion or a seeded
-  normal latent, whichever decodes closer), decoded through the 2-step chain (`Settings.ddim_steps`);
-- student: the inversion of the chain the student learned (`dno.optim.tasks.invert(student=True)`: the
-  prior's 20-step sampling chain), decoded through the student's one call;
-- student_editor_start: the editor's start (the 2-step chain's inversion or the normal latent, whichever
-  the student decodes closer), decoded through the student's one call (what an import does today with
-  `Settings.student` on).
-Figures: MPJPE (cm, all joints and frames) of each clip after the start and after the fit, their
-medians, the steps taken and the seconds per clip (the clips of a row fit as one batch). The machine's
-load average is recorded beside them.
+Clips are bench.edit's (`bench.edit.load_clips`: 120-frame validation windows of DIR). Each clip is fitted
+as the editor's import fits it: `editing.problems.fit_start` (the 2-step chain's DDIM inversion or a seeded
+normal latent, whichever the row's decoding brings closer), then the streamed run of
+`editing.problems.import_problem` (`EditConfig.fit_steps` DNO steps at lr 0.05, the first `fit_lead_steps`
+on the clip's features, a stop at `fit_tol_cm`), stepped by `dno.optim.run.Run` as the session's worker does.
+Rows: chain (the 2-step chain, `Settings.ddim_steps`), student (the prior's student chain, `Settings.student`).
+Figures: MPJPE (cm, all joints and frames) of each clip at the start and after the fit (the latent a commit
+stores), their medians, steps and seconds per clip, with the machine's load average beside them.
 """
 
 from __future__ import annotations
@@ -23,7 +19,6 @@ import argparse
 import json
 import os
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,76 +26,79 @@ import torch
 
 from bench.edit import load_clips
 from dno.motion.skeleton import CM_PER_M
-from dno.optim import tasks
+from dno.optim.run import Run
 from dno.prior.student_option import add_student_options, use_student
 from editing import EditConfig, Settings
-from editing.problems import fit_start
+from editing.problems import decode, fit_start, import_problem
 
 
-def mpjpe_cm(joints: np.ndarray, clips: np.ndarray) -> list[float]:
-    """Per-clip mean joint error (cm) of joints against clips, both (n, F, 22, 3)."""
-    return (np.linalg.norm(joints - clips, axis=-1).mean(axis=(1, 2)) * CM_PER_M).tolist()
+def mpjpe_cm(joints: np.ndarray, clip: np.ndarray) -> float:
+    """Mean joint error (cm) of joints against clip, both (F, 22, 3)."""
+    return float(np.linalg.norm(joints - clip, axis=-1).mean() * CM_PER_M)
 
 
-def decode_joints(prior, z: torch.Tensor, student: bool, ddim_steps: int) -> np.ndarray:
-    with torch.no_grad():
-        return prior.to_joints(prior.decode(z, ddim_steps, student=student)).numpy()
+def fit_clip(prior, clip: np.ndarray, settings: Settings) -> dict:
+    """The editor's import fit of clip (F, 22, 3) under settings: its start and fitted errors, steps, time."""
+    t0 = time.perf_counter()
+    z0 = fit_start(prior, clip, settings)
+    run = Run(prior, settings.decoding, z0, import_problem(prior, settings, clip))
+    while not run.reason:
+        run.step()
+    seconds = time.perf_counter() - t0
+    return {"start_cm": mpjpe_cm(decode(prior, z0, settings).joints, clip),
+            "fit_cm": mpjpe_cm(decode(prior, run.shown_z, settings).joints, clip), "steps": run.steps,
+            "reason": run.reason, "seconds": seconds}
 
 
-def fit_row(prior, clips: np.ndarray, z0: torch.Tensor, student: bool, ddim_steps: int, cfg: EditConfig) -> dict:
-    """The fit of clips (n, F, 22, 3) from latents z0 (n, F, 263): errors before and after, steps, time."""
-    start = time.perf_counter()
-    task = tasks.refinement(clips, steps=cfg.fit_steps, ddim_steps=ddim_steps, z_init=z0, lr=0.05,
-                            warmup=min(10, cfg.fit_steps), tol=(cfg.fit_tol_cm / CM_PER_M) ** 2, student=student)
-    result = tasks.solve(prior, task)
-    seconds = time.perf_counter() - start
-    before, after = mpjpe_cm(decode_joints(prior, z0, student, ddim_steps), clips), mpjpe_cm(result.joints, clips)
-    return {"start_cm": before, "fit_cm": after, "start_median_cm": float(np.median(before)),
-            "fit_median_cm": float(np.median(after)), "steps": int(result.steps),
-            "seconds_per_clip": seconds / len(clips)}
+def fit_row(prior, clips: np.ndarray, settings: Settings) -> dict:
+    fits = [fit_clip(prior, c, settings) for c in clips]
+    col = lambda k: [f[k] for f in fits]  # noqa: E731
+    return {"start_cm": col("start_cm"), "fit_cm": col("fit_cm"), "steps": col("steps"),
+            "start_median_cm": float(np.median(col("start_cm"))), "fit_median_cm": float(np.median(col("fit_cm"))),
+            "seconds_per_clip": float(np.mean(col("seconds")))}
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description="Import fit error: the 2-step chain vs the one-call student.")
+    ap = argparse.ArgumentParser(description="Import fit error: the 2-step chain and the student, as the editor fits.")
     ap.add_argument("--data", type=Path, required=True, help="folder of takes (bench.edit's clips)")
     ap.add_argument("--clips", type=int, default=8)
-    add_student_options(ap, "fit the student rows")
+    ap.add_argument("--seed", type=int, default=0, help="which validation windows (bench.edit.load_clips)")
+    add_student_options(ap, "fit the student row")
     ap.add_argument("--ckpt", type=Path, default=None, help="prior file (default assets/prior.pt)")
-    ap.add_argument("--steps", type=int, default=EditConfig().fit_steps, help="DNO fit steps (the editor's)")
-    ap.add_argument("--rows", default="chain,student,student_editor_start", help="which fits to run (comma list)")
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=EditConfig().fit_steps, help="fit steps (EditConfig.fit_steps)")
+    ap.add_argument("--lead-steps", type=int, default=EditConfig().fit_lead_steps,
+                    help="of them on the clip's features first (EditConfig.fit_lead_steps; 0: joints only)")
+    ap.add_argument("--rows", default="chain,student", help="which fits to run (comma list: chain, student)")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (the session's worker uses 1)")
     ap.add_argument("--json", type=Path, required=True)
     args = ap.parse_args(argv)
-    if args.student is None:
-        ap.error("--student is required: the student whose rows are fitted (a path, or alone: the prior file's own)")
 
     from dno.prior.prior import load_prior
 
     torch.set_num_threads(args.threads)
     prior = load_prior(args.ckpt)
-    try:
-        use_student(prior, args.student, args.student_refine_t, args.ckpt)
-    except ValueError as e:
-        ap.error(str(e))
-    clips = load_clips(args.data, args.clips, 0)
-    settings = Settings(edit=EditConfig(fit_steps=args.steps))
-    def editor_start(student: bool) -> torch.Tensor:
-        return torch.from_numpy(np.stack([fit_start(prior, c, replace(settings, student=student)) for c in clips]))
-
-    starts = {"chain": (lambda: editor_start(False), False),
-              "student": (lambda: tasks.invert(prior, clips, student=True), True),
-              "student_editor_start": (lambda: editor_start(True), True)}
-    rows, load = {}, [os.getloadavg()[0]]
-    for name in args.rows.split(","):
-        start, student = starts[name]
-        rows[name] = fit_row(prior, clips, start(), student, settings.ddim_steps, settings.edit)
+    rows = args.rows.split(",")
+    if unknown := set(rows) - {"chain", "student"}:
+        ap.error(f"unknown rows {sorted(unknown)}: choose from chain, student")
+    if "student" in rows:
+        try:
+            use_student(prior, args.student if args.student is not None else "", args.student_refine_t, args.ckpt)
+        except ValueError as e:
+            ap.error(str(e))
+    clips = load_clips(args.data, args.clips, args.seed)
+    edit = EditConfig(fit_steps=args.steps, fit_lead_steps=args.lead_steps)
+    out, load = {}, [os.getloadavg()[0]]
+    for name in rows:
+        out[name] = fit_row(prior, clips, Settings(edit=edit, student=name == "student"))
         load.append(os.getloadavg()[0])
-    for name, row in rows.items():
-        print(f"{name}: " + ", ".join(f"{k} {v:.3g}" for k, v in row.items() if not isinstance(v, list)), flush=True)
-    result = {"rows": rows, "config": {"data": str(args.data), "clips": args.clips, "student": str(args.student),
-                                       "ckpt": str(args.ckpt or "assets/prior.pt"), "fit_steps": args.steps,
-                                       "ddim_steps": settings.ddim_steps, "threads": args.threads,
-                                       "load_avg_1min": load}}
+        print(f"{name}: fit median {out[name]['fit_median_cm']:.3g} cm (per clip "
+              f"{', '.join(f'{e:.2f}' for e in out[name]['fit_cm'])}), {out[name]['seconds_per_clip']:.1f} s per clip",
+              flush=True)
+    result = {"rows": out, "config": {"data": str(args.data), "clips": args.clips, "seed": args.seed,
+                                      "student": str(args.student), "ckpt": str(args.ckpt or "assets/prior.pt"),
+                                      "fit_steps": args.steps, "fit_lead_steps": args.lead_steps,
+                                      "ddim_steps": Settings().ddim_steps, "threads": args.threads,
+                                      "load_avg_1min": load}}
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=1))
     print(f"wrote {args.json}")

@@ -72,17 +72,18 @@ class EditConfig:
     task_warp_s: float = 4.0  # ... and those steps stop once they have run this long (a loaded machine; 0: no limit)
     warp_ramp: int = 30  # frames over which an in-between's warp eases out from each key (docs/EDIT_SETTINGS.md)
     fit_steps: int = 150  # import: DNO fit after inversion
+    fit_lead_steps: int = 50  # ... the first of them on the take's features (problems.import_problem)
     fit_tol_cm: float = 1.0
     keep_detail: bool = True  # imports keep what the fit misses as offsets on every decoded motion (Detail)
 
     def __post_init__(self):
         if self.lr <= 0 or self.max_steps < 1 or self.gn_threads < 1 or self.tol_cm < 0 or self.task_steps < 1 \
-                or self.fit_steps < 0 or self.task_warp_steps < 0 or self.warp_ramp < 1 \
+                or self.fit_steps < 0 or self.fit_lead_steps < 0 or self.task_warp_steps < 0 or self.warp_ramp < 1 \
                 or self.optimizer not in ("adam", "sgd") \
                 or self.solver not in ("gauss-newton", "dno"):
             raise EditError(f"invalid EditConfig {self}: lr > 0, max_steps >= 1, gn_threads >= 1, tol_cm >= 0, "
-                            f"task_steps >= 1, fit_steps >= 0, task_warp_steps >= 0, warp_ramp >= 1, optimizer "
-                            f"'adam' or 'sgd', solver 'gauss-newton' or 'dno' are required")
+                            f"task_steps >= 1, fit_steps >= 0, fit_lead_steps >= 0, task_warp_steps >= 0, "
+                            f"warp_ramp >= 1, optimizer 'adam' or 'sgd', solver 'gauss-newton' or 'dno' are required")
 
 
 @dataclass(frozen=True, eq=False)

@@ -21,7 +21,7 @@ import numpy as np
 from dno.motion import warp
 from dno.motion.skeleton import CM_PER_M, NUM_JOINTS
 from dno.optim import tasks
-from dno.optim.criteria import ContentPreservation, Criterion, Jerk
+from dno.optim.criteria import ContentPreservation, Criterion, FeatureTarget, Jerk
 from dno.optim.gauss_newton import Residuals, keyframe_rows
 from dno.optim.optimize import DNOConfig
 from dno.optim.rows import edit_rows
@@ -349,12 +349,17 @@ def refine_problem(settings: Settings, joints: np.ndarray, seed: int) -> Problem
     return task_problem(settings, tasks.refinement(joints[None]).criterion, None, seed)
 
 
-def import_problem(settings: Settings, joints: np.ndarray) -> Problem:
-    """A dense DNO fit to every joint of joints (F, 22, 3), `EditConfig.fit_steps` steps."""
+def import_problem(prior, settings: Settings, joints: np.ndarray) -> Problem:
+    """A dense DNO fit to every joint of joints (F, 22, 3), `EditConfig.fit_steps` steps, the first
+    `fit_lead_steps` of them (at most a third) on the motion's features instead: a take that travels
+    metres starts metres off, and joint targets alone pull its root there slowly (assets/MODEL_CARD.md)."""
     cfg = settings.edit
     target = tasks.dense_target(joints[None], np.ones((1, len(joints), NUM_JOINTS), bool))
+    lead_steps = min(cfg.fit_lead_steps, cfg.fit_steps // 3)
+    lead = FeatureTarget(tasks.features_of(prior, joints[None]).numpy()) if lead_steps else None
     dno_cfg = DNOConfig(steps=cfg.fit_steps, lr=0.05, warmup=min(10, cfg.fit_steps), ddim_steps=settings.ddim_steps)
-    return Problem(target, target, (cfg.fit_tol_cm / 100.0) ** 2, cfg.fit_steps, dno_cfg)
+    return Problem(target, target, (cfg.fit_tol_cm / 100.0) ** 2, cfg.fit_steps, dno_cfg, lead=lead,
+                   lead_steps=lead_steps)
 
 
 def random_latent(frames: int, seed: int) -> np.ndarray:

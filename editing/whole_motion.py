@@ -211,8 +211,8 @@ class WholeMotionCommands:
                 settings = problems.with_detail(self.prior, z0, settings, joints)
             self._commit(z0, (), settings, label, 0, {"reason": "inverted"})
             return
-        self._start("import", None, label, z0, problems.import_problem(settings, joints), (), settings, 0, epoch,
-                    goal=np.asarray(joints, np.float32))
+        problem = problems.import_problem(self.prior, settings, joints)
+        self._start("import", None, label, z0, problem, (), settings, 0, epoch, goal=np.asarray(joints, np.float32))
 
     def load_latent(self, epoch: int, z: np.ndarray, label: str, settings: Settings) -> None:
         """Make latent z (F, 263) the current motion (a new entry)."""

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from dno.motion.placement import ground_relative
+from dno.motion.representation import FEATURE_DIM
 from dno.motion.skeleton import FPS, NUM_JOINTS
 
 REGISTRY: dict[str, type[Criterion]] = {}
@@ -166,6 +167,25 @@ class JointTarget(Criterion):
         target.ravel()[d["index"]] = d["value"]
         mask.ravel()[d["index"]] = d["mask_value"]
         return cls(target, mask, d["weight"])
+
+
+@dataclass(frozen=True, eq=False)
+class FeatureTarget(Criterion):
+    """The decoded motion's normalised features (the prior's 263 per frame) against target ([B,] F, 263):
+    weight · mean squared difference. Root velocities and heading are local per frame, so unlike joint
+    positions (where a root off by metres needs every earlier frame's velocity changed) a fit to them is
+    well conditioned for a motion that travels (the import's lead phase, `editing.problems.import_problem`)."""
+
+    target: np.ndarray
+    weight: float = 1.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "target", _array(self.target))
+        if self.target.ndim not in (2, 3) or self.target.shape[-1] != FEATURE_DIM:
+            raise ValueError(f"target must be ([B,] F, {FEATURE_DIM}) features, got {self.target.shape}")
+
+    def loss(self, joints: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        return self.weight * (features - _t(self.target, features)).square().flatten(1).mean(dim=1)
 
 
 @dataclass(frozen=True, eq=False)

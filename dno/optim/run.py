@@ -119,7 +119,8 @@ def detail_offsets(prior, z: np.ndarray, decoding: Decoding, joints: np.ndarray)
 @dataclass(frozen=True)
 class Problem:
     """One run's criterion, its stop criterion and tolerance (m², RMS² of the stop's points), its
-    step budget (per target), its config, and the anchor of the λ_cont term."""
+    step budget (per target), its config, and the anchor of the λ_cont term. A lead criterion opens
+    the run: its steps count in the budget, and each phase has its own warm-up and cosine schedule."""
 
     criterion: Criterion
     stop: Criterion | None
@@ -139,6 +140,8 @@ class Problem:
     settle_s: float = 0.0  # > 0: the run ends this long after its newest target (the shown pose is kinematic)
     keep_best: bool = False  # a spent budget ends on the step of the lowest stop loss, not the last (short task runs)
     time_budget_s: float = 0.0  # > 0: the budget is also spent once a step ends this long after the run began
+    lead: Criterion | None = None  # the first lead_steps DNO steps minimise this instead of `criterion` ...
+    lead_steps: int = 0  # ... then `criterion` from the lead's shown latent of the lowest stop loss (or the start)
 
 
 def window_mask(frames: int, edited: list[int], window: int) -> np.ndarray | None:
@@ -202,15 +205,13 @@ class Run:
     def __init__(self, prior, decoding: Decoding, z0: np.ndarray, problem: Problem):
         start = None if problem.z_start is None else torch.from_numpy(np.array(problem.z_start))[None]
         prior = prior_for(prior, decoding)
-        self.prior = prior
+        self.prior, self._z_start, self._denoiser = prior, start, denoiser_for(prior, decoding)
         if decoding.student:  # the run decodes as its document does: DNO then calls the student once
             problem = replace(problem, cfg=replace(problem.cfg, student=True))
-        # the update moves only the latent frames of the edit's window, so an edit cannot rewrite
-        # the latent far from where it acts
-        self.dno = DNO(prior, problem.criterion, torch.from_numpy(np.array(z0, np.float32))[None], problem.cfg,
-                       z_start=start, stop=problem.stop, denoiser=denoiser_for(prior, decoding),
-                       grad_mask=problem.frame_mask)
         self.problem = problem
+        self.leading = problem.lead is not None and problem.lead_steps > 0  # in the lead phase
+        self.dno = self._new_dno(problem.lead, z0, replace(problem.cfg, steps=problem.lead_steps)) if self.leading \
+            else self._new_dno(problem.criterion, z0, problem.cfg)
         self.left = problem.budget
         self.gn_left = problem.gn_iterations if problem.residuals is not None else 0
         self._jac: torch.Tensor | None = None  # the kept Gauss-Newton Jacobian and residuals at dno.z
@@ -224,6 +225,14 @@ class Run:
         self.targeted = self.began = time.perf_counter()  # when the newest target arrived, when the run began
         self.timed_out = False  # a step ended after time_budget_s
         self._best: tuple[float, np.ndarray, StepInfo | None, Motion | None] = (math.inf, self.shown_z, None, None)
+        self._lead_best: tuple[float, np.ndarray] = (math.inf, self.shown_z)  # stop loss, shown latent
+
+    def _new_dno(self, criterion: Criterion, z: np.ndarray, cfg: DNOConfig) -> DNO:
+        # the update moves only the latent frames of the edit's window, so an edit cannot rewrite
+        # the latent far from where it acts
+        return DNO(self.prior, criterion, torch.from_numpy(np.array(z, np.float32))[None], cfg,
+                   z_start=self._z_start, stop=self.problem.stop, denoiser=self._denoiser,
+                   grad_mask=self.problem.frame_mask)
 
     def step(self, stop: Stop = None) -> StepProgress:
         """One Gauss-Newton or DNO step; `preview` shows what it decoded unless that was not finite.
@@ -254,9 +263,24 @@ class Run:
         if not info.reverted:
             self.preview = Motion(info.joints[0], self.prior.denormalize(info.x[0]).numpy())
         self.timed_out = 0 < self.problem.time_budget_s <= time.perf_counter() - self.began
+        if self.leading:
+            self._lead()
         if self.problem.keep_best:
             self._show_best()
         return self._progress(info)
+
+    def _lead(self) -> None:
+        """In the lead phase: remember the shown latent of the lowest stop loss; after lead_steps steps, go on
+        with the main criterion from that latent (the start when the lead brought the motion no closer), with
+        fresh Adam moments and schedule for the rest of the budget. (Ending the lead sooner once it stops
+        bringing the motion closer lost the travelling clips, whose error rises before it falls.)"""
+        if self.objective < self._lead_best[0]:
+            self._lead_best = (self.objective, self.shown_z)
+        if self.steps < self.problem.lead_steps:
+            return
+        self.leading = False
+        rest = replace(self.problem.cfg, steps=max(1, self.left))
+        self.dno = self._new_dno(self.problem.criterion, self._lead_best[1], rest)
 
     def _show_best(self) -> None:
         """Remember the shown step of the lowest stop loss; once the budget is spent, show that one."""
@@ -333,6 +357,7 @@ class Run:
     def retarget(self, problem: Problem) -> None:
         """Follow a moved target (a coalesced drag update): same z and Adam state, a fresh budget."""
         old = self.problem.residuals
+        self.leading = False  # a new target is the main criterion's
         self.dno.update_criterion(problem.criterion, problem.stop)
         self.dno.set_grad_mask(problem.frame_mask)
         self.problem = problem

@@ -237,15 +237,19 @@ def blend(a: np.ndarray, b: np.ndarray, window: int = 10, seed: int = 0, steps: 
 
 # --- motion → latent ------------------------------------------------------------------------
 
+def features_of(prior, joints: np.ndarray) -> torch.Tensor:
+    """The prior's normalised features (B, F, 263) of joints (B, F, 22, 3) (canonical placement)."""
+    joints = _joints(joints, "joints")
+    return prior.normalize(torch.as_tensor(np.stack([joints_to_features(j, prior.offsets) for j in joints])))
+
+
 def invert(prior, joints: np.ndarray, ddim_steps: int = 10, student: bool = False) -> torch.Tensor:
     """DDIM inversion of joints (B, F, 22, 3) (canonical placement) → z (B, F, 263) through the
     ddim_steps chain; with student, through the prior's sampling chain (`Prior.sampling_timesteps`),
     the chain `dno.prior.distill` teaches the student: the student's one call has no inverse, but it
     approximates that chain. Measured (bench.import_fit, assets/MODEL_CARD.md): through the current
     student that start is worse than the 2-step chain's inversion (median 82 cm against 13 cm)."""
-    joints = _joints(joints, "joints")
-    feats = np.stack([joints_to_features(j, prior.offsets) for j in joints])
-    x0 = prior.normalize(torch.as_tensor(feats))
+    x0 = features_of(prior, joints)
     timesteps = prior.sampling_timesteps() if student else ddim_timesteps(ddim_steps)
     with torch.no_grad():
         return ddim_invert(prior.model, x0, timesteps)
