@@ -87,3 +87,30 @@ def test_evaluate_eval_measures_fid_against_the_held_out_windows(folders):
                                                                metrics.kinetic_features(windows),
                                                                metrics.kinetic_features(training)))
     assert split_files(list_takes(train))["val"]  # the split the default protocol scores against
+
+
+def test_extend_cache_adds_other_studios_takes_unlabelled_on_the_base_skeleton_minus_the_held_out(tmp_path):
+    from dno.motion.representation import joints_to_features, mirror_joints
+    from dno.prior.data import extend_cache, load_takes, write_cache
+
+    offsets = Skeleton.load().offsets
+    base = tmp_path / "base.npz"
+    bandai = joints_to_features(on_the_floor(to_canonical(take_motion(BANDAI[0]), offsets)), offsets)
+    write_cache(base, [bandai, bandai[:50]], [(True, 1, 2, "a.bvh"), (False, 1, 2, "b.bvh")], ["walk"], ["happy"],
+                offsets)
+    extra = tmp_path / "studio"
+    extra.mkdir()
+    picks = [MOCAP / "cmu" / "002_01.bvh.gz", HDM / "HDM_bd.asf.gz", HDM / "HDM_bd_lieDownFloor_002_120.amc.gz",
+             HDM / "HDM_bd_depositFloorR_001_120.amc.gz"]
+    for p in picks:
+        (extra / p.name).symlink_to(p)
+    out = tmp_path / "extended.npz"
+    extend_cache([extra], ["HDM_bd_deposit*"], out, base=base, repeat=2)
+    train, val = load_takes("train", out), load_takes("val", out)
+    assert len(val.features) == 1 and len(train.features) == 1 + 2 * 2 * 2  # 2 takes, mirrored, twice each
+    assert train.names[1:] == ["002_01.bvh.gz"] * 4 + ["HDM_bd_lieDownFloor_002_120.amc.gz"] * 4
+    assert (train.content[1:] == 0).all() and (train.style[1:] == 0).all() and train.content[0] == 1
+    np.testing.assert_array_equal(train.offsets, offsets)
+    joints = on_the_floor(to_canonical(take_motion(picks[0]), offsets))
+    np.testing.assert_allclose(train.features[1], joints_to_features(joints, offsets), atol=1e-6)
+    np.testing.assert_allclose(train.features[3], joints_to_features(mirror_joints(joints), offsets), atol=1e-6)

@@ -219,6 +219,31 @@ def build_cache(data_dir: Path = DEFAULT_DATA, cache: Path = CACHE) -> None:
     print(f"cached {len(meta)} sequences ({n_train} train takes, {len(paths) - n_train} val) to {cache}")
 
 
+def extend_cache(extra: list[Path], hold_out: list[str], cache: Path, base: Path = CACHE, repeat: int = 1) -> None:
+    """The base cache plus the takes of other studios' folders `extra` as unlabelled training takes (content
+    and style 0, the labels' dropped class), on the base's canonical skeleton, floor put back
+    (`on_the_floor`), mirrored; takes whose name matches a glob of `hold_out` (e.g. a person: "007_*",
+    "HDM_tr_*") stay out, for a held-out evaluation of people the prior never saw. Each extra take is
+    written `repeat` times, so a few minutes of them weigh more beside hours of Bandai in the batches."""
+    import fnmatch
+
+    z = np.load(base)
+    offsets = z["offsets"]
+    n = sum(1 for k in z.files if k.startswith("f") and k[1:].isdigit())
+    feats = [z[f"f{i}"] for i in range(n)]
+    meta = [(bool(z["is_train"][i]), int(z["content"][i]), int(z["style"][i]), str(z["names"][i])) for i in range(n)]
+    paths = [p for p in list_held_out(extra) if not any(fnmatch.fnmatch(p.name, g) for g in hold_out)]
+    for p, joints in zip(paths, load_raw(paths), strict=True):
+        canon = on_the_floor(to_canonical(joints, offsets))
+        for j in (canon, mirror_joints(canon)):
+            f = joints_to_features(j, offsets)
+            feats += [f] * repeat
+            meta += [(True, 0, 0, p.name)] * repeat
+    write_cache(cache, feats, meta, list(map(str, z["content_names"])), list(map(str, z["style_names"])), offsets)
+    print(f"cached {len(meta)} sequences: {base.name}'s {n} and {len(paths)} takes of {', '.join(map(str, extra))} "
+          f"(mirrored, x{repeat}; held out: {', '.join(hold_out) or 'none'}) to {cache}")
+
+
 def write_cache(cache: Path, features: list[np.ndarray], meta: list[tuple[bool, int, int, str]],
                 content_names: list[str], style_names: list[str], offsets: np.ndarray) -> None:
     """Write takes' features (F_i, 263) with (is_train, content, style, name) per take."""
@@ -283,12 +308,19 @@ def draw_windows(features: list[np.ndarray], lengths: np.ndarray, size: int, len
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description="Build the preprocessed Bandai cache (outside git).")
+    ap = argparse.ArgumentParser(description="Build the preprocessed Bandai cache (outside git), or extend it.")
     ap.add_argument("--build", action="store_true", help="parse all takes and write the cache")
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--cache", type=Path, default=CACHE)
+    ap.add_argument("--extend", type=Path, nargs="+", default=None, metavar="DIR",
+                    help="write --cache as the Bandai cache plus these folders' takes, unlabelled (extend_cache)")
+    ap.add_argument("--hold-out", nargs="*", default=[], metavar="GLOB",
+                    help="with --extend: take names kept out (e.g. '007_*' 'HDM_tr_*')")
+    ap.add_argument("--repeat", type=int, default=1, help="with --extend: copies of each extra take")
     args = ap.parse_args(argv)
-    if args.build:
+    if args.extend:
+        extend_cache(args.extend, args.hold_out, args.cache, repeat=args.repeat)
+    elif args.build:
         build_cache(args.data, args.cache)
     else:
         takes = load_takes("train", args.cache)
