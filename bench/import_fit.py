@@ -1,9 +1,10 @@
 """How well an import's latent fit reproduces a captured clip, through the editor's 2-step chain and the student.
 
-    python -m bench.import_fit --data DIR --clips 8 --json OUT [--student [PATH]] [--ckpt FILE]
+    python -m bench.import_fit --data DIR --clips 8 --json OUT [--student [PATH]] [--ckpt FILE] [--eval DIR ...]
                                [--steps 150] [--lead-steps 50] [--rows chain,student] [--seed 0]
 
-Clips are bench.edit's (`bench.edit.load_clips`: 120-frame validation windows of DIR). Each clip is fitted
+Clips are bench.edit's (`bench.edit.load_clips`: 120-frame validation windows of DIR), or with --eval
+windows (--frames, 120) of every take of other folders (motion the prior never saw). Each clip is fitted
 as the editor's import fits it: `editing.problems.fit_start` (the 2-step chain's DDIM inversion or a seeded
 normal latent, whichever the row's decoding brings closer), then the streamed run of
 `editing.problems.import_problem` (`EditConfig.fit_steps` DNO steps at lr 0.05, the first `fit_lead_steps`
@@ -24,12 +25,25 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from bench.edit import load_clips
+from bench.edit import FRAMES, load_clips
 from dno.motion.skeleton import CM_PER_M
 from dno.optim.run import Run
+from dno.prior.data import cached_windows, list_held_out
 from dno.prior.student_option import add_student_options, use_student
 from editing import EditConfig, Settings
+from editing.files import prepare_joints
 from editing.problems import decode, fit_start, import_problem
+
+
+def held_out_clips(dirs: list[Path], n: int, seed: int, frames: int = FRAMES) -> np.ndarray:
+    """n windows of `frames` frames (stride 10) of every take of the folders `dirs` (motion the prior never
+    saw), in the prior's placement."""
+    windows = cached_windows(list_held_out(dirs), frames, 10)
+    if len(windows) < n:
+        raise SystemExit(f"only {len(windows)} windows of {frames} frames in {', '.join(map(str, dirs))}; "
+                         "lower --clips or --frames")
+    idx = np.sort(np.random.default_rng(seed).choice(len(windows), n, replace=False))
+    return np.stack([prepare_joints(windows[i], f"window {i}", frames) for i in idx])
 
 
 def mpjpe_cm(joints: np.ndarray, clip: np.ndarray) -> float:
@@ -61,6 +75,9 @@ def fit_row(prior, clips: np.ndarray, settings: Settings) -> dict:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description="Import fit error: the 2-step chain and the student, as the editor fits.")
     ap.add_argument("--data", type=Path, required=True, help="folder of takes (bench.edit's clips)")
+    ap.add_argument("--eval", type=Path, nargs="+", default=None, metavar="DIR",
+                    help="instead: windows of every take of these folders (held-out motion), not DIR's validation")
+    ap.add_argument("--frames", type=int, default=FRAMES, help="with --eval: the windows' length")
     ap.add_argument("--clips", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0, help="which validation windows (bench.edit.load_clips)")
     add_student_options(ap, "fit the student row")
@@ -85,7 +102,8 @@ def main(argv: list[str] | None = None) -> None:
             use_student(prior, args.student if args.student is not None else "", args.student_refine_t, args.ckpt)
         except ValueError as e:
             ap.error(str(e))
-    clips = load_clips(args.data, args.clips, args.seed)
+    clips = held_out_clips(args.eval, args.clips, args.seed, args.frames) if args.eval \
+        else load_clips(args.data, args.clips, args.seed)
     edit = EditConfig(fit_steps=args.steps, fit_lead_steps=args.lead_steps)
     out, load = {}, [os.getloadavg()[0]]
     for name in rows:
@@ -94,7 +112,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{name}: fit median {out[name]['fit_median_cm']:.3g} cm (per clip "
               f"{', '.join(f'{e:.2f}' for e in out[name]['fit_cm'])}), {out[name]['seconds_per_clip']:.1f} s per clip",
               flush=True)
-    result = {"rows": out, "config": {"data": str(args.data), "clips": args.clips, "seed": args.seed,
+    result = {"rows": out, "config": {"data": str(args.data), "eval": list(map(str, args.eval or [])),
+                                      "frames": clips.shape[1], "clips": args.clips, "seed": args.seed,
                                       "student": str(args.student), "ckpt": str(args.ckpt or "assets/prior.pt"),
                                       "fit_steps": args.steps, "fit_lead_steps": args.lead_steps,
                                       "ddim_steps": Settings().ddim_steps, "threads": args.threads,
