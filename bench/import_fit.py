@@ -35,10 +35,11 @@ from editing.files import prepare_joints
 from editing.problems import decode, fit_start, import_problem
 
 
-def held_out_clips(dirs: list[Path], n: int, seed: int, frames: int = FRAMES) -> np.ndarray:
+def held_out_clips(dirs: list[Path], n: int, seed: int, frames: int = FRAMES,
+                   takes: tuple[str, ...] = ()) -> np.ndarray:
     """n windows of `frames` frames (stride 10) of every take of the folders `dirs` (motion the prior never
-    saw), in the prior's placement."""
-    windows = cached_windows(list_held_out(dirs), frames, 10)
+    saw; only the takes matching the globs `takes`, if any), in the prior's placement."""
+    windows = cached_windows(list_held_out(dirs, takes), frames, 10)
     if len(windows) < n:
         raise SystemExit(f"only {len(windows)} windows of {frames} frames in {', '.join(map(str, dirs))}; "
                          "lower --clips or --frames")
@@ -78,6 +79,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--eval", type=Path, nargs="+", default=None, metavar="DIR",
                     help="instead: windows of every take of these folders (held-out motion), not DIR's validation")
     ap.add_argument("--frames", type=int, default=FRAMES, help="with --eval: the windows' length")
+    ap.add_argument("--eval-takes", nargs="+", default=[], metavar="GLOB",
+                    help="with --eval: only the takes whose file name matches (e.g. '007_*' 'HDM_tr_*')")
     ap.add_argument("--clips", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0, help="which validation windows (bench.edit.load_clips)")
     add_student_options(ap, "fit the student row")
@@ -102,7 +105,7 @@ def main(argv: list[str] | None = None) -> None:
             use_student(prior, args.student if args.student is not None else "", args.student_refine_t, args.ckpt)
         except ValueError as e:
             ap.error(str(e))
-    clips = held_out_clips(args.eval, args.clips, args.seed, args.frames) if args.eval \
+    clips = held_out_clips(args.eval, args.clips, args.seed, args.frames, tuple(args.eval_takes)) if args.eval \
         else load_clips(args.data, args.clips, args.seed)
     edit = EditConfig(fit_steps=args.steps, fit_lead_steps=args.lead_steps)
     out, load = {}, [os.getloadavg()[0]]
@@ -113,7 +116,8 @@ def main(argv: list[str] | None = None) -> None:
               f"{', '.join(f'{e:.2f}' for e in out[name]['fit_cm'])}), {out[name]['seconds_per_clip']:.1f} s per clip",
               flush=True)
     result = {"rows": out, "config": {"data": str(args.data), "eval": list(map(str, args.eval or [])),
-                                      "frames": clips.shape[1], "clips": args.clips, "seed": args.seed,
+                                      "frames": clips.shape[1], "eval_takes": args.eval_takes,
+                                      "clips": args.clips, "seed": args.seed,
                                       "student": str(args.student), "ckpt": str(args.ckpt or "assets/prior.pt"),
                                       "fit_steps": args.steps, "fit_lead_steps": args.lead_steps,
                                       "ddim_steps": Settings().ddim_steps, "threads": args.threads,

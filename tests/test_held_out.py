@@ -77,8 +77,8 @@ def test_bench_prior_eval_scores_every_held_out_take_against_the_training_split(
 def test_evaluate_eval_measures_fid_against_the_held_out_windows(folders):
     train, held = folders
     training = load_real(train, 24, 20).train
-    plain = fid_reference(training, Namespace(eval=None, frames=24))
-    unseen = fid_reference(training, Namespace(eval=[held], frames=24))
+    plain = fid_reference(training, Namespace(eval=None, eval_takes=[], frames=24))
+    unseen = fid_reference(training, Namespace(eval=[held], eval_takes=[], frames=24))
     assert plain.reference is plain.stats and unseen.stats is not unseen.reference
     windows = load_real(train, 24, 10, [held]).val
     assert unseen.fid_k(windows) == pytest.approx(0.0, abs=1e-6)  # the held-out windows against themselves
@@ -114,3 +114,13 @@ def test_extend_cache_adds_other_studios_takes_unlabelled_on_the_base_skeleton_m
     joints = on_the_floor(to_canonical(take_motion(picks[0]), offsets))
     np.testing.assert_allclose(train.features[1], joints_to_features(joints, offsets), atol=1e-6)
     np.testing.assert_allclose(train.features[3], joints_to_features(mirror_joints(joints), offsets), atol=1e-6)
+
+
+def test_a_held_out_set_can_be_some_people_of_a_folder():
+    tr = list_held_out([HDM, MOCAP / "cmu"], ["HDM_tr_*", "007_*"])
+    everyone = list_held_out([HDM, MOCAP / "cmu"])
+    assert tr and set(tr) < set(everyone)
+    assert all(p.name.startswith(("HDM_tr_", "007_")) for p in tr)
+    assert len(tr) == sum(p.name.startswith(("HDM_tr_", "007_")) for p in everyone)
+    with pytest.raises(FileNotFoundError, match="matches nobody_"):
+        list_held_out([HDM], ["nobody_*"])

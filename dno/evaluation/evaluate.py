@@ -64,11 +64,12 @@ class Problem:
     edit_frames: tuple[int, ...] = ()
 
 
-def load_clips(data: Path, frames: int, n: int, seed: int,
-               held_out: list[Path] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def load_clips(data: Path, frames: int, n: int, seed: int, held_out: list[Path] | None = None,
+               takes: tuple[str, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
     """(n validation clips (n, frames, 22, 3), training windows (M, frames, 22, 3) for FID). held_out:
-    folders whose every take gives the clips instead of DIR's validation split."""
-    train, val_takes, where = train_val_takes(data, held_out)
+    folders whose every take (matching the globs `takes`, if any) gives the clips instead of DIR's
+    validation split."""
+    train, val_takes, where = train_val_takes(data, held_out, takes)
     val = cached_windows(val_takes, frames, 10)
     if len(val) < n:
         raise ValueError(f"only {len(val)} validation windows of {frames} frames in {where}; lower --clips")
@@ -95,7 +96,7 @@ def fid_reference(training: np.ndarray, args) -> FidReference:
     train_k = metrics.kinetic_features(training)
     if not args.eval:
         return FidReference(train_k, train_k)
-    held_out = cached_windows(list_held_out(args.eval), args.frames, 10)
+    held_out = cached_windows(list_held_out(args.eval, args.eval_takes), args.frames, 10)
     return FidReference(metrics.kinetic_features(held_out), train_k)
 
 
@@ -230,7 +231,7 @@ def print_table(task: str, table: dict[str, dict]) -> None:
 
 def evaluate(prior, args) -> dict:
     """Run every method on every clip batch of the task; the result's "rows" is the table."""
-    clips, training = load_clips(args.data, args.frames, args.clips, args.seed, args.eval)
+    clips, training = load_clips(args.data, args.frames, args.clips, args.seed, args.eval, tuple(args.eval_takes))
     reference = fid_reference(training, args)
     rows: dict[str, list] = {}
     truth, observed, times = [], [], {}
@@ -266,6 +267,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--eval", type=Path, nargs="+", default=None, metavar="DIR",
                     help="clips from every take of these folders (held out, not split) instead of --data's "
                          "validation split; FID_k against all their windows, normalised by --data's training windows")
+    ap.add_argument("--eval-takes", nargs="+", default=[], metavar="GLOB",
+                    help="with --eval: only the takes whose file name matches (e.g. '007_*' 'HDM_tr_*')")
     ap.add_argument("--clips", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, required=True)

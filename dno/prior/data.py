@@ -68,18 +68,29 @@ def list_takes(data_dir: Path = DEFAULT_DATA, recursive: bool = False) -> list[P
     return paths
 
 
-def list_held_out(dirs: list[Path]) -> list[Path]:
-    """Every take of each folder of `dirs` (subfolders included): a held-out set, not split."""
-    return [p for d in dirs for p in list_takes(d, recursive=True)]
+def list_held_out(dirs: list[Path], takes: list[str] | tuple[str, ...] = ()) -> list[Path]:
+    """Every take of each folder of `dirs` (subfolders included): a held-out set, not split; with `takes`,
+    only those whose file name matches one of these globs (e.g. the people a fine-tune left out)."""
+    import fnmatch
+
+    paths = [p for d in dirs for p in list_takes(d, recursive=True)]
+    if not takes:
+        return paths
+    kept = [p for p in paths if any(fnmatch.fnmatch(p.name, g) for g in takes)]
+    if not kept:
+        raise FileNotFoundError(f"no take of {', '.join(map(str, dirs))} matches {' '.join(takes)}")
+    return kept
 
 
-def train_val_takes(data_dir: Path, held_out: list[Path] | None = None) -> tuple[list[Path], list[Path], str]:
+def train_val_takes(data_dir: Path, held_out: list[Path] | None = None,
+                    takes: tuple[str, ...] = ()) -> tuple[list[Path], list[Path], str]:
     """(training takes, validation takes, where the validation takes come from) of data_dir's split
     (`split_files`, subfolders included); with held_out, every take of those folders (`list_held_out`) is
-    the validation set instead, data_dir's training takes still the training set."""
+    the validation set instead (only those matching the globs `takes`, if any), data_dir's training takes
+    still the training set."""
     split = split_files(list_takes(data_dir, recursive=True))
     if held_out:
-        return split["train"], list_held_out(held_out), ", ".join(map(str, held_out))
+        return split["train"], list_held_out(held_out, takes), ", ".join(map(str, held_out))
     return split["train"], split["val"], str(data_dir)
 
 
