@@ -126,7 +126,8 @@ class Settings:
     `Prior.student_timesteps`: the shipped one calls the student, then the teacher once at step 200)
     instead of the ddim_steps chain (the prior must carry one). Off by default: its motion is far more
     natural than the 2-step chain's, but its edits of captured clips jitter more, in-betweens keep less
-    of the clip and imports fit it less closely (assets/MODEL_CARD.md). Like ddim_steps, it is part of what a latent means.
+    of the clip and imports fit it less closely (assets/MODEL_CARD.md). Like ddim_steps, it is part of
+    what a latent means.
     """
 
     ddim_steps: int = 2
