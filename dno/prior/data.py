@@ -9,6 +9,7 @@ Mirrored copies (left/right swapped) double the data.
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import hashlib
 import re
 from collections import defaultdict
@@ -68,15 +69,18 @@ def list_takes(data_dir: Path = DEFAULT_DATA, recursive: bool = False) -> list[P
     return paths
 
 
+def named(path: Path, globs: list[str] | tuple[str, ...]) -> bool:
+    """Whether the take's file name matches one of the globs (e.g. a person's takes: "007_*", "HDM_tr_*")."""
+    return any(fnmatch.fnmatch(path.name, g) for g in globs)
+
+
 def list_held_out(dirs: list[Path], takes: list[str] | tuple[str, ...] = ()) -> list[Path]:
     """Every take of each folder of `dirs` (subfolders included): a held-out set, not split; with `takes`,
     only those whose file name matches one of these globs (e.g. the people a fine-tune left out)."""
-    import fnmatch
-
     paths = [p for d in dirs for p in list_takes(d, recursive=True)]
     if not takes:
         return paths
-    kept = [p for p in paths if any(fnmatch.fnmatch(p.name, g) for g in takes)]
+    kept = [p for p in paths if named(p, takes)]
     if not kept:
         raise FileNotFoundError(f"no take of {', '.join(map(str, dirs))} matches {' '.join(takes)}")
     return kept
@@ -236,14 +240,12 @@ def extend_cache(extra: list[Path], hold_out: list[str], cache: Path, base: Path
     (`on_the_floor`), mirrored; takes whose name matches a glob of `hold_out` (e.g. a person: "007_*",
     "HDM_tr_*") stay out, for a held-out evaluation of people the prior never saw. Each extra take is
     written `repeat` times, so a few minutes of them weigh more beside hours of Bandai in the batches."""
-    import fnmatch
-
     z = np.load(base)
     offsets = z["offsets"]
     n = sum(1 for k in z.files if k.startswith("f") and k[1:].isdigit())
     feats = [z[f"f{i}"] for i in range(n)]
     meta = [(bool(z["is_train"][i]), int(z["content"][i]), int(z["style"][i]), str(z["names"][i])) for i in range(n)]
-    paths = [p for p in list_held_out(extra) if not any(fnmatch.fnmatch(p.name, g) for g in hold_out)]
+    paths = [p for p in list_held_out(extra) if not named(p, hold_out)]
     for p, joints in zip(paths, load_raw(paths), strict=True):
         canon = on_the_floor(to_canonical(joints, offsets))
         for j in (canon, mirror_joints(canon)):
