@@ -329,6 +329,11 @@ def attach_student(prior: Prior, path: Path | str, refine_t: int | None = None) 
     state = torch.load(path, map_location="cpu", weights_only=False)
     about = {"step": state.get("step"), "distill_config": state.get("distill_config"),
              **{k: state[k] for k in FINE_TUNE_CONFIGS if k in state}}
+    if "progressive_config" in state:  # dno.prior.progressive's stage
+        about.update({k: state[k] for k in ("progressive_config", "stage", "train_seconds")})
+    if "progressive_config" in state and "ema" in state:
+        raise ValueError(f"{path} is a progressive distillation's checkpoint in progress; pass a finished stage "
+                         f"(stage_K.pt beside it)")
     if "distill_config" in state and "ema" in state:  # a run's checkpoint
         about["train_seconds"] = round(state["elapsed"], 1)
         state = {"student_config": state["model_config"], "student": state["ema"],
@@ -339,10 +344,11 @@ def attach_student(prior: Prior, path: Path | str, refine_t: int | None = None) 
     if "student" not in state:
         raise ValueError(f"{path} holds no student; pass a distillation snapshot (student_*.pt), a run's last.pt "
                          f"or a prior file written by `python -m dno.prior.distill --export`")
-    prior.student, prior.student_t, prior.student_refine_t = student_of(state)
+    prior.student, prior.student_t, prior.student_refine_t, prior.student_steps = student_of(state)
     if refine_t is not None:
         prior.student_refine_t = refine_t
-    if about["distill_config"] is not None or about.keys() & FINE_TUNE_CONFIGS:  # a training's file: the prior says how
+    made_by = {*FINE_TUNE_CONFIGS, "progressive_config"}
+    if about["distill_config"] is not None or about.keys() & made_by:  # a training's file: the prior says how
         prior.info = {**(prior.info or {}), "student": about}
     return prior
 

@@ -83,6 +83,9 @@ class Prior:
     # student's motion noised back along z (one DDIM step from student_t): it restores the detail a
     # one-call regression averages away, for the cost of a 2-step chain (assets/MODEL_CARD.md).
     student_refine_t: int = 0
+    # A progressive distillation's student (`dno.prior.progressive`) is called at every step of its own
+    # short chain: these steps (empty: the one call at student_t).
+    student_steps: tuple[int, ...] = ()
 
     def normalize(self, feats: torch.Tensor) -> torch.Tensor:
         return (feats - self.mean) / self.std
@@ -118,13 +121,17 @@ class Prior:
         labels = content is not None or style is not None
 
         def chain(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-            net = self.student if int(t[0]) == self.student_t else self.model
+            step = int(t[0])
+            net = self.student if step == self.student_t or step in self.student_steps else self.model
             return net(x, t, *label_tensors(x.shape[0], content, style)) if labels else net(x, t)
 
         return chain
 
     def student_timesteps(self) -> list[int]:
-        """The student chain's diffusion steps: its own call, then the teacher's at student_refine_t if set."""
+        """The student chain's diffusion steps: its own call (or its own chain's, `student_steps`), then the
+        teacher's at student_refine_t if set."""
+        if self.student_steps:
+            return list(self.student_steps) + ([self.student_refine_t] if self.student_refine_t > 0 else [])
         return student_chain(self.student_t, self.student_refine_t)
 
     def decode(self, z: torch.Tensor, steps: int | None = None, student: bool = False, **cond) -> torch.Tensor:
@@ -185,7 +192,7 @@ class Prior:
     def save(self, path: Path, half: bool = True) -> None:
         """The prior file (fp16 weights when half); a student, if any, rides along (`student_state`)."""
         state = weights_of(self.model, half)
-        student = (student_state(self.student, self.student_t, half, self.student_refine_t)
+        student = (student_state(self.student, self.student_t, half, self.student_refine_t, self.student_steps)
                    if self.student is not None else {})
         torch.save({**student, "model_config": self.model.cfg.to_dict(), "model": state, "mean": self.mean,
                     "std": self.std, "offsets": self.offsets, "content_names": self.content_names,
@@ -205,10 +212,12 @@ def weights_of(model: torch.nn.Module, half: bool = True) -> dict[str, torch.Ten
     return {k: (v.half() if half and v.is_floating_point() else v) for k, v in model.state_dict().items()}
 
 
-def student_state(student: Denoiser, student_t: int, half: bool = True, refine_t: int = 0) -> dict:
-    """The entries a prior file (or a distillation snapshot) holds for a student and its chain's second call."""
+def student_state(student: Denoiser, student_t: int, half: bool = True, refine_t: int = 0,
+                  steps: tuple[int, ...] = ()) -> dict:
+    """The entries a prior file (or a distillation snapshot) holds for a student, its chain's second call and
+    (a progressive distillation's) the steps of its own chain."""
     return {"student_config": student.cfg.to_dict(), "student": weights_of(student, half), "student_t": student_t,
-            "student_refine_t": refine_t}
+            "student_refine_t": refine_t, "student_steps": list(steps)}
 
 
 def denoiser_of(config: dict, weights: dict[str, torch.Tensor]) -> Denoiser:
@@ -218,11 +227,11 @@ def denoiser_of(config: dict, weights: dict[str, torch.Tensor]) -> Denoiser:
     return model.eval().requires_grad_(False)
 
 
-def student_of(state: dict) -> tuple[Denoiser, int, int]:
-    """The student (frozen, float32), its step and its chain's second call (0: none; files from before it
-    have none) from `student_state`'s entries."""
+def student_of(state: dict) -> tuple[Denoiser, int, int, tuple[int, ...]]:
+    """The student (frozen, float32), its step, its chain's second call (0: none; files from before it
+    have none) and its own chain's steps (empty: one call) from `student_state`'s entries."""
     return (denoiser_of(state["student_config"], state["student"]), int(state["student_t"]),
-            int(state.get("student_refine_t", 0)))
+            int(state.get("student_refine_t", 0)), tuple(int(t) for t in state.get("student_steps", ())))
 
 
 def rescaled(prior: Prior, factor: np.ndarray) -> Prior:
@@ -259,5 +268,5 @@ def load_prior(path: Path | str | None = None) -> Prior:
     if "student" not in ck and shipped and STUDENT_ASSET.exists():
         ck = torch.load(STUDENT_ASSET, map_location="cpu", weights_only=False)
     if "student" in ck:
-        prior.student, prior.student_t, prior.student_refine_t = student_of(ck)
+        prior.student, prior.student_t, prior.student_refine_t, prior.student_steps = student_of(ck)
     return prior
