@@ -124,3 +124,23 @@ def test_a_held_out_set_can_be_some_people_of_a_folder():
     assert len(tr) == sum(p.name.startswith(("HDM_tr_", "007_")) for p in everyone)
     with pytest.raises(FileNotFoundError, match="matches nobody_"):
         list_held_out([HDM], ["nobody_*"])
+
+
+def test_extend_cache_can_give_the_extra_takes_a_content_label_of_their_own(tmp_path):
+    from dno.motion.representation import joints_to_features
+    from dno.prior.data import extend_cache, load_takes, write_cache
+
+    offsets = Skeleton.load().offsets
+    base = tmp_path / "base.npz"
+    bandai = joints_to_features(on_the_floor(to_canonical(take_motion(BANDAI[0]), offsets)), offsets)
+    write_cache(base, [bandai], [(True, 1, 2, "a.bvh")], ["walk"], ["normal", "happy"], offsets)
+    extra = tmp_path / "studio"
+    extra.mkdir()
+    (extra / "002_01.bvh.gz").symlink_to(MOCAP / "cmu" / "002_01.bvh.gz")
+    out = tmp_path / "labelled.npz"
+    extend_cache([extra], [], out, base=base, label="other-studio")
+    train = load_takes("train", out)
+    assert train.content_names == ["walk", "other-studio"] and train.style_names == ["normal", "happy"]
+    assert list(train.content) == [1, 2, 2] and list(train.style) == [2, 0, 0]
+    with pytest.raises(ValueError, match="already one of the base's content labels"):
+        extend_cache([extra], [], tmp_path / "again.npz", base=base, label="walk")

@@ -148,3 +148,22 @@ class Denoiser(nn.Module):
 
     def num_params(self) -> int:
         return sum(p.numel() for p in self.parameters())
+
+
+def with_labels(model: Denoiser, num_content: int, num_style: int) -> Denoiser:
+    """A copy of the labelled model with at least num_content / num_style labels: each new label's
+    embedding starts as the dropped-label token's (row 0), so the copy denoises as the model did, and a
+    fine-tune teaches the new label from there."""
+    cfg = model.cfg
+    if not cfg.num_content or not cfg.num_style:
+        raise ValueError("an unconditional model has no labels to add to; train a labelled one")
+    grown = Denoiser(ModelConfig.from_dict({**cfg.to_dict(), "num_content": max(num_content, cfg.num_content),
+                                            "num_style": max(num_style, cfg.num_style)}))
+    state = model.state_dict()
+    for name in ("content", "style"):
+        old = state[f"{name}.weight"]
+        new = old[:1].repeat(getattr(grown, name).num_embeddings, 1)
+        new[: len(old)] = old
+        state[f"{name}.weight"] = new
+    grown.load_state_dict(state)
+    return grown.train(model.training).requires_grad_(any(p.requires_grad for p in model.parameters()))

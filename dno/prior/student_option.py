@@ -1,5 +1,5 @@
 """The `--student [PATH]` and `--student-refine-t T` options of the entry points that can decode
-through a prior's distilled student (`dno.prior.distill`): bench.prior, bench.dno, bench.edit,
+through a prior's distilled student (`dno.prior.distill`, `dno.prior.progressive`): bench.prior, bench.dno, bench.edit,
 bench.import_fit, dno.evaluation.evaluate."""
 
 from __future__ import annotations
@@ -13,8 +13,9 @@ def add_student_options(ap: argparse.ArgumentParser, what: str) -> None:
     """Add --student [PATH] (None: off; "": the prior file's own student) and --student-refine-t T;
     `what` says what goes through the student (e.g. "score the samples")."""
     ap.add_argument("--student", nargs="?", const="", default=None, metavar="PATH",
-                    help=f"{what} through the distilled student's chain (dno.prior.distill): the prior file's own, or "
-                         "PATH's (a distillation snapshot student_*.pt, a run's last.pt, or a prior file carrying one)")
+                    help=f"{what} through the distilled student's chain (dno.prior.distill or .progressive): the "
+                         "prior file's own, or PATH's (a distillation snapshot student_*.pt, a run's last.pt, a "
+                         "progressive distillation's stage_K.pt, or a prior file carrying one)")
     ap.add_argument("--student-refine-t", type=int, default=None, metavar="T",
                     help="with --student: the teacher's second call at step T after the student's "
                          "(Prior.student_refine_t; 0: one call; default: the file's own)")

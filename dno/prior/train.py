@@ -12,7 +12,7 @@ import argparse
 import copy
 import os
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +24,7 @@ from dno.motion.representation import SLICES
 from dno.motion.skeleton import FOOT_JOINTS
 from dno.prior.data import CACHE, Takes, WindowSampler, load_takes
 from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample, shifted_steps
-from dno.prior.model import CONDITIONINGS, Denoiser, ModelConfig
+from dno.prior.model import CONDITIONINGS, Denoiser, ModelConfig, with_labels
 from dno.prior.prior import Prior, bias_scale, feature_stats, load_prior, rescaled
 
 
@@ -126,6 +126,20 @@ def snr_weights(t: torch.Tensor, gamma: float, floor: float = 0.0) -> torch.Tens
         return torch.ones(t.shape, dtype=torch.float32)
     ab = ALPHA_BAR[t]
     return ((ab / (1 - ab)).clamp(min=floor, max=gamma) / gamma).float()
+
+
+def labels_of(init: Prior, takes: Takes) -> Prior:
+    """The init prior for training on takes whose labels extend its own (`dno.prior.data.extend_cache
+    --label`): the new labels added to its model (`with_labels`) and names; an error if they disagree."""
+    for kind, have, want in (("content", init.content_names, takes.content_names),
+                             ("style", init.style_names, takes.style_names)):
+        if list(want[: len(have)]) != list(have):
+            raise ValueError(f"the cache's {kind} labels {want} do not extend the init prior's {have}; "
+                             f"build the cache from the init's own (python -m dno.prior.data --extend ...)")
+    if (len(takes.content_names), len(takes.style_names)) == (len(init.content_names), len(init.style_names)):
+        return init
+    return replace(init, model=with_labels(init.model, len(takes.content_names), len(takes.style_names)),
+                   content_names=list(takes.content_names), style_names=list(takes.style_names))
 
 
 def model_cfg(model: torch.nn.Module) -> ModelConfig:
@@ -273,6 +287,8 @@ def main(argv: list[str] | None = None) -> None:
     threads = int(os.environ.get("OMP_NUM_THREADS") or 0) or (os.cpu_count() or 2) // world
     torch.set_num_threads(max(1, threads))
     init = load_prior(args.init) if args.init else None
+    if init is not None and labels:
+        init = labels_of(init, takes)
     prior = train(args.run_dir, cfg, mcfg, takes, init=init, feat_bias=args.feat_bias)
     if args.export and int(os.environ.get("RANK", "0")) == 0:
         prior.timestep_shift = args.timestep_shift
