@@ -42,7 +42,19 @@ FINE_TUNE_CONFIGS = ("dmd_config", "adversarial_config")  # what dno.prior.finet
 
 
 @dataclass(frozen=True)
-class DistillConfig:
+class LossWeights:
+    """A student's loss terms, in the prior's units (dno.prior.train.TrainConfig)."""
+
+    w_pos: float = 1.0
+    w_vel: float = 1.0
+    w_acc: float = 1.0
+    w_foot: float = 1.0
+    w_foot_y: float = 1.0
+    w_contact_still: float = 1.0  # a foot the student marks in contact does not move (1 cm/frame units)
+
+
+@dataclass(frozen=True)
+class DistillConfig(LossWeights):
     """Settings of one distillation run (defaults: the recipe in assets/MODEL_CARD.md's first phase)."""
 
     # pairs
@@ -68,13 +80,6 @@ class DistillConfig:
     save_every: int = 25
     snapshot_every: int = 100
     seed: int = 0
-    # loss terms, in the prior's units (dno.prior.train.TrainConfig)
-    w_pos: float = 1.0
-    w_vel: float = 1.0
-    w_acc: float = 1.0
-    w_foot: float = 1.0
-    w_foot_y: float = 1.0
-    w_contact_still: float = 1.0  # a foot the student marks in contact does not move (1 cm/frame units)
 
     def __post_init__(self):
         if self.target not in TARGETS:
@@ -279,6 +284,20 @@ class StudentRun:
                     "distill_config": asdict(cfg)}, path)
 
 
+def student_step(run, total: torch.Tensor, lr: float, ema: float) -> None:
+    """One optimiser step of run.student (run: anything with student, ema and opt) on the loss total,
+    the gradient clipped at 1, then its EMA with decay `ema`."""
+    for group in run.opt.param_groups:
+        group["lr"] = lr
+    run.opt.zero_grad(set_to_none=True)
+    total.backward()
+    torch.nn.utils.clip_grad_norm_(run.student.parameters(), 1.0)
+    run.opt.step()
+    with torch.no_grad():
+        for pe, pm in zip(run.ema.parameters(), run.student.parameters(), strict=True):
+            pe.lerp_(pm, 1 - ema)
+
+
 def train_student(run_dir: Path, teacher: Prior, cfg: DistillConfig, log) -> StudentRun:
     """Phase 2 (resumable): train the student on the cached pairs until cfg.steps (or stop_at)."""
     train_pairs = load_pairs(run_dir, cfg, range(cfg.chunks - cfg.val_chunks))
@@ -293,16 +312,7 @@ def train_student(run_dir: Path, teacher: Prior, cfg: DistillConfig, log) -> Stu
         batch = draw_batch(train_pairs, cfg.batch, rng)
         pred = chain_call(teacher, run.student, batch.z, cfg, batch.content, batch.style)
         terms = distill_losses(teacher, pred, batch.target, cfg)
-        for group in run.opt.param_groups:
-            group["lr"] = lr_at(run.step, cfg)
-        run.opt.zero_grad(set_to_none=True)
-        terms["total"].backward()
-        torch.nn.utils.clip_grad_norm_(run.student.parameters(), 1.0)
-        run.opt.step()
-        with torch.no_grad():
-            decay = min(cfg.ema, (run.step + 1) / (run.step + 10))
-            for pe, pm in zip(run.ema.parameters(), run.student.parameters(), strict=True):
-                pe.lerp_(pm, 1 - decay)
+        student_step(run, terms["total"], lr_at(run.step, cfg), min(cfg.ema, (run.step + 1) / (run.step + 10)))
         run.step += 1
         run.elapsed = elapsed0 + time.time() - t0
         run.log.append({"step": run.step, "frames": batch.z.shape[1],

@@ -26,6 +26,7 @@ from dno.prior.distill import (
     config_from,
     load_pairs,
     run_logger,
+    student_step,
     validation_error,
 )
 from dno.prior.prior import Prior, load_prior, student_state
@@ -68,15 +69,7 @@ class FineTuneRun:
 
     def update_student(self, total: torch.Tensor, lr: float, ema: float) -> None:
         """One optimiser step of the student on the loss total (gradient clipped at 1), then its EMA."""
-        for group in self.opt.param_groups:
-            group["lr"] = lr
-        self.opt.zero_grad(set_to_none=True)
-        total.backward()
-        torch.nn.utils.clip_grad_norm_(self.student.parameters(), 1.0)
-        self.opt.step()
-        with torch.no_grad():
-            for pe, pm in zip(self.ema.parameters(), self.student.parameters(), strict=True):
-                pe.lerp_(pm, 1 - ema)
+        student_step(self, total, lr, ema)
 
 
 Step = Callable[[FineTuneRun, dict[int, PairSet], np.random.Generator, torch.Generator], dict[str, float]]

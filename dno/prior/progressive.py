@@ -29,7 +29,17 @@ import torch
 
 from dno.prior.data import CACHE, Takes, draw_windows, load_takes
 from dno.prior.diffusion import ALPHA_BAR, ddim_sample, ddim_step, ddim_timesteps, q_sample
-from dno.prior.distill import UNITS, add_config_options, config_from, contact_still, latents, run_logger
+from dno.prior.distill import (
+    UNITS,
+    LossWeights,
+    StudentRun,
+    add_config_options,
+    config_from,
+    contact_still,
+    latents,
+    run_logger,
+    student_step,
+)
 from dno.prior.model import Denoiser
 from dno.prior.prior import Prior, denoiser_of, load_prior, student_state
 from dno.prior.train import joint_terms
@@ -38,7 +48,7 @@ VAL_SEED = 2 * 10**6  # the held-out latents: never bench.prior's or dno.prior.d
 
 
 @dataclass(frozen=True)
-class ProgressiveConfig:
+class ProgressiveConfig(LossWeights):
     """Settings of one progressive distillation (defaults: the recipe in assets/MODEL_CARD.md)."""
 
     teacher_steps: int = 20  # the sampler's chain
@@ -56,13 +66,9 @@ class ProgressiveConfig:
     val: int = 32  # held-out latents: the chain's distance to the teacher's
     val_frames: int = 120
     seed: int = 0
-    # the prior's geometric terms on the output of each chain's last step (dno.prior.train.TrainConfig units)
+    # the loss terms (LossWeights) weigh the output of each chain's last step
     w_pos: float = 0.1
-    w_vel: float = 1.0
-    w_acc: float = 1.0
-    w_foot: float = 1.0
-    w_foot_y: float = 1.0
-    w_contact_still: float = 0.0  # a foot the student marks in contact does not move (1 cm/frame units)
+    w_contact_still: float = 0.0
 
     def __post_init__(self):
         lengths = (self.teacher_steps, *self.chains)
@@ -112,23 +118,17 @@ def segment_weight(t_a: int, cap: float) -> float:
 
 
 @dataclass
-class StageRun:
-    """What `last.pt` holds: the stage, its student, EMA, optimiser, step and log."""
+class StageRun(StudentRun):
+    """What `last.pt` holds: a distillation run's parts (the student, its EMA, optimiser, step, log) and its stage."""
 
-    stage: int
-    student: Denoiser
-    ema: Denoiser
-    opt: torch.optim.Optimizer
-    step: int = 0
-    elapsed: float = 0.0
-    log: list | None = None
+    stage: int = 1
 
     @staticmethod
     def fresh(stage: int, init: Denoiser, cfg: ProgressiveConfig) -> StageRun:
         student = copy.deepcopy(init).train().requires_grad_(True)
         ema = copy.deepcopy(init).eval().requires_grad_(False)
         opt = torch.optim.Adam(student.parameters(), lr=cfg.lr)
-        return StageRun(stage, student, ema, opt, log=[])
+        return StageRun(student, ema, opt, log=[], stage=stage)
 
     def save(self, path: Path, cfg: ProgressiveConfig) -> None:
         tmp = path.with_suffix(".tmp")
@@ -185,15 +185,7 @@ def train_stage(run_dir: Path, prior: Prior, run: StageRun, cfg: ProgressiveConf
             if cfg.w_contact_still > 0:
                 terms["contact_still"] = cfg.w_contact_still * contact_still(prior, pred, vel)
         total = sum(terms.values())
-        for group in run.opt.param_groups:
-            group["lr"] = lr_at(run.step, cfg)
-        run.opt.zero_grad(set_to_none=True)
-        total.backward()
-        torch.nn.utils.clip_grad_norm_(run.student.parameters(), 1.0)
-        run.opt.step()
-        with torch.no_grad():
-            for pe, pm in zip(run.ema.parameters(), run.student.parameters(), strict=True):
-                pe.lerp_(pm, 1 - cfg.ema)  # the EMA starts at the stage before's weights: no warm-up
+        student_step(run, total, lr_at(run.step, cfg), cfg.ema)  # the EMA starts at the stage before's: no warm-up
         run.step += 1
         run.elapsed = elapsed0 + time.time() - t0
         run.log.append({"stage": run.stage, "step": run.step, "frames": length, "t": coarse[seg],
