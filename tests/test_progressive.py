@@ -14,6 +14,7 @@ from dno.motion.representation import joints_to_features
 from dno.prior.data import Takes
 from dno.prior.diffusion import ALPHA_BAR, ddim_sample, ddim_step, q_sample
 from dno.prior.distill import attach_student, latents
+from dno.prior.prior import load_prior
 from dno.prior.progressive import (
     VAL_SEED,
     ProgressiveConfig,
@@ -90,7 +91,7 @@ def test_a_stopped_run_resumes_to_the_same_weights(run, tiny_prior, takes, tmp_p
         assert all(torch.equal(a[k], b[k]) for k in a)
 
 
-def test_the_last_stage_is_the_priors_student_chain(run, tiny_prior):
+def test_the_last_stage_is_the_priors_student_chain(run, tiny_prior, tmp_path):
     prior = attach_student(replace(tiny_prior), stage_path(run, 2))
     assert prior.student_timesteps() == stage_timesteps(CFG, 2) and len(prior.student_timesteps()) == 2
     assert prior.info["student"]["stage"] == 2
@@ -98,3 +99,8 @@ def test_the_last_stage_is_the_priors_student_chain(run, tiny_prior):
     with torch.no_grad():
         by_hand = ddim_sample(prior.student, z, prior.student_timesteps())
         torch.testing.assert_close(prior.decode(z, student=True), by_hand)
+    prior.save(tmp_path / "with_student.pt", half=False)  # a prior file carries the student's own chain
+    again = load_prior(tmp_path / "with_student.pt")
+    assert again.student_timesteps() == prior.student_timesteps()
+    with torch.no_grad():
+        torch.testing.assert_close(again.decode(z, student=True), by_hand)
