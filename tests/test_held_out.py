@@ -126,7 +126,7 @@ def test_a_held_out_set_can_be_some_people_of_a_folder():
         list_held_out([HDM], ["nobody_*"])
 
 
-def test_extend_cache_can_give_the_extra_takes_a_content_label_of_their_own(tmp_path):
+def test_extend_cache_can_give_the_extra_takes_labels_of_their_own(tmp_path):
     from dno.motion.representation import joints_to_features
     from dno.prior.data import extend_cache, load_takes, write_cache
 
@@ -140,7 +140,7 @@ def test_extend_cache_can_give_the_extra_takes_a_content_label_of_their_own(tmp_
     out = tmp_path / "labelled.npz"
     extend_cache([extra], [], out, base=base, label="other-studio")
     train = load_takes("train", out)
-    assert train.content_names == ["walk", "other-studio"] and train.style_names == ["normal", "happy"]
-    assert list(train.content) == [1, 2, 2] and list(train.style) == [2, 0, 0]
-    with pytest.raises(ValueError, match="already one of the base's content labels"):
+    assert train.content_names == ["walk", "other-studio"] and train.style_names == ["normal", "happy", "other-studio"]
+    assert list(train.content) == [1, 2, 2] and list(train.style) == [2, 3, 3]  # style 0 would train the dropped token
+    with pytest.raises(ValueError, match="already one of the base's labels"):
         extend_cache([extra], [], tmp_path / "again.npz", base=base, label="walk")

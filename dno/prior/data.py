@@ -239,7 +239,8 @@ def extend_cache(extra: list[Path], hold_out: list[str], cache: Path, base: Path
     """The base cache plus the takes of other studios' folders `extra` as training takes, unlabelled (content
     and style 0, the labels' dropped class, which classifier-free dropout gives only a tenth of the labelled
     takes: they then outweigh those in the unconditional model), or with `label` a content label of their
-    own (style 0), so they reach the unconditional model at their share; on the base's canonical skeleton,
+    own and a style label of that name (a takes' style 0 trains the dropped-style token, which every unlabelled
+    sample uses), so they reach the unconditional model at their share; on the base's canonical skeleton,
     floor put back (`on_the_floor`), mirrored; takes whose name matches a glob of `hold_out` (e.g. a person: "007_*",
     "HDM_tr_*") stay out, for a held-out evaluation of people the prior never saw. Each extra take is
     written `repeat` times, so a few minutes of them weigh more beside hours of Bandai in the batches."""
@@ -249,19 +250,20 @@ def extend_cache(extra: list[Path], hold_out: list[str], cache: Path, base: Path
     feats = [z[f"f{i}"] for i in range(n)]
     meta = [(bool(z["is_train"][i]), int(z["content"][i]), int(z["style"][i]), str(z["names"][i])) for i in range(n)]
     paths = [p for p in list_held_out(extra) if not named(p, hold_out)]
-    content_names = list(map(str, z["content_names"]))
+    content_names, style_names = list(map(str, z["content_names"])), list(map(str, z["style_names"]))
     if label:
-        if label in content_names:
-            raise ValueError(f"'{label}' is already one of the base's content labels; give the extra takes a new one")
+        if label in content_names or label in style_names:
+            raise ValueError(f"'{label}' is already one of the base's labels; give the extra takes a new one")
         content_names.append(label)
-    content = len(content_names) if label else 0
+        style_names.append(label)
+    content, style = (len(content_names), len(style_names)) if label else (0, 0)
     for p, joints in zip(paths, load_raw(paths), strict=True):
         canon = on_the_floor(to_canonical(joints, offsets))
         for j in (canon, mirror_joints(canon)):
             f = joints_to_features(j, offsets)
             feats += [f] * repeat
-            meta += [(True, content, 0, p.name)] * repeat
-    write_cache(cache, feats, meta, content_names, list(map(str, z["style_names"])), offsets)
+            meta += [(True, content, style, p.name)] * repeat
+    write_cache(cache, feats, meta, content_names, style_names, offsets)
     print(f"cached {len(meta)} sequences: {base.name}'s {n} and {len(paths)} takes of {', '.join(map(str, extra))} "
           f"(mirrored, x{repeat}, {repr(label) if label else 'unlabelled'}; held out: {', '.join(hold_out) or 'none'}) "
           f"to {cache}")
@@ -340,7 +342,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--hold-out", nargs="*", default=[], metavar="GLOB",
                     help="with --extend: take names kept out (e.g. '007_*' 'HDM_tr_*')")
     ap.add_argument("--repeat", type=int, default=1, help="with --extend: copies of each extra take")
-    ap.add_argument("--label", default="", help="with --extend: a content label of the extra takes' own "
+    ap.add_argument("--label", default="", help="with --extend: a content and style label of the extra takes' own "
                     "(default: unlabelled, which only the unconditional model learns from)")
     args = ap.parse_args(argv)
     if args.extend:

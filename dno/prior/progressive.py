@@ -5,8 +5,10 @@ the sampler's). Each stage trains a student, initialised from the stage before, 
 from t_a to t_b lands where the stage before's steps between them land (two, or three), so each stage
 shortens the chain: 20 → 10 → 5 → 2 (→ 1). Unlike `dno.prior.distill`'s one-call regression onto the
 sampler's output, every stage only has to learn a short stretch of the chain, and the last stage's
-student is called at each step of its own short chain (`Prior.student_steps`), so DNO back-propagates
-through 2 calls of a chain that samples like the 20-step one.
+student is called at each step of its own short chain (`Prior.student_steps`): DNO would back-propagate
+through 2 calls of a chain meant to sample like the 20-step one. Measured (assets/MODEL_CARD.md, "Progressive
+distillation"): with 600 steps a stage, n calls sample like about 2n of the teacher's steps, and the 2-call
+chain is behind `dno.prior.distill`'s student with one teacher call after it.
 
 The inputs x_a are training windows noised to t_a (`q_sample`), as in the paper; the target of a step
 is the x0 that DDIM turns into the teacher's x_b, and for a chain's last step the teacher's own x0.
@@ -54,7 +56,7 @@ class ProgressiveConfig(LossWeights):
     teacher_steps: int = 20  # the sampler's chain
     teacher_shift: float = 2.0
     chains: tuple[int, ...] = (10, 5, 2)  # each stage's chain length: 20 → 10 → 5 → 2 calls
-    steps: int = 400  # training steps per stage
+    steps: int = 600  # training steps per stage
     stop_at: int = 0  # > 0: stop this run at that step of the stage in progress (it resumes from there)
     batch: int = 24
     lengths: tuple[int, ...] = (120, 160, 196, 80)  # a batch's window length, drawn from these
