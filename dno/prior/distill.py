@@ -264,18 +264,24 @@ class StudentRun:
         opt = torch.optim.AdamW(student.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         run = StudentRun(student, ema, opt, log=[])
         if ckpt.exists():
-            state = torch.load(ckpt, map_location="cpu", weights_only=False)
-            student.load_state_dict(state["student"])
-            ema.load_state_dict(state["ema"])
-            opt.load_state_dict(state["opt"])
-            run.step, run.elapsed, run.log = state["step"], state["elapsed"], state["log"]
+            run.resume(torch.load(ckpt, map_location="cpu", weights_only=False))
         return run
 
-    def save(self, ckpt: Path, cfg: DistillConfig) -> None:
+    config_key = "distill_config"  # how a checkpoint says what made it (`attach_student` tells them apart by it)
+
+    def resume(self, state: dict) -> None:
+        """This run as the checkpoint `state` (a loaded `save`) left it."""
+        self.student.load_state_dict(state["student"])
+        self.ema.load_state_dict(state["ema"])
+        self.opt.load_state_dict(state["opt"])
+        self.step, self.elapsed, self.log = state["step"], state["elapsed"], state["log"]
+
+    def save(self, ckpt: Path, cfg, **extra) -> None:
+        """The run to ckpt (its config under `config_key`, and `extra` entries), atomically."""
         tmp = ckpt.with_suffix(".tmp")
         torch.save({"student": self.student.state_dict(), "ema": self.ema.state_dict(), "opt": self.opt.state_dict(),
-                    "step": self.step, "elapsed": self.elapsed, "log": self.log, "distill_config": asdict(cfg),
-                    "model_config": self.ema.cfg.to_dict()}, tmp)
+                    "step": self.step, "elapsed": self.elapsed, "log": self.log, self.config_key: asdict(cfg),
+                    "model_config": self.ema.cfg.to_dict(), **extra}, tmp)
         os.replace(tmp, ckpt)  # atomic: a crash mid-save keeps the previous checkpoint
 
     def snapshot(self, path: Path, cfg: DistillConfig) -> None:

@@ -124,6 +124,7 @@ class StageRun(StudentRun):
     """What `last.pt` holds: a distillation run's parts (the student, its EMA, optimiser, step, log) and its stage."""
 
     stage: int = 1
+    config_key = "progressive_config"
 
     @staticmethod
     def fresh(stage: int, init: Denoiser, cfg: ProgressiveConfig) -> StageRun:
@@ -133,11 +134,7 @@ class StageRun(StudentRun):
         return StageRun(student, ema, opt, log=[], stage=stage)
 
     def save(self, path: Path, cfg: ProgressiveConfig) -> None:
-        tmp = path.with_suffix(".tmp")
-        torch.save({"stage": self.stage, "student": self.student.state_dict(), "ema": self.ema.state_dict(),
-                    "opt": self.opt.state_dict(), "step": self.step, "elapsed": self.elapsed, "log": self.log,
-                    "progressive_config": asdict(cfg), "model_config": self.ema.cfg.to_dict()}, tmp)
-        os.replace(tmp, path)  # atomic: a crash mid-save keeps the previous checkpoint
+        super().save(path, cfg, stage=self.stage)
 
 
 def stage_path(run_dir: Path, stage: int) -> Path:
@@ -168,10 +165,11 @@ def train_stage(run_dir: Path, prior: Prior, run: StageRun, cfg: ProgressiveConf
     fine, coarse = stage_timesteps(cfg, run.stage - 1), stage_timesteps(cfg, run.stage)
     t0, elapsed0, last_report = time.time(), run.elapsed, time.time()
     end = min(cfg.steps, cfg.stop_at) if cfg.stop_at > 0 else cfg.steps
+    take_lengths = takes.lengths()
     while run.step < end:
         rng = np.random.default_rng([cfg.seed, run.stage, run.step])  # a resumed run draws the same batches
         length = int(rng.choice(cfg.lengths))
-        feats, _ = draw_windows(takes.features, takes.lengths(), cfg.batch, length, rng)
+        feats, _ = draw_windows(takes.features, take_lengths, cfg.batch, length, rng)
         x0 = prior.normalize(torch.from_numpy(feats).float())
         seg = int(rng.integers(0, len(coarse)))
         t_a = torch.full((cfg.batch,), coarse[seg], dtype=torch.long)
@@ -226,10 +224,7 @@ def distill(run_dir: Path, prior: Prior, cfg: ProgressiveConfig, takes: Takes, l
         if ckpt.exists():
             state = torch.load(ckpt, map_location="cpu", weights_only=False)
             if state["stage"] == stage:
-                run.student.load_state_dict(state["student"])
-                run.ema.load_state_dict(state["ema"])
-                run.opt.load_state_dict(state["opt"])
-                run.step, run.elapsed, run.log = state["step"], state["elapsed"], state["log"]
+                run.resume(state)
         if run.step == 0:
             log(f"stage {stage} start: {json.dumps(validation(prior, run.ema, cfg, stage, reference))}")
         if not train_stage(run_dir, prior, run, cfg, takes, reference, log):
