@@ -387,6 +387,15 @@ def config_from(args: argparse.Namespace, config_type: type):
                           for f in fields(config_type)})
 
 
+def parse_run(ap: argparse.ArgumentParser, config_type: type, argv: list[str] | None):
+    """ap's options plus one per field of config_type (`add_config_options`), parsed: (args, the config, a
+    `run_logger` of args.run_dir), with torch set to args.threads threads."""
+    add_config_options(ap, config_type)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    return args, config_from(args, config_type), run_logger(args.run_dir)
+
+
 def run_logger(run_dir: Path):
     """A log(line) that prints the line with the time and appends it to run_dir/log.txt (made if missing)."""
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -410,11 +419,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--student", type=Path, default=None,
                     help="with --export: the student to ship (a snapshot student_*.pt; default: the run's last EMA)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (one core: the others are shared)")
-    add_config_options(ap, DistillConfig)
-    args = ap.parse_args(argv)
-    cfg = config_from(args, DistillConfig)
-    torch.set_num_threads(args.threads)
-    log = run_logger(args.run_dir)
+    args, cfg, log = parse_run(ap, DistillConfig, argv)
     teacher = load_prior(args.teacher)
     log(f"config {json.dumps(asdict(cfg))}")
     if args.phase in ("all", "pairs"):

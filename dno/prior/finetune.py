@@ -21,11 +21,9 @@ import torch
 
 from dno.prior.distill import (
     PairSet,
-    add_config_options,
     attach_student,
-    config_from,
     load_pairs,
-    run_logger,
+    parse_run,
     student_step,
     validation_error,
 )
@@ -118,11 +116,7 @@ def cli(argv: list[str] | None, description: str, config_type: type, run_dir: st
                     help="the student to start from (a snapshot student_*.pt or a prior file that carries one)")
     ap.add_argument("--teacher", type=Path, default=None, help="the teacher prior (default assets/prior.pt)")
     ap.add_argument("--threads", type=int, default=1)
-    add_config_options(ap, config_type)
-    args = ap.parse_args(argv)
-    cfg = config_from(args, config_type)
-    torch.set_num_threads(args.threads)
-    log = run_logger(args.run_dir)
+    args, cfg, log = parse_run(ap, config_type, argv)
     teacher = attach_student(load_prior(args.teacher), args.init, refine_t=0)
     log(f"config {json.dumps(asdict(cfg))} init {args.init}")
     return args, cfg, teacher, log

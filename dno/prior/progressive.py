@@ -35,11 +35,9 @@ from dno.prior.distill import (
     UNITS,
     LossWeights,
     StudentRun,
-    add_config_options,
-    config_from,
     contact_still,
     latents,
-    run_logger,
+    parse_run,
     student_step,
 )
 from dno.prior.model import Denoiser
@@ -237,11 +235,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--teacher", type=Path, default=None, help="the teacher prior (default assets/prior.pt)")
     ap.add_argument("--cache", type=Path, default=CACHE, help="the training windows (dno.prior.data's cache)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
-    add_config_options(ap, ProgressiveConfig)
-    args = ap.parse_args(argv)
-    cfg = config_from(args, ProgressiveConfig)
-    torch.set_num_threads(args.threads)
-    log = run_logger(args.run_dir)
+    args, cfg, log = parse_run(ap, ProgressiveConfig, argv)
     log(f"config {json.dumps(asdict(cfg))}")
     distill(args.run_dir, load_prior(args.teacher), cfg, load_takes("train", args.cache), log)
 
