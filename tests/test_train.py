@@ -1,3 +1,4 @@
+import copy
 import os
 import subprocess
 import sys
@@ -236,6 +237,32 @@ def test_geo_signal_power_scales_the_geometric_terms_by_the_signal_level_and_lea
     assert 0.0 < ab < 1.0 and faded["feat"] == flat["feat"]
     for k in ("pos", "vel", "acc", "foot"):
         assert float(faded[k]) == pytest.approx(float(flat[k]) * ab, rel=1e-5)
+
+
+def test_window_cap_counts_a_costly_window_as_the_cap_and_leaves_the_others(tiny_prior):
+    from dno.prior.train import TrainConfig, losses
+
+    prior = tiny_prior
+    gen = torch.Generator().manual_seed(2)
+    x0 = torch.randn(2, 24, 263, generator=gen)
+    x0[1] *= 6.0  # a window far from the rest: its loss is many times the first's
+    none = torch.zeros(2, dtype=torch.long)
+
+    def per_window(cap: float) -> list[float]:
+        return [float(losses(prior.model, prior, x0[i : i + 1], none[:1], none[:1], TrainConfig(window_cap=cap),
+                             torch.Generator().manual_seed(5))["total"]) for i in range(2)]
+
+    free = per_window(0.0)
+    cap = (free[0] + free[1]) / 2
+    assert free[0] < cap < free[1]
+    capped = per_window(cap)
+    assert capped[0] == pytest.approx(free[0], rel=1e-6) and capped[1] == pytest.approx(cap, rel=1e-5)
+    # a batch is the mean of its windows' (capped) losses, and the cap still passes gradient to the costly one
+    pred = copy.deepcopy(prior.model).requires_grad_(True)
+    both = losses(pred, prior, x0, none, none, TrainConfig(window_cap=cap), torch.Generator().manual_seed(5))
+    assert float(both["total"].detach()) <= cap + 1e-4
+    both["total"].backward()
+    assert any(p.grad is not None and float(p.grad.abs().sum()) > 0 for p in pred.parameters())
 
 
 def test_init_starts_a_new_run_from_a_prior_and_resume_wins_over_it(cache, tmp_path):

@@ -68,6 +68,10 @@ class TrainConfig:
     # `ddim_timesteps(shift=)` spaces sampling), so the low-SNR steps where a sample picks its mode
     # are trained more often. 1: uniform over the 1,000 steps.
     train_step_shift: float = 1.0
+    # > 0: a window whose total loss is above this counts as this (its terms scaled down by a detached
+    # factor), so a few windows unlike the rest (other studios' spins and jumps, whose root paths cost
+    # 2x) cannot set the direction of a clipped gradient step. 0: every window at its own loss.
+    window_cap: float = 0.0
 
 
 def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torch.Tensor, style: torch.Tensor,
@@ -85,27 +89,35 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     w = snr_weights(t, cfg.snr_gamma, cfg.snr_floor)  # (B,)
     w_geo = w * ALPHA_BAR[t].float() ** cfg.geo_signal_power
 
-    out = {"feat": weighted((pred - x0).square(), w)}
-    terms, _ = joint_terms(prior, pred, x0, cfg, cfg, w_geo)
+    out = {"feat": weighted((pred - x0).square(), w, per_sample=True)}
+    terms, _ = joint_terms(prior, pred, x0, cfg, cfg, w_geo, per_sample=True)
     out.update(terms)
+    if cfg.window_cap > 0:
+        scale = (cfg.window_cap / sum(out.values()).detach().clamp(min=1e-12)).clamp(max=1.0)
+        out = {k: v * scale for k, v in out.items()}
+    out = {k: v.mean() for k, v in out.items()}
     out["total"] = sum(out.values())
     return out
 
 
-def weighted(x: torch.Tensor, weight: torch.Tensor | None) -> torch.Tensor:
-    """The mean over samples of x's per-sample means (B, ...), each weighed by weight (B,) (None: 1)."""
-    per_sample = x.flatten(1).mean(1)
-    return (per_sample if weight is None else per_sample * weight).mean()
+def weighted(x: torch.Tensor, weight: torch.Tensor | None, per_sample: bool = False) -> torch.Tensor:
+    """The mean over samples of x's per-sample means (B, ...), each weighed by weight (B,) (None: 1); with
+    per_sample, those weighed means (B,) themselves."""
+    means = x.flatten(1).mean(1)
+    means = means if weight is None else means * weight
+    return means if per_sample else means.mean()
 
 
 def joint_terms(prior: Prior, pred: torch.Tensor, target: torch.Tensor, weights, units,
-                weight: torch.Tensor | None = None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+                weight: torch.Tensor | None = None,
+                per_sample: bool = False) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
     """The geometric loss terms between normalised features pred and target (B, F, 263): joint positions,
     velocities, accelerations, the feet's speed where target marks contact and (w_foot_y > 0) their
     height, each an MSE in its unit (`weights`: w_* fields, `units`: *_unit fields, as TrainConfig),
-    per sample weighed by weight (B,). Also returns pred's joint velocities (B, F-1, 22, 3)."""
+    per sample weighed by weight (B,); with per_sample each term is per sample (B,). Also returns pred's joint
+    velocities (B, F-1, 22, 3)."""
     def mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-        return weighted((a - b).square(), weight)
+        return weighted((a - b).square(), weight, per_sample)
 
     jp, jt = prior.to_joints(pred), prior.to_joints(target)  # (B, F, 22, 3)
     vp, vt = jp[:, 1:] - jp[:, :-1], jt[:, 1:] - jt[:, :-1]
@@ -114,7 +126,8 @@ def joint_terms(prior: Prior, pred: torch.Tensor, target: torch.Tensor, weights,
            "acc": weights.w_acc * mse(vp[:, 1:] - vp[:, :-1], vt[:, 1:] - vt[:, :-1]) / units.acc_unit**2}
     contact = prior.denormalize(target)[:, :-1, SLICES["contact"]] > 0.5  # (B, F-1, 4)
     feet = list(FOOT_JOINTS)
-    out["foot"] = weights.w_foot * weighted(vp[:, :, feet].square().sum(-1) * contact, weight) / units.vel_unit**2
+    out["foot"] = weights.w_foot * weighted(vp[:, :, feet].square().sum(-1) * contact, weight,
+                                                per_sample) / units.vel_unit**2
     if weights.w_foot_y > 0:
         out["foot_y"] = weights.w_foot_y * mse(jp[..., feet, 1], jt[..., feet, 1]) / units.vel_unit**2
     return out, vp
