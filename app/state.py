@@ -190,9 +190,11 @@ class AppState:
         if snap.busy and (not self._was_busy or (old is not None and old.job != snap.job)):
             self.loss = LossTrace(snap.job)
             self._job_started = time.perf_counter()
-            # the motion before this job: the snapshot the UI had before it (a job may commit before the UI
-            # sees it busy, as a drag's release does: its first busy snapshot already holds the edit)
-            before = old.motion if old is not None and old.motion is not None else snap.motion
+            # the motion before this job: the gesture's when the job amends its entry (a drag run again after
+            # it settled), else the snapshot the UI had before it (a job may commit before the UI sees it busy,
+            # as a drag's release does: its first busy snapshot already holds the edit)
+            before = snap.before if snap.before is not None else \
+                old.motion if old is not None and old.motion is not None else snap.motion
             if before is not None:
                 self.ghost = np.asarray(before.joints)
         if snap.busy and snap.last_step is not None:

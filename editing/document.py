@@ -69,6 +69,7 @@ class Document(WholeMotionCommands, ReleaseCommands):
         self.prefetched = None  # a dno.optim.run.Prefetch from the last grab
         self.gesture: str | None = None  # the constraint id of the open drag gesture
         self._gesture_serials: set[int] = set()  # entries that gesture committed
+        self._gesture_before: Motion | None = None  # the motion before that gesture's first commit
         self.serial = self.version = 0
         self.error: str | None = None
         self._errors: list[EditError] = []
@@ -108,7 +109,15 @@ class Document(WholeMotionCommands, ReleaseCommands):
                         entry.serial if entry else -1, self.error, h.can_undo, h.can_redo,
                         alternatives=tuple(x.label for x in entry.alternatives) if entry else (),
                         chosen=entry.chosen if entry else 0,
-                        seed_of=(len(series.done) + 1, len(series.seeds)) if series is not None else None)
+                        seed_of=(len(series.done) + 1, len(series.seeds)) if series is not None else None,
+                        before=self._gesture_before if self.amending() else None)
+
+    def amending(self) -> bool:
+        """Whether the active run's commit will replace the current entry (`_commit`'s gesture rule): a drag
+        gesture's run after the gesture's first commit."""
+        a, current = self.active, self.history.current
+        return (a is not None and a.key is not None and a.key == self.gesture and current is not None
+                and current.serial in self._gesture_serials)
 
     def next_obstacle(self) -> int:
         """A number for a new obstacle (any thread)."""
@@ -171,7 +180,7 @@ class Document(WholeMotionCommands, ReleaseCommands):
     def _enter(self, key: str | None = None) -> None:
         """The gesture rule: any command but an update of the open gesture's constraint ends it."""
         if key is None or key != self.gesture:
-            self.gesture, self._gesture_serials = None, set()
+            self.gesture, self._gesture_serials, self._gesture_before = None, set(), None
 
     def _commit(self, z: np.ndarray, constraints: tuple[Constraint, ...], settings: Settings, label: str,
                 seed: int = 0, info: dict | None = None, key: str | None = None,
@@ -186,6 +195,8 @@ class Document(WholeMotionCommands, ReleaseCommands):
         if in_gesture and current is not None and current.serial in self._gesture_serials:
             self.history.replace_current(entry)
         else:
+            if in_gesture:
+                self._gesture_before = self.motion
             self.history.push(entry)
         if in_gesture:
             self._gesture_serials.add(entry.serial)

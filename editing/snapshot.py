@@ -36,6 +36,9 @@ class Snapshot:
     chosen: int = 0  # the alternative the current entry shows
     seed_of: tuple[int, int] | None = None  # (k, n): the running task is on its k-th seed of n
     result: Motion | None = None  # the running edit's newest decoded motion (a drag's preview is shaped from it)
+    # when the running job's commit replaces the current entry (a drag gesture's run after its first commit):
+    # the motion before the gesture, which is what that job changes; None otherwise (then it is `motion`)
+    before: Motion | None = None
 
     @property
     def shown(self) -> Motion | None:

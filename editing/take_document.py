@@ -73,6 +73,7 @@ class TakeDocument:
         self.motion = TakeMotion(self.source, prior.offsets)  # at 20 fps, what the windows edit
         self.shown = TakeMotion(self.native_source, prior.offsets)  # at the file's rate, what the user sees
         self.preview: TakeMotion | None = None  # at the file's rate
+        self._gesture_before: TakeMotion | None = None  # shown before the open drag gesture's first commit
         self._order: list[tuple[Window, str]] = []  # every edit so far: (its window, its label)
         self._pos = 0  # edits in effect: _order[:_pos]
         self.version = 0
@@ -109,7 +110,8 @@ class TakeDocument:
                         objective_cm=float(obj) * 100.0 if np.isfinite(obj) else None,
                         constraints=self.constraints(), labels=tuple(self.labels()), index=self._pos,
                         serial=self._pos, error=self.error, can_undo=self._pos > 0,
-                        can_redo=self._pos < len(self._order))
+                        can_redo=self._pos < len(self._order),
+                        before=self._gesture_before if run is not None and self.active.doc.amending() else None)
 
     def next_obstacle(self) -> int:
         return next(self._obstacles)
@@ -187,8 +189,10 @@ class TakeDocument:
         elif event.kind in ("commit", "restore", "cancel"):
             motion, shown = self._with_window(w)
             self.preview = None
-            self.motion, self.shown = TakeMotion(motion, self.prior.offsets), TakeMotion(shown, self.prior.offsets)
             index = w.doc.history.index
+            if event.kind == "commit" and index > w.index_seen and w.doc.gesture is not None:
+                self._gesture_before = self.shown  # a gesture's first commit: what its later runs change
+            self.motion, self.shown = TakeMotion(motion, self.prior.offsets), TakeMotion(shown, self.prior.offsets)
             if event.kind == "commit" and index > w.index_seen:
                 del self._order[self._pos:]
                 self._order.append((w, event.message))
@@ -275,7 +279,10 @@ class TakeDocument:
 
     def upsert(self, epoch: int, key: str, label: str, source, run: bool, edit: EditConfig) -> None:
         """Add or change constraint `key` (in take frames and world coordinates) in the window it reaches."""
-        if self.active is not None and not (self.active.doc.active is not None and self.active.doc.active.key == key):
+        a = self.active
+        # an update of the active window's running drag, or of the gesture open there (grabbed, or committed once
+        # and moved again), stays in it: one gesture, one entry
+        if a is not None and not ((a.doc.active is not None and a.doc.active.key == key) or a.doc.gesture == key):
             self._switch(None)
         c = source(self.shown, self.constraints()) if callable(source) else source
         c.terms(self.native_frames)  # validates before anything changes

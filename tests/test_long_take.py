@@ -148,6 +148,24 @@ def test_a_release_commits_a_takes_drag_at_once_with_the_wrist_at_the_target(tin
         assert s.snapshot().labels[-1].startswith("drag right_wrist")
 
 
+def test_a_takes_gesture_run_after_its_first_commit_carries_the_take_before_the_gesture(tiny_prior, bandai_take):
+    edit = EditConfig(max_steps=3, tol_cm=0.0, fit_steps=3, settle_s=0.0)  # each drag runs 3 steps and commits
+    with Session.open(bandai_take, tiny_prior, settings=Settings(ddim_steps=2, edit=edit), autosave=False) as s:
+        frame = s.motion.frames // 2
+        original = s.snapshot().motion.joints.copy()
+        busy = []
+        s.add_listener(lambda e: busy.append(e.snapshot) if e.snapshot.busy else None)
+        s.grab("right_wrist", frame)
+        s.drag("right_wrist", frame, tuple(original[frame, WRIST] + [0.05, 0.1, 0.0]))
+        s.wait(timeout=120)
+        assert busy and all(b.before is None for b in busy)
+        busy.clear()
+        s.drag("right_wrist", frame, tuple(original[frame, WRIST] + [0.05, 0.15, 0.0]))  # the same gesture
+        s.wait(timeout=120)
+        assert busy and all(b.before is not None and np.array_equal(b.before.joints, original) for b in busy)
+        assert s.snapshot().labels[-1].startswith("drag right_wrist") and len(s.snapshot().labels) == 2
+
+
 def test_a_window_update_gives_the_whole_take_values_bit_for_bit(take_session):
     s, doc = take_session, take_session._doc
     middle = sum(doc.grid[2]) // 2  # window 2, then 1 (in its core, not 2's: they overlap), then 2 again

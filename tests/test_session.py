@@ -264,6 +264,30 @@ def test_a_grabbed_drag_gesture_is_one_undo_step_however_often_it_commits(sessio
     assert session.snapshot().index == 0
 
 
+def test_a_gestures_run_after_its_first_commit_carries_the_motion_before_the_gesture(session):
+    """The ghost of a drag that settled, committed and then moved again is the motion before the gesture, not
+    the gesture's own first commit (the app takes it from `Snapshot.before`)."""
+    original = session.snapshot().motion.joints.copy()
+    busy = []
+    session.add_listener(lambda e: busy.append(e.snapshot) if e.snapshot.busy else None)
+    session.grab("right_wrist", 8)
+    session.drag("right_wrist", 8, (0.1, 1.2, 0.2))
+    session.wait()  # the first run commits: the gesture's entry
+    first = [s.before for s in busy]
+    committed = session.snapshot().motion.joints.copy()
+    assert not np.allclose(committed, original)
+    busy.clear()
+    session.drag("right_wrist", 8, (0.2, 1.2, 0.2))  # the same gesture again: its run amends that entry
+    session.wait()
+    assert first and all(b is None for b in first)  # before the first commit: the UI's own motion is the one
+    assert busy and all(s.before is not None and np.array_equal(s.before.joints, original) for s in busy)
+    assert session.snapshot().before is None and len(session.history.entries) == 2  # idle; one entry
+    busy.clear()
+    session.drag("left_wrist", 4, (0.0, 1.0, 0.3))  # another handle: the gesture is over
+    session.wait()
+    assert busy and all(s.before is None for s in busy)
+
+
 def test_set_weight_reoptimises_an_enabled_constraint_and_is_one_undo_step(session):
     cid = session.drag("right_wrist", 8, (0.3, 1.2, 0.2))
     session.wait()
