@@ -329,6 +329,32 @@ def test_a_fine_tunes_ema_starts_at_the_init_and_moves_by_one_minus_decay(cache,
         assert torch.allclose(resumed.model.state_dict()[k], 0.9 * v + 0.1 * state["model"][k], atol=1e-6), k
 
 
+def test_contact_still_is_the_feet_speed_where_the_motion_itself_marks_contact(tiny_prior):
+    from dno.motion.representation import SLICES
+    from dno.motion.skeleton import FOOT_JOINTS
+    from dno.prior.train import TrainConfig, contact_still, losses
+
+    prior = tiny_prior
+    feats = torch.from_numpy(joints_to_features(synth.motion(30, seed=1), synth.offsets())).float()[None]
+    x = prior.normalize(feats)
+    joints = prior.to_joints(x)
+    vel = joints[:, 1:] - joints[:, :-1]
+    speed2 = vel[:, :, list(FOOT_JOINTS)].square().sum(-1)  # (1, F-1, 4)
+    flags = feats[:, :-1, SLICES["contact"]].clamp(0, 1)
+    want = float((speed2 * flags).mean() / 0.01**2)
+    assert want > 0 and float(contact_still(prior, x)) == pytest.approx(want, rel=1e-5)
+    assert contact_still(prior, x.repeat(3, 1, 1), per_sample=True).shape == (3,)
+    off = feats.clone()
+    off[..., SLICES["contact"]] = 0.0  # nothing in contact: nothing to keep still
+    assert float(contact_still(prior, prior.normalize(off))) == pytest.approx(0.0, abs=1e-6)
+    none = torch.zeros(1, dtype=torch.long)
+    without, with_term = (losses(prior.model, prior, x, none, none, TrainConfig(w_contact_still=w),
+                                 torch.Generator().manual_seed(5)) for w in (0.0, 2.0))
+    assert "contact_still" not in without and float(with_term["contact_still"]) > 0
+    assert float(with_term["total"]) == pytest.approx(float(without["total"]) + float(with_term["contact_still"]),
+                                                      rel=1e-5)
+
+
 def test_a_resumed_run_keeps_its_own_architecture(cache, tmp_path):
     takes = load_takes("train", cache)
     adaln = ModelConfig(**{**TINY.to_dict(), "num_content": 2, "num_style": 1, "conditioning": "adaln"})

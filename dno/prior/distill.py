@@ -29,12 +29,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dno.motion.representation import FEATURE_DIM, SLICES, joints_to_features
-from dno.motion.skeleton import FOOT_JOINTS
+from dno.motion.representation import FEATURE_DIM, joints_to_features
 from dno.prior.diffusion import ddim_sample, ddim_timesteps
 from dno.prior.model import Denoiser
 from dno.prior.prior import Prior, load_prior, student_chain, student_of, student_state
-from dno.prior.train import TrainConfig, joint_terms
+from dno.prior.train import TrainConfig, contact_still, joint_terms
 
 PAIR_SEED = 10**6  # chunk k's latents are drawn with seed PAIR_SEED + k: never bench.prior's seeds (1000 s + b)
 TARGETS = ("locked", "chain")
@@ -200,18 +199,6 @@ def distill_losses(prior: Prior, pred: torch.Tensor, target: torch.Tensor,
     out["contact_still"] = cfg.w_contact_still * contact_still(prior, pred, vp)
     out["total"] = sum(out.values())
     return out
-
-
-def contact_still(prior: Prior, x: torch.Tensor, vel: torch.Tensor | None = None) -> torch.Tensor:
-    """The feet's mean squared speed where x (B, F, 263) itself marks contact, in 1 cm/frame units; vel: x's
-    joint velocities (B, F-1, 22, 3) when already at hand. The contact flags are detached (clamped to
-    [0, 1]): the student cannot dodge the term by marking no contact."""
-    if vel is None:
-        joints = prior.to_joints(x)
-        vel = joints[:, 1:] - joints[:, :-1]
-    own_contact = prior.denormalize(x)[:, :-1, SLICES["contact"]].detach().clamp(0, 1)
-    foot_speed2 = vel[:, :, list(FOOT_JOINTS)].square().sum(-1)  # (B, F-1, 4)
-    return (foot_speed2 * own_contact).mean() / UNITS.vel_unit**2
 
 
 def draw_batch(pairs: dict[int, PairSet], size: int, rng: np.random.Generator) -> PairSet:

@@ -72,6 +72,9 @@ class TrainConfig:
     # factor), so a few windows unlike the rest (other studios' spins and jumps, whose root paths cost
     # 2x) cannot set the direction of a clipped gradient step. 0: every window at its own loss.
     window_cap: float = 0.0
+    # > 0: a foot the model's own prediction marks in contact does not move (`contact_still`, 1 cm/frame units,
+    # weighed as the geometric terms): the contact-consistency term the distilled student has, on the prior.
+    w_contact_still: float = 0.0
 
 
 def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torch.Tensor, style: torch.Tensor,
@@ -90,8 +93,10 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     w_geo = w * ALPHA_BAR[t].float() ** cfg.geo_signal_power
 
     out = {"feat": weighted((pred - x0).square(), w, per_sample=True)}
-    terms, _ = joint_terms(prior, pred, x0, cfg, cfg, w_geo, per_sample=True)
+    terms, vp = joint_terms(prior, pred, x0, cfg, cfg, w_geo, per_sample=True)
     out.update(terms)
+    if cfg.w_contact_still > 0:
+        out["contact_still"] = cfg.w_contact_still * contact_still(prior, pred, vp, per_sample=True) * w_geo
     if cfg.window_cap > 0:
         scale = (cfg.window_cap / sum(out.values()).detach().clamp(min=1e-12)).clamp(max=1.0)
         out = {k: v * scale for k, v in out.items()}
@@ -131,6 +136,19 @@ def joint_terms(prior: Prior, pred: torch.Tensor, target: torch.Tensor, weights,
     if weights.w_foot_y > 0:
         out["foot_y"] = weights.w_foot_y * mse(jp[..., feet, 1], jt[..., feet, 1]) / units.vel_unit**2
     return out, vp
+
+
+def contact_still(prior: Prior, x: torch.Tensor, vel: torch.Tensor | None = None,
+                  per_sample: bool = False) -> torch.Tensor:
+    """The feet's mean squared speed where x (B, F, 263) itself marks contact, in 1 cm/frame units (per
+    sample (B,) with per_sample); vel: x's joint velocities (B, F-1, 22, 3) when already at hand. The contact
+    flags are detached (clamped to [0, 1]): a model cannot dodge the term by marking no contact."""
+    if vel is None:
+        joints = prior.to_joints(x)
+        vel = joints[:, 1:] - joints[:, :-1]
+    own_contact = prior.denormalize(x)[:, :-1, SLICES["contact"]].detach().clamp(0, 1)
+    foot_speed2 = vel[:, :, list(FOOT_JOINTS)].square().sum(-1)  # (B, F-1, 4)
+    return weighted(foot_speed2 * own_contact, None, per_sample) / TrainConfig.vel_unit**2
 
 
 def snr_weights(t: torch.Tensor, gamma: float, floor: float = 0.0) -> torch.Tensor:
