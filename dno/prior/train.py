@@ -73,7 +73,7 @@ class TrainConfig:
     # 2x) cannot set the direction of a clipped gradient step. 0: every window at its own loss.
     window_cap: float = 0.0
     # > 0: a foot the model's own prediction marks in contact does not move (`contact_still`, 1 cm/frame units,
-    # weighed as the geometric terms): the contact-consistency term the distilled student has, on the prior.
+    # weighed as the geometric terms and by alpha_bar_t): the distilled student's contact-consistency term.
     w_contact_still: float = 0.0
 
 
@@ -95,8 +95,9 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     out = {"feat": weighted((pred - x0).square(), w, per_sample=True)}
     terms, vp = joint_terms(prior, pred, x0, cfg, cfg, w_geo, per_sample=True)
     out.update(terms)
-    if cfg.w_contact_still > 0:
-        out["contact_still"] = cfg.w_contact_still * contact_still(prior, pred, vp, per_sample=True) * w_geo
+    if cfg.w_contact_still > 0:  # weighed by the signal level too: near pure noise the predicted contacts are a guess
+        out["contact_still"] = (cfg.w_contact_still * contact_still(prior, pred, vp, per_sample=True) * w_geo
+                                * ALPHA_BAR[t].float())
     if cfg.window_cap > 0:
         scale = (cfg.window_cap / sum(out.values()).detach().clamp(min=1e-12)).clamp(max=1.0)
         out = {k: v * scale for k, v in out.items()}
