@@ -355,6 +355,23 @@ def test_contact_still_is_the_feet_speed_where_the_motion_itself_marks_contact(t
                                                       rel=1e-5)
 
 
+def test_a_fine_tune_takes_its_own_label_dropout_and_keeps_it_when_resumed(cache, tmp_path):
+    takes = load_takes("train", cache)
+    labelled = ModelConfig(**{**TINY.to_dict(), "num_content": 2, "num_style": 1})
+    cfg = TrainConfig(steps=2, batch=2, warmup=1, save_every=100)
+    start = train(tmp_path / "a", cfg, labelled, takes, progress=False)
+    assert start.model.cfg.cond_drop == ModelConfig.cond_drop
+    same = train(tmp_path / "b", cfg, labelled, takes, progress=False, init=start)
+    assert same.model.cfg.cond_drop == ModelConfig.cond_drop  # the init's, when none is asked for
+    tuned = train(tmp_path / "c", TrainConfig(**{**cfg.__dict__, "stop_at": 1}), labelled, takes, progress=False,
+                  init=start, cond_drop=0.5)
+    assert tuned.model.cfg.cond_drop == 0.5
+    for k, v in start.model.state_dict().items():  # the weights are the init's (EMA from them)
+        assert v.shape == tuned.model.state_dict()[k].shape
+    resumed = train(tmp_path / "c", cfg, labelled, takes, progress=False)
+    assert resumed.model.cfg.cond_drop == 0.5
+
+
 def test_a_resumed_run_keeps_its_own_architecture(cache, tmp_path):
     takes = load_takes("train", cache)
     adaln = ModelConfig(**{**TINY.to_dict(), "num_content": 2, "num_style": 1, "conditioning": "adaln"})

@@ -197,13 +197,14 @@ def _save(path: Path, model, ema, opt, step: int, cfg: TrainConfig, prior: Prior
 
 
 def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress: bool = True,
-          init: Prior | None = None, feat_bias: float = 1.0) -> Prior:
+          init: Prior | None = None, feat_bias: float = 1.0, cond_drop: float | None = None) -> Prior:
     """Train (or resume) in `run`; returns the EMA prior. Distributed when WORLD_SIZE > 1.
 
     `init`: a fresh run starts from these weights (model and EMA) and statistics, with a new
     optimiser and step 0: a fine-tuning phase. A run that has a checkpoint resumes it instead.
     `feat_bias`: a new run's normalisation (`dno.prior.prior.feature_stats`); with `init`, the init's
     statistics and weights are rescaled to it (`dno.prior.prior.rescaled`) from the bias they had.
+    `cond_drop`: with `init`, the fine-tune's label dropout instead of the init's (a new run takes mcfg's).
     """
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
@@ -224,6 +225,8 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
         if feat_bias != 1.0:
             init = rescaled(init, bias_scale(feat_bias))
         ema.load_state_dict(init.model.state_dict())
+        if cond_drop is not None:
+            ema.cfg = replace(ema.cfg, cond_drop=cond_drop)
         mean, std = init.mean.numpy(), init.std.numpy()
     else:
         mean, std = feature_stats(takes.features, feat_bias)
@@ -294,8 +297,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--unconditional", action="store_true", help="no content/style labels")
     ap.add_argument("--conditioning", choices=CONDITIONINGS, default=ModelConfig.conditioning,
                     help="how the step and labels reach the transformer (dno.prior.model; a new run only)")
-    ap.add_argument("--cond-drop", type=float, default=ModelConfig.cond_drop,
-                    help="classifier-free dropout probability of the labels (the unconditional model's share)")
+    ap.add_argument("--cond-drop", type=float, default=None,
+                    help="classifier-free dropout probability of the labels (the unconditional model's share; "
+                         f"default {ModelConfig.cond_drop}, or with --init the init's own)")
     ap.add_argument("--contents", nargs="+", default=None,
                     help="train on the takes of these content labels only (e.g. walk: a specialist, for diagnosis)")
     for name in SIZE_FIELDS:
@@ -313,7 +317,8 @@ def main(argv: list[str] | None = None) -> None:
     base = TINY if args.tiny else ModelConfig()
     size = {k: getattr(args, k) for k in SIZE_FIELDS if getattr(args, k) is not None}
     mcfg = ModelConfig(**{**base.to_dict(), **labels, **size, "max_frames": cfg.max_frames,
-                          "cond_drop": args.cond_drop, "conditioning": args.conditioning})
+                          "cond_drop": ModelConfig.cond_drop if args.cond_drop is None else args.cond_drop,
+                          "conditioning": args.conditioning})
     # OMP_NUM_THREADS, when set, wins (two runs side by side on 2 cores: 1 thread each).
     world = int(os.environ.get("WORLD_SIZE", "1"))
     threads = int(os.environ.get("OMP_NUM_THREADS") or 0) or (os.cpu_count() or 2) // world
@@ -321,7 +326,7 @@ def main(argv: list[str] | None = None) -> None:
     init = load_prior(args.init) if args.init else None
     if init is not None and labels:
         init = labels_of(init, takes)
-    prior = train(args.run_dir, cfg, mcfg, takes, init=init, feat_bias=args.feat_bias)
+    prior = train(args.run_dir, cfg, mcfg, takes, init=init, feat_bias=args.feat_bias, cond_drop=args.cond_drop)
     if args.export and int(os.environ.get("RANK", "0")) == 0:
         prior.timestep_shift = args.timestep_shift
         prior.sample_steps = args.sample_steps
