@@ -139,6 +139,14 @@ class Host:
         self.recoverable = [r for r in self.recoverable if Path(r.path) != Path(autosave)]
         self._set(new)
 
+    def discard(self, autosave: Path) -> None:
+        """Delete the recoverable autosave at `autosave` and drop it from `recoverable`."""
+        from editing.autosave import discard
+
+        for r in [r for r in self.recoverable if Path(r.path) == Path(autosave)]:
+            discard(r)
+        self.recoverable = [r for r in self.recoverable if Path(r.path) != Path(autosave)]
+
     def wait_loaded(self, timeout: float | None = None) -> bool:
         if self._thread is not None:
             self._thread.join(timeout)

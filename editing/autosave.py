@@ -88,6 +88,23 @@ def find_recoverable(*folders: Path) -> list[Recoverable]:
     return sorted(set(out), key=lambda r: -r.saved_at)
 
 
+def discard(r: Recoverable) -> None:
+    """Delete an autosave left behind (the person chose not to recover it); an error if it is still
+    owned by a running session."""
+    meta = read_meta(r.path)
+    if meta and _alive(int(meta.get("pid", -1))):
+        raise EditError(f"{r.path} belongs to a running session; close that session instead of discarding it")
+    r.path.unlink(missing_ok=True)
+
+
+def describe(r: Recoverable) -> str:
+    """A line telling autosaves apart: the project (or untitled), when it was last saved, its entries and
+    the newest of them."""
+    when = time.strftime("%d %b %H:%M", time.localtime(r.saved_at)) if r.saved_at > 0 else "unknown time"
+    newest = f", last: {r.labels[-1]}" if r.labels else ""
+    return f"{r.project.name if r.project else 'untitled'}, saved {when}: {len(r.labels)} entries{newest}"
+
+
 class Saver:
     """A thread that runs the newest pending save; `flush()` waits until none is pending."""
 

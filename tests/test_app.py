@@ -284,6 +284,33 @@ def test_recovering_an_autosave_replaces_the_session(hs, tmp_path):
     hs.state.session.close()
 
 
+def test_the_recovery_dialog_tells_autosaves_apart_and_discards_one_then_all(hs, tmp_path):
+    from editing import find_recoverable
+    from tests.test_session_crash import orphan
+
+    drag_joint(hs, "left_wrist", (20, -20), steps=2)
+    hs.settle()
+    for name in ("a", "b"):  # two sessions' leftovers (no live process owns a saved project)
+        hs.state.session.save(tmp_path / f"{name}.dno")
+        hs.state.session.wait()
+        orphan(tmp_path / f"{name}.dno")
+    found = find_recoverable(tmp_path)
+    assert len(found) == 2
+    hs.state.host.recoverable = found
+    hs.state.panels.pop("recovery_done", None)
+    hs.settle()
+    first, second = found
+    x0, y0, x1, y1 = hs.state.rects[f"recovery discard {first.path.name}"]
+    hs.play(ev.click((x0 + x1) / 2, (y0 + y1) / 2))
+    hs.settle()
+    assert not first.path.exists() and second.path.exists() and hs.state.host.recoverable == [second]
+    x0, y0, x1, y1 = hs.state.rects["recovery discard all"]
+    hs.play(ev.click((x0 + x1) / 2, (y0 + y1) / 2))
+    hs.settle()
+    assert not second.path.exists() and hs.state.host.recoverable == [] and hs.state.panels.get("recovery_done")
+    assert hs.state.snap.labels[-1] == "drag left_wrist @ 0"  # the open session is untouched
+
+
 def test_open_a_bvh_drag_draw_a_path_undo_both_play_and_export(hs, tmp_path):
     """The issue's acceptance path, through the UI's own code paths."""
     hs.state.session.export_bvh(tmp_path / "walk.bvh")

@@ -73,3 +73,49 @@ def test_a_killed_session_is_recovered_from_its_autosave_with_every_committed_ed
     assert s.snapshot().index == 2
     s.close()  # a clean close removes both the recovered autosave and its own
     assert find_recoverable(tmp_path / "autosave") == [] and not (tmp_path / "recovered.dno.autosave").exists()
+
+
+def orphan(path: Path) -> Path:
+    """The project file at `path` made an autosave left behind by a process that has exited (its meta's pid,
+    the name `path` + ".autosave"; the project file itself removed). Returns the autosave's path."""
+    import zipfile
+
+    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    with zipfile.ZipFile(path) as zf:
+        files = {n: zf.read(n) for n in zf.namelist()}
+    doc = json.loads(files["project.json"])
+    doc.setdefault("meta", {})["pid"] = int(done.stdout)
+    files["project.json"] = json.dumps(doc).encode()
+    out = path.with_name(path.name + ".autosave")
+    with zipfile.ZipFile(out, "w") as zf:
+        for n, data in files.items():
+            zf.writestr(n, data)
+    path.unlink()
+    return out
+
+
+def test_describe_tells_autosaves_apart_and_discard_refuses_a_live_sessions(tmp_path, tiny_session):
+    import zipfile
+
+    import pytest
+
+    from editing import EditError
+    from editing.autosave import Recoverable, describe, discard
+
+    s = tiny_session()
+    s.generate(seed=1, frames=16)
+    s.save(tmp_path / "left.dno")
+    s.wait()
+    orphan(tmp_path / "left.dno")
+    (r,) = find_recoverable(tmp_path)
+    line = describe(r)
+    assert line.startswith("untitled, saved ") and line.endswith("1 entries, last: generate motion (seed 1, 16 frames)")
+    live = tmp_path / "live" / "mine.dno.autosave"  # owned by this (running) process
+    live.parent.mkdir()
+    with zipfile.ZipFile(live, "w") as zf:
+        zf.writestr("project.json", json.dumps({"meta": {"pid": os.getpid()}, "entries": []}))
+    with pytest.raises(EditError, match="running session"):
+        discard(Recoverable(live, None, os.getpid(), 0.0, ()))
+    assert live.exists()
+    discard(r)
+    assert not r.path.exists() and find_recoverable(tmp_path) == []

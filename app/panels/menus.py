@@ -63,8 +63,10 @@ def file_menu(studio, ready: bool) -> None:
     imgui.separator()
     recoverable = studio.state.host.recoverable
     if imgui.begin_menu("Recover Autosave", ready and bool(recoverable)):
+        from editing.autosave import describe  # ready: the session, so editing, is loaded
+
         for r in recoverable:
-            if imgui.menu_item_simple(f"{r.project or 'untitled'} ({len(r.labels)} entries)"):
+            if imgui.menu_item_simple(describe(r)):
                 state.act("recover", state.host.recover, r.path)
         imgui.end_menu()
     imgui.separator()
@@ -136,6 +138,8 @@ def recovery(studio) -> None:
     host = state.host
     if not host.recoverable or state.session is None or state.panels.get("recovery_done"):
         return
+    from editing.autosave import describe  # the session exists: editing is loaded
+
     title = "Recover unsaved work?"
     if not state.panels.get("recovery_open"):
         imgui.open_popup(title)
@@ -144,13 +148,29 @@ def recovery(studio) -> None:
         return
     imgui.text("These editing sessions did not close cleanly:")
     for r in list(host.recoverable):
-        imgui.bullet_text(f"{r.project or 'untitled'}: {len(r.labels)} history entries")
+        imgui.bullet_text(describe(r))
         imgui.same_line()
         if imgui.small_button(f"Recover##{r.path}"):
             state.act("recover", host.recover, r.path)
             state.panels["recovery_done"] = True
             imgui.close_current_popup()
+        imgui.same_line()
+        clicked = imgui.small_button(f"Discard##{r.path}")
+        record(state, f"recovery discard {r.path.name}")
+        if clicked:
+            state.act("discard autosave", host.discard, r.path)
+    if not host.recoverable:  # every one discarded
+        state.panels["recovery_done"] = True
+        imgui.close_current_popup()
     if imgui.button("Not now"):
+        state.panels["recovery_done"] = True
+        imgui.close_current_popup()
+    imgui.same_line()
+    clicked = imgui.button("Discard all")
+    record(state, "recovery discard all")
+    if clicked:
+        for r in list(host.recoverable):
+            state.act("discard autosave", host.discard, r.path)
         state.panels["recovery_done"] = True
         imgui.close_current_popup()
     imgui.end_popup()
