@@ -74,13 +74,16 @@ def read_meta(path: Path) -> dict:
 
 
 def find_recoverable(*folders: Path) -> list[Recoverable]:
-    """Autosaves in `folders` (default: autosave_dir()) whose session process is gone, newest first."""
+    """Autosaves in `folders` (default: autosave_dir()) whose session process is gone, newest first (an untitled
+    one with no history entry holds nothing to recover and is left out)."""
     out = []
     for folder in folders or (autosave_dir(),):
         for path in sorted(Path(folder).glob(f"*{SUFFIX}")) + sorted(Path(folder).glob(f".*{SUFFIX}")):
             meta = read_meta(path)
             pid = int(meta.get("pid", -1))
             if not meta or _alive(pid):  # a running session (this process included) still owns it
+                continue
+            if not meta.get("labels") and not meta.get("project"):  # untitled and no edit committed: nothing to recover
                 continue
             project = meta.get("project")
             out.append(Recoverable(path, Path(project) if project else None, pid, float(meta.get("saved_at", 0.0)),
@@ -102,7 +105,8 @@ def describe(r: Recoverable) -> str:
     the newest of them."""
     when = time.strftime("%d %b %H:%M", time.localtime(r.saved_at)) if r.saved_at > 0 else "unknown time"
     newest = f", last: {r.labels[-1]}" if r.labels else ""
-    return f"{r.project.name if r.project else 'untitled'}, saved {when}: {len(r.labels)} entries{newest}"
+    count = f"{len(r.labels)} {'entry' if len(r.labels) == 1 else 'entries'}"
+    return f"{r.project.name if r.project else 'untitled'}, saved {when}: {count}{newest}"
 
 
 class Saver:

@@ -109,7 +109,7 @@ def test_describe_tells_autosaves_apart_and_discard_refuses_a_live_sessions(tmp_
     orphan(tmp_path / "left.dno")
     (r,) = find_recoverable(tmp_path)
     line = describe(r)
-    assert line.startswith("untitled, saved ") and line.endswith("1 entries, last: generate motion (seed 1, 16 frames)")
+    assert line.startswith("untitled, saved ") and line.endswith("1 entry, last: generate motion (seed 1, 16 frames)")
     live = tmp_path / "live" / "mine.dno.autosave"  # owned by this (running) process
     live.parent.mkdir()
     with zipfile.ZipFile(live, "w") as zf:
@@ -117,5 +117,10 @@ def test_describe_tells_autosaves_apart_and_discard_refuses_a_live_sessions(tmp_
     with pytest.raises(EditError, match="running session"):
         discard(Recoverable(live, None, os.getpid(), 0.0, ()))
     assert live.exists()
+    empty = tmp_path / "empty" / "untitled.dno.autosave"  # a session killed before its first commit
+    empty.parent.mkdir()
+    with zipfile.ZipFile(empty, "w") as zf:
+        zf.writestr("project.json", json.dumps({"meta": {"pid": -1}, "entries": []}))
+    assert find_recoverable(empty.parent) == []  # nothing to recover: not offered
     discard(r)
     assert not r.path.exists() and find_recoverable(tmp_path) == []
