@@ -51,3 +51,41 @@ def test_an_init_takes_the_caches_new_labels_only_when_they_extend_its_own():
     assert grown.content_names == ["walk", "run", "other-studio"] and grown.model.cfg.num_content == 3
     with pytest.raises(ValueError, match="do not extend"):
         labels_of(init, _takes(["run", "walk", "other-studio"], ["normal"]))
+
+
+def test_a_studio_label_starts_at_zero_its_default_is_the_unlabelled_call_and_it_survives_a_save(tmp_path):
+    from dno.prior.model import with_studios
+    from dno.prior.prior import load_prior
+    from dno.prior.train import TrainConfig, losses
+
+    prior = _labelled_prior()
+    grown = with_studios(prior.model)
+    assert (grown.cfg.num_studio, grown.cfg.default_studio) == (2, 1) and with_studios(grown) is grown
+    x, t = torch.randn(2, 24, 263), torch.tensor([100, 900])
+    with torch.no_grad():
+        for studio in (None, torch.tensor([1, 1]), torch.tensor([2, 0])):
+            torch.testing.assert_close(grown(x, t, studio=studio), prior.model(x, t))  # zeros: as before
+        grown.studio.weight[1] += 1.0  # taught: Bandai's studio is what a call without one gets
+        torch.testing.assert_close(grown(x, t), grown(x, t, studio=torch.tensor([1, 1])))
+        assert not torch.allclose(grown(x, t), grown(x, t, studio=torch.tensor([0, 0])))
+    path = tmp_path / "p.pt"
+    replace(prior, model=grown).save(path, half=False)
+    back = load_prior(path)
+    assert back.model.cfg.num_studio == 2 and back.model.cfg.default_studio == 1
+    with torch.no_grad():
+        torch.testing.assert_close(back.model(x, t), grown(x, t))
+    # training passes each window's studio, dropped on its own at studio_drop
+    seen = []
+    real = grown.forward
+    grown.forward = lambda *a: (seen.append(a[4] if len(a) > 4 else None), real(*a))[1]
+    none = torch.zeros(2, dtype=torch.long)
+    for drop, want in ((0.0, [1, 2]), (1.0, [0, 0])):
+        grown.cfg = replace(grown.cfg, studio_drop=drop)
+        losses(grown, prior, x, none, none, TrainConfig(), torch.Generator().manual_seed(0), torch.tensor([1, 2]))
+        assert seen[-1].tolist() == want
+
+
+def test_takes_know_their_studio_from_their_names():
+    takes = replace(_takes(["walk"], ["normal"]), names=["dataset-1_walk_happy_001.bvh.gz"])
+    other = replace(takes, names=["002_01.bvh.gz"])
+    assert takes.studio.tolist() == [1] and other.studio.tolist() == [2]

@@ -203,6 +203,11 @@ class Takes:
     def lengths(self) -> np.ndarray:
         return np.array([len(f) for f in self.features])
 
+    @property
+    def studio(self) -> np.ndarray:
+        """The studio label of each take (N,): 1 for Bandai's own takes (named dataset-*), 2 for any other's."""
+        return np.array([1 if n.startswith("dataset-") else 2 for n in self.names], dtype=np.int64)
+
     def only(self, contents: list[str]) -> Takes:
         """The takes whose content label is one of `contents` (e.g. a walking-only specialist's data)."""
         unknown = sorted(set(contents) - set(self.content_names))
@@ -317,9 +322,13 @@ class WindowSampler:
 
     def batch(self, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(features (size, L, 263), content (size,), style (size,))."""
-        length = int(self.rng.integers(self.min_frames, self.max_frames + 1))
-        feats, idx = draw_windows(self.takes.features, self.lengths, size, length, self.rng)
+        feats, idx = self.draw(size)
         return feats, self.takes.content[idx], self.takes.style[idx]
+
+    def draw(self, size: int) -> tuple[np.ndarray, np.ndarray]:
+        """(features (size, L, 263), the takes they come from (size,))."""
+        length = int(self.rng.integers(self.min_frames, self.max_frames + 1))
+        return draw_windows(self.takes.features, self.lengths, size, length, self.rng)
 
 
 def draw_windows(features: list[np.ndarray], lengths: np.ndarray, size: int, length: int,

@@ -39,6 +39,11 @@ class ModelConfig:
     num_content: int = 0  # label vocabulary sizes, 0 = unconditional model
     num_style: int = 0
     cond_drop: float = 0.1  # classifier-free dropout probability of the labels during training
+    # > 0: a studio label of its own (1 Bandai, 2 any other studio's takes; `Takes.studio`), dropped on its own
+    # with studio_drop, and `default_studio` when a call gives none: the unconditional motion of one studio
+    num_studio: int = 0
+    studio_drop: float = 0.1
+    default_studio: int = 0
     # How the network's output F becomes the x0 estimate. "x0" (the shipped prior): F is x0. "v":
     # x0 = sqrt(ab_t) x_t - sqrt(1 - ab_t) F (F is -v, Salimans & Ho 2022); its samples kept their
     # noise at this width (assets/MODEL_CARD.md).
@@ -98,6 +103,7 @@ class Denoiser(nn.Module):
         self.time_mlp = nn.Sequential(nn.Linear(d, d), nn.SiLU(), nn.Linear(d, d))
         self.content = nn.Embedding(cfg.num_content + 1, d) if cfg.num_content else None
         self.style = nn.Embedding(cfg.num_style + 1, d) if cfg.num_style else None
+        self.studio = nn.Embedding(cfg.num_studio + 1, d) if cfg.num_studio else None
         if cfg.conditioning == "token":
             layer = nn.TransformerEncoderLayer(d, cfg.heads, cfg.ff, cfg.dropout, activation="gelu",
                                                batch_first=True, norm_first=True)
@@ -114,11 +120,12 @@ class Denoiser(nn.Module):
         self.register_buffer("alpha_bar", ALPHA_BAR.float(), persistent=False)
 
     def forward(self, x: torch.Tensor, t: torch.Tensor, content: torch.Tensor | None = None,
-                style: torch.Tensor | None = None) -> torch.Tensor:
+                style: torch.Tensor | None = None, studio: torch.Tensor | None = None) -> torch.Tensor:
         """x (B, F, 263) noisy normalised features, t (B,) diffusion steps → x0 estimate (B, F, 263).
 
         content / style (B,) long label indices; omitted (or 0) means unconditional, the token
-        that classifier-free dropout trained.
+        that classifier-free dropout trained. studio (B,): a model with studios takes its
+        `default_studio` when omitted (0: any studio).
         """
         b, f, _ = x.shape
         if f > self.cfg.max_frames:
@@ -129,6 +136,8 @@ class Denoiser(nn.Module):
             cond = cond + self.content(none if content is None else content)
         if self.style is not None:
             cond = cond + self.style(none if style is None else style)
+        if self.studio is not None:
+            cond = cond + self.studio(none + self.cfg.default_studio if studio is None else studio)
         h = self.in_conv(x.transpose(1, 2)).transpose(1, 2)  # (B, F, d)
         if self.cfg.conditioning == "token":
             h = torch.cat([cond[:, None], h], dim=1) + self.pos[: f + 1]
@@ -165,5 +174,18 @@ def with_labels(model: Denoiser, num_content: int, num_style: int) -> Denoiser:
         new = old[:1].repeat(getattr(grown, name).num_embeddings, 1)
         new[: len(old)] = old
         state[f"{name}.weight"] = new
+    grown.load_state_dict(state)
+    return grown.train(model.training).requires_grad_(any(p.requires_grad for p in model.parameters()))
+
+
+def with_studios(model: Denoiser, num_studio: int = 2, default_studio: int = 1) -> Denoiser:
+    """A copy of the model with a studio label (`ModelConfig.num_studio`) whose embeddings start at zero, so the
+    copy denoises exactly as the model did whatever the studio; a fine-tune teaches them. Calls that give no
+    studio use `default_studio`."""
+    if model.cfg.num_studio:
+        return model
+    grown = Denoiser(ModelConfig.from_dict({**model.cfg.to_dict(), "num_studio": num_studio,
+                                            "default_studio": default_studio}))
+    state = {**model.state_dict(), "studio.weight": torch.zeros(num_studio + 1, model.cfg.width)}
     grown.load_state_dict(state)
     return grown.train(model.training).requires_grad_(any(p.requires_grad for p in model.parameters()))

@@ -24,7 +24,7 @@ from dno.motion.representation import SLICES
 from dno.motion.skeleton import FOOT_JOINTS
 from dno.prior.data import CACHE, Takes, WindowSampler, load_takes
 from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample, shifted_steps
-from dno.prior.model import CONDITIONINGS, Denoiser, ModelConfig, with_labels
+from dno.prior.model import CONDITIONINGS, Denoiser, ModelConfig, with_labels, with_studios
 from dno.prior.prior import Prior, bias_scale, feature_stats, load_prior, rescaled
 
 
@@ -78,8 +78,9 @@ class TrainConfig:
 
 
 def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torch.Tensor, style: torch.Tensor,
-           cfg: TrainConfig, gen: torch.Generator) -> dict[str, torch.Tensor]:
-    """Loss terms for one batch x0 (B, F, 263) of normalised features."""
+           cfg: TrainConfig, gen: torch.Generator, studio: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """Loss terms for one batch x0 (B, F, 263) of normalised features; studio (B,): the takes' studio labels
+    (`Takes.studio`), which a model with studios drops on their own (`ModelConfig.studio_drop`)."""
     b = x0.shape[0]
     if cfg.train_step_shift > 1:
         t = shifted_steps(torch.rand(b, generator=gen, dtype=torch.float64), cfg.train_step_shift)
@@ -88,7 +89,12 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     noise = torch.randn(x0.shape, generator=gen)
     drop = torch.rand(b, generator=gen) < model_cfg(model).cond_drop
     content, style = content.masked_fill(drop, 0), style.masked_fill(drop, 0)
-    pred = model(q_sample(x0, t, noise), t, content, style)
+    mc = model_cfg(model)
+    if mc.num_studio and studio is not None:
+        studio = studio.masked_fill(torch.rand(b, generator=gen) < mc.studio_drop, 0)
+        pred = model(q_sample(x0, t, noise), t, content, style, studio)
+    else:
+        pred = model(q_sample(x0, t, noise), t, content, style)
     w = snr_weights(t, cfg.snr_gamma, cfg.snr_floor)  # (B,)
     w_geo = w * ALPHA_BAR[t].float() ** cfg.geo_signal_power
 
@@ -242,14 +248,16 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
     ema.requires_grad_(False)
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     sampler = WindowSampler(takes, seed=cfg.seed * 1000 + rank * 7919 + step)
+    studios = takes.studio
     gen = torch.Generator().manual_seed(cfg.seed * 1000 + rank * 7919 + step + 1)
     bar = tqdm(total=cfg.steps, initial=step, disable=not progress or rank != 0, desc="train", unit="step")
     t0 = time.time()
     end = min(cfg.steps, cfg.stop_at) if cfg.stop_at > 0 else cfg.steps
     while step < end:
-        feats, content, style = sampler.batch(cfg.batch)
+        feats, idx = sampler.draw(cfg.batch)
         x0 = prior.normalize(torch.from_numpy(feats))
-        terms = losses(net, prior, x0, torch.from_numpy(content), torch.from_numpy(style), cfg, gen)
+        terms = losses(net, prior, x0, torch.from_numpy(takes.content[idx]), torch.from_numpy(takes.style[idx]), cfg,
+                       gen, torch.from_numpy(studios[idx]))
         for g in opt.param_groups:
             g["lr"] = _lr(step, cfg)
         opt.zero_grad(set_to_none=True)
@@ -300,6 +308,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--cond-drop", type=float, default=None,
                     help="classifier-free dropout probability of the labels (the unconditional model's share; "
                          f"default {ModelConfig.cond_drop}, or with --init the init's own)")
+    ap.add_argument("--studios", action="store_true",
+                    help="a studio label dropped on its own (Bandai 1, any other 2; dno.prior.model.with_studios): the "
+                         "prior's unlabelled calls are Bandai's; with --init the init model is grown by it")
     ap.add_argument("--contents", nargs="+", default=None,
                     help="train on the takes of these content labels only (e.g. walk: a specialist, for diagnosis)")
     for name in SIZE_FIELDS:
@@ -326,6 +337,10 @@ def main(argv: list[str] | None = None) -> None:
     init = load_prior(args.init) if args.init else None
     if init is not None and labels:
         init = labels_of(init, takes)
+    if args.studios:
+        if init is not None:
+            init = replace(init, model=with_studios(init.model))
+        mcfg = replace(mcfg, num_studio=2, default_studio=1)
     prior = train(args.run_dir, cfg, mcfg, takes, init=init, feat_bias=args.feat_bias, cond_drop=args.cond_drop)
     if args.export and int(os.environ.get("RANK", "0")) == 0:
         prior.timestep_shift = args.timestep_shift
