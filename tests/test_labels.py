@@ -89,3 +89,17 @@ def test_takes_know_their_studio_from_their_names():
     takes = replace(_takes(["walk"], ["normal"]), names=["dataset-1_walk_happy_001.bvh.gz"])
     other = replace(takes, names=["002_01.bvh.gz"])
     assert takes.studio.tolist() == [1] and other.studio.tolist() == [2]
+
+
+def test_the_label_embeddings_train_at_their_own_lr_scale():
+    from dno.prior.model import with_studios
+    from dno.prior.train import param_groups
+
+    model = with_studios(_labelled_prior().model)
+    (one,) = param_groups(model, 1.0)  # as runs before the option: one group (they resume)
+    assert len(one["params"]) == len(list(model.parameters()))
+    rest, embed = param_groups(model, 100.0)
+    assert embed["lr_scale"] == 100.0 and rest["lr_scale"] == 1.0
+    assert {id(p) for p in embed["params"]} == {id(model.content.weight), id(model.style.weight),
+                                                 id(model.studio.weight)}
+    assert len(rest["params"]) + 3 == len(list(model.parameters()))

@@ -75,6 +75,10 @@ class TrainConfig:
     # > 0: a foot the model's own prediction marks in contact does not move (`contact_still`, 1 cm/frame units,
     # weighed as the geometric terms and by alpha_bar_t): the distilled student's contact-consistency term.
     w_contact_still: float = 0.0
+    # The label embeddings' (content, style, studio) lr as a multiple of lr. A fine-tune's new label starts as
+    # another's row and, at a fine-tune's lr, Adam moves it ~lr a step: 1,000 steps at 3e-5 left a new label 0.01
+    # from the dropped token, whose rows are ~20 apart, so its takes trained the unconditional model.
+    embed_lr_scale: float = 1.0
 
 
 def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torch.Tensor, style: torch.Tensor,
@@ -180,6 +184,21 @@ def labels_of(init: Prior, takes: Takes) -> Prior:
                    content_names=list(takes.content_names), style_names=list(takes.style_names))
 
 
+LABEL_EMBEDDINGS = ("content.weight", "style.weight", "studio.weight")
+
+
+def param_groups(model: torch.nn.Module, embed_lr_scale: float) -> list[dict]:
+    """The optimiser's parameter groups: the label embeddings at `embed_lr_scale` times the lr, the rest at
+    the lr (each group's `lr_scale`)."""
+    named = list(model.named_parameters())
+    if embed_lr_scale == 1.0:  # one group, as runs before the option had (so they resume)
+        return [{"params": [p for _, p in named], "lr_scale": 1.0}]
+    embed = [p for n, p in named if n in LABEL_EMBEDDINGS]
+    rest = [p for n, p in named if n not in LABEL_EMBEDDINGS]
+    return [g for g in ({"params": rest, "lr_scale": 1.0}, {"params": embed, "lr_scale": embed_lr_scale})
+            if g["params"]]
+
+
 def model_cfg(model: torch.nn.Module) -> ModelConfig:
     return (model.module if hasattr(model, "module") else model).cfg
 
@@ -239,7 +258,7 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
     prior = Prior(ema, torch.from_numpy(mean), torch.from_numpy(std), takes.offsets, takes.content_names,
                   takes.style_names)
     model = copy.deepcopy(ema)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = torch.optim.AdamW(param_groups(model, cfg.embed_lr_scale), lr=cfg.lr, weight_decay=cfg.weight_decay)
     if state:
         model.load_state_dict(state["model"])
         ema.load_state_dict(state["ema"])
@@ -259,7 +278,7 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
         terms = losses(net, prior, x0, torch.from_numpy(takes.content[idx]), torch.from_numpy(takes.style[idx]), cfg,
                        gen, torch.from_numpy(studios[idx]))
         for g in opt.param_groups:
-            g["lr"] = _lr(step, cfg)
+            g["lr"] = _lr(step, cfg) * g["lr_scale"]
         opt.zero_grad(set_to_none=True)
         terms["total"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
