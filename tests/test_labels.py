@@ -103,3 +103,17 @@ def test_the_label_embeddings_train_at_their_own_lr_scale():
     assert {id(p) for p in embed["params"]} == {id(model.content.weight), id(model.style.weight),
                                                  id(model.studio.weight)}
     assert len(rest["params"]) + 3 == len(list(model.parameters()))
+
+
+def test_a_spread_studio_starts_apart_and_leaves_bandais_calls_as_they_were():
+    from dno.prior.model import with_studios
+
+    prior = _labelled_prior()
+    grown = with_studios(prior.model, spread=20.0)
+    rows = grown.studio.weight.detach()
+    assert float(rows[0].abs().max()) == 0.0 and float(rows[1].abs().max()) == 0.0
+    assert float(rows[2].norm()) == pytest.approx(20.0, rel=1e-5)
+    x, t = torch.randn(2, 24, 263), torch.tensor([100, 900])
+    with torch.no_grad():
+        torch.testing.assert_close(grown(x, t), prior.model(x, t))  # the default studio: as before
+        assert not torch.allclose(grown(x, t, studio=torch.tensor([2, 2])), prior.model(x, t))

@@ -178,14 +178,20 @@ def with_labels(model: Denoiser, num_content: int, num_style: int) -> Denoiser:
     return grown.train(model.training).requires_grad_(any(p.requires_grad for p in model.parameters()))
 
 
-def with_studios(model: Denoiser, num_studio: int = 2, default_studio: int = 1) -> Denoiser:
+def with_studios(model: Denoiser, num_studio: int = 2, default_studio: int = 1, spread: float = 0.0) -> Denoiser:
     """A copy of the model with a studio label (`ModelConfig.num_studio`) whose embeddings start at zero, so the
-    copy denoises exactly as the model did whatever the studio; a fine-tune teaches them. Calls that give no
-    studio use `default_studio`."""
+    copy denoises exactly as the model did for the dropped and the default studio; a fine-tune teaches them. Calls
+    that give no studio use `default_studio`. spread > 0: the other studios' rows start this far from zero in a
+    fixed random direction each, so their takes are apart from the first step (a fine-tune's lr hardly moves a row)."""
     if model.cfg.num_studio:
         return model
     grown = Denoiser(ModelConfig.from_dict({**model.cfg.to_dict(), "num_studio": num_studio,
                                             "default_studio": default_studio}))
-    state = {**model.state_dict(), "studio.weight": torch.zeros(num_studio + 1, model.cfg.width)}
+    rows = torch.zeros(num_studio + 1, model.cfg.width)
+    if spread > 0:
+        others = [k for k in range(1, num_studio + 1) if k != default_studio]
+        way = torch.randn(len(others), model.cfg.width, generator=torch.Generator().manual_seed(0))
+        rows[others] = spread * way / way.norm(dim=1, keepdim=True)
+    state = {**model.state_dict(), "studio.weight": rows}
     grown.load_state_dict(state)
     return grown.train(model.training).requires_grad_(any(p.requires_grad for p in model.parameters()))

@@ -330,6 +330,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--studios", action="store_true",
                     help="a studio label dropped on its own (Bandai 1, any other 2; dno.prior.model.with_studios): the "
                          "prior's unlabelled calls are Bandai's; with --init the init model is grown by it")
+    ap.add_argument("--studio-spread", type=float, default=0.0,
+                    help="with --studios and --init: the other studios' rows start this far from Bandai's (0: at it)")
     ap.add_argument("--contents", nargs="+", default=None,
                     help="train on the takes of these content labels only (e.g. walk: a specialist, for diagnosis)")
     for name in SIZE_FIELDS:
@@ -358,7 +360,7 @@ def main(argv: list[str] | None = None) -> None:
         init = labels_of(init, takes)
     if args.studios:
         if init is not None:
-            init = replace(init, model=with_studios(init.model))
+            init = replace(init, model=with_studios(init.model, spread=args.studio_spread))
         mcfg = replace(mcfg, num_studio=2, default_studio=1)
     prior = train(args.run_dir, cfg, mcfg, takes, init=init, feat_bias=args.feat_bias, cond_drop=args.cond_drop)
     if args.export and int(os.environ.get("RANK", "0")) == 0:
