@@ -83,9 +83,9 @@ def find_recoverable(*folders: Path) -> list[Recoverable]:
             pid = int(meta.get("pid", -1))
             if not meta or _alive(pid):  # a running session (this process included) still owns it
                 continue
-            if not meta.get("labels") and not meta.get("project"):  # untitled and no edit committed: nothing to recover
-                continue
             project = meta.get("project")
+            if not meta.get("labels") and not project:  # untitled and no edit committed: nothing to recover
+                continue
             out.append(Recoverable(path, Path(project) if project else None, pid, float(meta.get("saved_at", 0.0)),
                                    tuple(meta.get("labels", ()))))
     return sorted(set(out), key=lambda r: -r.saved_at)

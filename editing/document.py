@@ -113,10 +113,14 @@ class Document(WholeMotionCommands, ReleaseCommands):
                         before=self._gesture_before if self.amending() else None)
 
     def amending(self) -> bool:
-        """Whether the active run's commit will replace the current entry (`_commit`'s gesture rule): a drag
+        """Whether the active run's commit will replace the current entry (`_replaces_current`): a drag
         gesture's run after the gesture's first commit."""
-        a, current = self.active, self.history.current
-        return (a is not None and a.key is not None and a.key == self.gesture and current is not None
+        return self.active is not None and self._replaces_current(self.active.key)
+
+    def _replaces_current(self, key: str | None) -> bool:
+        """The gesture rule: a commit of the open gesture's constraint replaces the entry that gesture committed."""
+        current = self.history.current
+        return (key is not None and key == self.gesture and current is not None
                 and current.serial in self._gesture_serials)
 
     def next_obstacle(self) -> int:
@@ -191,8 +195,8 @@ class Document(WholeMotionCommands, ReleaseCommands):
         self.serial += 1
         entry = Entry(z, constraints, settings, label, seed, dict(info or {}), self.serial, alternatives,
                       max(len(alternatives) - 1, 0))
-        current, in_gesture = self.history.current, key is not None and key == self.gesture
-        if in_gesture and current is not None and current.serial in self._gesture_serials:
+        in_gesture = key is not None and key == self.gesture
+        if self._replaces_current(key):
             self.history.replace_current(entry)
         else:
             if in_gesture:

@@ -91,14 +91,13 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
     else:
         t = torch.randint(0, NUM_TRAIN_STEPS, (b,), generator=gen)
     noise = torch.randn(x0.shape, generator=gen)
-    drop = torch.rand(b, generator=gen) < model_cfg(model).cond_drop
-    content, style = content.masked_fill(drop, 0), style.masked_fill(drop, 0)
     mc = model_cfg(model)
+    drop = torch.rand(b, generator=gen) < mc.cond_drop
+    content, style = content.masked_fill(drop, 0), style.masked_fill(drop, 0)
+    labels = (content, style)
     if mc.num_studio and studio is not None:
-        studio = studio.masked_fill(torch.rand(b, generator=gen) < mc.studio_drop, 0)
-        pred = model(q_sample(x0, t, noise), t, content, style, studio)
-    else:
-        pred = model(q_sample(x0, t, noise), t, content, style)
+        labels += (studio.masked_fill(torch.rand(b, generator=gen) < mc.studio_drop, 0),)
+    pred = model(q_sample(x0, t, noise), t, *labels)
     w = snr_weights(t, cfg.snr_gamma, cfg.snr_floor)  # (B,)
     w_geo = w * ALPHA_BAR[t].float() ** cfg.geo_signal_power
 
