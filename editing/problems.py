@@ -23,6 +23,7 @@ from dno.motion.skeleton import CM_PER_M, NUM_JOINTS
 from dno.optim import tasks
 from dno.optim.criteria import ContentPreservation, Criterion, FeatureTarget, Jerk
 from dno.optim.gauss_newton import Residuals, keyframe_rows
+from dno.optim.offsets import fit_offsets
 from dno.optim.optimize import DNOConfig
 from dno.optim.rows import edit_rows
 from dno.optim.run import DecodeError, Problem, Worst, decode_motion, detail_offsets, window_mask
@@ -272,8 +273,9 @@ def _transition(observed: np.ndarray) -> tuple[int, int]:
 
 # A warp (dno.motion.warp) takes a task run's result (the Motion it decoded, which the user saw) to the
 # joints to commit (the result's own shape, the task's keys or targets exactly), their stop error (cm) and
-# the farthest it moved a joint where the result's motion shows (cm).
-Warp = Callable[[Motion], tuple[np.ndarray, float, float]]
+# the farthest it moved a joint where the result's motion shows (cm). Called with preview=True for what a
+# running task shows at every step, where a warp may be cheaper than the one it commits.
+Warp = Callable[..., tuple[np.ndarray, float, float]]
 
 
 def _rms_cm(a: np.ndarray, b: np.ndarray) -> float:
@@ -290,12 +292,28 @@ def warp_keys(start: np.ndarray, end: np.ndarray, ramp: int) -> Warp:
     stands (dno.motion.warp.planted_feet); the error is the worse key's RMS."""
     poses = np.stack([start, end]).astype(np.float32)
 
-    def apply(result: Motion) -> tuple[np.ndarray, float, float]:
+    def apply(result: Motion, preview: bool = False) -> tuple[np.ndarray, float, float]:
         keys = [0, result.frames - 1]
         offsets = warp.key_offsets(result.joints, keys, poses, min(ramp, result.frames - 1),
                                    warp.planted_feet(result.joints))
         joints = result.joints + offsets
         return joints, max(_rms_cm(joints[k], p) for k, p in zip(keys, poses, strict=True)), _largest_cm(offsets)
+
+    return apply
+
+
+def warp_refine(observed: np.ndarray) -> Warp:
+    """A refinement's warp: the result plus `tasks.refinement`'s smooth offsets back onto the observed joints
+    (F, 22, 3) (dno.optim.offsets: the take's slow motion, not its noise, and no sliding foot); the error is
+    the RMS to the observed joints, the warp's size the largest offset. A preview shows the fit's start, the
+    smoothed difference (the fit's 300 steps would cost several DNO steps at every step of the run)."""
+    observed = np.asarray(observed, np.float32)
+    fit, start = tasks.DEFAULT_OFFSETS, replace(tasks.DEFAULT_OFFSETS, steps=0)
+
+    def apply(result: Motion, preview: bool = False) -> tuple[np.ndarray, float, float]:
+        offsets = fit_offsets(result.joints[None], observed[None], start if preview else fit)[0]
+        joints = result.joints + offsets
+        return joints, _rms_cm(joints, observed), _largest_cm(offsets)
 
     return apply
 
@@ -309,7 +327,7 @@ def warp_seam(joints: np.ndarray, other: np.ndarray, window: int) -> Warp:
     outside = task.observed[0].any(axis=-1)  # (F + F',) frames the target holds
     (lo, hi), target = _transition(task.observed[0]), target[0]
 
-    def apply(result: Motion) -> tuple[np.ndarray, float, float]:
+    def apply(result: Motion, preview: bool = False) -> tuple[np.ndarray, float, float]:
         offsets = warp.seam_offsets(result.joints, target, lo, hi)
         blended = result.joints + offsets
         return blended, _rms_cm(blended[outside], target[outside]), _largest_cm(offsets[lo:hi])
@@ -345,7 +363,8 @@ def complete_problem(settings: Settings, joints: np.ndarray, keep: tuple[int, ..
 
 
 def refine_problem(settings: Settings, joints: np.ndarray, seed: int) -> Problem:
-    """Dense targets on every joint of joints (F, 22, 3): the prior cleans up what they leave open."""
+    """`tasks.refinement`'s criterion on joints (F, 22, 3): dense targets on every joint, foot terms and Jerk;
+    the prior cleans up what they leave open (its smooth offsets are the task's warp, `warp_refine`)."""
     return task_problem(settings, tasks.refinement(joints[None]).criterion, None, seed)
 
 

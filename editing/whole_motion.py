@@ -101,7 +101,7 @@ class WholeMotionCommands:
     def _warped_preview(a) -> Motion | None:
         """What a running task shows: its run's newest result warped as its commit will be (None without a warp)."""
         warp, result = a.series.warp if a.series is not None else None, a.run.preview
-        return None if warp is None or result is None else Motion(warp(result)[0], result.features)
+        return None if warp is None or result is None else Motion(warp(result, preview=True)[0], result.features)
 
     @staticmethod
     def _warped(a, info: dict) -> tuple[Settings, dict]:
@@ -187,13 +187,14 @@ class WholeMotionCommands:
                        lambda s, _: problems.complete_problem(settings, motion.joints, joints, s), (), settings, seeds)
 
     def refine(self, epoch: int, seed: int, edit: EditConfig, count: int = 1) -> None:
-        """Re-derive the current motion from a fresh latent with dense targets on every joint (the
-        paper's motion refinement, for noisy imports)."""
+        """Re-derive the current motion from a fresh latent with dense targets on every joint, foot terms and
+        Jerk (the paper's motion refinement, for noisy imports), then smooth offsets back onto it
+        (`tasks.refinement`'s configuration)."""
         seeds = self._seeds(seed, count)
         motion, settings = self._task_base()
         settings = replace(settings, edit=edit)
         self._run_task(epoch, "refine", motion.frames, lambda s, _: problems.refine_problem(settings, motion.joints, s),
-                       (), settings, seeds)
+                       (), settings, seeds, warp=problems.warp_refine(motion.joints))
 
     def import_joints(self, epoch: int, joints: np.ndarray | Callable[[], np.ndarray], label: str,
                       settings: Settings) -> None:

@@ -203,6 +203,20 @@ def test_whole_motion_tasks_run_to_the_end_before_the_next_command(session, tiny
     assert session.motion.frames == 20 and len(session.history.entries) == 6
 
 
+def test_refine_shows_the_prior_motion_with_smooth_offsets_back_onto_the_motion_it_refined(session):
+    before = session.motion.joints
+    session.refine()
+    session.wait()
+    entry = session.history.entries[-1]
+    assert entry.label == "refine" and entry.settings.detail is not None
+    plain = decode(session.prior, entry.z, entry.settings.without_detail()).joints
+    shown = session.motion.joints
+    np.testing.assert_allclose(shown, plain + entry.settings.detail.offsets, atol=1e-5)
+    err = lambda a: float(np.linalg.norm(a - before, axis=-1).mean())  # noqa: E731
+    assert err(shown) < err(plain)  # the offsets bring the slow part of the difference back
+    assert entry.info["warp_cm"] > 0 and 0 < entry.info["objective_cm"] < 100 * err(plain) * 2
+
+
 def test_import_save_open_and_export(session, tmp_path, tiny_session, tiny_prior_of):
     session.export_bvh(tmp_path / "m.bvh")
     session.export_npy(tmp_path / "m.npy")

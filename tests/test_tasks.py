@@ -8,7 +8,8 @@ import torch
 
 from dno.motion.placement import HEADING_SIGMA, canonicalize
 from dno.optim import baselines, tasks
-from dno.optim.criteria import Jerk, JointTarget
+from dno.optim.criteria import FootSkating, Grounded, Jerk, JointTarget
+from dno.optim.offsets import OffsetFit
 from dno.optim.optimize import DNOConfig
 from tests import synth
 
@@ -28,11 +29,12 @@ def clips() -> np.ndarray:
 
 
 def test_refinement_and_completion_masks(clips):
-    ref = tasks.refinement(clips, steps=5, ddim_steps=2)
+    ref = tasks.paper_refinement(clips, steps=5, ddim_steps=2)
     assert ref.observed.all() and ref.z_init.shape == (2, F, 263) and ref.cfg.steps == 5
     assert ref.cfg.lr == 0.05 and ref.cfg.warmup == 50 and ref.cfg.lambda_decorr == 1e3
     assert isinstance(ref.criterion, JointTarget)  # the paper's criterion unless a Jerk weight is asked for
-    smooth = tasks.refinement(clips, steps=5, ddim_steps=2, jerk=1e-7)
+    assert ref.offsets is None and tasks.paper_refinement(clips).cfg.steps == 500
+    smooth = tasks.paper_refinement(clips, steps=5, ddim_steps=2, jerk=1e-7)
     target, jerk = smooth.criterion.terms
     assert isinstance(target, JointTarget) and isinstance(jerk, Jerk) and jerk.weight == 1e-7
     comp = tasks.completion(clips, joint_set=8, steps=5)
@@ -120,8 +122,32 @@ def test_no_prior_and_smoothing(clips):
 
 
 def test_task_settings_are_overridable(clips):
-    task = tasks.refinement(clips, steps=7, ddim_steps=3, lr=0.2, warmup=0)
+    task = tasks.paper_refinement(clips, steps=7, ddim_steps=3, lr=0.2, warmup=0)
     assert task.cfg == DNOConfig(steps=7, ddim_steps=3, lr=0.2, warmup=0)
+
+
+def test_refinements_default_adds_foot_terms_jerk_and_offsets_and_takes_the_student_if_there_is_one(clips):
+    task = tasks.refinement(clips)
+    target, jerk, skating, grounded = task.criterion.terms
+    assert isinstance(target, JointTarget) and isinstance(jerk, Jerk) and jerk.weight == tasks.REFINE_JERK
+    assert isinstance(skating, FootSkating) and isinstance(grounded, Grounded)
+    assert skating.weight == grounded.weight == tasks.REFINE_FEET
+    assert task.cfg.steps == tasks.REFINE_STEPS and task.cfg.student is None
+    assert task.offsets == OffsetFit() and np.array_equal(task.goal, clips)
+    bare = tasks.refinement(clips, feet=0.0, jerk=0.0, offsets=None, student=False)
+    assert isinstance(bare.criterion, JointTarget) and bare.goal is None and bare.cfg.student is False
+
+
+def test_refinement_through_a_prior_without_a_student_decodes_by_its_chain_and_adds_the_offsets(prior, clips):
+    rng = np.random.default_rng(1)
+    noisy = clips + rng.normal(0, 0.05, clips.shape).astype(np.float32)
+    task = tasks.refinement(noisy, steps=4, ddim_steps=2, warmup=0)
+    res = tasks.solve(prior, task)
+    with torch.no_grad():
+        plain = prior.to_joints(prior.decode(res.z, 2)).numpy()
+    np.testing.assert_allclose(res.joints, plain + res.offsets, atol=1e-5)
+    err = lambda a: np.linalg.norm(a - clips, axis=-1).mean()  # noqa: E731
+    assert err(res.joints) < err(plain)  # the tiny prior's motion is far off; the offsets bring the input back
 
 
 def test_polish_pins_the_key_poses_down_after_dno_and_never_makes_them_worse(prior, clips):

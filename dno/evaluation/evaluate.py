@@ -21,6 +21,9 @@ A method that does not apply to a task (e.g. SDEdit without a full input motion)
 to the criterion: no sliding foot in contact, and some foot on the floor (not hovering) at every frame.
 "dnogn" (not in the paper) is DNO followed by --gn-iterations Gauss-Newton steps on the task's point
 constraints (key poses, sparse joint targets; `dno.optim.tasks.polish`), where it has any.
+"refine" (refinement only) is `tasks.refinement` with its own defaults, the configuration the editor and the
+API use: foot terms and Jerk, through the prior's student when it has one (or the chain --ddim-steps names,
+or --student's), then smooth offsets back onto the input (`dno.optim.offsets`); --steps and --jerk apply.
 With --student the DNO methods (DNO_METHODS; the edit task's latent fit too) decode and optimise
 through the prior's one-call student chain (`Prior.student_timesteps`) instead of the DDIM chain; the
 baselines keep the chain. seconds_per_clip is each method's wall time per clip.
@@ -44,12 +47,13 @@ from dno.motion.placement import ground_relative
 from dno.motion.skeleton import CM_PER_M, JOINT_NAMES, NUM_JOINTS, fk
 from dno.optim import baselines, tasks
 from dno.optim.criteria import CONTENT_MARGIN, Criterion, FootSkating, Grounded, JointTarget, RootPath
+from dno.optim.optimize import DNOResult
 from dno.prior.data import cached_windows, list_held_out, train_val_takes
 from dno.prior.student_option import add_student_options, use_student
 
 TASKS = ("refinement", "completion", "inbetween", "blend", "edit")
 DNO_METHODS = ("dno", "dnofoot", "dnogn")  # the methods that optimise a latent (through the student with --student)
-METHODS = (*DNO_METHODS, "lgd", "sdedit", "raw", "smooth", "noprior")
+METHODS = (*DNO_METHODS, "refine", "lgd", "sdedit", "raw", "smooth", "noprior")
 
 
 @dataclass(frozen=True)
@@ -119,7 +123,7 @@ def build(prior, name: str, clips: np.ndarray, args, offset: int) -> Problem:
     b, f = clips.shape[:2]
     if name == "refinement":
         noisy = clips + np.random.default_rng(seed).normal(0, args.noise, clips.shape).astype(np.float32)
-        t = tasks.refinement(noisy, **jerk, **kw)
+        t = tasks.paper_refinement(noisy, **jerk, **kw)
         return Problem(t, clips, t.observed, noisy)
     if name == "completion":
         t = tasks.completion(clips, args.joints, **kw)
@@ -165,6 +169,11 @@ def run_method(prior, method: str, p: Problem, args) -> dict[str, np.ndarray]:
     """Joints (B, F, 22, 3) per row name (SDEdit gives one row per start step)."""
     crit, name = p.task.criterion, p.task.name
     to_joints = lambda x: prior.to_joints(x).numpy()  # noqa: E731
+    if method == "refine":
+        if name != "refinement":
+            return {}
+        res = _refine(prior, p, args)  # and, as "refine_dno", its DNO result before the offsets
+        return {"refine": res.joints, "refine_dno": res.joints - res.offsets}
     if method in DNO_METHODS:
         task = p.task
         if method == "dnofoot":  # not in the paper: DNO with a foot-contact term added to the criterion
@@ -195,6 +204,22 @@ def run_method(prior, method: str, p: Problem, args) -> dict[str, np.ndarray]:
         lengths = np.linalg.norm(prior.offsets, axis=-1)
         return {"noprior": baselines.no_prior(crit, initial_guess(p, prior.offsets), lengths)}
     raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+
+
+def _refine(prior, p: Problem, args) -> DNOResult:
+    """tasks.refinement's own configuration on the problem's noisy input, with the chain, steps and Jerk weight
+    the command line gives (else the task's defaults)."""
+    kw = {"seed": p.task.cfg.seed, **({"jerk": args.jerk} if args.jerk is not None else {}),
+          **({"steps": args.steps} if args.steps is not None else {})}
+    if args.dno.get("student"):
+        kw["student"] = True
+    elif args.chain_given:
+        kw.update(student=False, ddim_steps=args.ddim_steps)
+    task = tasks.refinement(p.raw, **kw)
+    bar = tqdm(total=task.cfg.steps, desc="refine", unit="step", leave=False)
+    res = tasks.solve(prior, task, lambda info: bar.update(1))
+    bar.close()
+    return res
 
 
 def edit_figures(p: Problem, joints: np.ndarray) -> dict[str, float]:
@@ -302,6 +327,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     if bad:
         ap.error(f"unknown methods {bad}; choose from {', '.join(METHODS)}")
     args.sdedit_t = [int(t) for t in args.sdedit_t.split(",") if t]
+    args.chain_given = args.ddim_steps is not None  # prepare fills in the prior's own
     args.dno = {k: v for k, v in (("steps", args.steps), ("lr", args.lr), ("warmup", args.warmup),
                                   ("lambda_decorr", args.lambda_decorr)) if v is not None}
     return args

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -43,7 +43,8 @@ class DNOConfig:
     lambda_decorr: float = 1e3
     lambda_cont: float = 0.0  # weight of ‖z − z_start‖₂ (content-preserving edits)
     ddim_steps: int = 10
-    student: bool = False  # decode through the prior's one-call student (dno.prior.distill), not ddim_steps of DDIM
+    student: bool | None = False  # decode through the prior's student chain (dno.prior.distill), not ddim_steps of
+    # DDIM; None: the student when the prior has one, else the DDIM chain
     grad_checkpoint: bool = False  # recompute the chain in backward: less memory, ~1 more forward
     normalize_grad: bool = True
     optimizer: str = "adam"  # "adam" (the paper's) or "sgd": heavy-ball descent along the normalised gradient
@@ -138,6 +139,7 @@ class DNOResult:
     reason: str  # "steps" | "tol" | "plateau" | "cancelled" | "stopped"
     history: list[float] = field(default_factory=list)  # mean best criterion per step
     reverted: int = 0
+    offsets: np.ndarray | None = None  # (B, F, 22, 3) added to the decoded motion in joints (tasks.solve), if any
 
 
 class DNO:
@@ -155,6 +157,8 @@ class DNO:
         if z_init.dim() != 3:
             raise ValueError(f"z_init must be (B, F, D), got {tuple(z_init.shape)}")
         cfg = cfg or DNOConfig()
+        if cfg.student is None:
+            cfg = replace(cfg, student=getattr(prior, "student", None) is not None)
         self.prior, self.criterion, self.cfg, self.stop = prior, criterion, cfg, stop
         self.denoise = denoiser or (prior.student_denoiser() if cfg.student else prior.model)
         self.timesteps = prior.student_timesteps() if cfg.student else ddim_timesteps(cfg.ddim_steps)

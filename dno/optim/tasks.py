@@ -19,7 +19,19 @@ import torch
 from dno.motion.placement import GROUND, heading, rotate_y
 from dno.motion.representation import FEATURE_DIM, joints_to_features
 from dno.motion.skeleton import CM_PER_M, JOINT_NAMES, NUM_JOINTS
-from dno.optim.criteria import ContentPreservation, Criterion, Jerk, JointTarget, KeyframePose, Obstacles, RootPath
+from dno.optim.criteria import (
+    ContentPreservation,
+    Criterion,
+    FootSkating,
+    Grounded,
+    Jerk,
+    JointTarget,
+    KeyframePose,
+    Obstacles,
+    RootPath,
+)
+from dno.optim.offsets import DEFAULT as DEFAULT_OFFSETS
+from dno.optim.offsets import OffsetFit, fit_offsets
 from dno.optim.optimize import DNO, DNOConfig, DNOResult, StepInfo
 from dno.optim.rows import point_rows
 from dno.prior.diffusion import ddim_invert, ddim_timesteps
@@ -40,6 +52,11 @@ BLEND_DECORR = SPARSE_DECORR
 BLEND_JERK = INBETWEEN_JERK
 BLEND_STEPS = 2000  # the fit still improves at the paper's 1000
 INBETWEEN_STEPS = 1000
+# Refinement (`refinement`; not the paper's bare criterion, which skates): foot terms and a Jerk term on the
+# DNO criterion, through the prior's student when it has one, then smooth offsets back onto the input.
+REFINE_STEPS = 300
+REFINE_FEET = 100.0  # weight of FootSkating and of Grounded
+REFINE_JERK = 3e-7
 
 
 @dataclass(frozen=True)
@@ -53,11 +70,18 @@ class Task:
     z_start: torch.Tensor | None = None
     stop: Criterion | None = None
     observed: np.ndarray | None = None
+    offsets: OffsetFit | None = None  # after DNO, smooth offsets onto `goal` (B, F, 22, 3) (`fit_offsets`)
+    goal: np.ndarray | None = None
 
 
 def solve(prior, task: Task, callback: Callable[[StepInfo], bool | None] | None = None) -> DNOResult:
-    """Run a task's DNO to the end of its schedule (or its tolerance)."""
-    return DNO(prior, task.criterion, task.z_init, task.cfg, z_start=task.z_start, stop=task.stop).run(callback)
+    """Run a task's DNO to the end of its schedule (or its tolerance); with task.offsets, the result's joints
+    are the decoded motion plus the offsets (`DNOResult.offsets`)."""
+    res = DNO(prior, task.criterion, task.z_init, task.cfg, z_start=task.z_start, stop=task.stop).run(callback)
+    if task.offsets is None or task.goal is None:
+        return res
+    offsets = fit_offsets(res.joints, task.goal, task.offsets)
+    return replace(res, joints=res.joints + offsets, offsets=offsets)
 
 
 def polish(prior, task: Task, result: DNOResult, iterations: int = 8, denoiser=None) -> DNOResult:
@@ -156,16 +180,27 @@ def obstacle(goal: np.ndarray, centers: np.ndarray, radii: np.ndarray, frames: i
 
 # --- tasks on observed joints ---------------------------------------------------------------
 
-def refinement(noisy: np.ndarray, seed: int = 0, steps: int = 500, ddim_steps: int = 10,
-               z_init: torch.Tensor | None = None, jerk: float = 0.0, **cfg) -> Task:
-    """Denoise observed joints (B, F, 22, 3): dense targets on every joint and frame, random init;
-    jerk > 0 adds a Jerk term of that weight (not in the paper)."""
+def paper_refinement(noisy: np.ndarray, seed: int = 0, steps: int = 500, ddim_steps: int = 10,
+                     z_init: torch.Tensor | None = None, jerk: float = 0.0, **cfg) -> Task:
+    """The paper's refinement of observed joints (B, F, 22, 3): dense targets on every joint and frame,
+    random init; jerk > 0 adds a Jerk term of that weight (not in the paper)."""
     noisy = _joints(noisy, "noisy")
     observed = np.ones(noisy.shape[:3], bool)
     z0 = random_latent(len(noisy), noisy.shape[1], seed) if z_init is None else z_init
     crit = dense_target(noisy, observed)
     return Task("refinement", crit + Jerk(weight=jerk) if jerk > 0 else crit, z0,
                 DNOConfig(steps=steps, ddim_steps=ddim_steps, seed=seed, **cfg), observed=observed)
+
+
+def refinement(noisy: np.ndarray, seed: int = 0, steps: int = REFINE_STEPS, ddim_steps: int = 10,
+               z_init: torch.Tensor | None = None, jerk: float = REFINE_JERK, feet: float = REFINE_FEET,
+               offsets: OffsetFit | None = DEFAULT_OFFSETS, student: bool | None = None, **cfg) -> Task:
+    """Refine noisy joints (B, F, 22, 3): the paper's dense targets plus FootSkating and Grounded (weight
+    `feet`) and a Jerk term, through the prior's student when it has one (student None; False: the
+    `ddim_steps` chain), then `offsets` (None: none) bring the input's slow motion back onto the result."""
+    task = paper_refinement(noisy, seed, steps, ddim_steps, z_init, jerk, student=student, **cfg)
+    crit = task.criterion + (FootSkating(weight=feet) + Grounded(weight=feet)) if feet > 0 else task.criterion
+    return replace(task, criterion=crit, offsets=offsets, goal=_joints(noisy, "noisy") if offsets else None)
 
 
 def completion(joints: np.ndarray, joint_set: int = 6, seed: int = 0, steps: int = 500, ddim_steps: int = 10,
@@ -283,8 +318,8 @@ def fit_latent(prior, joints: np.ndarray, ddim_steps: int = 10, steps: int = 200
     z0 = invert(prior, joints, ddim_steps, student)
     with torch.no_grad():
         inv = prior.to_joints(prior.decode(z0, ddim_steps, student=student)).numpy()
-    task = refinement(joints, steps=steps, ddim_steps=ddim_steps, z_init=z0, lr=lr, warmup=warmup,
-                      tol=(tol_cm / CM_PER_M) ** 2, student=student, **cfg)
+    task = paper_refinement(joints, steps=steps, ddim_steps=ddim_steps, z_init=z0, lr=lr, warmup=warmup,
+                            tol=(tol_cm / CM_PER_M) ** 2, student=student, **cfg)
     task = replace(task, name="fit")
     res = solve(prior, task, callback)
     return LatentFit(res.z, res.joints, _mpjpe_cm(inv, joints), _mpjpe_cm(res.joints, joints), res.steps)

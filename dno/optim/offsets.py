@@ -1,0 +1,96 @@
+"""Smooth offsets that bring an observed motion's low frequencies back onto the prior's motion.
+
+DNO through a short chain lands some 5-8 cm from a take (the prior cannot make every motion), and what
+it misses is mostly slow: where the body stands, how far a hand reaches. Refinement of a noisy take
+therefore adds, on top of the prior's motion, per-joint offsets that follow the observed joints but
+change slowly (their second difference is penalised, so the input's frame-to-frame noise does not come
+back), keep the prior's bone lengths, and do not slide a foot that is on the floor. The prior gives the
+motion's detail (contacts, the shape of each frame); the offsets give it the take's place.
+Measurements: assets/MODEL_CARD.md, "Refinement: the prior's motion plus smooth offsets".
+
+Joints are (B, F, 22, 3) metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.ndimage import gaussian_filter1d
+
+from dno.motion.skeleton import FOOT_JOINTS, NUM_JOINTS, PARENTS
+
+
+@dataclass(frozen=True)
+class OffsetFit:
+    """Settings of `fit_offsets` (the loss terms are means over frames and joints, in m²)."""
+
+    sigma: float = 3.0  # frames: the start is the Gaussian-smoothed difference observed - motion
+    smooth: float = 100.0  # weight of the offsets' squared second difference (per frame²)
+    feet: float = 100.0  # weight of the squared horizontal step of a foot joint near the floor
+    bones: float = 10.0  # weight of the squared change of each bone's length from the motion's own
+    contact_height: float = 0.05  # m: a foot joint lower than this counts as on the floor (soft)
+    softness: float = 0.01  # m: width of that soft threshold
+    steps: int = 300
+    lr: float = 3e-3
+
+    def __post_init__(self):
+        if self.sigma < 0 or min(self.smooth, self.feet, self.bones) < 0 or self.steps < 0 or self.lr <= 0:
+            raise ValueError(f"OffsetFit needs sigma, smooth, feet, bones, steps >= 0 and lr > 0, got {self}")
+
+
+DEFAULT = OffsetFit()
+
+
+def _check(a: np.ndarray, name: str) -> np.ndarray:
+    a = np.asarray(a, np.float32)
+    if a.ndim != 4 or a.shape[2:] != (NUM_JOINTS, 3):
+        raise ValueError(f"{name} must be (B, F, {NUM_JOINTS}, 3) metres, got {a.shape}")
+    return a
+
+
+def _bone_lengths(j: torch.Tensor) -> torch.Tensor:
+    return (j[:, :, 1:] - j[:, :, list(PARENTS[1:])]).norm(dim=-1)  # (B, F, 21)
+
+
+def _foot_slide(j: torch.Tensor, fit: OffsetFit) -> torch.Tensor:
+    """(B,) mean squared horizontal step of the foot joints, weighted by how near the floor they are. The
+    weight is held fixed (detached): the offsets should plant a sliding foot, not lift it off the floor."""
+    p = j[:, :, list(FOOT_JOINTS)]  # (B, F, 4, 3)
+    step = (p[:, 1:] - p[:, :-1])[..., [0, 2]].square().sum(-1)
+    top = torch.maximum(p[:, 1:, :, 1], p[:, :-1, :, 1]).detach()
+    return (torch.sigmoid((fit.contact_height - top) / fit.softness) * step).flatten(1).mean(-1)
+
+
+def fit_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEFAULT) -> np.ndarray:
+    """Offsets (B, F, 22, 3) to add to motion (B, F, 22, 3) so that it follows observed (same shape) slowly.
+
+    Minimises |motion + r - observed|² + smooth |Δ²r|² + feet · slide(motion + r) + bones · |Δ bone|² by
+    Adam from r = G_sigma(observed - motion). With fit.steps = 0 the result is that start."""
+    motion, observed = _check(motion, "motion"), _check(observed, "observed")
+    if motion.shape != observed.shape:
+        raise ValueError(f"motion {motion.shape} and observed {observed.shape} must have the same shape")
+    start = gaussian_filter1d(observed - motion, fit.sigma, axis=1, mode="nearest") if fit.sigma > 0 \
+        else observed - motion
+    r = torch.tensor(start, requires_grad=True)
+    if fit.steps == 0 or motion.shape[1] < 3:
+        return start.astype(np.float32)
+    base, target = torch.tensor(motion), torch.tensor(observed)
+    lengths = _bone_lengths(base)
+    opt = torch.optim.Adam([r], lr=fit.lr)
+    with torch.enable_grad():
+        for _ in range(fit.steps):
+            j = base + r
+            acc = r[:, 2:] - 2 * r[:, 1:-1] + r[:, :-2]
+            loss = ((j - target).square().sum(-1).flatten(1).mean(-1)
+                    + fit.smooth * acc.square().sum(-1).flatten(1).mean(-1)
+                    + fit.feet * _foot_slide(j, fit)
+                    + fit.bones * (_bone_lengths(j) - lengths).square().flatten(1).mean(-1))
+            opt.zero_grad()
+            loss.sum().backward()
+            opt.step()
+    out = r.detach().numpy()
+    if not np.all(np.isfinite(out)):
+        raise ValueError("the offset fit gave a non-finite motion; check the observed joints for NaN")
+    return out.astype(np.float32)

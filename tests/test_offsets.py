@@ -1,0 +1,64 @@
+"""dno.optim.offsets: smooth offsets that bring an observed motion's slow part back onto another motion."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dno.evaluation.metrics import foot_skating_ratio
+from dno.motion.skeleton import FOOT_JOINTS, PARENTS
+from dno.optim.offsets import OffsetFit, fit_offsets
+from tests import synth
+
+F = 60
+
+
+@pytest.fixture(scope="module")
+def clean() -> np.ndarray:
+    return np.stack([synth.motion(F, s) for s in (0, 1)]).astype(np.float32)
+
+
+def _err(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a - b, axis=-1).mean())
+
+
+def _bones(j: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(j[:, :, 1:] - j[:, :, list(PARENTS[1:])], axis=-1)
+
+
+def test_a_shifted_motion_is_brought_back_and_the_noise_is_not(clean, one_torch_thread):
+    rng = np.random.default_rng(0)
+    noisy = clean + rng.normal(0, 0.05, clean.shape).astype(np.float32)
+    away = clean + np.array([0.3, 0.0, -0.2], np.float32)  # the "prior's motion": the right shape, 36 cm off
+    off = fit_offsets(away, noisy)
+    assert off.shape == clean.shape and off.dtype == np.float32
+    assert _err(away + off, clean) < 0.5 * _err(noisy, clean)  # the place comes back, most of the noise does not
+    start = fit_offsets(away, noisy, OffsetFit(steps=0))
+    assert _err(away + off, clean) < _err(away + start, clean) + 0.01  # the fit keeps about the smoothed start
+
+
+def test_the_offsets_keep_bone_lengths_and_do_not_slide_a_planted_foot(one_torch_thread):
+    still = synth.still(F)[None].astype(np.float32)
+    still[..., 1] -= still[..., list(FOOT_JOINTS), 1].min()  # both feet on the floor
+    drift = np.linspace(0, 2.0, F, dtype=np.float32)[None, :, None, None] * np.array([1.0, 0, 0], np.float32)
+    observed = still + drift  # a stand that slides 2 m over 3 s: every foot on the floor skates
+    assert foot_skating_ratio(observed) > 0.9
+    loose = still + fit_offsets(still, observed, OffsetFit(feet=0.0))
+    held = still + fit_offsets(still, observed)
+    assert foot_skating_ratio(held) < foot_skating_ratio(loose)
+    feet = list(FOOT_JOINTS)
+    slide = lambda j: np.abs(np.diff(j[0, :, feet][..., [0, 2]], axis=1)).sum()  # noqa: E731
+    assert slide(held) < 0.7 * slide(loose)
+    stretch = lambda j: np.abs(_bones(j) - _bones(still)).max()  # noqa: E731
+    free = still + fit_offsets(still, observed, OffsetFit(bones=0.0))
+    assert stretch(held) < 0.05 and stretch(held) < 0.3 * stretch(free)  # a held foot under a body moving 2 m
+    assert held[0, :, feet, 1].min() > -0.02  # held over the floor, not pushed through it
+
+
+def test_bad_input_is_refused(clean):
+    with pytest.raises(ValueError, match="same shape"):
+        fit_offsets(clean, clean[:, :10])
+    with pytest.raises(ValueError, match=r"\(B, F, 22, 3\)"):
+        fit_offsets(clean[0], clean[0])
+    with pytest.raises(ValueError, match="OffsetFit"):
+        OffsetFit(lr=0.0)
