@@ -141,7 +141,7 @@ def steps_to_converge(prior: Prior, clips: np.ndarray, ddim_steps: int) -> dict:
     out = {}
     noisy = noisy_clips(clips)
     frames = clips.shape[1]
-    for name, task in {"refinement": tasks.refinement(noisy, ddim_steps=ddim_steps),
+    for name, task in {"refinement": tasks.paper_refinement(noisy, ddim_steps=ddim_steps),
                        "completion6": tasks.completion(clips, 6, ddim_steps=ddim_steps)}.items():
         crit, _, _ = recorded(prior, task)
         out[name] = {"steps": first_within(crit, crit[-1] * 1.05), "of": len(crit), "rule": "within 5% of final"}

@@ -66,7 +66,7 @@ def student_converge(prior: Prior, clips: np.ndarray, steps: int | None = None) 
            "inbetween": {"rule": "RMS key-pose error <= 3 cm; error: MPJPE at the key poses"}}
     for name, decoding in decodings.items():
         kw = {**decoding, **length}
-        out["refinement"][name] = _converged(prior, tasks.refinement(noisy, **kw), clips, "final")
+        out["refinement"][name] = _converged(prior, tasks.paper_refinement(noisy, **kw), clips, "final")
         inbetween = tasks.inbetween(clips[:, 0], clips[:, -1], frames, **kw)
         out["inbetween"][name] = _converged(prior, inbetween, clips, "keys")
     for row in out.values():
