@@ -362,10 +362,16 @@ def complete_problem(settings: Settings, joints: np.ndarray, keep: tuple[int, ..
     return task_problem(settings, target, target, seed)
 
 
-def refine_problem(settings: Settings, joints: np.ndarray, seed: int) -> Problem:
-    """`tasks.refinement`'s criterion on joints (F, 22, 3): dense targets on every joint, foot terms and Jerk;
+def refine_problem(prior, settings: Settings, joints: np.ndarray, seed: int) -> Problem:
+    """`tasks.refinement` on joints (F, 22, 3): dense targets on every joint, foot terms and Jerk, its first
+    steps on the features of the smoothed joints (the run goes on from the lead's latent nearest the joints);
     the prior cleans up what they leave open (its smooth offsets are the task's warp, `warp_refine`)."""
-    return task_problem(settings, tasks.refinement(joints[None]).criterion, None, seed)
+    task = tasks.refinement(joints[None])
+    target = tasks.dense_target(joints[None], np.ones((1, len(joints), NUM_JOINTS), bool))
+    problem = task_problem(settings, task.criterion, target, seed)
+    lead_steps = min(task.lead_steps, settings.edit.task_steps // 3)
+    lead = FeatureTarget(tasks.features_of(prior, task.lead).numpy()) if lead_steps else None
+    return replace(problem, lead=lead, lead_steps=lead_steps, tol=0.0)
 
 
 def import_problem(prior, settings: Settings, joints: np.ndarray) -> Problem:

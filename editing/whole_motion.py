@@ -193,8 +193,9 @@ class WholeMotionCommands:
         seeds = self._seeds(seed, count)
         motion, settings = self._task_base()
         settings = replace(settings, edit=edit)
-        self._run_task(epoch, "refine", motion.frames, lambda s, _: problems.refine_problem(settings, motion.joints, s),
-                       (), settings, seeds, warp=problems.warp_refine(motion.joints))
+        problem_of = lambda s, _: problems.refine_problem(self.prior, settings, motion.joints, s)  # noqa: E731
+        self._run_task(epoch, "refine", motion.frames, problem_of, (), settings, seeds,
+                       warp=problems.warp_refine(motion.joints))
 
     def import_joints(self, epoch: int, joints: np.ndarray | Callable[[], np.ndarray], label: str,
                       settings: Settings) -> None:

@@ -138,6 +138,16 @@ def test_refinements_default_adds_foot_terms_jerk_and_offsets_and_takes_the_stud
     assert isinstance(bare.criterion, JointTarget) and bare.goal is None and bare.cfg.student is False
 
 
+def test_refinements_lead_fits_the_smoothed_inputs_features_first_then_the_joints(prior, clips):
+    task = tasks.refinement(clips, steps=6, ddim_steps=2, lead_steps=2, offsets=None)
+    assert task.lead.shape == clips.shape and task.lead_steps == 2
+    assert np.abs(task.lead - clips).max() > 0  # smoothed, not the input itself
+    calls = []
+    res = tasks.solve(prior, task, lambda info: calls.append(info.step))
+    assert len(calls) == 6 and res.steps == 4  # the lead's 2 steps, then the rest of the schedule
+    assert tasks.refinement(clips, lead_steps=0).lead is None
+
+
 def test_refinement_through_a_prior_without_a_student_decodes_by_its_chain_and_adds_the_offsets(prior, clips):
     rng = np.random.default_rng(1)
     noisy = clips + rng.normal(0, 0.05, clips.shape).astype(np.float32)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
+from scipy.ndimage import gaussian_filter1d
 
 from dno.motion.placement import GROUND, heading, rotate_y
 from dno.motion.representation import FEATURE_DIM, joints_to_features
@@ -22,6 +23,7 @@ from dno.motion.skeleton import CM_PER_M, JOINT_NAMES, NUM_JOINTS
 from dno.optim.criteria import (
     ContentPreservation,
     Criterion,
+    FeatureTarget,
     FootSkating,
     Grounded,
     Jerk,
@@ -57,6 +59,9 @@ INBETWEEN_STEPS = 1000
 REFINE_STEPS = 300
 REFINE_FEET = 100.0  # weight of FootSkating and of Grounded
 REFINE_JERK = 3e-7
+REFINE_LEAD_STEPS = 50  # the first steps fit the features of the input smoothed over REFINE_LEAD_SIGMA frames
+REFINE_LEAD_SIGMA = 2.0  # (its root path and heading): a take that travels starts metres off, as an import's does
+LEAD_WARMUP = 10  # warm-up steps of a lead and of the run after it
 
 
 @dataclass(frozen=True)
@@ -72,12 +77,24 @@ class Task:
     observed: np.ndarray | None = None
     offsets: OffsetFit | None = None  # after DNO, smooth offsets onto `goal` (B, F, 22, 3) (`fit_offsets`)
     goal: np.ndarray | None = None
+    lead: np.ndarray | None = None  # joints (B, F, 22, 3): the first lead_steps steps fit their features instead
+    lead_steps: int = 0
 
 
 def solve(prior, task: Task, callback: Callable[[StepInfo], bool | None] | None = None) -> DNOResult:
-    """Run a task's DNO to the end of its schedule (or its tolerance); with task.offsets, the result's joints
-    are the decoded motion plus the offsets (`DNOResult.offsets`)."""
-    res = DNO(prior, task.criterion, task.z_init, task.cfg, z_start=task.z_start, stop=task.stop).run(callback)
+    """Run a task's DNO to the end of its schedule (or its tolerance). With task.lead, its first lead_steps
+    steps fit the lead's features (`FeatureTarget`) and the rest of the schedule starts from the latent that
+    fitted them best; with task.offsets, the result's joints are the decoded motion plus the offsets
+    (`DNOResult.offsets`)."""
+    z0, cfg = task.z_init, task.cfg
+    if task.lead is not None and 0 < task.lead_steps < cfg.steps:
+        lead = FeatureTarget(features_of(prior, task.lead).numpy())
+        lead_cfg = replace(cfg, steps=task.lead_steps, warmup=min(LEAD_WARMUP, task.lead_steps))
+        led = DNO(prior, lead, z0, lead_cfg).run(callback)
+        if led.reason == "cancelled":
+            return led
+        z0, cfg = led.z, replace(cfg, steps=cfg.steps - task.lead_steps, warmup=min(LEAD_WARMUP, cfg.warmup))
+    res = DNO(prior, task.criterion, z0, cfg, z_start=task.z_start, stop=task.stop).run(callback)
     if task.offsets is None or task.goal is None:
         return res
     offsets = fit_offsets(res.joints, task.goal, task.offsets)
@@ -194,13 +211,18 @@ def paper_refinement(noisy: np.ndarray, seed: int = 0, steps: int = 500, ddim_st
 
 def refinement(noisy: np.ndarray, seed: int = 0, steps: int = REFINE_STEPS, ddim_steps: int = 10,
                z_init: torch.Tensor | None = None, jerk: float = REFINE_JERK, feet: float = REFINE_FEET,
-               offsets: OffsetFit | None = DEFAULT_OFFSETS, student: bool | None = None, **cfg) -> Task:
+               offsets: OffsetFit | None = DEFAULT_OFFSETS, student: bool | None = None,
+               lead_steps: int = REFINE_LEAD_STEPS, **cfg) -> Task:
     """Refine noisy joints (B, F, 22, 3): the paper's dense targets plus FootSkating and Grounded (weight
     `feet`) and a Jerk term, through the prior's student when it has one (student None; False: the
-    `ddim_steps` chain), then `offsets` (None: none) bring the input's slow motion back onto the result."""
+    `ddim_steps` chain); the first `lead_steps` steps fit the features of the smoothed input (`solve`), and
+    `offsets` (None: none) bring the input's slow motion back onto the result."""
     task = paper_refinement(noisy, seed, steps, ddim_steps, z_init, jerk, student=student, **cfg)
+    noisy = _joints(noisy, "noisy")
     crit = task.criterion + (FootSkating(weight=feet) + Grounded(weight=feet)) if feet > 0 else task.criterion
-    return replace(task, criterion=crit, offsets=offsets, goal=_joints(noisy, "noisy") if offsets else None)
+    lead = gaussian_filter1d(noisy, REFINE_LEAD_SIGMA, axis=1, mode="nearest") if lead_steps > 0 else None
+    return replace(task, criterion=crit, offsets=offsets, goal=noisy if offsets else None, lead=lead,
+                   lead_steps=lead_steps)
 
 
 def completion(joints: np.ndarray, joint_set: int = 6, seed: int = 0, steps: int = 500, ddim_steps: int = 10,
