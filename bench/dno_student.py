@@ -9,6 +9,9 @@ student chain (`Prior.student_timesteps`) against the DDIM chains it replaces, m
   4-step chain: steps to bench.dno's rules, the final error (MPJPE in cm over the clips: refinement
   against the clean clips, in-betweening at the key poses), wall seconds, and the student's error over
   the chain's (issue 19 asks ≤ 1.1).
+- refinement_default: `tasks.refinement` as the editor and the API run it (foot terms, Jerk, the lead, then the
+  smooth offsets; 300 steps) through the student and through the 4-step chain: MPJPE (cm) against the clean
+  clips, foot skating, wall seconds, and the student's error over the chain's.
 """
 
 from __future__ import annotations
@@ -61,7 +64,8 @@ def student_converge(prior: Prior, clips: np.ndarray, steps: int | None = None) 
     steps: DNO steps of every run (default: the tasks' own, 500 and 1000)."""
     noisy, frames = noisy_clips(clips), clips.shape[1]
     length = {} if steps is None else {"steps": steps}
-    decodings = {f"ddim_{CONVERGE_CHAIN}": {"ddim_steps": CONVERGE_CHAIN}, "student": {"student": True}}
+    decodings = {f"ddim_{CONVERGE_CHAIN}": {"ddim_steps": CONVERGE_CHAIN, "student": False},
+                 "student": {"student": True}}
     out = {"refinement": {"rule": "within 5% of final; error: MPJPE vs the clean clips"},
            "inbetween": {"rule": "RMS key-pose error <= 3 cm; error: MPJPE at the key poses"}}
     for name, decoding in decodings.items():
@@ -69,6 +73,11 @@ def student_converge(prior: Prior, clips: np.ndarray, steps: int | None = None) 
         out["refinement"][name] = _converged(prior, tasks.paper_refinement(noisy, **kw), clips, "final")
         inbetween = tasks.inbetween(clips[:, 0], clips[:, -1], frames, **kw)
         out["inbetween"][name] = _converged(prior, inbetween, clips, "keys")
+        start = time.perf_counter()
+        joints = tasks.solve(prior, tasks.refinement(noisy, **kw)).joints
+        out.setdefault("refinement_default", {"rule": "tasks.refinement's own; error: MPJPE vs the clean clips"})[
+            name] = {"error_cm": metrics.mpjpe_cm(joints, clips, np.ones(clips.shape[:3], bool)),
+                     "foot_skating": metrics.foot_skating_ratio(joints), "seconds": time.perf_counter() - start}
     for row in out.values():
         row["error_ratio"] = row["student"]["error_cm"] / row[f"ddim_{CONVERGE_CHAIN}"]["error_cm"]
         print(row, flush=True)

@@ -103,9 +103,12 @@ def test_bench_dno_student_section_times_and_converges_through_the_student(tiny_
         out = dno_student.student_converge(prior, clips, steps=2)
     finally:
         calls.remove()
-    # per task 2 DNO steps through the 4-step chain (4 teacher calls each) and 2 through the two-call
-    # student chain (1 student + 1 teacher call each)
-    assert calls.take() == (2 * 2, 2 * (4 * 2 + 2))
+    # per task (refinement, in-betweening, the default refinement: 2 steps, too few for its lead) 2 DNO steps
+    # through the 4-step chain (4 teacher calls each) and 2 through the two-call student chain (1 student + 1
+    # teacher call each)
+    assert calls.take() == (3 * 2, 3 * (4 * 2 + 2))
+    default = out["refinement_default"]
+    assert default["error_ratio"] == pytest.approx(default["student"]["error_cm"] / default["ddim_4"]["error_cm"])
     for task in ("refinement", "inbetween"):
         row = out[task]
         assert {"student", "ddim_4", "error_ratio", "rule"} <= set(row)
