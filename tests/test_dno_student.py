@@ -73,6 +73,9 @@ def test_evaluate_runs_its_dno_methods_through_the_student(tiny_prior, student_f
             assert joints.shape == clips.shape and student >= 2 and teacher == 0, method
         evaluate.run_method(prior, "lgd", problem, args)
         assert calls.take()[0] == 0  # the baselines keep the DDIM chain
+        rows = evaluate.run_method(prior, "refine", problem, args)  # tasks.refinement's own, through the student
+        assert set(rows) == {"refine", "refine_dno"} and calls.take() == (2, 0)
+        assert np.abs(rows["refine"] - rows["refine_dno"]).max() > 0  # the offsets
     finally:
         calls.remove()
 

@@ -208,13 +208,13 @@ def run_method(prior, method: str, p: Problem, args) -> dict[str, np.ndarray]:
 
 def _refine(prior, p: Problem, args) -> DNOResult:
     """tasks.refinement's own configuration on the problem's noisy input, with the chain, steps and Jerk weight
-    the command line gives (else the task's defaults)."""
-    kw = {"seed": p.task.cfg.seed, **({"jerk": args.jerk} if args.jerk is not None else {}),
-          **({"steps": args.steps} if args.steps is not None else {})}
+    the command line gives (else the task's defaults; without a student, the prior's own DDIM steps)."""
+    kw = {"seed": p.task.cfg.seed, "ddim_steps": args.ddim_steps,
+          **({"jerk": args.jerk} if args.jerk is not None else {}), **({"steps": args.steps} if args.steps else {})}
     if args.dno.get("student"):
         kw["student"] = True
     elif args.chain_given:
-        kw.update(student=False, ddim_steps=args.ddim_steps)
+        kw["student"] = False  # else the task's default: the prior's student if it has one
     task = tasks.refinement(p.raw, **kw)
     bar = tqdm(total=task.cfg.steps, desc="refine", unit="step", leave=False)
     res = tasks.solve(prior, task, lambda info: bar.update(1))
