@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.ndimage import gaussian_filter1d
 
 from dno.evaluation.metrics import foot_skating_ratio
 from dno.motion.skeleton import FOOT_JOINTS, PARENTS
-from dno.optim.offsets import OffsetFit, fit_offsets
+from dno.optim.offsets import OffsetFit, fit_offsets, noise_level
 from tests import synth
 
 F = 60
@@ -55,6 +56,19 @@ def test_the_offsets_keep_bone_lengths_and_do_not_slide_a_planted_foot(one_torch
     assert held[0, :, feet, 1].min() > -0.02  # held over the floor, not pushed through it
 
 
+def test_the_noise_is_measured_and_lighter_noise_gives_offsets_that_follow_the_input_closer(clean, one_torch_thread):
+    rng = np.random.default_rng(1)
+    assert noise_level(clean).max() < 0.01  # a smooth motion reads as (almost) no noise
+    for s in (0.02, 0.05):  # (this synthetic motion moves faster than captured ones: it reads as 5 mm)
+        noisy = clean + rng.normal(0, s, clean.shape).astype(np.float32)
+        np.testing.assert_allclose(noise_level(noisy), s, rtol=0.15)
+    light = clean + rng.normal(0, 0.01, clean.shape).astype(np.float32)
+    blurred = gaussian_filter1d(clean, 4.0, axis=1, mode="nearest")  # the "prior's motion": its detail missing
+    adaptive = blurred + fit_offsets(blurred, light)
+    as_if_heavy = blurred + fit_offsets(blurred, light, OffsetFit(noise=0.05))
+    assert _err(adaptive, clean) < _err(as_if_heavy, clean)
+
+
 def test_bad_input_is_refused(clean):
     with pytest.raises(ValueError, match="same shape"):
         fit_offsets(clean, clean[:, :10])
@@ -62,3 +76,5 @@ def test_bad_input_is_refused(clean):
         fit_offsets(clean[0], clean[0])
     with pytest.raises(ValueError, match="OffsetFit"):
         OffsetFit(lr=0.0)
+    with pytest.raises(ValueError, match="OffsetFit"):
+        OffsetFit(noise=-0.01)

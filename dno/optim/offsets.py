@@ -27,7 +27,8 @@ class OffsetFit:
     """Settings of `fit_offsets` (the loss terms are means over frames and joints, in m²)."""
 
     sigma: float = 3.0  # frames: the start is the Gaussian-smoothed difference observed - motion
-    smooth: float = 100.0  # weight of the offsets' squared second difference (per frame²)
+    smooth: float = 100.0  # weight of the offsets' squared second difference (per frame²) at NOISE_REF noise ...
+    noise: float | None = None  # m: ... scaled by (noise / NOISE_REF)²; None: each motion's own, `noise_level`
     feet: float = 100.0  # weight of the squared horizontal step of a foot joint near the floor
     bones: float = 10.0  # weight of the squared change of each bone's length from the motion's own
     contact_height: float = 0.05  # m: a foot joint lower than this counts as on the floor (soft)
@@ -36,11 +37,21 @@ class OffsetFit:
     lr: float = 3e-3
 
     def __post_init__(self):
-        if self.sigma < 0 or min(self.smooth, self.feet, self.bones) < 0 or self.steps < 0 or self.lr <= 0:
-            raise ValueError(f"OffsetFit needs sigma, smooth, feet, bones, steps >= 0 and lr > 0, got {self}")
+        if self.sigma < 0 or min(self.smooth, self.feet, self.bones) < 0 or self.steps < 0 or self.lr <= 0 \
+                or (self.noise is not None and self.noise < 0):
+            raise ValueError(f"OffsetFit needs sigma, smooth, feet, bones, steps, noise >= 0 and lr > 0, got {self}")
 
 
 DEFAULT = OffsetFit()
+NOISE_REF = 0.05  # m per coordinate: the noise `OffsetFit.smooth` is set for
+MIN_NOISE = 0.005  # m: the least noise a motion is taken to have (a clean take still gets slow offsets)
+
+
+def noise_level(joints: np.ndarray) -> np.ndarray:
+    """(B,) the std (m) of white noise on joints (B, F, 22, 3), from the median absolute second difference (a
+    captured motion's own is a few mm; white noise of std s gives s·√6)."""
+    d2 = joints[:, 2:] - 2 * joints[:, 1:-1] + joints[:, :-2]
+    return np.median(np.abs(d2), axis=(1, 2, 3)) / (0.6745 * np.sqrt(6.0))
 
 
 def _check(a: np.ndarray, name: str) -> np.ndarray:
@@ -66,8 +77,9 @@ def _foot_slide(j: torch.Tensor, fit: OffsetFit) -> torch.Tensor:
 def fit_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEFAULT) -> np.ndarray:
     """Offsets (B, F, 22, 3) to add to motion (B, F, 22, 3) so that it follows observed (same shape) slowly.
 
-    Minimises |motion + r - observed|² + smooth |Δ²r|² + feet · slide(motion + r) + bones · |Δ bone|² by
-    Adam from r = G_sigma(observed - motion). With fit.steps = 0 the result is that start."""
+    Minimises |motion + r - observed|² + smooth (noise / NOISE_REF)² |Δ²r|² + feet · slide(motion + r) +
+    bones · |Δ bone|² by Adam from r = G_sigma(observed - motion): the noisier the observed joints, the slower
+    the offsets. With fit.steps = 0 the result is that start."""
     motion, observed = _check(motion, "motion"), _check(observed, "observed")
     if motion.shape != observed.shape:
         raise ValueError(f"motion {motion.shape} and observed {observed.shape} must have the same shape")
@@ -77,6 +89,8 @@ def fit_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEFAU
     if fit.steps == 0 or motion.shape[1] < 3:
         return start.astype(np.float32)
     base, target = torch.tensor(motion), torch.tensor(observed)
+    noise = noise_level(observed) if fit.noise is None else np.full(len(observed), fit.noise)
+    smooth = torch.tensor(fit.smooth * (np.maximum(noise, MIN_NOISE) / NOISE_REF) ** 2, dtype=torch.float32)
     lengths = _bone_lengths(base)
     opt = torch.optim.Adam([r], lr=fit.lr)
     with torch.enable_grad():
@@ -84,7 +98,7 @@ def fit_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEFAU
             j = base + r
             acc = r[:, 2:] - 2 * r[:, 1:-1] + r[:, :-2]
             loss = ((j - target).square().sum(-1).flatten(1).mean(-1)
-                    + fit.smooth * acc.square().sum(-1).flatten(1).mean(-1)
+                    + smooth * acc.square().sum(-1).flatten(1).mean(-1)
                     + fit.feet * _foot_slide(j, fit)
                     + fit.bones * (_bone_lengths(j) - lengths).square().flatten(1).mean(-1))
             opt.zero_grad()
