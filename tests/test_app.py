@@ -271,6 +271,22 @@ def test_a_task_for_three_seeds_is_one_history_entry_whose_alternatives_the_hist
     assert len(hs.state.snap.labels) == 2
 
 
+def test_the_refine_button_commits_the_priors_motion_with_offsets_back_onto_the_motion(studio_of):
+    hs = studio_of((1100, 1000), F)  # tall enough that the Tasks panel shows its last button
+    imgui.set_current_context(hs.studio.imgui_ctx)
+    imgui.set_window_focus("Tasks")
+    hs.play([], then=2)
+    before = hs.state.snap.motion.joints
+    x0, y0, x1, y1 = hs.state.rects["tasks refine"]
+    hs.play(ev.click((x0 + x1) / 2, (y0 + y1) / 2))
+    hs.settle()
+    hs.play([], then=2)
+    snap, entry = hs.state.snap, hs.state.session.history.entries[-1]
+    assert snap.labels[-1] == "refine" and len(snap.labels) == 2
+    assert entry.settings.detail is not None and entry.info["warp_cm"] > 0  # the offsets, committed as detail
+    assert snap.motion.joints.shape == before.shape and not np.allclose(snap.motion.joints, before)
+
+
 def test_recovering_an_autosave_replaces_the_session(hs, tmp_path):
     drag_joint(hs, "left_wrist", (20, -20), steps=2)
     hs.settle()

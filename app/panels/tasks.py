@@ -114,6 +114,7 @@ def others(state: AppState, f: TaskForm) -> None:
     tip("Keep only the ticked joints of the current motion (every frame) and let the prior fill in the rest")
     if imgui.button("Refine", (-1, 0)):
         _run(state, f, "refine", lambda seed, n: s.refine(seed, n))
+    record(state, "tasks refine")
     tip("Clean up a noisy motion (e.g. a jittery import): the prior remakes it with planted feet, then smooth "
         "offsets put it back where the motion is, without its noise")
 
