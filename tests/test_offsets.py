@@ -31,8 +31,8 @@ def test_a_shifted_motion_is_brought_back_and_the_noise_is_not(clean, one_torch_
     rng = np.random.default_rng(0)
     noisy = clean + rng.normal(0, 0.05, clean.shape).astype(np.float32)
     away = clean + np.array([0.3, 0.0, -0.2], np.float32)  # the "prior's motion": the right shape, 36 cm off
-    off = fit_offsets(away, noisy)
-    assert off.shape == clean.shape and off.dtype == np.float32
+    off = fit_offsets(away, noisy, OffsetFit(discrepancy=0.0))  # (this synthetic walk glides: its planted
+    assert off.shape == clean.shape and off.dtype == np.float32  # feet part from the input more than its noise)
     assert _err(away + off, clean) < 0.5 * _err(noisy, clean)  # the place comes back, most of the noise does not
     start = fit_offsets(away, noisy, OffsetFit(steps=0))
     assert _err(away + off, clean) < _err(away + start, clean) + 0.01  # the fit keeps about the smoothed start
@@ -69,6 +69,19 @@ def test_the_noise_is_measured_and_lighter_noise_gives_offsets_that_follow_the_i
     assert _err(adaptive, clean) < _err(as_if_heavy, clean)
 
 
+def test_a_motion_farther_from_the_input_than_its_noise_gets_offsets_that_follow_the_input_closer(clean,
+                                                                                                 one_torch_thread):
+    rng = np.random.default_rng(2)
+    noisy = clean + rng.normal(0, 0.05, clean.shape).astype(np.float32)
+    wrong = clean.copy()
+    wrong[:, :, 15:] += 0.25 * np.sin(np.arange(F) / 2.0)[None, :, None, None].astype(np.float32)  # arms and head:
+    plain = wrong + fit_offsets(wrong, noisy, OffsetFit(discrepancy=0.0))  # a 2 Hz swing the input does not have
+    held = wrong + fit_offsets(wrong, noisy)
+    rms = lambda a: float(np.sqrt(np.mean((a - noisy) ** 2)))  # noqa: E731
+    assert rms(plain) > 1.1 * 0.05 and rms(held) < rms(plain)
+    assert _err(held, clean) < _err(plain, clean)
+
+
 def test_bad_input_is_refused(clean):
     with pytest.raises(ValueError, match="same shape"):
         fit_offsets(clean, clean[:, :10])
@@ -78,3 +91,5 @@ def test_bad_input_is_refused(clean):
         OffsetFit(lr=0.0)
     with pytest.raises(ValueError, match="OffsetFit"):
         OffsetFit(noise=-0.01)
+    with pytest.raises(ValueError, match="OffsetFit"):
+        OffsetFit(discrepancy=-1.0)

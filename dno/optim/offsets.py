@@ -29,6 +29,7 @@ class OffsetFit:
     sigma: float = 3.0  # frames: the start is the Gaussian-smoothed difference observed - motion
     smooth: float = 100.0  # weight of the offsets' squared second difference (per frame²) at NOISE_REF noise ...
     noise: float | None = None  # m: ... scaled by (noise / NOISE_REF)²; None: each motion's own, `noise_level`
+    discrepancy: float = 1.1  # refit slower-weighted where the result stays farther than this x the noise (0: never)
     feet: float = 100.0  # weight of the squared horizontal step of a foot joint near the floor
     bones: float = 10.0  # weight of the squared change of each bone's length from the motion's own
     contact_height: float = 0.05  # m: a foot joint lower than this counts as on the floor (soft)
@@ -38,13 +39,14 @@ class OffsetFit:
 
     def __post_init__(self):
         if self.sigma < 0 or min(self.smooth, self.feet, self.bones) < 0 or self.steps < 0 or self.lr <= 0 \
-                or (self.noise is not None and self.noise < 0):
+                or (self.noise is not None and self.noise < 0) or self.discrepancy < 0:
             raise ValueError(f"OffsetFit needs sigma, smooth, feet, bones, steps, noise >= 0 and lr > 0, got {self}")
 
 
 DEFAULT = OffsetFit()
 NOISE_REF = 0.05  # m per coordinate: the noise `OffsetFit.smooth` is set for
 MIN_NOISE = 0.005  # m: the least noise a motion is taken to have (a clean take still gets slow offsets)
+DISCREPANCY_ROUNDS = 5  # at most this many refits, each with a quarter of the smoothness weight
 
 
 def noise_level(joints: np.ndarray) -> np.ndarray:
@@ -74,23 +76,10 @@ def _foot_slide(j: torch.Tensor, fit: OffsetFit) -> torch.Tensor:
     return (torch.sigmoid((fit.contact_height - top) / fit.softness) * step).flatten(1).mean(-1)
 
 
-def fit_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEFAULT) -> np.ndarray:
-    """Offsets (B, F, 22, 3) to add to motion (B, F, 22, 3) so that it follows observed (same shape) slowly.
-
-    Minimises |motion + r - observed|² + smooth (noise / NOISE_REF)² |Δ²r|² + feet · slide(motion + r) +
-    bones · |Δ bone|² by Adam from r = G_sigma(observed - motion): the noisier the observed joints, the slower
-    the offsets. With fit.steps = 0 the result is that start."""
-    motion, observed = _check(motion, "motion"), _check(observed, "observed")
-    if motion.shape != observed.shape:
-        raise ValueError(f"motion {motion.shape} and observed {observed.shape} must have the same shape")
-    start = gaussian_filter1d(observed - motion, fit.sigma, axis=1, mode="nearest") if fit.sigma > 0 \
-        else observed - motion
+def _fit(base: torch.Tensor, target: torch.Tensor, start: np.ndarray, smooth: torch.Tensor,
+         fit: OffsetFit) -> np.ndarray:
+    """Adam on the offsets of `fit_offsets` from `start`, with a smoothness weight per motion (B,)."""
     r = torch.tensor(start, requires_grad=True)
-    if fit.steps == 0 or motion.shape[1] < 3:
-        return start.astype(np.float32)
-    base, target = torch.tensor(motion), torch.tensor(observed)
-    noise = noise_level(observed) if fit.noise is None else np.full(len(observed), fit.noise)
-    smooth = torch.tensor(fit.smooth * (np.maximum(noise, MIN_NOISE) / NOISE_REF) ** 2, dtype=torch.float32)
     lengths = _bone_lengths(base)
     opt = torch.optim.Adam([r], lr=fit.lr)
     with torch.enable_grad():
@@ -104,7 +93,41 @@ def fit_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEFAU
             opt.zero_grad()
             loss.sum().backward()
             opt.step()
-    out = r.detach().numpy()
+    return r.detach().numpy()
+
+
+def fit_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEFAULT) -> np.ndarray:
+    """Offsets (B, F, 22, 3) to add to motion (B, F, 22, 3) so that it follows observed (same shape) slowly.
+
+    Minimises |motion + r - observed|² + smooth (noise / NOISE_REF)² |Δ²r|² + feet · slide(motion + r) +
+    bones · |Δ bone|² by Adam from r = G_sigma(observed - motion): the noisier the observed joints, the slower
+    the offsets. Where the result is still farther from observed than `discrepancy` x the noise (RMS per
+    coordinate: the motion is not the observed one, e.g. one the prior cannot make), the smoothness weight is
+    quartered and the fit run again, up to DISCREPANCY_ROUNDS times and never below a clean take's weight
+    (Morozov's discrepancy principle). With
+    fit.steps = 0 the result is the start."""
+    motion, observed = _check(motion, "motion"), _check(observed, "observed")
+    if motion.shape != observed.shape:
+        raise ValueError(f"motion {motion.shape} and observed {observed.shape} must have the same shape")
+    start = gaussian_filter1d(observed - motion, fit.sigma, axis=1, mode="nearest") if fit.sigma > 0 \
+        else observed - motion
+    if fit.steps == 0 or motion.shape[1] < 3:
+        return start.astype(np.float32)
+    base, target = torch.tensor(motion), torch.tensor(observed)
+    noise = np.maximum(noise_level(observed) if fit.noise is None else np.full(len(observed), fit.noise), MIN_NOISE)
+    scale = np.ones(len(observed))  # of each motion's smoothness weight
+    out = np.empty_like(start)
+    todo = np.arange(len(observed))
+    for _ in range(DISCREPANCY_ROUNDS + 1):
+        weight = np.maximum(scale[todo] * noise[todo] ** 2, MIN_NOISE**2)  # never below a clean take's weight
+        smooth = torch.tensor(fit.smooth * weight / NOISE_REF**2, dtype=torch.float32)
+        out[todo] = _fit(base[todo], target[todo], start[todo], smooth, fit)
+        rms = np.sqrt(np.mean((motion[todo] + out[todo] - observed[todo]) ** 2, axis=(1, 2, 3)))
+        far = (rms > fit.discrepancy * noise[todo]) & (scale[todo] * noise[todo] ** 2 > MIN_NOISE**2)
+        todo = todo[far] if fit.discrepancy > 0 else todo[:0]
+        if not len(todo):
+            break
+        scale[todo] /= 4.0
     if not np.all(np.isfinite(out)):
         raise ValueError("the offset fit gave a non-finite motion; check the observed joints for NaN")
     return out.astype(np.float32)
