@@ -5,7 +5,8 @@ it misses is mostly slow: where the body stands, how far a hand reaches. Refinem
 therefore adds, on top of the prior's motion, per-joint offsets that follow the observed joints but
 change slowly (their second difference is penalised, so the input's frame-to-frame noise does not come
 back), keep the prior's bone lengths, and do not slide a foot that is on the floor. The prior gives the
-motion's detail (contacts, the shape of each frame); the offsets give it the take's place.
+motion's detail (contacts, the shape of each frame); the offsets give it the take's place. They are as slow as
+the take is noisy, and follow it closer where the prior's motion stays farther from it than its noise.
 Measurements: assets/MODEL_CARD.md, "Refinement: the prior's motion plus smooth offsets".
 
 Joints are (B, F, 22, 3) metres.
@@ -40,7 +41,8 @@ class OffsetFit:
     def __post_init__(self):
         if self.sigma < 0 or min(self.smooth, self.feet, self.bones) < 0 or self.steps < 0 or self.lr <= 0 \
                 or (self.noise is not None and self.noise < 0) or self.discrepancy < 0:
-            raise ValueError(f"OffsetFit needs sigma, smooth, feet, bones, steps, noise >= 0 and lr > 0, got {self}")
+            raise ValueError("OffsetFit needs sigma, smooth, feet, bones, steps, noise, discrepancy >= 0 and lr > 0, "
+                             f"got {self}")
 
 
 DEFAULT = OffsetFit()
