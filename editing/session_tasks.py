@@ -49,7 +49,8 @@ class TaskCommands:
         self._submit("task", "complete", lambda e: self._doc.complete(e, idx, seed, edit, count))
 
     def refine(self, seed: int = 0, count: int = 1) -> None:
-        """Clean up a noisy motion (e.g. a jittery import) through the prior."""
+        """Clean up a noisy motion (e.g. a jittery import): the prior remakes it with planted feet
+        (`tasks.refinement`'s configuration), then smooth offsets put it back where the motion is."""
         edit = self._settings.edit
         self._submit("task", "refine", lambda e: self._doc.refine(e, seed, edit, count))
 
