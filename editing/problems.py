@@ -21,7 +21,7 @@ import numpy as np
 from dno.motion import warp
 from dno.motion.skeleton import CM_PER_M, NUM_JOINTS
 from dno.optim import tasks
-from dno.optim.criteria import ContentPreservation, Criterion, FeatureTarget, Jerk
+from dno.optim.criteria import ContentPreservation, Criterion, Jerk
 from dno.optim.gauss_newton import Residuals, keyframe_rows
 from dno.optim.offsets import fit_offsets
 from dno.optim.optimize import DNOConfig
@@ -367,10 +367,9 @@ def refine_problem(prior, settings: Settings, joints: np.ndarray, seed: int) -> 
     steps on the features of the smoothed joints (the run goes on from the lead's latent nearest the joints);
     the prior cleans up what they leave open (its smooth offsets are the task's warp, `warp_refine`)."""
     task = tasks.refinement(joints[None])
-    target = tasks.dense_target(joints[None], np.ones((1, len(joints), NUM_JOINTS), bool))
-    problem = task_problem(settings, task.criterion, target, seed)
+    problem = task_problem(settings, task.criterion, task.stop, seed)
     lead_steps = min(task.lead_steps, settings.edit.task_steps // 3)
-    lead = FeatureTarget(tasks.features_of(prior, task.lead).numpy()) if lead_steps else None
+    lead = tasks.feature_lead(prior, task.lead) if lead_steps else None
     return replace(problem, lead=lead, lead_steps=lead_steps, tol=0.0)
 
 
@@ -381,7 +380,7 @@ def import_problem(prior, settings: Settings, joints: np.ndarray) -> Problem:
     cfg = settings.edit
     target = tasks.dense_target(joints[None], np.ones((1, len(joints), NUM_JOINTS), bool))
     lead_steps = min(cfg.fit_lead_steps, cfg.fit_steps // 3)
-    lead = FeatureTarget(tasks.features_of(prior, joints[None]).numpy()) if lead_steps else None
+    lead = tasks.feature_lead(prior, joints[None]) if lead_steps else None
     dno_cfg = DNOConfig(steps=cfg.fit_steps, lr=0.05, warmup=min(10, cfg.fit_steps), ddim_steps=settings.ddim_steps)
     return Problem(target, target, (cfg.fit_tol_cm / 100.0) ** 2, cfg.fit_steps, dno_cfg, lead=lead,
                    lead_steps=lead_steps)

@@ -134,6 +134,7 @@ def test_refinements_default_adds_foot_terms_jerk_and_offsets_and_takes_the_stud
     assert skating.weight == grounded.weight == tasks.REFINE_FEET
     assert task.cfg.steps == tasks.REFINE_STEPS and task.cfg.student is None
     assert task.offsets == OffsetFit() and np.array_equal(task.goal, clips)
+    assert task.stop is target  # the dense targets: what the editor's lead and its objective measure
     bare = tasks.refinement(clips, feet=0.0, jerk=0.0, offsets=None, student=False)
     assert isinstance(bare.criterion, JointTarget) and bare.goal is None and bare.cfg.student is False
 

@@ -106,8 +106,7 @@ def fit_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEFAU
     the offsets. Where the result is still farther from observed than `discrepancy` x the noise (RMS per
     coordinate: the motion is not the observed one, e.g. one the prior cannot make), the smoothness weight is
     quartered and the fit run again, up to DISCREPANCY_ROUNDS times and never below a clean take's weight
-    (Morozov's discrepancy principle). With
-    fit.steps = 0 the result is the start."""
+    (Morozov's discrepancy principle). With fit.steps = 0 the result is the start."""
     motion, observed = _check(motion, "motion"), _check(observed, "observed")
     if motion.shape != observed.shape:
         raise ValueError(f"motion {motion.shape} and observed {observed.shape} must have the same shape")
@@ -117,19 +116,18 @@ def fit_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEFAU
         return start.astype(np.float32)
     base, target = torch.tensor(motion), torch.tensor(observed)
     noise = np.maximum(noise_level(observed) if fit.noise is None else np.full(len(observed), fit.noise), MIN_NOISE)
-    scale = np.ones(len(observed))  # of each motion's smoothness weight
+    var = noise**2  # each motion's smoothness weight, in fit.smooth / NOISE_REF² (quartered by each refit)
     out = np.empty_like(start)
     todo = np.arange(len(observed))
     for _ in range(DISCREPANCY_ROUNDS + 1):
-        weight = np.maximum(scale[todo] * noise[todo] ** 2, MIN_NOISE**2)  # never below a clean take's weight
-        smooth = torch.tensor(fit.smooth * weight / NOISE_REF**2, dtype=torch.float32)
-        out[todo] = _fit(base[todo], target[todo], start[todo], smooth, fit)
+        smooth = fit.smooth * np.maximum(var[todo], MIN_NOISE**2) / NOISE_REF**2  # never below a clean take's
+        out[todo] = _fit(base[todo], target[todo], start[todo], torch.tensor(smooth, dtype=torch.float32), fit)
         rms = np.sqrt(np.mean((motion[todo] + out[todo] - observed[todo]) ** 2, axis=(1, 2, 3)))
-        far = (rms > fit.discrepancy * noise[todo]) & (scale[todo] * noise[todo] ** 2 > MIN_NOISE**2)
+        far = (rms > fit.discrepancy * noise[todo]) & (var[todo] > MIN_NOISE**2)
         todo = todo[far] if fit.discrepancy > 0 else todo[:0]
         if not len(todo):
             break
-        scale[todo] /= 4.0
+        var[todo] /= 4.0
     if not np.all(np.isfinite(out)):
         raise ValueError("the offset fit gave a non-finite motion; check the observed joints for NaN")
     return out.astype(np.float32)

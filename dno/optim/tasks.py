@@ -88,7 +88,7 @@ def solve(prior, task: Task, callback: Callable[[StepInfo], bool | None] | None 
     (`DNOResult.offsets`)."""
     z0, cfg = task.z_init, task.cfg
     if task.lead is not None and 0 < task.lead_steps < cfg.steps:
-        lead = FeatureTarget(features_of(prior, task.lead).numpy())
+        lead = feature_lead(prior, task.lead)
         lead_cfg = replace(cfg, steps=task.lead_steps, warmup=min(LEAD_WARMUP, task.lead_steps))
         led = DNO(prior, lead, z0, lead_cfg).run(callback)
         if led.reason == "cancelled":
@@ -216,12 +216,13 @@ def refinement(noisy: np.ndarray, seed: int = 0, steps: int = REFINE_STEPS, ddim
     """Refine noisy joints (B, F, 22, 3): the paper's dense targets plus FootSkating and Grounded (weight
     `feet`) and a Jerk term, through the prior's student when it has one (student None; False: the
     `ddim_steps` chain); the first `lead_steps` steps fit the features of the smoothed input (`solve`), and
-    `offsets` (None: none) bring the input's slow motion back onto the result."""
-    task = paper_refinement(noisy, seed, steps, ddim_steps, z_init, jerk, student=student, **cfg)
-    noisy = _joints(noisy, "noisy")
-    crit = task.criterion + (FootSkating(weight=feet) + Grounded(weight=feet)) if feet > 0 else task.criterion
+    `offsets` (None: none) bring the input's slow motion back onto the result. The stop is the dense targets."""
+    task = paper_refinement(noisy, seed, steps, ddim_steps, z_init, student=student, **cfg)  # the dense targets
+    noisy, targets = _joints(noisy, "noisy"), task.criterion
+    crit = targets + Jerk(weight=jerk) if jerk > 0 else targets
+    crit = crit + (FootSkating(weight=feet) + Grounded(weight=feet)) if feet > 0 else crit
     lead = gaussian_filter1d(noisy, REFINE_LEAD_SIGMA, axis=1, mode="nearest") if lead_steps > 0 else None
-    return replace(task, criterion=crit, offsets=offsets, goal=noisy if offsets else None, lead=lead,
+    return replace(task, criterion=crit, stop=targets, offsets=offsets, goal=noisy if offsets else None, lead=lead,
                    lead_steps=lead_steps)
 
 
@@ -298,6 +299,12 @@ def features_of(prior, joints: np.ndarray) -> torch.Tensor:
     """The prior's normalised features (B, F, 263) of joints (B, F, 22, 3) (canonical placement)."""
     joints = _joints(joints, "joints")
     return prior.normalize(torch.as_tensor(np.stack([joints_to_features(j, prior.offsets) for j in joints])))
+
+
+def feature_lead(prior, joints: np.ndarray) -> FeatureTarget:
+    """A lead phase's criterion: the prior's features of joints (B, F, 22, 3) (their root path and heading
+    per frame, well conditioned for a motion that travels)."""
+    return FeatureTarget(features_of(prior, joints).numpy())
 
 
 def invert(prior, joints: np.ndarray, ddim_steps: int = 10, student: bool = False) -> torch.Tensor:
