@@ -179,9 +179,7 @@ def run_method(prior, method: str, p: Problem, args) -> dict[str, np.ndarray]:
         if method == "dnofoot":  # not in the paper: DNO with a foot-contact term added to the criterion
             feet = FootSkating(weight=args.foot_weight) + Grounded(weight=args.foot_weight)
             task = replace(task, criterion=task.criterion + feet)
-        bar = tqdm(total=task.cfg.steps, desc=f"{method} {name}", unit="step", leave=False)
-        res = tasks.solve(prior, task, lambda info: bar.update(1))
-        bar.close()
+        res = _solve(prior, task, f"{method} {name}")
         if method == "dnogn":  # not in the paper: then Gauss-Newton steps on the point constraints
             res = tasks.polish(prior, task, res, args.gn_iterations)
         return {method: res.joints}
@@ -215,11 +213,13 @@ def _refine(prior, p: Problem, args) -> DNOResult:
         kw["student"] = True
     elif args.chain_given:
         kw["student"] = False  # else the task's default: the prior's student if it has one
-    task = tasks.refinement(p.raw, **kw)
-    bar = tqdm(total=task.cfg.steps, desc="refine", unit="step", leave=False)
-    res = tasks.solve(prior, task, lambda info: bar.update(1))
-    bar.close()
-    return res
+    return _solve(prior, tasks.refinement(p.raw, **kw), "refine")
+
+
+def _solve(prior, task: tasks.Task, desc: str) -> DNOResult:
+    """tasks.solve with a progress bar of the task's steps."""
+    with tqdm(total=task.cfg.steps, desc=desc, unit="step", leave=False) as bar:
+        return tasks.solve(prior, task, lambda info: bar.update(1))
 
 
 def edit_figures(p: Problem, joints: np.ndarray) -> dict[str, float]:
