@@ -15,6 +15,7 @@ import operator
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -23,7 +24,7 @@ from dno.motion.skeleton import CM_PER_M, NUM_JOINTS
 from dno.optim import tasks
 from dno.optim.criteria import ContentPreservation, Criterion, Jerk
 from dno.optim.gauss_newton import Residuals, keyframe_rows
-from dno.optim.offsets import fit_offsets
+from dno.optim.offsets import solve_offsets
 from dno.optim.optimize import DNOConfig
 from dno.optim.rows import edit_rows
 from dno.optim.run import DecodeError, Problem, Worst, decode_motion, detail_offsets, window_mask
@@ -275,7 +276,17 @@ def _transition(observed: np.ndarray) -> tuple[int, int]:
 # joints to commit (the result's own shape, the task's keys or targets exactly), their stop error (cm) and
 # the farthest it moved a joint where the result's motion shows (cm). Called with preview=True for what a
 # running task shows at every step, where a warp may be cheaper than the one it commits.
-Warp = Callable[..., tuple[np.ndarray, float, float]]
+class Warped(NamedTuple):
+    """What a task's warp makes of a run's result: the joints (F, 22, 3) to show, the task's error on them (cm),
+    the warp's size (cm), and a note when the result is not what the task asks (else "")."""
+
+    joints: np.ndarray
+    objective_cm: float
+    warp_cm: float
+    note: str = ""
+
+
+Warp = Callable[..., Warped]  # warp(result: Motion, preview: bool = False) -> Warped
 
 
 def _rms_cm(a: np.ndarray, b: np.ndarray) -> float:
@@ -292,28 +303,37 @@ def warp_keys(start: np.ndarray, end: np.ndarray, ramp: int) -> Warp:
     stands (dno.motion.warp.planted_feet); the error is the worse key's RMS."""
     poses = np.stack([start, end]).astype(np.float32)
 
-    def apply(result: Motion, preview: bool = False) -> tuple[np.ndarray, float, float]:
+    def apply(result: Motion, preview: bool = False) -> Warped:
         keys = [0, result.frames - 1]
         offsets = warp.key_offsets(result.joints, keys, poses, min(ramp, result.frames - 1),
                                    warp.planted_feet(result.joints))
         joints = result.joints + offsets
-        return joints, max(_rms_cm(joints[k], p) for k, p in zip(keys, poses, strict=True)), _largest_cm(offsets)
+        return Warped(joints, max(_rms_cm(joints[k], p) for k, p in zip(keys, poses, strict=True)),
+                      _largest_cm(offsets))
 
     return apply
 
 
-def warp_refine(observed: np.ndarray) -> Warp:
+SMOOTHED_NOTE = ("the prior cannot make this motion (its result stayed farther from it than its noise): it was "
+                 "smoothed instead")
+
+
+def warp_refine(observed: np.ndarray, keep: np.ndarray | None = None) -> Warp:
     """A refinement's warp: the result plus `tasks.refinement`'s smooth offsets back onto the observed joints
-    (F, 22, 3) (dno.optim.offsets: the take's slow motion, not its noise, and no sliding foot); the error is
-    the RMS to the observed joints, the warp's size the largest offset. A preview shows the fit's start, the
-    smoothed difference (the fit's 300 steps would cost several DNO steps at every step of the run)."""
+    (F, 22, 3) (dno.optim.offsets: the take's slow motion, not its noise, and no sliding foot), plus `keep`
+    (F, 22, 3) if given; the error is the RMS to the observed joints, the warp's size the largest offset. A
+    motion the prior cannot make comes back smoothed instead (dno.optim.offsets), with a note saying so. A
+    preview shows the fit's start, the smoothed difference (the fit's 300 steps would cost several DNO steps
+    at every step of the run)."""
     observed = np.asarray(observed, np.float32)
     fit, start = tasks.DEFAULT_OFFSETS, replace(tasks.DEFAULT_OFFSETS, steps=0)
 
-    def apply(result: Motion, preview: bool = False) -> tuple[np.ndarray, float, float]:
-        offsets = fit_offsets(result.joints[None], observed[None], start if preview else fit)[0]
-        joints = result.joints + offsets
-        return joints, _rms_cm(joints, observed), _largest_cm(offsets)
+    def apply(result: Motion, preview: bool = False) -> Warped:
+        offsets, smoothed = solve_offsets(result.joints[None], observed[None], start if preview else fit)
+        joints = result.joints + offsets[0]
+        note = SMOOTHED_NOTE if smoothed[0] else ""
+        return Warped(joints if keep is None else joints + keep, _rms_cm(joints, observed), _largest_cm(offsets[0]),
+                      note)
 
     return apply
 
@@ -327,10 +347,10 @@ def warp_seam(joints: np.ndarray, other: np.ndarray, window: int) -> Warp:
     outside = task.observed[0].any(axis=-1)  # (F + F',) frames the target holds
     (lo, hi), target = _transition(task.observed[0]), target[0]
 
-    def apply(result: Motion, preview: bool = False) -> tuple[np.ndarray, float, float]:
+    def apply(result: Motion, preview: bool = False) -> Warped:
         offsets = warp.seam_offsets(result.joints, target, lo, hi)
         blended = result.joints + offsets
-        return blended, _rms_cm(blended[outside], target[outside]), _largest_cm(offsets[lo:hi])
+        return Warped(blended, _rms_cm(blended[outside], target[outside]), _largest_cm(offsets[lo:hi]))
 
     return apply
 

@@ -50,7 +50,8 @@ class TaskCommands:
 
     def refine(self, seed: int = 0, count: int = 1) -> None:
         """Clean up a noisy motion (e.g. a jittery import): the prior remakes it with planted feet
-        (`tasks.refinement`'s configuration), then smooth offsets put it back where the motion is."""
+        (`tasks.refinement`'s configuration), then smooth offsets put it back where the motion is. On a
+        long take, every window in turn (one seed), as one undo step (editing.take_refine)."""
         edit = self._settings.edit
         self._submit("task", "refine", lambda e: self._doc.refine(e, seed, edit, count))
 

@@ -35,6 +35,7 @@ from editing.motion import EditConfig, EditError, Settings
 from editing.snapshot import Event, Snapshot
 from editing.take_frames import NativeGrid
 from editing.take_project import TakeProject, WindowRecord
+from editing.take_refine import TakeRefineCommands
 from editing.take_window import TakeMotion, Window, native_rows
 
 WINDOW_HISTORY_BYTES = 64 * 1024 * 1024  # undo memory of one window's document
@@ -44,7 +45,7 @@ WINDOW_FIT_STEPS = 0  # DNO steps of a window's fit at most: its detail offsets 
 # miss 11.1 cm, root path 5.0 m; 2 steps 1.3 s, 11.4 cm, 4.9 m; 5 steps 2.3 s, 10.3 cm, 1.7 m): docs/TAKES.md
 
 
-class TakeDocument:
+class TakeDocument(TakeRefineCommands):
     """The windows of one take, their documents and the order of their edits (see the module docstring)."""
 
     def __init__(self, prior, take: Take, view: TakeView, publish: Callable[[Event], None],
@@ -74,7 +75,8 @@ class TakeDocument:
         self.shown = TakeMotion(self.native_source, prior.offsets)  # at the file's rate, what the user sees
         self.preview: TakeMotion | None = None  # at the file's rate
         self._gesture_before: TakeMotion | None = None  # shown before the open drag gesture's first commit
-        self._order: list[tuple[Window, str]] = []  # every edit so far: (its window, its label)
+        # every edit so far: (its windows, its label); one window, but a refine of the take's (editing.take_refine)
+        self._order: list[tuple[tuple[Window, ...], str]] = []
         self._pos = 0  # edits in effect: _order[:_pos]
         self.version = 0
         self.error: str | None = None
@@ -105,9 +107,13 @@ class TakeDocument:
         self.version += 1
         run = self.active.doc.active if self.active is not None else None
         obj = run.run.objective if run is not None else np.inf
+        progress = min(1.0, run.run.steps / max(1, run.run.problem.budget)) if run and run.kind != "edit" else None
+        job = self._job  # a refine of the take: its window k of n is the run's "seed" (Snapshot.seed_of)
+        seed_of = (job.total - len(job.pending), job.total) if job is not None and run is not None else None
         return Snapshot(version=self.version, motion=self.shown, preview=self.preview, last_step=last_step,
                         job=run.label if run else "", busy=run is not None, step=run.run.steps if run else 0,
-                        objective_cm=float(obj) * 100.0 if np.isfinite(obj) else None,
+                        objective_cm=float(obj) * 100.0 if np.isfinite(obj) else None, progress=progress,
+                        seed_of=seed_of,
                         constraints=self.constraints(), labels=tuple(self.labels()), index=self._pos,
                         serial=self._pos, error=self.error, can_undo=self._pos > 0,
                         can_redo=self._pos < len(self._order),
@@ -131,17 +137,21 @@ class TakeDocument:
     # --- the worker's protocol ----------------------------------------------------------------
 
     def has_work(self) -> bool:
-        return self.active is not None and self.active.doc.has_work()
+        return (self.active is not None and self.active.doc.has_work()) or self._job_work()
 
     def blocks(self) -> bool:
-        return self.active is not None and self.active.doc.blocks()
+        return self._job is not None or (self.active is not None and self.active.doc.blocks())
 
     def step(self, epoch: int, cancelled: Callable[[], bool]) -> None:
-        self.active.doc.step(epoch, cancelled)
+        if self.active is not None and self.active.doc.has_work():
+            self.active.doc.step(epoch, cancelled)
+        else:
+            self._job_step(epoch)
 
     def drop(self, epoch: int) -> None:
         if self.active is not None:
             self.active.doc.drop(epoch)
+        self._job_drop(epoch)
 
     def fail(self, what: str | None, e: Exception) -> None:
         if what is None and self.active is not None:
@@ -194,11 +204,16 @@ class TakeDocument:
                 self._gesture_before = self.shown  # a gesture's first commit: what its later runs change
             self.motion, self.shown = TakeMotion(motion, self.prior.offsets), TakeMotion(shown, self.prior.offsets)
             if event.kind == "commit" and index > w.index_seen:
-                del self._order[self._pos:]
-                self._order.append((w, event.message))
-                self._pos += 1
-            elif event.kind == "commit" and self._pos > 0 and self._order[self._pos - 1][0] is w:
-                self._order[self._pos - 1] = (w, event.message)  # a gesture's commit replaced its last
+                joins = self._joins(w)  # a take's refine: its windows after the first join its entry
+                label = self._job_commit(w) or event.message
+                if joins:
+                    self._order[self._pos - 1] = (self._order[self._pos - 1][0] + (w,), label)
+                else:
+                    del self._order[self._pos:]
+                    self._order.append(((w,), label))
+                    self._pos += 1
+            elif event.kind == "commit" and self._pos > 0 and self._order[self._pos - 1][0] == (w,):
+                self._order[self._pos - 1] = ((w,), event.message)  # a gesture's commit replaced its last
             w.index_seen = index
         if event.kind == "error":
             self.error = event.message
@@ -335,17 +350,19 @@ class TakeDocument:
         self._switch(None)
         if self._pos == 0:
             return
-        w = self._order[self._pos - 1][0]
+        windows = self._order[self._pos - 1][0]
         self._pos -= 1
-        w.doc.undo(epoch)
+        for w in reversed(windows):
+            w.doc.undo(epoch)
 
     def redo(self, epoch: int) -> None:
         self._switch(None)
         if self._pos == len(self._order):
             return
-        w = self._order[self._pos][0]
+        windows = self._order[self._pos][0]
         self._pos += 1
-        w.doc.redo(epoch)
+        for w in windows:
+            w.doc.redo(epoch)
 
     def settled(self) -> None:
         """Commit a running edit (before saving and exporting)."""
@@ -367,7 +384,8 @@ class TakeDocument:
         windows = [WindowRecord(w.index, w.start, w.stop, w.placement.phi, w.placement.origin, w.fitted,
                                 list(w.doc.history.entries), w.doc.history.index) for w in self.windows.values()]
         return TakeProject(take_path, take_hash, dict(self.view.joint_map), windows,
-                           [(w.index, label) for w, label in self._order], self._pos, prior_id, meta)
+                           [(tuple(w.index for w in ws), label) for ws, label in self._order], self._pos, prior_id,
+                           meta)
 
     def restore(self, project: TakeProject) -> None:
         """Replace the windows and edits with a project's (the take must be the project's)."""
@@ -383,14 +401,14 @@ class TakeDocument:
             w.index_seen = r.history_index
             windows[r.index] = w
         self.windows, self.active = windows, None
-        self._order = [(windows[k], label) for k, label in project.order]
+        self._order = [(tuple(windows[k] for k in ks), label) for ks, label in project.order]
         self._pos = project.pos
         self.motion, self.preview = TakeMotion(self._compose(), self.prior.offsets), None
         self.shown = self.native(self.motion.joints)
         self._publish(Event("restore", self.snapshot(), "opened project"))
 
     def __getattr__(self, name: str):
-        if name in ("generate", "inbetween", "blend", "complete", "refine", "import_joints", "load_latent",
+        if name in ("generate", "inbetween", "blend", "complete", "import_joints", "load_latent",
                     "choose", "replace_history"):
             def refuse(*args, **kw):
                 raise EditError(f"{name} works on clips of at most {self.prior.model.cfg.max_frames} frames, not on "

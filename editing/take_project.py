@@ -23,7 +23,7 @@ from editing.history import Entry
 from editing.motion import EditError
 
 FORMAT = "dno-studio-take-project"
-VERSION = 1
+VERSION = 2  # 2: an edit of the order may span several windows (a refine of the take); 1: one window each
 
 
 def file_hash(path: str | Path) -> str:
@@ -52,14 +52,14 @@ class WindowRecord:
 
 @dataclass(frozen=True, eq=False)
 class TakeProject:
-    """A take project's contents. order: the edits in the order made, (window index, label); pos: how
-    many of them are in effect (the rest are redo)."""
+    """A take project's contents. order: the edits in the order made, (the indices of the windows the edit
+    committed in, label); pos: how many of them are in effect (the rest are redo)."""
 
     take_path: Path
     take_hash: str
     joint_map: dict
     windows: list[WindowRecord]
-    order: list[tuple[int, str]]
+    order: list[tuple[tuple[int, ...], str]]
     pos: int
     prior_id: str
     meta: dict
@@ -86,7 +86,7 @@ def save_take_project(path: str | Path, project: TakeProject) -> Path:
     arrays.update({f"detail/{d}.npy": detail.offsets for d, detail in details.items()})
     doc = {"format": FORMAT, "version": VERSION, "prior_id": project.prior_id,
            "take": {"path": str(project.take_path), "sha256": project.take_hash, "joint_map": project.joint_map},
-           "windows": windows, "order": [[k, label] for k, label in project.order], "pos": project.pos,
+           "windows": windows, "order": [[list(ks), label] for ks, label in project.order], "pos": project.pos,
            "details": {d: f"detail/{d}.npy" for d in details}, "meta": project.meta,
            "entries": [{"label": label} for _, label in project.order[: project.pos]]}  # what read_meta lists
 
@@ -127,13 +127,18 @@ def load_take_project(path: str | Path) -> TakeProject:
             details = _details(zf, doc.get("details", {}))
             windows = [_window(zf, r, details) for r in doc["windows"]]
         take = doc["take"]
-        order = [(int(k), str(label)) for k, label in doc["order"]]
+        order = [(_indices(ks), str(label)) for ks, label in doc["order"]]
     except EditError:
         raise
     except (zipfile.BadZipFile, json.JSONDecodeError, TypeError, *_READ_ERRORS) as e:
         raise EditError(f"cannot open take project {path}: {e}; it is damaged (look for its autosave beside it)") from e
     return TakeProject(Path(take["path"]), str(take["sha256"]), dict(take.get("joint_map") or {}), windows, order,
                        int(doc["pos"]), str(doc.get("prior_id", "")), dict(doc.get("meta", {})))
+
+
+def _indices(ks) -> tuple[int, ...]:
+    """An order entry's windows: a list of indices, or (version 1) one index."""
+    return tuple(int(k) for k in ks) if isinstance(ks, list) else (int(ks),)
 
 
 def check_source(project: TakeProject, where: Path) -> None:

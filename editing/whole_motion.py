@@ -111,10 +111,10 @@ class WholeMotionCommands:
         warp, result = a.series.warp, a.run.preview
         if warp is None or result is None:
             return a.settings, info
-        joints, objective_cm, warp_cm = warp(result)
-        return problems.warped(a.settings, result, joints), {**info, "run_objective_cm": info.get("objective_cm"),
-                                                             "objective_cm": round(objective_cm, 4),
-                                                             "warp_cm": round(warp_cm, 2)}
+        w = warp(result)
+        info = {**info, "run_objective_cm": info.get("objective_cm"), "objective_cm": round(w.objective_cm, 4),
+                "warp_cm": round(w.warp_cm, 2)}
+        return problems.warped(a.settings, result, w.joints), {**info, "note": w.note} if w.note else info
 
     @staticmethod
     def _seeds(seed: int, count: int) -> tuple[int, ...]:
@@ -186,16 +186,22 @@ class WholeMotionCommands:
         self._run_task(epoch, f"complete from {len(joints)} joints", motion.frames,
                        lambda s, _: problems.complete_problem(settings, motion.joints, joints, s), (), settings, seeds)
 
-    def refine(self, epoch: int, seed: int, edit: EditConfig, count: int = 1) -> None:
+    def refine(self, epoch: int, seed: int, edit: EditConfig, count: int = 1, joints: np.ndarray | None = None,
+               keep: np.ndarray | None = None, label: str = "refine") -> None:
         """Re-derive the current motion from a fresh latent with dense targets on every joint, foot terms and
         Jerk (the paper's motion refinement, for noisy imports), then smooth offsets back onto it
-        (`tasks.refinement`'s configuration)."""
+        (`tasks.refinement`'s configuration). joints (F, 22, 3): refine these instead of the current motion
+        (same length); keep (F, 22, 3): added to every result (a take's window keeps there what the take's
+        other windows add to its frames: editing.take_refine)."""
         seeds = self._seeds(seed, count)
         motion, settings = self._task_base()
+        observed = motion.joints if joints is None else np.asarray(joints, np.float32)
+        if observed.shape != motion.joints.shape:
+            raise EditError(f"refine: the joints to refine are {observed.shape}, the motion is {motion.joints.shape}")
         settings = replace(settings, edit=edit)
-        problem_of = lambda s, _: problems.refine_problem(self.prior, settings, motion.joints, s)  # noqa: E731
-        self._run_task(epoch, "refine", motion.frames, problem_of, (), settings, seeds,
-                       warp=problems.warp_refine(motion.joints))
+        problem_of = lambda s, _: problems.refine_problem(self.prior, settings, observed, s)  # noqa: E731
+        warp = problems.warp_refine(observed, keep)
+        self._run_task(epoch, label, motion.frames, problem_of, (), settings, seeds, warp=warp)
 
     def import_joints(self, epoch: int, joints: np.ndarray | Callable[[], np.ndarray], label: str,
                       settings: Settings) -> None:

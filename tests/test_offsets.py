@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.ndimage import gaussian_filter1d
 
 from dno.evaluation.metrics import foot_skating_ratio
 from dno.motion.skeleton import FOOT_JOINTS, PARENTS
-from dno.optim.offsets import OffsetFit, fit_offsets, noise_level
+from dno.optim.offsets import FALLBACK_SIGMA, OffsetFit, fit_offsets, noise_level, solve_offsets
 from tests import synth
 
 F = 60
@@ -44,14 +46,15 @@ def test_the_offsets_keep_bone_lengths_and_do_not_slide_a_planted_foot(one_torch
     drift = np.linspace(0, 2.0, F, dtype=np.float32)[None, :, None, None] * np.array([1.0, 0, 0], np.float32)
     observed = still + drift  # a stand that slides 2 m over 3 s: every foot on the floor skates
     assert foot_skating_ratio(observed) > 0.9
-    loose = still + fit_offsets(still, observed, OffsetFit(feet=0.0))
-    held = still + fit_offsets(still, observed)
+    keep = OffsetFit(fallback=0.0)  # (2 m of sliding is far more than a planted foot's fit keeps to: never smoothed)
+    loose = still + fit_offsets(still, observed, replace(keep, feet=0.0))
+    held = still + fit_offsets(still, observed, keep)
     assert foot_skating_ratio(held) < foot_skating_ratio(loose)
     feet = list(FOOT_JOINTS)
     slide = lambda j: np.abs(np.diff(j[0, :, feet][..., [0, 2]], axis=1)).sum()  # noqa: E731
     assert slide(held) < 0.7 * slide(loose)
     stretch = lambda j: np.abs(_bones(j) - _bones(still)).max()  # noqa: E731
-    free = still + fit_offsets(still, observed, OffsetFit(bones=0.0))
+    free = still + fit_offsets(still, observed, replace(keep, bones=0.0))
     assert stretch(held) < 0.05 and stretch(held) < 0.3 * stretch(free)  # a held foot under a body moving 2 m
     assert held[0, :, feet, 1].min() > -0.02  # held over the floor, not pushed through it
 
@@ -75,11 +78,26 @@ def test_a_motion_farther_from_the_input_than_its_noise_gets_offsets_that_follow
     noisy = clean + rng.normal(0, 0.05, clean.shape).astype(np.float32)
     wrong = clean.copy()
     wrong[:, :, 15:] += 0.25 * np.sin(np.arange(F) / 2.0)[None, :, None, None].astype(np.float32)  # arms and head:
-    plain = wrong + fit_offsets(wrong, noisy, OffsetFit(discrepancy=0.0))  # a 2 Hz swing the input does not have
-    held = wrong + fit_offsets(wrong, noisy)
+    plain = wrong + fit_offsets(wrong, noisy, OffsetFit(discrepancy=0.0, fallback=0.0))  # a 2 Hz swing the input
+    held = wrong + fit_offsets(wrong, noisy, OffsetFit(fallback=0.0))  # does not have (the refits, not the fallback)
     rms = lambda a: float(np.sqrt(np.mean((a - noisy) ** 2)))  # noqa: E731
     assert rms(plain) > 1.1 * 0.05 and rms(held) < rms(plain)
     assert _err(held, clean) < _err(plain, clean)
+
+
+def test_a_motion_the_prior_cannot_make_comes_back_smoothed(clean, one_torch_thread):
+    rng = np.random.default_rng(3)
+    noisy = clean + rng.normal(0, 0.03, clean.shape).astype(np.float32)
+    other = np.roll(clean, 17, axis=1)  # a motion of the right kind that is not this one: no smooth offset fixes it
+    near = clean + np.array([0.3, 0.0, -0.2], np.float32)  # one that is, 36 cm off
+    fit = OffsetFit(feet=0.0)  # (this synthetic walk glides: planting its feet parts them from the input)
+    offsets, smoothed = solve_offsets(np.concatenate([other, near]), np.concatenate([noisy, noisy]), fit)
+    assert smoothed.tolist() == [True, True, False, False]
+    expected = gaussian_filter1d(noisy, FALLBACK_SIGMA, axis=1, mode="nearest")
+    np.testing.assert_allclose(other + offsets[:2], expected, atol=1e-5)  # exactly the smoothing baseline
+    kept = solve_offsets(other, noisy, replace(fit, fallback=0.0))
+    assert not kept.smoothed.any() and _err(other + kept.offsets, clean) > _err(other + offsets[:2], clean)
+    assert _err(near + offsets[2:], clean) < _err(expected[:1].repeat(2, 0), clean)  # the prior's motion, kept
 
 
 def test_bad_input_is_refused(clean):
@@ -93,3 +111,5 @@ def test_bad_input_is_refused(clean):
         OffsetFit(noise=-0.01)
     with pytest.raises(ValueError, match="OffsetFit"):
         OffsetFit(discrepancy=-1.0)
+    with pytest.raises(ValueError, match="OffsetFit"):
+        OffsetFit(fallback=-1.0)

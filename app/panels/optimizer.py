@@ -33,7 +33,8 @@ def job_progress(state: AppState) -> tuple[float, str]:
         fraction = snap.progress if snap.progress is not None else min(1.0, snap.step / max(cfg.max_steps, 1))
         return fraction, f"step {snap.step}{obj}"
     k, n, done, left = task
-    seeds = f"seed {k}/{n}  " if n > 1 else ""
+    part = "window" if state.session.is_take else "seed"  # a take's refine runs its windows in turn
+    seeds = f"{part} {k}/{n}  " if n > 1 else ""
     eta = f"  about {left:.0f} s left" if left is not None else ""
     return done, f"{seeds}step {snap.step}{obj}{eta}"
 

@@ -116,7 +116,8 @@ def others(state: AppState, f: TaskForm) -> None:
         _run(state, f, "refine", lambda seed, n: s.refine(seed, n))
     record(state, "tasks refine")
     tip("Clean up a noisy motion (e.g. a jittery import): the prior remakes it with planted feet, then smooth "
-        "offsets put it back where the motion is, without its noise")
+        "offsets put it back where the motion is, without its noise. A long take is refined window by window "
+        "(one undo step; Cancel keeps the windows done)")
 
 
 def alternatives(state: AppState) -> None:

@@ -6,7 +6,10 @@ therefore adds, on top of the prior's motion, per-joint offsets that follow the 
 change slowly (their second difference is penalised, so the input's frame-to-frame noise does not come
 back), keep the prior's bone lengths, and do not slide a foot that is on the floor. The prior gives the
 motion's detail (contacts, the shape of each frame); the offsets give it the take's place. They are as slow as
-the take is noisy, and follow it closer where the prior's motion stays farther from it than its noise.
+the take is noisy, and follow it closer where the prior's motion stays farther from it than its noise. A
+motion the prior cannot make at all (DNO lands far from it, in detail the slow offsets cannot carry: another
+studio's dance) still stays farther than its noise after every refit; its result is then the observed joints
+smoothed, as the smoothing baseline does, rather than a prior's motion that is worse than its own input.
 Measurements: assets/MODEL_CARD.md, "Refinement: the prior's motion plus smooth offsets".
 
 Joints are (B, F, 22, 3) metres.
@@ -15,6 +18,7 @@ Joints are (B, F, 22, 3) metres.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -31,6 +35,10 @@ class OffsetFit:
     smooth: float = 100.0  # weight of the offsets' squared second difference (per frame²) at NOISE_REF noise ...
     noise: float | None = None  # m: ... scaled by (noise / NOISE_REF)²; None: each motion's own, `noise_level`
     discrepancy: float = 1.1  # refit slower-weighted where the result stays farther than this x the noise (0: never)
+    # after the refits, a result still farther than this x the noise (at least FALLBACK_FLOOR) is a motion the prior
+    # cannot make: it is the observed joints smoothed instead (Gaussian, FALLBACK_SIGMA frames: the smoothing
+    # baseline); 0: never
+    fallback: float = 1.25
     feet: float = 100.0  # weight of the squared horizontal step of a foot joint near the floor
     bones: float = 10.0  # weight of the squared change of each bone's length from the motion's own
     contact_height: float = 0.05  # m: a foot joint lower than this counts as on the floor (soft)
@@ -40,15 +48,28 @@ class OffsetFit:
 
     def __post_init__(self):
         if self.sigma < 0 or min(self.smooth, self.feet, self.bones) < 0 or self.steps < 0 or self.lr <= 0 \
-                or (self.noise is not None and self.noise < 0) or self.discrepancy < 0:
-            raise ValueError("OffsetFit needs sigma, smooth, feet, bones, steps, noise, discrepancy >= 0 and lr > 0, "
-                             f"got {self}")
+                or (self.noise is not None and self.noise < 0) or self.discrepancy < 0 or self.fallback < 0:
+            raise ValueError("OffsetFit needs sigma, smooth, feet, bones, steps, noise, discrepancy, fallback >= 0 and "
+                             f"lr > 0, got {self}")
 
 
 DEFAULT = OffsetFit()
 NOISE_REF = 0.05  # m per coordinate: the noise `OffsetFit.smooth` is set for
 MIN_NOISE = 0.005  # m: the least noise a motion is taken to have (a clean take still gets slow offsets)
 DISCREPANCY_ROUNDS = 5  # at most this many refits, each with a quarter of the smoothness weight
+FALLBACK_SIGMA = 2.0  # frames (0.1 s at 20 fps): the smoothing of a motion the prior cannot make
+# m: the noise `fallback` counts a motion as having at least. On a lightly noisy take the prior's motion plus its
+# offsets stays 1-3 cm from the input (its own miss, and the feet it plants), which is no failure; a motion the
+# prior cannot make stays 5-8 cm off (another studio's dance; assets/MODEL_CARD.md)
+FALLBACK_FLOOR = 0.02
+
+
+class Offsets(NamedTuple):
+    """What `solve_offsets` gives: offsets (B, F, 22, 3) to add to the motion, and smoothed (B,) bool: the
+    motions the prior could not make, whose result (motion + offsets) is the observed joints smoothed."""
+
+    offsets: np.ndarray
+    smoothed: np.ndarray
 
 
 def noise_level(joints: np.ndarray) -> np.ndarray:
@@ -99,6 +120,12 @@ def _fit(base: torch.Tensor, target: torch.Tensor, start: np.ndarray, smooth: to
 
 
 def fit_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEFAULT) -> np.ndarray:
+    """Offsets (B, F, 22, 3) to add to motion (B, F, 22, 3) so that it follows observed (same shape) slowly
+    (`solve_offsets`' offsets)."""
+    return solve_offsets(motion, observed, fit).offsets
+
+
+def solve_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEFAULT) -> Offsets:
     """Offsets (B, F, 22, 3) to add to motion (B, F, 22, 3) so that it follows observed (same shape) slowly.
 
     Minimises |motion + r - observed|² + smooth (noise / NOISE_REF)² |Δ²r|² + feet · slide(motion + r) +
@@ -106,14 +133,16 @@ def fit_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEFAU
     the offsets. Where the result is still farther from observed than `discrepancy` x the noise (RMS per
     coordinate: the motion is not the observed one, e.g. one the prior cannot make), the smoothness weight is
     quartered and the fit run again, up to DISCREPANCY_ROUNDS times and never below a clean take's weight
-    (Morozov's discrepancy principle). With fit.steps = 0 the result is the start."""
+    (Morozov's discrepancy principle). A motion still farther than `fallback` x its noise (at least
+    FALLBACK_FLOOR) after that is one the prior cannot make: its offsets make it the observed joints smoothed
+    (FALLBACK_SIGMA), and `smoothed` says so. With fit.steps = 0 the result is the start."""
     motion, observed = _check(motion, "motion"), _check(observed, "observed")
     if motion.shape != observed.shape:
         raise ValueError(f"motion {motion.shape} and observed {observed.shape} must have the same shape")
     start = gaussian_filter1d(observed - motion, fit.sigma, axis=1, mode="nearest") if fit.sigma > 0 \
         else observed - motion
     if fit.steps == 0 or motion.shape[1] < 3:
-        return start.astype(np.float32)
+        return Offsets(start.astype(np.float32), np.zeros(len(motion), bool))
     base, target = torch.tensor(motion), torch.tensor(observed)
     noise = np.maximum(noise_level(observed) if fit.noise is None else np.full(len(observed), fit.noise), MIN_NOISE)
     var = noise**2  # each motion's smoothness weight, in fit.smooth / NOISE_REF² (quartered by each refit)
@@ -130,4 +159,9 @@ def fit_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEFAU
         var[todo] /= 4.0
     if not np.all(np.isfinite(out)):
         raise ValueError("the offset fit gave a non-finite motion; check the observed joints for NaN")
-    return out.astype(np.float32)
+    rms = np.sqrt(np.mean((motion + out - observed) ** 2, axis=(1, 2, 3)))
+    smoothed = rms > fit.fallback * np.maximum(noise, FALLBACK_FLOOR) if fit.fallback > 0 \
+        else np.zeros(len(motion), bool)
+    if smoothed.any():
+        out[smoothed] = gaussian_filter1d(observed[smoothed], FALLBACK_SIGMA, axis=1, mode="nearest") - motion[smoothed]
+    return Offsets(out.astype(np.float32), smoothed)
