@@ -318,10 +318,11 @@ SMOOTHED_NOTE = ("the prior cannot make this motion (its result stayed farther f
                  "smoothed instead")
 
 
-def warp_refine(observed: np.ndarray, keep: np.ndarray | None = None) -> Warp:
+def warp_refine(observed: np.ndarray, keep: np.ndarray | None = None, gain: np.ndarray | None = None) -> Warp:
     """A refinement's warp: the result plus `tasks.refinement`'s smooth offsets back onto the observed joints
-    (F, 22, 3) (dno.optim.offsets: the take's slow motion, not its noise, and no sliding foot), plus `keep`
-    (F, 22, 3) if given; the error is the RMS to the observed joints, the warp's size the largest offset. A
+    (F, 22, 3) (dno.optim.offsets: the take's slow motion, not its noise, and no sliding foot), shown as
+    gain (F,) · that + keep (F, 22, 3) if given; the error is the RMS to the observed joints, the warp's size
+    the largest offset. A
     motion the prior cannot make comes back smoothed instead (dno.optim.offsets), with a note saying so. A
     preview shows the fit's start, the smoothed difference (the fit's 300 steps would cost several DNO steps
     at every step of the run)."""
@@ -332,8 +333,8 @@ def warp_refine(observed: np.ndarray, keep: np.ndarray | None = None) -> Warp:
         offsets, smoothed = solve_offsets(result.joints[None], observed[None], start if preview else fit)
         joints = result.joints + offsets[0]
         note = SMOOTHED_NOTE if smoothed[0] else ""
-        return Warped(joints if keep is None else joints + keep, _rms_cm(joints, observed), _largest_cm(offsets[0]),
-                      note)
+        shown = joints if gain is None else joints * np.asarray(gain, np.float32)[:, None, None]
+        return Warped(shown if keep is None else shown + keep, _rms_cm(joints, observed), _largest_cm(offsets[0]), note)
 
     return apply
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from editing import files
 from editing.history import latent_array
-from editing.motion import Settings, joint_index
+from editing.motion import EditError, Settings, joint_index
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -48,12 +48,19 @@ class TaskCommands:
         edit = self._settings.edit
         self._submit("task", "complete", lambda e: self._doc.complete(e, idx, seed, edit, count))
 
-    def refine(self, seed: int = 0, count: int = 1) -> None:
+    def refine(self, seed: int = 0, count: int = 1, frames: tuple[int, int] | None = None) -> None:
         """Clean up a noisy motion (e.g. a jittery import): the prior remakes it with planted feet
-        (`tasks.refinement`'s configuration), then smooth offsets put it back where the motion is. On a
-        long take, every window in turn (one seed), as one undo step (editing.take_refine)."""
+        (`tasks.refinement`'s configuration), then smooth offsets put it back where the motion is; a motion
+        the prior cannot make comes back smoothed (its entry's note says so). On a long take, every window
+        in turn (one seed), as one undo step (editing.take_refine); frames (first, last), the file's own
+        frame numbers: only the windows reaching them."""
         edit = self._settings.edit
-        self._submit("task", "refine", lambda e: self._doc.refine(e, seed, edit, count))
+        if frames is None:
+            self._submit("task", "refine", lambda e: self._doc.refine(e, seed, edit, count))
+            return
+        if not self.is_take:
+            raise EditError("refine(frames=...) picks the windows of a long take; a clip is refined whole")
+        self._submit("task", "refine", lambda e: self._doc.refine(e, seed, edit, count, frames=tuple(frames)))
 
     def choose(self, index: int) -> None:
         """Show alternative `index` of the current entry (`snapshot().alternatives`, a task run for several

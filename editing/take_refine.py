@@ -1,15 +1,19 @@
 """Refine a long take (a part of `editing.take_document.TakeDocument`): `tasks.refinement` window by window,
 one undo step.
 
-Each window of the take's grid in turn (fitted on first touch, as an edit's) refines what the take shows
-over its frames now, the earlier windows' results included: its document's refine (Document.refine)
-remakes that stretch from the prior and puts smooth offsets back onto it. The window's change is what the
-take adds on its frames, so a window keeps (`keep`) what the take's other windows add there; the take
-then shows the refined stretch in the window's core, and cross-fades into the frames around it over the
-window's ramps, which the window before has refined already. A window whose motion the prior cannot make
-comes back smoothed (editing.problems.warp_refine); the entry's label counts them. Every window's commit joins
-one entry of the take's undo order; a cancel keeps the windows refined so far in it (its label says how many), a failed
-window stops the job where it is (its error is reported).
+Each window of the take's grid in turn (fitted on first touch, as an edit's) refines what the take showed
+over its frames when the refine began (`before`): its document's refine (Document.refine) remakes that
+stretch from the prior and puts smooth offsets back onto it (R_k). The take then shows the windows' results
+blended by their weights w_k (dno.optim.windows.blend_weights) normalised over every window of the grid:
+after window k it has gained (w_k / W)(R_k - before), W = the sum of all windows' weights, so once every
+window has run each frame is the weighted mean of the results of the windows reaching it, and a frame no
+refined window reaches yet keeps `before` (a cancelled or partial refine fades into it over a ramp). A
+window's document adds exactly that share to what it shows (`gain`, `keep`). Refining each window's own
+input, not its neighbour's result, keeps an overlap from being refined twice (a smoothed stretch smoothed
+again). A window whose motion the prior cannot make comes back smoothed (editing.problems.warp_refine); the
+entry's label counts them. Every window's commit joins one entry of the take's undo order; a cancel keeps
+the windows refined so far in it (its label says how many), a failed window stops the job where it is (its
+error is reported).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from dno.optim.windows import blend_weights
 from editing.motion import EditConfig, EditError
 from editing.problems import SMOOTHED_NOTE
 from editing.snapshot import Event
@@ -33,6 +38,8 @@ class TakeRefine:
     edit: EditConfig
     pending: list[int]
     total: int
+    before: np.ndarray  # (F20, 22, 3) the take's joints when the refine began, what every window refines
+    weight: np.ndarray  # (F20,) W: the sum of every grid window's blend weights
     running: Window | None = None
     done: list[Window] = field(default_factory=list)
     smoothed: list[Window] = field(default_factory=list)  # done, but smoothed: the prior cannot make their motion
@@ -51,13 +58,25 @@ class TakeRefineCommands:
 
     _job: TakeRefine | None = None
 
-    def refine(self, epoch: int, seed: int, edit: EditConfig, count: int = 1) -> None:
-        """Queue the take's refine: every window of the grid, one after another (the worker steps them)."""
+    def refine(self, epoch: int, seed: int, edit: EditConfig, count: int = 1,
+               frames: tuple[int, int] | None = None) -> None:
+        """Queue the take's refine: every window of the grid (or those reaching native frames first..last of
+        `frames`), one after another (the worker steps them)."""
         if count != 1:
             raise EditError(f"a long take is refined with one seed ({count} asked): set Seeds to 1 (open a clip of "
                             f"the take to compare seeds)")
+        windows = list(range(len(self.grid)))
+        if frames is not None:
+            first, last = (int(f) for f in frames)
+            if not 0 <= first <= last < self.native_frames:
+                raise EditError(f"refine frames {first}-{last}: the take has frames 0-{self.native_frames - 1}")
+            lo, hi = self.grid20.to20(first), self.grid20.to20(last)
+            windows = [k for k, (a, b) in enumerate(self.grid) if a <= hi and lo < b]
         self._switch(None)
-        self._job = TakeRefine(epoch, seed, edit, list(range(len(self.grid))), len(self.grid))
+        weight = np.zeros(self.frames)
+        for start, stop in self.grid:
+            weight[start:stop] += blend_weights((start, stop), self.frames, self.ramp)
+        self._job = TakeRefine(epoch, seed, edit, windows, len(windows), np.array(self.motion.joints), weight)
 
     def _job_work(self) -> bool:
         """The job wants a step: a window still to refine, or the running window's run."""
@@ -79,9 +98,12 @@ class TakeRefineCommands:
                 return
             self.windows[k] = w
         self.active = j.running = w
-        current = w.placement.to_local(self.motion.joints[w.start:w.stop])
-        keep = np.asarray(w.doc.motion.joints, np.float64) - current
-        w.doc.refine(epoch, j.seed, j.edit, joints=current.astype(np.float32), keep=keep.astype(np.float32),
+        before = w.placement.to_local(j.before[w.start:w.stop])  # what the window refines
+        gain = 1.0 / j.weight[w.start:w.stop]  # the take gains w (R - before) / W, so the document
+        # shows M + (R - before) / W
+        keep = np.asarray(w.doc.motion.joints, np.float64) - gain[:, None, None] * before
+        w.doc.refine(epoch, j.seed, j.edit, joints=before.astype(np.float32), keep=keep.astype(np.float32),
+                     gain=gain.astype(np.float32),
                      label=f"refine frames {self.grid20.to_native(w.start)}-{self.grid20.to_native(w.stop - 1)} "
                            f"(window {j.total - len(j.pending)} of {j.total})")
 

@@ -187,12 +187,12 @@ class WholeMotionCommands:
                        lambda s, _: problems.complete_problem(settings, motion.joints, joints, s), (), settings, seeds)
 
     def refine(self, epoch: int, seed: int, edit: EditConfig, count: int = 1, joints: np.ndarray | None = None,
-               keep: np.ndarray | None = None, label: str = "refine") -> None:
+               keep: np.ndarray | None = None, gain: np.ndarray | None = None, label: str = "refine") -> None:
         """Re-derive the current motion from a fresh latent with dense targets on every joint, foot terms and
         Jerk (the paper's motion refinement, for noisy imports), then smooth offsets back onto it
         (`tasks.refinement`'s configuration). joints (F, 22, 3): refine these instead of the current motion
-        (same length); keep (F, 22, 3): added to every result (a take's window keeps there what the take's
-        other windows add to its frames: editing.take_refine)."""
+        (same length); each result R then shows as gain · R + keep (gain (F,), keep (F, 22, 3): a take's
+        window adds its share of the take's refine to what it shows, editing.take_refine)."""
         seeds = self._seeds(seed, count)
         motion, settings = self._task_base()
         observed = motion.joints if joints is None else np.asarray(joints, np.float32)
@@ -200,7 +200,7 @@ class WholeMotionCommands:
             raise EditError(f"refine: the joints to refine are {observed.shape}, the motion is {motion.joints.shape}")
         settings = replace(settings, edit=edit)
         problem_of = lambda s, _: problems.refine_problem(self.prior, settings, observed, s)  # noqa: E731
-        warp = problems.warp_refine(observed, keep)
+        warp = problems.warp_refine(observed, keep, gain)
         self._run_task(epoch, label, motion.frames, problem_of, (), settings, seeds, warp=warp)
 
     def import_joints(self, epoch: int, joints: np.ndarray | Callable[[], np.ndarray], label: str,

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.ndimage import gaussian_filter1d
 
+from dno.optim.offsets import FALLBACK_SIGMA
 from editing import EditConfig, EditError, Session, Settings
 from editing.take_project import _indices
 
@@ -44,6 +46,21 @@ def test_a_take_is_refined_window_by_window_as_one_undo_step(take_session):
     s.redo()
     s.wait()
     assert np.array_equal(s.motion.joints, refined) and s.snapshot().index == 1
+
+
+def test_windows_refine_the_take_as_it_was_and_blend_by_their_weights(take_session):
+    """The tiny prior makes no motion of the take, so every window comes back smoothed (the fallback): the take
+    is then the whole take smoothed once, not an overlap smoothed twice, up to each window's own ends."""
+    s = take_session
+    s.refine()
+    s.wait()
+    doc = s._doc
+    n = len(doc.grid)
+    assert s.snapshot().labels[1] == f"refine take ({n} windows, {n} smoothed)"
+    once = gaussian_filter1d(np.asarray(doc.source, np.float64), FALLBACK_SIGMA, axis=0, mode="nearest")
+    off = np.linalg.norm(np.asarray(doc.motion.joints) - once, axis=-1).max(-1)
+    twice = np.linalg.norm(gaussian_filter1d(once, FALLBACK_SIGMA, axis=0, mode="nearest") - once, axis=-1).max(-1)
+    assert off.mean() < 0.001 and off.max() < 0.01 and twice.mean() > 0.01
 
 
 def test_a_refine_after_a_drag_keeps_the_drag_as_its_own_step(take_session):
@@ -126,3 +143,25 @@ def test_a_take_project_keeps_the_refine_as_one_step(take_session, tiny_prior, t
 
 def test_a_version_1_order_names_one_window_per_edit():
     assert _indices(3) == (3,) and _indices([0, 1, 2]) == (0, 1, 2)
+
+
+def test_a_frame_range_refines_only_the_windows_that_reach_it(take_session):
+    s = take_session
+    source = s.motion.joints.copy()
+    doc = s._doc
+    first, last = 10, 20  # native frames inside the first window only
+    s.refine(frames=(first, last))
+    s.wait()
+    reached = [k for k, (a, b) in enumerate(doc.grid) if a <= doc.grid20.to20(last) and doc.grid20.to20(first) < b]
+    assert sorted(doc.windows) == reached and s.snapshot().labels[1].startswith(f"refine take ({len(reached)} windows")
+    beyond = doc.grid20.to_native(max(doc.grid[k][1] for k in reached)) + 1
+    assert np.array_equal(s.motion.joints[beyond:], source[beyond:])  # frames no refined window reaches: bit-exact
+    with pytest.raises(EditError, match="the take has frames"):
+        s.refine(frames=(0, s.motion.frames))
+        s.wait()
+
+
+def test_a_clip_is_refined_whole(tiny_session):
+    s = tiny_session()
+    with pytest.raises(EditError, match="long take"):
+        s.refine(frames=(0, 10))
