@@ -47,7 +47,8 @@ class TakeRefine:
     def label(self, cancelled: bool = False) -> str:
         """The entry's label: how many windows were refined, how many of them smoothed instead (motion the
         prior cannot make), and whether a cancel stopped it."""
-        done = f"{self.total} windows" if len(self.done) == self.total else f"{len(self.done)} of {self.total} windows"
+        windows = f"{self.total} window{'s' if self.total != 1 else ''}"
+        done = windows if len(self.done) == self.total else f"{len(self.done)} of {windows}"
         smoothed = f", {len(self.smoothed)} smoothed" if self.smoothed else ""
         return f"refine take ({done}{smoothed}{', cancelled' if cancelled else ''})"
 

@@ -83,3 +83,24 @@ def test_the_timeline_leaves_out_an_end_number_that_would_cover_the_one_before()
     assert label_x(1000.0, 28.0, 1010.0, previous_end=900.0) == 1000.0 - 2 - 28.0  # room: left of its tick
     assert label_x(500.0, 28.0, 1010.0, previous_end=450.0) == 502.0  # the usual place, right of the tick
     assert label_x(500.0, 28.0, 1010.0, previous_end=None) == 502.0
+
+
+def test_the_refine_button_refines_the_windows_of_the_takes_selected_range(studio_of, take_path):
+    hs = studio_of((1100, 1000))  # tall enough that the Tasks panel shows its last button
+    files.perform(hs.studio, "open", take_path)
+    hs.settle()
+    s = hs.state
+    before = s.snap.motion.joints.copy()
+    s.range = (10, 20)  # as a Shift+drag on the timeline selects it
+    imgui.set_current_context(hs.studio.imgui_ctx)
+    imgui.set_window_focus("Tasks")
+    hs.play([], then=2)
+    x0, y0, x1, y1 = s.rects["tasks refine"]
+    hs.play(ev.click((x0 + x1) / 2, (y0 + y1) / 2))
+    hs.settle()
+    hs.play([], then=2)
+    doc = s.session._doc
+    assert s.snap.labels[-1].startswith("refine take (1 window") and sorted(doc.windows) == [0]
+    beyond = doc.grid20.to_native(doc.grid[0][1]) + 1
+    assert not np.array_equal(s.snap.motion.joints[:beyond], before[:beyond])
+    assert np.array_equal(s.snap.motion.joints[beyond:], before[beyond:])  # the other windows' frames: bit-exact

@@ -153,7 +153,7 @@ def test_a_frame_range_refines_only_the_windows_that_reach_it(take_session):
     s.refine(frames=(first, last))
     s.wait()
     reached = [k for k, (a, b) in enumerate(doc.grid) if a <= doc.grid20.to20(last) and doc.grid20.to20(first) < b]
-    assert sorted(doc.windows) == reached and s.snapshot().labels[1].startswith(f"refine take ({len(reached)} windows")
+    assert sorted(doc.windows) == reached and s.snapshot().labels[1].startswith(f"refine take ({len(reached)} window")
     beyond = doc.grid20.to_native(max(doc.grid[k][1] for k in reached)) + 1
     assert np.array_equal(s.motion.joints[beyond:], source[beyond:])  # frames no refined window reaches: bit-exact
     with pytest.raises(EditError, match="the take has frames"):

@@ -112,12 +112,15 @@ def others(state: AppState, f: TaskForm) -> None:
         _run(state, f, "complete", lambda seed, n: s.complete(joints, seed, n))
     imgui.end_disabled()
     tip("Keep only the ticked joints of the current motion (every frame) and let the prior fill in the rest")
-    if imgui.button("Refine", (-1, 0)):
-        _run(state, f, "refine", lambda seed, n: s.refine(seed, n))
+    span = state.range if s.is_take else None  # a take refines the timeline's range if one is selected
+    label = "Refine" if span is None else f"Refine frames {span[0]}-{span[1]}"
+    if imgui.button(f"{label}##refine", (-1, 0)):
+        _run(state, f, "refine", lambda seed, n: s.refine(seed, n, frames=span))
     record(state, "tasks refine")
     tip("Clean up a noisy motion (e.g. a jittery import): the prior remakes it with planted feet, then smooth "
-        "offsets put it back where the motion is, without its noise. A long take is refined window by window "
-        "(one undo step; Cancel keeps the windows done)")
+        "offsets put it back where the motion is, without its noise; a motion the prior cannot make comes back "
+        "smoothed. A long take is refined window by window, or only the windows of the timeline's range (one "
+        "undo step; Cancel keeps the windows done)")
 
 
 def alternatives(state: AppState) -> None:
