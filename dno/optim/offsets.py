@@ -8,8 +8,8 @@ back), keep the prior's bone lengths, and do not slide a foot that is on the flo
 motion's detail (contacts, the shape of each frame); the offsets give it the take's place. They are as slow as
 the take is noisy, and follow it closer where the prior's motion stays farther from it than its noise. A
 motion the prior cannot make at all (DNO lands far from it, in detail the slow offsets cannot carry: another
-studio's dance) still stays farther than its noise after every refit; its result is then the observed joints
-smoothed, as the smoothing baseline does, rather than a prior's motion that is worse than its own input.
+studio's dance) stays much farther from the input than the smoothing baseline; its result is then that
+baseline, the observed joints smoothed, rather than a prior's motion that is worse than its own input.
 Measurements: assets/MODEL_CARD.md, "Refinement: the prior's motion plus smooth offsets".
 
 Joints are (B, F, 22, 3) metres.
@@ -35,10 +35,10 @@ class OffsetFit:
     smooth: float = 100.0  # weight of the offsets' squared second difference (per frame²) at NOISE_REF noise ...
     noise: float | None = None  # m: ... scaled by (noise / NOISE_REF)²; None: each motion's own, `noise_level`
     discrepancy: float = 1.1  # refit slower-weighted where the result stays farther than this x the noise (0: never)
-    # after the refits, a result still farther than this x the noise (at least FALLBACK_FLOOR) is a motion the prior
-    # cannot make: it is the observed joints smoothed instead (Gaussian, FALLBACK_SIGMA frames: the smoothing
-    # baseline); 0: never
-    fallback: float = 1.25
+    # after the refits, a result farther from the observed joints than this x the smoothing baseline is (Gaussian,
+    # FALLBACK_SIGMA frames; at least FALLBACK_FLOOR) is a motion the prior cannot make: it is that baseline instead.
+    # 0: never. (Measured: 1.08-1.28x where the prior makes the motion, 1.62-2.1x where it cannot.)
+    fallback: float = 1.45
     feet: float = 100.0  # weight of the squared horizontal step of a foot joint near the floor
     bones: float = 10.0  # weight of the squared change of each bone's length from the motion's own
     contact_height: float = 0.05  # m: a foot joint lower than this counts as on the floor (soft)
@@ -57,10 +57,13 @@ DEFAULT = OffsetFit()
 NOISE_REF = 0.05  # m per coordinate: the noise `OffsetFit.smooth` is set for
 MIN_NOISE = 0.005  # m: the least noise a motion is taken to have (a clean take still gets slow offsets)
 DISCREPANCY_ROUNDS = 5  # at most this many refits, each with a quarter of the smoothness weight
-FALLBACK_SIGMA = 2.0  # frames (0.1 s at 20 fps): the smoothing of a motion the prior cannot make
-# m: the noise `fallback` counts a motion as having at least. On a lightly noisy take the prior's motion plus its
-# offsets stays 1-3 cm from the input (its own miss, and the feet it plants), which is no failure; a motion the
-# prior cannot make stays 5-8 cm off (another studio's dance; assets/MODEL_CARD.md)
+# A refit only while the residual is not white (its lag-1 autocorrelation above this): a white residual is the
+# noise, and chasing it (a noise measured low: a capture's jitter is larger on some joints and axes than the
+# median says) brings the noise back into the offsets
+WHITE = 0.2
+FALLBACK_SIGMA = 2.0  # frames (0.1 s at 20 fps): the smoothing baseline a motion the prior cannot make gets
+# m: the baseline's distance from the input `fallback` counts as at least. On a clean take the baseline is mm away,
+# while the prior's motion plus its offsets stays 1-3 cm off (its own miss, and the feet it plants): no failure
 FALLBACK_FLOOR = 0.02
 
 
@@ -77,6 +80,13 @@ def noise_level(joints: np.ndarray) -> np.ndarray:
     captured motion's own is a few mm; white noise of std s gives s·√6)."""
     d2 = joints[:, 2:] - 2 * joints[:, 1:-1] + joints[:, :-2]
     return np.median(np.abs(d2), axis=(1, 2, 3)) / (0.6745 * np.sqrt(6.0))
+
+
+def lag1(residual: np.ndarray) -> np.ndarray:
+    """(B,) the lag-1 autocorrelation over frames of residual (B, F, 22, 3), pooled over joints and axes: about 0
+    for white noise, near 1 for a slow miss."""
+    r = residual - residual.mean(axis=1, keepdims=True)
+    return (r[:, 1:] * r[:, :-1]).sum(axis=(1, 2, 3)) / np.maximum((r * r).sum(axis=(1, 2, 3)), 1e-12)
 
 
 def _check(a: np.ndarray, name: str) -> np.ndarray:
@@ -132,10 +142,11 @@ def solve_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEF
     bones · |Δ bone|² by Adam from r = G_sigma(observed - motion): the noisier the observed joints, the slower
     the offsets. Where the result is still farther from observed than `discrepancy` x the noise (RMS per
     coordinate: the motion is not the observed one, e.g. one the prior cannot make), the smoothness weight is
-    quartered and the fit run again, up to DISCREPANCY_ROUNDS times and never below a clean take's weight
-    (Morozov's discrepancy principle). A motion still farther than `fallback` x its noise (at least
-    FALLBACK_FLOOR) after that is one the prior cannot make: its offsets make it the observed joints smoothed
-    (FALLBACK_SIGMA), and `smoothed` says so. With fit.steps = 0 the result is the start."""
+    quartered and the fit run again while the residual is not white (`lag1` above WHITE), up to
+    DISCREPANCY_ROUNDS times and never below a clean take's weight (Morozov's discrepancy principle). A motion
+    still farther from observed than `fallback` x the smoothing baseline (Gaussian, FALLBACK_SIGMA frames; at
+    least FALLBACK_FLOOR) is one the prior cannot make: its offsets make it that baseline, and `smoothed` says
+    so. With fit.steps = 0 the result is the start."""
     motion, observed = _check(motion, "motion"), _check(observed, "observed")
     if motion.shape != observed.shape:
         raise ValueError(f"motion {motion.shape} and observed {observed.shape} must have the same shape")
@@ -151,17 +162,20 @@ def solve_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEF
     for _ in range(DISCREPANCY_ROUNDS + 1):
         smooth = fit.smooth * np.maximum(var[todo], MIN_NOISE**2) / NOISE_REF**2  # never below a clean take's
         out[todo] = _fit(base[todo], target[todo], start[todo], torch.tensor(smooth, dtype=torch.float32), fit)
-        rms = np.sqrt(np.mean((motion[todo] + out[todo] - observed[todo]) ** 2, axis=(1, 2, 3)))
-        far = (rms > fit.discrepancy * noise[todo]) & (var[todo] > MIN_NOISE**2)
+        residual = motion[todo] + out[todo] - observed[todo]
+        rms = np.sqrt(np.mean(residual**2, axis=(1, 2, 3)))
+        far = (rms > fit.discrepancy * noise[todo]) & (var[todo] > MIN_NOISE**2) & (lag1(residual) > WHITE)
         todo = todo[far] if fit.discrepancy > 0 else todo[:0]
         if not len(todo):
             break
         var[todo] /= 4.0
     if not np.all(np.isfinite(out)):
         raise ValueError("the offset fit gave a non-finite motion; check the observed joints for NaN")
-    rms = np.sqrt(np.mean((motion + out - observed) ** 2, axis=(1, 2, 3)))
-    smoothed = rms > fit.fallback * np.maximum(noise, FALLBACK_FLOOR) if fit.fallback > 0 \
-        else np.zeros(len(motion), bool)
-    if smoothed.any():
-        out[smoothed] = gaussian_filter1d(observed[smoothed], FALLBACK_SIGMA, axis=1, mode="nearest") - motion[smoothed]
+    smoothed = np.zeros(len(motion), bool)
+    if fit.fallback > 0:
+        baseline = gaussian_filter1d(observed, FALLBACK_SIGMA, axis=1, mode="nearest")
+        rms = np.sqrt(np.mean((motion + out - observed) ** 2, axis=(1, 2, 3)))
+        reference = np.sqrt(np.mean((baseline - observed) ** 2, axis=(1, 2, 3)))
+        smoothed = rms > fit.fallback * np.maximum(reference, FALLBACK_FLOOR)
+        out[smoothed] = baseline[smoothed] - motion[smoothed]
     return Offsets(out.astype(np.float32), smoothed)
