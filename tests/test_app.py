@@ -152,6 +152,19 @@ def test_space_plays_and_the_timeline_scrubs(hs):
     assert hs.state.frame > F * 0.8
 
 
+def test_shift_drag_on_the_timeline_selects_a_range_and_right_click_clears_it(hs):
+    win = imgui_window_rect(hs, "Timeline")
+    y = win[1] + win[3] - 20
+    a, b = win[0] + 0.3 * win[2], win[0] + 0.7 * win[2]
+    shift = [[ev.Key(K.left_shift, True)]]
+    hs.play(shift + ev.drag((a, y), (b, y), steps=5) + [[ev.Key(K.left_shift, False)]])
+    assert hs.state.range is not None
+    first, last = hs.state.range
+    assert 0 < first < last < F - 1 and last - first > F * 0.25  # from where the drag began to where it ended
+    hs.play(ev.click((a + b) / 2, y, button=ev.RIGHT))
+    assert hs.state.range is None
+
+
 def imgui_window_rect(hs: HeadlessStudio, name: str) -> tuple[float, float, float, float]:
     imgui.set_current_context(hs.studio.imgui_ctx)
     w = imgui.internal.find_window_by_name(name)

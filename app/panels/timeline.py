@@ -176,7 +176,8 @@ def _interact(state: AppState, left: float, width: float, view: View) -> None:
     if imgui.is_item_active() and imgui.is_mouse_down(0):
         f = _frame_at(io.mouse_pos.x, left, width, view)
         if io.key_shift:
-            start = _frame_at(io.mouse_clicked_pos[0].x, left, width, view)
+            pressed_at = io.mouse_pos.x - imgui.get_mouse_drag_delta(0, 0.0).x  # where the drag began
+            start = _frame_at(pressed_at, left, width, view)
             state.range = (min(start, f), max(start, f))
         else:
             state.playing = False
