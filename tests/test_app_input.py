@@ -29,6 +29,7 @@ class Recorder:
 
     calls: list = field(default_factory=list)
     rig: Rig = Rig(tuple(JOINT_NAMES), tuple(PARENTS), FPS, 196, (), ())
+    is_take: bool = False  # a clip (a take's task progress counts windows, not seeds)
 
     def __getattr__(self, name):
         return lambda *a, **k: self.calls.append((name, a, k))
@@ -276,3 +277,6 @@ def test_task_progress_says_seed_k_of_n_the_step_and_the_time_left(monkeypatch):
     assert fraction == pytest.approx(1.5 / 4) and text == "seed 2/4  step 7  1.23 cm  about 25 s left"
     state.snap = SimpleNamespace(busy=True, seed_of=(1, 1), progress=0.01, step=1, objective_cm=None, job="refine")
     assert job_progress(state)[1] == "step 1"  # one seed, too early for an estimate
+    state.session.is_take = True  # a take's refine runs its windows in turn
+    state.snap = SimpleNamespace(busy=True, seed_of=(3, 6), progress=0.5, step=9, objective_cm=None, job="refine")
+    assert job_progress(state)[1].startswith("window 3/6  step 9")

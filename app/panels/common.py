@@ -87,10 +87,17 @@ class Row:
         self.first = False
 
 
+TIP_WIDTH_EM = 36  # a tooltip wraps at this many font heights: a long one stays on a 1280-pixel screen
+
+
 def tip(text: str) -> None:
-    """A tooltip for the previous item (also when it is disabled)."""
+    """A tooltip for the previous item (also when it is disabled), wrapped at TIP_WIDTH_EM."""
     if imgui.is_item_hovered(imgui.HoveredFlags_.allow_when_disabled):
-        imgui.set_tooltip(text)
+        imgui.begin_tooltip()
+        imgui.push_text_wrap_pos(imgui.get_font_size() * TIP_WIDTH_EM)
+        imgui.text_unformatted(text)
+        imgui.pop_text_wrap_pos()
+        imgui.end_tooltip()
 
 
 def heading(text: str) -> None:
