@@ -61,15 +61,30 @@ def test_the_offsets_keep_bone_lengths_and_do_not_slide_a_planted_foot(one_torch
 
 def test_the_noise_is_measured_and_lighter_noise_gives_offsets_that_follow_the_input_closer(clean, one_torch_thread):
     rng = np.random.default_rng(1)
-    assert noise_level(clean).max() < 0.01  # a smooth motion reads as (almost) no noise
-    for s in (0.02, 0.05):  # (this synthetic motion moves faster than captured ones: it reads as 5 mm)
+    assert noise_level(clean).max() < 0.015  # a smooth motion reads as little noise (this synthetic one moves faster
+    for s in (0.02, 0.05):  # than captured ones, its swinging joints' own curvature reads as about 1 cm)
         noisy = clean + rng.normal(0, s, clean.shape).astype(np.float32)
-        np.testing.assert_allclose(noise_level(noisy), s, rtol=0.15)
+        np.testing.assert_allclose(noise_level(noisy), s, rtol=0.2)  # (the motion's own ~1 cm adds in quadrature)
     light = clean + rng.normal(0, 0.01, clean.shape).astype(np.float32)
     blurred = gaussian_filter1d(clean, 4.0, axis=1, mode="nearest")  # the "prior's motion": its detail missing
     adaptive = blurred + fit_offsets(blurred, light)
     as_if_heavy = blurred + fit_offsets(blurred, light, OffsetFit(noise=0.05))
     assert _err(adaptive, clean) < _err(as_if_heavy, clean)
+
+
+def test_noise_larger_on_some_joints_and_across_the_bone_is_measured_at_its_rms(clean):
+    """A capture's jitter sits in its solved rotations: each joint moves more or less, and mostly across its bone."""
+    rng = np.random.default_rng(4)
+    scale = np.linspace(0.005, 0.06, 22)  # m: the extremities far noisier than the pelvis
+    axis = rng.integers(0, 3, 22)
+    noise = np.zeros(clean.shape, np.float32)
+    for j in range(22):
+        noise[:, :, j, axis[j]] = rng.normal(0, scale[j], clean.shape[:2])
+    rms = float(np.sqrt(np.mean(noise**2)))
+    np.testing.assert_allclose(noise_level(clean + noise), rms, rtol=0.2)
+    d2 = np.diff(clean + noise, 2, axis=1)
+    pooled = np.median(np.abs(d2), axis=(1, 2, 3)) / (0.6745 * np.sqrt(6.0))  # one median over all: reads it low
+    assert pooled.max() < 0.6 * rms
 
 
 def test_a_motion_farther_from_the_input_than_its_noise_gets_offsets_that_follow_the_input_closer(clean,

@@ -57,10 +57,6 @@ DEFAULT = OffsetFit()
 NOISE_REF = 0.05  # m per coordinate: the noise `OffsetFit.smooth` is set for
 MIN_NOISE = 0.005  # m: the least noise a motion is taken to have (a clean take still gets slow offsets)
 DISCREPANCY_ROUNDS = 5  # at most this many refits, each with a quarter of the smoothness weight
-# A refit only while the residual is not white (its lag-1 autocorrelation above this): a white residual is the
-# noise, and chasing it (a noise measured low: a capture's jitter is larger on some joints and axes than the
-# median says) brings the noise back into the offsets
-WHITE = 0.2
 FALLBACK_SIGMA = 2.0  # frames (0.1 s at 20 fps): the smoothing baseline a motion the prior cannot make gets
 # m: the baseline's distance from the input `fallback` counts as at least. On a clean take the baseline is mm away,
 # while the prior's motion plus its offsets stays 1-3 cm off (its own miss, and the feet it plants): no failure
@@ -76,17 +72,14 @@ class Offsets(NamedTuple):
 
 
 def noise_level(joints: np.ndarray) -> np.ndarray:
-    """(B,) the std (m) of white noise on joints (B, F, 22, 3), from the median absolute second difference (a
-    captured motion's own is a few mm; white noise of std s gives s·√6)."""
+    """(B,) the RMS std (m) of white noise on joints (B, F, 22, 3) per coordinate, from the median absolute second
+    difference of each joint and axis over the frames (a captured motion's own is a few mm; white noise of std s
+    gives s·√6). Per joint and axis, because a capture's noise sits in its solved rotations: larger on the joints
+    far down a limb and across the bone than along it, so one median over them all reads it low (2.0 cm against
+    3.75 on a take with rotation noise, whose refits then put the noise back)."""
     d2 = joints[:, 2:] - 2 * joints[:, 1:-1] + joints[:, :-2]
-    return np.median(np.abs(d2), axis=(1, 2, 3)) / (0.6745 * np.sqrt(6.0))
-
-
-def lag1(residual: np.ndarray) -> np.ndarray:
-    """(B,) the lag-1 autocorrelation over frames of residual (B, F, 22, 3), pooled over joints and axes: about 0
-    for white noise, near 1 for a slow miss."""
-    r = residual - residual.mean(axis=1, keepdims=True)
-    return (r[:, 1:] * r[:, :-1]).sum(axis=(1, 2, 3)) / np.maximum((r * r).sum(axis=(1, 2, 3)), 1e-12)
+    per = np.median(np.abs(d2), axis=1) / (0.6745 * np.sqrt(6.0))  # (B, 22, 3)
+    return np.sqrt(np.mean(per**2, axis=(1, 2)))
 
 
 def _check(a: np.ndarray, name: str) -> np.ndarray:
@@ -142,8 +135,8 @@ def solve_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEF
     bones · |Δ bone|² by Adam from r = G_sigma(observed - motion): the noisier the observed joints, the slower
     the offsets. Where the result is still farther from observed than `discrepancy` x the noise (RMS per
     coordinate: the motion is not the observed one, e.g. one the prior cannot make), the smoothness weight is
-    quartered and the fit run again while the residual is not white (`lag1` above WHITE), up to
-    DISCREPANCY_ROUNDS times and never below a clean take's weight (Morozov's discrepancy principle). A motion
+    quartered and the fit run again, up to DISCREPANCY_ROUNDS times and never below a clean take's weight
+    (Morozov's discrepancy principle). A motion
     still farther from observed than `fallback` x the smoothing baseline (Gaussian, FALLBACK_SIGMA frames; at
     least FALLBACK_FLOOR) is one the prior cannot make: its offsets make it that baseline, and `smoothed` says
     so. With fit.steps = 0 the result is the start."""
@@ -162,9 +155,8 @@ def solve_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEF
     for _ in range(DISCREPANCY_ROUNDS + 1):
         smooth = fit.smooth * np.maximum(var[todo], MIN_NOISE**2) / NOISE_REF**2  # never below a clean take's
         out[todo] = _fit(base[todo], target[todo], start[todo], torch.tensor(smooth, dtype=torch.float32), fit)
-        residual = motion[todo] + out[todo] - observed[todo]
-        rms = np.sqrt(np.mean(residual**2, axis=(1, 2, 3)))
-        far = (rms > fit.discrepancy * noise[todo]) & (var[todo] > MIN_NOISE**2) & (lag1(residual) > WHITE)
+        rms = np.sqrt(np.mean((motion[todo] + out[todo] - observed[todo]) ** 2, axis=(1, 2, 3)))
+        far = (rms > fit.discrepancy * noise[todo]) & (var[todo] > MIN_NOISE**2)
         todo = todo[far] if fit.discrepancy > 0 else todo[:0]
         if not len(todo):
             break
