@@ -34,7 +34,10 @@ class OffsetFit:
     sigma: float = 3.0  # frames: the start is the Gaussian-smoothed difference observed - motion
     smooth: float = 100.0  # weight of the offsets' squared second difference (per frame²) at NOISE_REF noise ...
     noise: float | None = None  # m: ... scaled by (noise / NOISE_REF)²; None: each motion's own, `noise_level`
-    discrepancy: float = 1.1  # refit slower-weighted where the result stays farther than this x the noise (0: never)
+    # refit slower-weighted where the result stays farther than this x the noise (0: never). 1.25, not 1.1: the noise
+    # measured per joint and axis still reads a capture's rotation noise about 8 % low, and at 1.1 the refits chased
+    # it (jitter 2.4x the clean take's on Bandai's longest validation take; 1.25: 1.15x)
+    discrepancy: float = 1.25
     # after the refits, a result farther from the observed joints than this x the smoothing baseline is (Gaussian,
     # FALLBACK_SIGMA frames; at least FALLBACK_FLOOR) is a motion the prior cannot make: it is that baseline instead.
     # 0: never. (Measured: 1.08-1.28x where the prior makes the motion, 1.62-2.1x where it cannot.)
