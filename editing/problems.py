@@ -314,18 +314,17 @@ def warp_keys(start: np.ndarray, end: np.ndarray, ramp: int) -> Warp:
     return apply
 
 
-SMOOTHED_NOTE = ("the prior cannot make this motion (its result stayed farther from it than its noise): it was "
-                 "smoothed instead")
+SMOOTHED_NOTE = ("the prior cannot make this motion (its result stayed much farther from it than smoothing does): "
+                 "it was smoothed instead")
 
 
 def warp_refine(observed: np.ndarray, keep: np.ndarray | None = None, gain: np.ndarray | None = None) -> Warp:
     """A refinement's warp: the result plus `tasks.refinement`'s smooth offsets back onto the observed joints
     (F, 22, 3) (dno.optim.offsets: the take's slow motion, not its noise, and no sliding foot), shown as
     gain (F,) · that + keep (F, 22, 3) if given; the error is the RMS to the observed joints, the warp's size
-    the largest offset. A
-    motion the prior cannot make comes back smoothed instead (dno.optim.offsets), with a note saying so. A
-    preview shows the fit's start, the smoothed difference (the fit's 300 steps would cost several DNO steps
-    at every step of the run)."""
+    the largest offset. A motion the prior cannot make comes back smoothed instead (dno.optim.offsets), with a
+    note saying so. A preview shows the fit's start, the smoothed difference (the fit's 300 steps would cost
+    several DNO steps at every step of the run)."""
     observed = np.asarray(observed, np.float32)
     fit, start = tasks.DEFAULT_OFFSETS, replace(tasks.DEFAULT_OFFSETS, steps=0)
 
