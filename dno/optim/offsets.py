@@ -85,6 +85,11 @@ def noise_level(joints: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(per**2, axis=(1, 2)))
 
 
+def _rms(d: np.ndarray) -> np.ndarray:
+    """(B,) the RMS per coordinate of differences d (B, F, 22, 3)."""
+    return np.sqrt(np.mean(d**2, axis=(1, 2, 3)))
+
+
 def _check(a: np.ndarray, name: str) -> np.ndarray:
     a = np.asarray(a, np.float32)
     if a.ndim != 4 or a.shape[2:] != (NUM_JOINTS, 3):
@@ -139,10 +144,9 @@ def solve_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEF
     the offsets. Where the result is still farther from observed than `discrepancy` x the noise (RMS per
     coordinate: the motion is not the observed one, e.g. one the prior cannot make), the smoothness weight is
     quartered and the fit run again, up to DISCREPANCY_ROUNDS times and never below a clean take's weight
-    (Morozov's discrepancy principle). A motion
-    still farther from observed than `fallback` x the smoothing baseline (Gaussian, FALLBACK_SIGMA frames; at
-    least FALLBACK_FLOOR) is one the prior cannot make: its offsets make it that baseline, and `smoothed` says
-    so. With fit.steps = 0 the result is the start."""
+    (Morozov's discrepancy principle). A motion still farther from observed than `fallback` x the smoothing
+    baseline (Gaussian, FALLBACK_SIGMA frames; at least FALLBACK_FLOOR) is one the prior cannot make: its
+    offsets make it that baseline, and `smoothed` says so. With fit.steps = 0 the result is the start."""
     motion, observed = _check(motion, "motion"), _check(observed, "observed")
     if motion.shape != observed.shape:
         raise ValueError(f"motion {motion.shape} and observed {observed.shape} must have the same shape")
@@ -158,7 +162,7 @@ def solve_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEF
     for _ in range(DISCREPANCY_ROUNDS + 1):
         smooth = fit.smooth * np.maximum(var[todo], MIN_NOISE**2) / NOISE_REF**2  # never below a clean take's
         out[todo] = _fit(base[todo], target[todo], start[todo], torch.tensor(smooth, dtype=torch.float32), fit)
-        rms = np.sqrt(np.mean((motion[todo] + out[todo] - observed[todo]) ** 2, axis=(1, 2, 3)))
+        rms = _rms(motion[todo] + out[todo] - observed[todo])
         far = (rms > fit.discrepancy * noise[todo]) & (var[todo] > MIN_NOISE**2)
         todo = todo[far] if fit.discrepancy > 0 else todo[:0]
         if not len(todo):
@@ -169,8 +173,6 @@ def solve_offsets(motion: np.ndarray, observed: np.ndarray, fit: OffsetFit = DEF
     smoothed = np.zeros(len(motion), bool)
     if fit.fallback > 0:
         baseline = gaussian_filter1d(observed, FALLBACK_SIGMA, axis=1, mode="nearest")
-        rms = np.sqrt(np.mean((motion + out - observed) ** 2, axis=(1, 2, 3)))
-        reference = np.sqrt(np.mean((baseline - observed) ** 2, axis=(1, 2, 3)))
-        smoothed = rms > fit.fallback * np.maximum(reference, FALLBACK_FLOOR)
+        smoothed = _rms(motion + out - observed) > fit.fallback * np.maximum(_rms(baseline - observed), FALLBACK_FLOOR)
         out[smoothed] = baseline[smoothed] - motion[smoothed]
     return Offsets(out.astype(np.float32), smoothed)

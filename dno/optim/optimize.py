@@ -140,7 +140,6 @@ class DNOResult:
     history: list[float] = field(default_factory=list)  # mean best criterion per step
     reverted: int = 0
     offsets: np.ndarray | None = None  # (B, F, 22, 3) added to the decoded motion in joints (tasks.solve), if any
-    smoothed: np.ndarray | None = None  # (B,) bool with offsets: samples the prior could not make, smoothed instead
 
 
 class DNO:

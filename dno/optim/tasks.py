@@ -33,7 +33,7 @@ from dno.optim.criteria import (
     RootPath,
 )
 from dno.optim.offsets import DEFAULT as DEFAULT_OFFSETS
-from dno.optim.offsets import OffsetFit, solve_offsets
+from dno.optim.offsets import OffsetFit, fit_offsets
 from dno.optim.optimize import DNO, DNOConfig, DNOResult, StepInfo
 from dno.optim.rows import point_rows
 from dno.prior.diffusion import ddim_invert, ddim_timesteps
@@ -97,8 +97,8 @@ def solve(prior, task: Task, callback: Callable[[StepInfo], bool | None] | None 
     res = DNO(prior, task.criterion, z0, cfg, z_start=task.z_start, stop=task.stop).run(callback)
     if task.offsets is None or task.goal is None:
         return res
-    offsets, smoothed = solve_offsets(res.joints, task.goal, task.offsets)
-    return replace(res, joints=res.joints + offsets, offsets=offsets, smoothed=smoothed)
+    offsets = fit_offsets(res.joints, task.goal, task.offsets)
+    return replace(res, joints=res.joints + offsets, offsets=offsets)
 
 
 def polish(prior, task: Task, result: DNOResult, iterations: int = 8, denoiser=None) -> DNOResult:
