@@ -125,8 +125,11 @@ class TakeRefineCommands:
     def _joins(self, w: Window) -> bool:
         """Whether window w's commit joins the last entry of the order (a running refine's second window on)."""
         j = self._job
-        return j is not None and w is j.running and len(j.done) > 0 and self._pos > 0 \
-            and self._order[self._pos - 1][0][-1] is j.done[-1]
+        return j is not None and w is j.running and self._holds(j)
+
+    def _holds(self, j: TakeRefine) -> bool:
+        """Whether the last entry in effect is job j's (it has committed a window, and nothing came after)."""
+        return bool(j.done) and self._pos > 0 and self._order[self._pos - 1][0][-1] is j.done[-1]
 
     def _job_drop(self, epoch: int) -> None:
         """A cancel: the job ends; the windows refined so far stay, as one entry that says so."""
@@ -134,7 +137,7 @@ class TakeRefineCommands:
         if j is None or j.epoch == epoch:
             return
         self._job = None
-        if j.done and self._pos > 0 and self._order[self._pos - 1][0][-1] is j.done[-1]:
+        if self._holds(j):
             self._order[self._pos - 1] = (self._order[self._pos - 1][0], j.label(cancelled=True))
             self._publish(Event("cancel", self.snapshot(), f"cancelled the take's refine after {len(j.done)} of "
                                                            f"{j.total} windows (undo removes them)"))
