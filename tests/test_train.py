@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from dno.motion.representation import joints_to_features
-from dno.prior.data import WindowSampler, load_takes, pad_short, write_cache
+from dno.prior.data import WindowSampler, draw_windows, load_takes, pad_short, write_cache
 from dno.prior.model import Denoiser, ModelConfig
 from dno.prior.prior import load_prior
 from dno.prior.train import TINY, TrainConfig, train
@@ -432,3 +432,28 @@ def test_a_rescaled_prior_maps_the_same_motion_to_the_same_x0(tiny_prior_of):
     new_x0 = new.denormalize(new.model(new.normalize(feats), t))
     assert torch.allclose(old_x0, new_x0, atol=1e-4)
     assert torch.equal(prior.std / new.std == 5.0, torch.as_tensor(bias_scale(5.0)) == 5.0)
+
+
+def test_repeated_contents_are_drawn_that_many_times_as_often(cache):
+    takes = load_takes("train", cache)
+    more = takes.repeated({"walk": 3})
+    assert len(more.features) == 4 * 3 + 4 and (more.content == 1).sum() == 12
+    assert more.features[0] is takes.features[0]  # shared, not copied
+    rng = np.random.default_rng(0)
+    drawn = [int(more.content[i]) for _ in range(200)
+             for i in draw_windows(more.features, more.lengths(), 8, 40, rng)[1]]
+    walk_share = np.mean(np.array(drawn) == 1)
+    base_share = takes.lengths()[takes.content == 1].sum() / takes.lengths().sum()  # about windows' share
+    assert walk_share > base_share + 0.2
+    with pytest.raises(ValueError, match="choose from"):
+        takes.repeated({"moonwalk": 2})
+    with pytest.raises(ValueError, match=">= 1"):
+        takes.repeated({"walk": 0})
+
+
+def test_content_repeat_option_reads_content_equals_count():
+    from dno.prior.train import content_repeats
+
+    assert content_repeats(["walk=3", "run=2"]) == {"walk": 3, "run": 2}
+    with pytest.raises(SystemExit, match="CONTENT=K"):
+        content_repeats(["walk"])

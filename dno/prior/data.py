@@ -217,6 +217,18 @@ class Takes:
         return replace(self, features=[self.features[i] for i in keep], content=self.content[keep],
                        style=self.style[keep], names=[self.names[i] for i in keep])
 
+    def repeated(self, repeats: dict[str, int]) -> Takes:
+        """The takes with every take of content c listed repeats[c] times (>= 1), so that `WindowSampler` draws
+        its windows that many times as often (the arrays are shared, not copied)."""
+        unknown = sorted(set(repeats) - set(self.content_names))
+        if unknown:
+            raise ValueError(f"unknown content {', '.join(unknown)}; choose from: {', '.join(self.content_names)}")
+        if any(k < 1 for k in repeats.values()):
+            raise ValueError(f"a content's repeat count must be >= 1, got {repeats}")
+        idx = [i for i, c in enumerate(self.content) for _ in range(repeats.get(self.content_names[c - 1], 1))]
+        return replace(self, features=[self.features[i] for i in idx], content=self.content[idx],
+                       style=self.style[idx], names=[self.names[i] for i in idx])
+
 
 def build_cache(data_dir: Path = DEFAULT_DATA, cache: Path = CACHE) -> None:
     """Parse all takes, derive the canonical skeleton from training takes, write features."""

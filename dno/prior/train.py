@@ -303,6 +303,17 @@ TINY = ModelConfig(width=32, layers=1, heads=2, ff=64, dropout=0.0)
 SIZE_FIELDS = ("width", "layers", "heads", "ff")  # the ModelConfig fields --width etc. set
 
 
+def content_repeats(items: list[str]) -> dict[str, int]:
+    """`--content-repeat` items CONTENT=K → {content: K}."""
+    out = {}
+    for item in items:
+        name, sep, count = item.partition("=")
+        if not sep or not count.isdigit():
+            raise SystemExit(f"--content-repeat takes CONTENT=K with a whole number K (e.g. walk=3), got {item!r}")
+        out[name] = int(count)
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description="Train the DNO Studio motion prior.")
     ap.add_argument("--run-dir", type=Path, default=Path("runs/prior"), help="run folder (resumes from last.pt)")
@@ -333,6 +344,9 @@ def main(argv: list[str] | None = None) -> None:
                     help="with --studios and --init: the other studios' rows start this far from Bandai's (0: at it)")
     ap.add_argument("--contents", nargs="+", default=None,
                     help="train on the takes of these content labels only (e.g. walk: a specialist, for diagnosis)")
+    ap.add_argument("--content-repeat", nargs="+", default=[], metavar="CONTENT=K",
+                    help="draw the windows of these contents' takes K times as often (e.g. walk=3; pass the same "
+                         "again when resuming)")
     for name in SIZE_FIELDS:
         ap.add_argument(f"--{name}", type=int, default=None, help=f"the denoiser's {name} (a new run only; default: "
                         f"{getattr(ModelConfig, name)}, the shipped size)")
@@ -343,6 +357,8 @@ def main(argv: list[str] | None = None) -> None:
     takes = load_takes("train", args.cache)
     if args.contents:
         takes = takes.only(args.contents)
+    if args.content_repeat:
+        takes = takes.repeated(content_repeats(args.content_repeat))
     labels = {} if args.unconditional else {"num_content": len(takes.content_names),
                                              "num_style": len(takes.style_names)}
     base = TINY if args.tiny else ModelConfig()
