@@ -17,15 +17,15 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from dno.evaluation.metrics import jitter, locomotion_figures
-from dno.motion.representation import FEATURE_DIM
+from dno.motion.representation import features_to_joints_np
 from dno.prior.data import load_takes
-from dno.prior.diffusion import ddim_sample, ddim_timesteps
 from dno.prior.prior import load_prior
 
 
@@ -36,14 +36,9 @@ def figures(joints: np.ndarray) -> dict[str, float]:
 
 def chain_figures(path: Path, n: int, seeds: int, frames: int, steps: int, shift: float) -> dict:
     """The mean figures of the prior at `path` over `seeds` seeds of n samples (seed s: torch seed s)."""
-    prior = load_prior(path)
+    prior = replace(load_prior(path), timestep_shift=shift)
     start = time.time()
-    rows = []
-    for seed in range(seeds):
-        z = torch.randn(n, frames, FEATURE_DIM, generator=torch.Generator().manual_seed(seed))
-        with torch.no_grad():
-            x = ddim_sample(prior.model, z, ddim_timesteps(steps, shift=shift))
-        rows.append(figures(prior.to_joints(x).numpy()))
+    rows = [figures(prior.to_joints(prior.sample_features(n, frames, seed, steps)).numpy()) for seed in range(seeds)]
     out = {k: round(float(np.nanmean([r[k] for r in rows])), 4) for k in rows[0]}
     return {**out, "per_seed": rows, "seconds": round(time.time() - start, 1)}
 
@@ -53,13 +48,11 @@ def real_figures(contents: list[str] | None, frames: int, stride: int = 10) -> d
     takes = load_takes("val")
     if contents:
         takes = takes.only(contents)
-    prior = load_prior()
     windows = [f[s:s + frames] for f in takes.features if len(f) >= frames
                for s in range(0, len(f) - frames + 1, stride)]
     if not windows:
         raise ValueError(f"no validation take of {contents or 'any content'} has {frames} frames; lower --frames")
-    x = prior.normalize(torch.from_numpy(np.stack(windows)).float())
-    out = {k: round(v, 4) for k, v in figures(prior.to_joints(x).numpy()).items()}
+    out = {k: round(v, 4) for k, v in figures(features_to_joints_np(np.stack(windows))).items()}
     return {**out, "windows": len(windows)}
 
 
