@@ -208,26 +208,31 @@ class Takes:
         """The studio label of each take (N,): 1 for Bandai's own takes (named dataset-*), 2 for any other's."""
         return np.array([1 if n.startswith("dataset-") else 2 for n in self.names], dtype=np.int64)
 
-    def only(self, contents: list[str]) -> Takes:
-        """The takes whose content label is one of `contents` (e.g. a walking-only specialist's data)."""
+    def _check_contents(self, contents) -> None:
+        """A ValueError naming the labels in `contents` that are not this data's, and the ones to choose from."""
         unknown = sorted(set(contents) - set(self.content_names))
         if unknown:
             raise ValueError(f"unknown content {', '.join(unknown)}; choose from: {', '.join(self.content_names)}")
+
+    def _at(self, idx: list[int]) -> Takes:
+        """The takes at indices idx (in that order, repeats allowed), sharing their arrays."""
+        return replace(self, features=[self.features[i] for i in idx], content=self.content[idx],
+                       style=self.style[idx], names=[self.names[i] for i in idx])
+
+    def only(self, contents: list[str]) -> Takes:
+        """The takes whose content label is one of `contents` (e.g. a walking-only specialist's data)."""
+        self._check_contents(contents)
         keep = [i for i, c in enumerate(self.content) if self.content_names[c - 1] in contents]
-        return replace(self, features=[self.features[i] for i in keep], content=self.content[keep],
-                       style=self.style[keep], names=[self.names[i] for i in keep])
+        return self._at(keep)
 
     def repeated(self, repeats: dict[str, int]) -> Takes:
         """The takes with every take of content c listed repeats[c] times (>= 1), so that `WindowSampler` draws
         its windows that many times as often (the arrays are shared, not copied)."""
-        unknown = sorted(set(repeats) - set(self.content_names))
-        if unknown:
-            raise ValueError(f"unknown content {', '.join(unknown)}; choose from: {', '.join(self.content_names)}")
+        self._check_contents(repeats)
         if any(k < 1 for k in repeats.values()):
             raise ValueError(f"a content's repeat count must be >= 1, got {repeats}")
         idx = [i for i, c in enumerate(self.content) for _ in range(repeats.get(self.content_names[c - 1], 1))]
-        return replace(self, features=[self.features[i] for i in idx], content=self.content[idx],
-                       style=self.style[idx], names=[self.names[i] for i in idx])
+        return self._at(idx)
 
 
 def build_cache(data_dir: Path = DEFAULT_DATA, cache: Path = CACHE) -> None:
