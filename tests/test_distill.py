@@ -15,6 +15,7 @@ from dno.prior.diffusion import ddim_sample, ddim_timesteps
 from dno.prior.distill import (
     PAIR_SEED,
     DistillConfig,
+    StudentRun,
     attach_student,
     latents,
     load_pairs,
@@ -152,3 +153,38 @@ def test_training_the_two_call_chain_regresses_its_output_and_snapshots_carry_it
         want = chain_call(tiny_prior, run.ema, z, cfg)
     torch.testing.assert_close(prior.decode(z, student=True), want, atol=2e-3, rtol=1e-2)
     assert not torch.allclose(want, chain_call(tiny_prior, run.ema, z, replace(cfg, refine_t=0)), atol=1e-3)
+
+
+def test_the_kinetic_profile_is_fid_ks_quantities_and_its_term_trains():
+    import numpy as np
+
+    from dno.evaluation.metrics import jitter, kinetic_features
+    from dno.prior.distill import kinetic_profile
+
+    joints = np.random.default_rng(0).normal(size=(3, 40, 22, 3)).cumsum(1) * 0.01
+    energy = kinetic_features(joints).reshape(3, 22, 3)
+    profile = kinetic_profile(torch.from_numpy(joints)).numpy()
+    np.testing.assert_allclose(0.5 * profile[..., :2] ** 2, energy[..., :2], atol=1e-7)  # speeds of the energies
+    np.testing.assert_allclose(profile[..., 2], energy[..., 2], atol=1e-7)
+    assert abs(profile[..., 3].mean() - jitter(joints)) < 1e-6 * jitter(joints)  # the jerk: jitter's, per joint
+    still = torch.zeros(1, 10, 22, 3, requires_grad=True)  # a still pose: finite gradients, zero profile
+    kinetic_profile(still).sum().backward()
+    assert torch.isfinite(still.grad).all() and float(kinetic_profile(still.detach()).max()) < 1e-3
+
+
+def test_a_run_can_start_from_another_student_with_the_kinetic_term(run_dir, tiny_prior, tmp_path):
+    cfg = replace(CFG, steps=2, w_kinetic=1.0)
+    other = StudentRun.start(tiny_prior, cfg, tmp_path / "none.pt")
+    with torch.no_grad():  # another student: the teacher's weights, moved
+        for w in other.ema.parameters():
+            w.add_(0.01 * torch.randn_like(w))
+    first = tmp_path / "other.pt"
+    other.snapshot(first, cfg)
+    logged = []
+    run = StudentRun.start(tiny_prior, cfg, tmp_path / "none.pt", init=first)
+    expected = attach_student(replace(tiny_prior), first).student.state_dict()
+    for a, b in zip(run.student.state_dict().values(), expected.values(), strict=True):
+        torch.testing.assert_close(a, b)  # starts as the init, not as the teacher
+    trained = train_student(tmp_path / "kin", tiny_prior, cfg, log=logged.append, init=first, pairs_dir=run_dir)
+    assert trained.step == 2 and "kinetic" in trained.log[-1] and trained.log[-1]["kinetic"] > 0
+    assert "the student of" in logged[0] and not (tmp_path / "kin" / "pairs").exists()

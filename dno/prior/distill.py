@@ -29,7 +29,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from dno.evaluation.metrics import KINETIC_WINDOW
 from dno.motion.representation import FEATURE_DIM, joints_to_features
+from dno.motion.skeleton import FPS
 from dno.prior.diffusion import ddim_sample, ddim_timesteps
 from dno.prior.model import Denoiser
 from dno.prior.prior import Prior, load_prior, student_chain, student_of, student_state
@@ -50,6 +52,9 @@ class LossWeights:
     w_foot: float = 1.0
     w_foot_y: float = 1.0
     w_contact_still: float = 1.0  # a foot the student marks in contact does not move (1 cm/frame units)
+    # each joint's motion energy as the target's (`kinetic_profile`: the quantities of FID_k, per sample): the
+    # regression's mean of what the chain makes of nearby latents moves less than any of them
+    w_kinetic: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -197,8 +202,37 @@ def distill_losses(prior: Prior, pred: torch.Tensor, target: torch.Tensor,
     terms, vp = joint_terms(prior, pred, target, cfg, UNITS)
     out.update(terms)
     out["contact_still"] = cfg.w_contact_still * contact_still(prior, pred, vp)
+    if cfg.w_kinetic > 0:
+        kp, kt = kinetic_profile(prior.to_joints(pred)), kinetic_profile(prior.to_joints(target))
+        out["kinetic"] = cfg.w_kinetic * ((kp - kt) / KINETIC_UNITS).square().mean()
     out["total"] = sum(out.values())
     return out
+
+
+KINETIC_UNITS = torch.tensor([0.1, 0.1, 1.0, 10.0])  # m/s, m/s, m/s², m/s³: the kinetic term's units
+
+
+def kinetic_profile(joints: torch.Tensor, fps: float = FPS, half: int = KINETIC_WINDOW) -> torch.Tensor:
+    """(B, 22, 4) of joints (B, F, 22, 3), F >= 4, differentiable: per joint the RMS horizontal speed, the
+    RMS vertical speed (m/s), the mean acceleration magnitude (m/s²), velocities and accelerations smoothed
+    over ±half frames as `dno.evaluation.metrics.kinetic_features` does (its energies are 0.5 x the squared
+    speeds), and the mean jerk magnitude (m/s³, unsmoothed, as `metrics.jitter`). Speeds rather than energies:
+    they stay in one range from a still pose to a sprint. The jerk keeps a student that matches the
+    accelerations from buying them with jitter."""
+    def smooth(a: torch.Tensor) -> torch.Tensor:  # centred moving average along frames, truncated at the ends
+        b, f = a.shape[:2]
+        flat = a.reshape(b, f, -1).transpose(1, 2)
+        out = torch.nn.functional.avg_pool1d(flat, 2 * half + 1, stride=1, padding=half, count_include_pad=False)
+        return out.transpose(1, 2).reshape(a.shape)
+
+    d1 = joints[:, 1:] - joints[:, :-1]
+    d2 = d1[:, 1:] - d1[:, :-1]
+    v, a = smooth(d1 * fps), smooth(d2 * fps**2)
+    horizontal = (v[..., 0].square() + v[..., 2].square()).mean(1).add(1e-8).sqrt()
+    vertical = v[..., 1].square().mean(1).add(1e-8).sqrt()
+    expenditure = a.square().sum(-1).add(1e-8).sqrt().mean(1)
+    jerk = ((d2[:, 1:] - d2[:, :-1]) * fps**3).square().sum(-1).add(1e-8).sqrt().mean(1)
+    return torch.stack([horizontal, vertical, expenditure, jerk], dim=-1)
 
 
 def draw_batch(pairs: dict[int, PairSet], size: int, rng: np.random.Generator) -> PairSet:
@@ -244,10 +278,12 @@ class StudentRun:
     log: list | None = None
 
     @staticmethod
-    def start(teacher: Prior, cfg: DistillConfig, ckpt: Path) -> StudentRun:
-        """Resume from ckpt when it exists, else a student and EMA initialised from the teacher."""
-        student = copy.deepcopy(teacher.model).train().requires_grad_(True)
-        ema = copy.deepcopy(teacher.model).eval().requires_grad_(False)
+    def start(teacher: Prior, cfg: DistillConfig, ckpt: Path, init: Path | None = None) -> StudentRun:
+        """Resume from ckpt when it exists, else a student and EMA initialised from the student of `init` (any
+        file `attach_student` reads), or from the teacher."""
+        start = teacher.model if init is None else attach_student(copy.copy(teacher), init).student
+        student = copy.deepcopy(start).train().requires_grad_(True)
+        ema = copy.deepcopy(start).eval().requires_grad_(False)
         opt = torch.optim.AdamW(student.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         run = StudentRun(student, ema, opt, log=[])
         if ckpt.exists():
@@ -291,13 +327,18 @@ def student_step(run, total: torch.Tensor, lr: float, ema: float) -> None:
             pe.lerp_(pm, 1 - ema)
 
 
-def train_student(run_dir: Path, teacher: Prior, cfg: DistillConfig, log) -> StudentRun:
-    """Phase 2 (resumable): train the student on the cached pairs until cfg.steps (or stop_at)."""
-    train_pairs = load_pairs(run_dir, cfg, range(cfg.chunks - cfg.val_chunks))
-    val_pairs = load_pairs(run_dir, cfg, range(cfg.chunks - cfg.val_chunks, cfg.chunks))
-    run = StudentRun.start(teacher, cfg, run_dir / "last.pt")
+def train_student(run_dir: Path, teacher: Prior, cfg: DistillConfig, log, init: Path | None = None,
+                  pairs_dir: Path | None = None) -> StudentRun:
+    """Phase 2 (resumable): train the student on the cached pairs (of pairs_dir, by default run_dir's) until
+    cfg.steps (or stop_at); a new run starts from the student of `init` when given, else the teacher's call."""
+    pairs_dir = pairs_dir or run_dir
+    train_pairs = load_pairs(pairs_dir, cfg, range(cfg.chunks - cfg.val_chunks))
+    val_pairs = load_pairs(pairs_dir, cfg, range(cfg.chunks - cfg.val_chunks, cfg.chunks))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    run = StudentRun.start(teacher, cfg, run_dir / "last.pt", init)
     if run.step == 0:
-        log(f"start: {json.dumps(validation_error(teacher, run.ema, val_pairs, cfg))} (the teacher's own call)")
+        start = "the teacher's own call" if init is None else f"the student of {init}"
+        log(f"start: {json.dumps(validation_error(teacher, run.ema, val_pairs, cfg))} ({start})")
     end = min(cfg.steps, cfg.stop_at) if cfg.stop_at > 0 else cfg.steps
     t0, elapsed0, last_report = time.time(), run.elapsed, time.time()
     while run.step < end:
@@ -405,14 +446,21 @@ def main(argv: list[str] | None = None) -> None:
                     help="write the teacher prior with the student inside (fp16) here when done")
     ap.add_argument("--student", type=Path, default=None,
                     help="with --export: the student to ship (a snapshot student_*.pt; default: the run's last EMA)")
+    ap.add_argument("--init", type=Path, default=None,
+                    help="train: start a new run from this student (a snapshot, a run's last.pt or a prior file "
+                         "that carries one) instead of the teacher's own call")
+    ap.add_argument("--pairs-dir", type=Path, default=None,
+                    help="train: the run folder whose cached pairs to use (default: --run-dir's own)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (one core: the others are shared)")
     args, cfg, log = parse_run(ap, DistillConfig, argv)
+    if args.pairs_dir is not None and args.phase != "train":
+        ap.error("--pairs-dir reads another run's pairs: use it with --phase train")
     teacher = load_prior(args.teacher)
     log(f"config {json.dumps(asdict(cfg))}")
     if args.phase in ("all", "pairs"):
         make_pairs(args.run_dir, teacher, cfg, log)
     if args.phase in ("all", "train"):
-        train_student(args.run_dir, teacher, cfg, log)
+        train_student(args.run_dir, teacher, cfg, log, init=args.init, pairs_dir=args.pairs_dir)
     if args.export:
         attach_student(teacher, args.student or args.run_dir / "last.pt")
         teacher.save(args.export)
