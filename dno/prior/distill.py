@@ -55,6 +55,7 @@ class LossWeights:
     # each joint's motion energy as the target's (`kinetic_profile`: the quantities of FID_k, per sample): the
     # regression's mean of what the chain makes of nearby latents moves less than any of them
     w_kinetic: float = 0.0
+    w_kinetic_jerk: float = 0.0  # the same for each joint's mean jerk (m/s³: `metrics.jitter`'s, per joint)
 
 
 @dataclass(frozen=True)
@@ -202,9 +203,10 @@ def distill_losses(prior: Prior, pred: torch.Tensor, target: torch.Tensor,
     terms, vp = joint_terms(prior, pred, target, cfg, UNITS)
     out.update(terms)
     out["contact_still"] = cfg.w_contact_still * contact_still(prior, pred, vp)
-    if cfg.w_kinetic > 0:
+    if cfg.w_kinetic > 0 or cfg.w_kinetic_jerk > 0:
         kp, kt = kinetic_profile(prior.to_joints(pred)), kinetic_profile(prior.to_joints(target))
-        out["kinetic"] = cfg.w_kinetic * ((kp - kt) / KINETIC_UNITS).square().mean()
+        err = ((kp - kt) / KINETIC_UNITS).square().mean((0, 1))  # (4,): per quantity
+        out["kinetic"] = cfg.w_kinetic * err[:3].sum() / 3 + cfg.w_kinetic_jerk * err[3]
     out["total"] = sum(out.values())
     return out
 
@@ -217,8 +219,7 @@ def kinetic_profile(joints: torch.Tensor, fps: float = FPS, half: int = KINETIC_
     RMS vertical speed (m/s), the mean acceleration magnitude (m/s²), velocities and accelerations smoothed
     over ±half frames as `dno.evaluation.metrics.kinetic_features` does (its energies are 0.5 x the squared
     speeds), and the mean jerk magnitude (m/s³, unsmoothed, as `metrics.jitter`). Speeds rather than energies:
-    they stay in one range from a still pose to a sprint. The jerk keeps a student that matches the
-    accelerations from buying them with jitter."""
+    they stay in one range from a still pose to a sprint."""
     def smooth(a: torch.Tensor) -> torch.Tensor:  # centred moving average along frames, truncated at the ends
         b, f = a.shape[:2]
         flat = a.reshape(b, f, -1).transpose(1, 2)
