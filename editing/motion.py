@@ -123,7 +123,7 @@ class Settings:
     (docs/EDIT_SETTINGS.md).
     detail: offsets added to every decoded motion of an imported document (see `Detail`), or None.
     student: decode and optimise through the prior's distilled student of its sampler (dno.prior.distill;
-    `Prior.student_timesteps`: the shipped one calls the student, then the teacher once at step 200)
+    `Prior.student_timesteps`: the shipped one calls the student, then the teacher once at step 100)
     instead of the ddim_steps chain (the prior must carry one). Off by default: its motion is far more
     natural than the 2-step chain's, but its edits of captured clips jitter more, in-betweens keep less
     of the clip and imports fit it less closely (assets/MODEL_CARD.md). Like ddim_steps, it is part of

@@ -133,8 +133,8 @@ def test_the_shipped_prior_carries_the_shipped_student_and_its_two_call_chain():
 
     prior = load_prior()
     assert STUDENT_ASSET.exists() and prior.student is not None
-    assert prior.student_timesteps() == [999, 200]
-    assert load_prior(ASSET).student_timesteps() == [999, 200]  # named, the shipped file gets it too
+    assert prior.student_timesteps() == [999, 100]
+    assert load_prior(ASSET).student_timesteps() == [999, 100]  # named, the shipped file gets it too
 
 
 def test_training_the_two_call_chain_regresses_its_output_and_snapshots_carry_it(run_dir, tiny_prior, tmp_path):
@@ -188,3 +188,16 @@ def test_a_run_can_start_from_another_student_with_the_kinetic_term(run_dir, tin
     trained = train_student(tmp_path / "kin", tiny_prior, cfg, log=logged.append, init=first, pairs_dir=run_dir)
     assert trained.step == 2 and "kinetic" in trained.log[-1] and trained.log[-1]["kinetic"] > 0
     assert "the student of" in logged[0] and not (tmp_path / "kin" / "pairs").exists()
+
+
+def test_a_shipped_student_carries_its_second_call_and_decodes_as_its_snapshot(run_dir, tiny_prior, tmp_path):
+    from dno.prior.distill import ship_student
+
+    snapshot = tmp_path / "snap.pt"
+    StudentRun.start(tiny_prior, CFG, tmp_path / "none.pt").snapshot(snapshot, CFG)
+    ship_student(tiny_prior, snapshot, tmp_path / "shipped.pt", refine_t=100)
+    shipped = attach_student(replace(tiny_prior), tmp_path / "shipped.pt")
+    assert shipped.student_timesteps() == [999, 100] and shipped.info["student"]["step"] == 0
+    z = latents(3, 2, 24)
+    direct = attach_student(replace(tiny_prior), snapshot, refine_t=100)
+    torch.testing.assert_close(shipped.decode(z, student=True), direct.decode(z, student=True), atol=1e-5, rtol=1e-5)

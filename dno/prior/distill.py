@@ -442,7 +442,8 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description="Distil a prior's sampler into a one-call student.")
     ap.add_argument("--run-dir", type=Path, default=Path("runs/student"), help="run folder (resumes)")
     ap.add_argument("--teacher", type=Path, default=None, help="the teacher prior (default assets/prior.pt)")
-    ap.add_argument("--phase", choices=("all", "pairs", "train"), default="all")
+    ap.add_argument("--phase", choices=("all", "pairs", "train", "export"), default="all",
+                    help="export: neither pairs nor training, only --export / --ship")
     ap.add_argument("--export", type=Path, default=None,
                     help="write the teacher prior with the student inside (fp16) here when done")
     ap.add_argument("--student", type=Path, default=None,
@@ -452,6 +453,11 @@ def main(argv: list[str] | None = None) -> None:
                          "that carries one) instead of the teacher's own call")
     ap.add_argument("--pairs-dir", type=Path, default=None,
                     help="train: the run folder whose cached pairs to use (default: --run-dir's own)")
+    ap.add_argument("--ship", type=Path, default=None, metavar="OUT",
+                    help="write --student (default: the run's last EMA) alone, fp16, with its chain's second call at "
+                         "--ship-refine-t, as the student asset `load_prior()` attaches (assets/student.pt)")
+    ap.add_argument("--ship-refine-t", type=int, default=None, metavar="T",
+                    help="with --ship: the teacher's second call (0: one call; default: the file's own)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (one core: the others are shared)")
     args, cfg, log = parse_run(ap, DistillConfig, argv)
     if args.pairs_dir is not None and args.phase != "train":
@@ -466,6 +472,20 @@ def main(argv: list[str] | None = None) -> None:
         attach_student(teacher, args.student or args.run_dir / "last.pt")
         teacher.save(args.export)
         log(f"wrote {args.export}")
+    if args.ship:
+        ship_student(teacher, args.student or args.run_dir / "last.pt", args.ship, args.ship_refine_t)
+        log(f"wrote {args.ship}")
+
+
+def ship_student(teacher: Prior, source: Path, out: Path, refine_t: int | None = None) -> None:
+    """The student of `source` (any file `attach_student` reads) alone to `out`, fp16, its chain's second call
+    at refine_t (None: the source's own), with the step and the config that made it."""
+    prior = attach_student(copy.copy(teacher), source, refine_t)
+    about = (prior.info or {}).get("student", {})
+    tmp = out.with_suffix(".tmp")
+    torch.save({**student_state(prior.student, prior.student_t, True, prior.student_refine_t, prior.student_steps),
+                **{k: v for k, v in about.items() if v is not None}}, tmp)
+    os.replace(tmp, out)
 
 
 if __name__ == "__main__":
