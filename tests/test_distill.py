@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
 import pytest
 import torch
 
@@ -50,6 +51,16 @@ def test_pairs_are_the_teachers_chain_and_resume(run_dir, tiny_prior):
     written = []
     make_pairs(run_dir, tiny_prior, CFG, log=written.append)
     assert written == [] and chunks[0].stat().st_mtime_ns == stamp  # nothing is made twice
+
+
+def test_shards_of_the_pairs_make_the_same_chunks_between_them(run_dir, tiny_prior, tmp_path):
+    make_pairs(tmp_path, tiny_prior, CFG, log=lambda line: None, shard=(1, 2))
+    assert [p.name for p in sorted((tmp_path / "pairs").glob("chunk_*"))] == ["chunk_0001.npz"]
+    make_pairs(tmp_path, tiny_prior, CFG, log=lambda line: None, shard=(0, 2))
+    for k in range(3):
+        with np.load(tmp_path / "pairs" / f"chunk_{k:04d}.npz") as a, \
+                np.load(run_dir / "pairs" / f"chunk_{k:04d}.npz") as b:
+            assert np.array_equal(a["chain"], b["chain"]) and int(a["seed"]) == int(b["seed"])
 
 
 def test_steps_reduce_the_error_and_resume_to_the_same_weights(run_dir, tiny_prior, tmp_path):

@@ -132,11 +132,12 @@ def teacher_chunk(teacher: Prior, cfg: DistillConfig, k: int) -> dict[str, np.nd
             "content": labels[0], "style": labels[1]}
 
 
-def make_pairs(run: Path, teacher: Prior, cfg: DistillConfig, log) -> None:
-    """Write the chunks that are missing (each file is complete or absent: written then renamed)."""
+def make_pairs(run: Path, teacher: Prior, cfg: DistillConfig, log, shard: tuple[int, int] = (0, 1)) -> None:
+    """Write the chunks that are missing (each file is complete or absent: written then renamed); with
+    shard (i, n) only the chunks k with k % n == i, so n processes can share the work."""
     folder = run / "pairs"
     folder.mkdir(parents=True, exist_ok=True)
-    for k in range(cfg.chunks):
+    for k in range(shard[0], cfg.chunks, shard[1]):
         path = folder / f"chunk_{k:04d}.npz"
         if path.exists():
             continue
@@ -458,14 +459,20 @@ def main(argv: list[str] | None = None) -> None:
                          "--ship-refine-t, as the student asset `load_prior()` attaches (assets/student.pt)")
     ap.add_argument("--ship-refine-t", type=int, default=None, metavar="T",
                     help="with --ship: the teacher's second call (0: one call; default: the file's own)")
+    ap.add_argument("--pair-shard", type=int, nargs=2, default=(0, 1), metavar=("I", "N"),
+                    help="pairs: make only the chunks k with k %% N == I (run N processes, I = 0..N-1, to share it)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (one core: the others are shared)")
     args, cfg, log = parse_run(ap, DistillConfig, argv)
     if args.pairs_dir is not None and args.phase != "train":
         ap.error("--pairs-dir reads another run's pairs: use it with --phase train")
+    if not 0 <= args.pair_shard[0] < args.pair_shard[1]:
+        ap.error(f"--pair-shard {args.pair_shard[0]} {args.pair_shard[1]}: I must be in 0..N-1")
+    if args.pair_shard[1] > 1 and args.phase != "pairs":
+        ap.error("--pair-shard makes a share of the pairs: use it with --phase pairs, then train in one process")
     teacher = load_prior(args.teacher)
     log(f"config {json.dumps(asdict(cfg))}")
     if args.phase in ("all", "pairs"):
-        make_pairs(args.run_dir, teacher, cfg, log)
+        make_pairs(args.run_dir, teacher, cfg, log, tuple(args.pair_shard))
     if args.phase in ("all", "train"):
         train_student(args.run_dir, teacher, cfg, log, init=args.init, pairs_dir=args.pairs_dir)
     if args.export:
