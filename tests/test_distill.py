@@ -167,8 +167,6 @@ def test_training_the_two_call_chain_regresses_its_output_and_snapshots_carry_it
 
 
 def test_the_kinetic_profile_is_fid_ks_quantities_and_its_term_trains():
-    import numpy as np
-
     from dno.evaluation.metrics import jitter, kinetic_features
     from dno.prior.distill import kinetic_profile
 

@@ -34,7 +34,7 @@ from dno.motion.representation import FEATURE_DIM, joints_to_features
 from dno.motion.skeleton import FPS
 from dno.prior.diffusion import ddim_sample, ddim_timesteps
 from dno.prior.model import Denoiser
-from dno.prior.prior import Prior, load_prior, student_chain, student_of, student_state
+from dno.prior.prior import Prior, load_prior, save_atomic, student_chain, student_of, student_state
 from dno.prior.train import TrainConfig, contact_still, joint_terms
 
 PAIR_SEED = 10**6  # chunk k's latents are drawn with seed PAIR_SEED + k: never bench.prior's seeds (1000 s + b)
@@ -303,11 +303,9 @@ class StudentRun:
 
     def save(self, ckpt: Path, cfg, **extra) -> None:
         """The run to ckpt (its config under `config_key`, and `extra` entries), atomically."""
-        tmp = ckpt.with_suffix(".tmp")
-        torch.save({"student": self.student.state_dict(), "ema": self.ema.state_dict(), "opt": self.opt.state_dict(),
-                    "step": self.step, "elapsed": self.elapsed, "log": self.log, self.config_key: asdict(cfg),
-                    "model_config": self.ema.cfg.to_dict(), **extra}, tmp)
-        os.replace(tmp, ckpt)  # atomic: a crash mid-save keeps the previous checkpoint
+        save_atomic({"student": self.student.state_dict(), "ema": self.ema.state_dict(), "opt": self.opt.state_dict(),
+                     "step": self.step, "elapsed": self.elapsed, "log": self.log, self.config_key: asdict(cfg),
+                     "model_config": self.ema.cfg.to_dict(), **extra}, ckpt)
 
     def snapshot(self, path: Path, cfg: DistillConfig) -> None:
         """The EMA student alone, fp16: what `attach_student` reads and `--export` ships."""
@@ -489,10 +487,8 @@ def ship_student(teacher: Prior, source: Path, out: Path, refine_t: int | None =
     at refine_t (None: the source's own), with the step and the config that made it."""
     prior = attach_student(copy.copy(teacher), source, refine_t)
     about = (prior.info or {}).get("student", {})
-    tmp = out.with_suffix(".tmp")
-    torch.save({**student_state(prior.student, prior.student_t, True, prior.student_refine_t, prior.student_steps),
-                **{k: v for k, v in about.items() if v is not None}}, tmp)
-    os.replace(tmp, out)
+    save_atomic({**student_state(prior.student, prior.student_t, True, prior.student_refine_t, prior.student_steps),
+                 **{k: v for k, v in about.items() if v is not None}}, out)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -27,7 +26,7 @@ from dno.prior.distill import (
     student_step,
     validation_error,
 )
-from dno.prior.prior import Prior, load_prior, student_state
+from dno.prior.prior import Prior, load_prior, save_atomic, student_state
 
 PARTS = ("student", "ema", "other", "opt", "opt_other")
 
@@ -57,10 +56,8 @@ class FineTuneRun:
         return self
 
     def save(self, ckpt: Path, cfg, student_t: int) -> None:
-        tmp = ckpt.with_suffix(".tmp")
-        torch.save({**{n: getattr(self, n).state_dict() for n in PARTS}, "step": self.step, "elapsed": self.elapsed,
-                    "log": self.log, self.config_key: asdict(cfg), "student_t": student_t}, tmp)
-        os.replace(tmp, ckpt)  # atomic: a crash mid-save keeps the previous checkpoint
+        save_atomic({**{n: getattr(self, n).state_dict() for n in PARTS}, "step": self.step, "elapsed": self.elapsed,
+                     "log": self.log, self.config_key: asdict(cfg), "student_t": student_t}, ckpt)
 
     def snapshot(self, path: Path, cfg, student_t: int) -> None:
         torch.save({**student_state(self.ema, student_t), "step": self.step, self.config_key: asdict(cfg)}, path)

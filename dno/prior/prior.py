@@ -6,6 +6,7 @@ map DNO optimises through; `Prior.to_joints` turns normalised features into join
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -200,6 +201,13 @@ class Prior:
                     "ddim_steps": self.ddim_steps, "timestep_shift": self.timestep_shift,
                     "sample_steps": self.sample_steps, "foot_lock": self.foot_lock,
                     "info": self.info or {}}, path)
+
+
+def save_atomic(obj: dict, path: Path) -> None:
+    """torch.save obj to path through a temporary file renamed over it: a crash mid-save keeps the previous file."""
+    tmp = path.with_suffix(".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
 
 
 def student_chain(student_t: int, refine_t: int = 0) -> list[int]:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -41,7 +40,7 @@ from dno.prior.distill import (
     student_step,
 )
 from dno.prior.model import Denoiser
-from dno.prior.prior import Prior, denoiser_of, load_prior, student_state
+from dno.prior.prior import Prior, denoiser_of, load_prior, save_atomic, student_state
 from dno.prior.train import joint_terms
 
 VAL_SEED = 2 * 10**6  # the held-out latents: never bench.prior's or dno.prior.distill's seeds
@@ -202,9 +201,7 @@ def train_stage(run_dir: Path, prior: Prior, run: StageRun, cfg: ProgressiveConf
     steps = stage_timesteps(cfg, run.stage)
     snapshot = {**student_state(run.ema, steps[0], steps=tuple(steps)), "step": run.step, "stage": run.stage,
                 "train_seconds": round(run.elapsed, 1), "progressive_config": asdict(cfg)}
-    tmp = stage_path(run_dir, run.stage).with_suffix(".tmp")
-    torch.save(snapshot, tmp)
-    os.replace(tmp, stage_path(run_dir, run.stage))
+    save_atomic(snapshot, stage_path(run_dir, run.stage))
     log(f"stage {run.stage} done: {len(steps)} calls at {steps}, {run.elapsed:.0f} s")
     return True
 

@@ -25,7 +25,7 @@ from dno.motion.skeleton import FOOT_JOINTS
 from dno.prior.data import CACHE, Takes, WindowSampler, load_takes
 from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample, shifted_steps
 from dno.prior.model import CONDITIONINGS, Denoiser, ModelConfig, with_labels, with_studios
-from dno.prior.prior import Prior, bias_scale, feature_stats, load_prior, rescaled
+from dno.prior.prior import Prior, bias_scale, feature_stats, load_prior, rescaled, save_atomic
 
 
 @dataclass(frozen=True)
@@ -211,13 +211,11 @@ def _lr(step: int, cfg: TrainConfig) -> float:
 
 def _save(path: Path, model, ema, opt, step: int, cfg: TrainConfig, prior: Prior, log: list, elapsed: float,
           fine_tune: bool) -> None:
-    tmp = path.with_suffix(".tmp")
-    torch.save({"model": model.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(), "step": step,
+    save_atomic({"model": model.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(), "step": step,
                 "elapsed": elapsed, "fine_tune": fine_tune,
                 "train_config": asdict(cfg), "model_config": ema.cfg.to_dict(), "mean": prior.mean,
                 "std": prior.std, "offsets": prior.offsets, "content_names": prior.content_names,
-                "style_names": prior.style_names, "log": log}, tmp)
-    os.replace(tmp, path)  # atomic: a crash mid-save keeps the previous checkpoint
+                "style_names": prior.style_names, "log": log}, path)
 
 
 def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress: bool = True,
