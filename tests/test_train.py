@@ -90,6 +90,36 @@ def test_stop_at_ends_the_run_early_on_the_schedule_of_steps_and_resumes_from_th
     assert torch.load(tmp_path / "run" / "last.pt", weights_only=False)["step"] == 15
 
 
+def test_a_kept_snapshot_is_compact_and_a_run_without_its_folder_resumes_from_it(cache, tmp_path):
+    from dno.prior.train import KEPT_LOG_EVERY, REWARM, _lr
+
+    takes = load_takes("train", cache)
+    mcfg = ModelConfig(**{**TINY.to_dict(), "num_content": 2, "num_style": 1})
+    cfg = TrainConfig(steps=60, batch=4, warmup=2, save_every=50, stop_at=50)
+    keep = tmp_path / "kept" / "run.pt"
+    train(tmp_path / "run", cfg, mcfg, takes, progress=False, keep=keep)
+    full = torch.load(tmp_path / "run" / "last.pt", weights_only=False)
+    kept = torch.load(keep, weights_only=False)
+    assert "opt" not in kept and kept["step"] == 50 and len(kept["log"]) == 50 // KEPT_LOG_EVERY
+    assert kept["log"][-1] == full["log"][KEPT_LOG_EVERY - 1]
+    for part in ("model", "ema"):
+        for k, v in full[part].items():
+            if v.is_floating_point():
+                assert kept[part][k].dtype == torch.float16 and torch.allclose(kept[part][k].float(), v, atol=1e-3), k
+    # A new machine: the run folder is gone. The run resumes from the snapshot at its step, not from zero,
+    # with new Adam moments whose lr warms up again over REWARM steps.
+    resumed = train(tmp_path / "new", TrainConfig(**{**cfg.__dict__, "stop_at": 55}), mcfg, takes, progress=False,
+                    keep=keep)
+    state = torch.load(tmp_path / "new" / "last.pt", weights_only=False)
+    assert state["step"] == 55 and resumed.info["train_steps"] == 55
+    assert state["opt"]["param_groups"][0]["lr"] == pytest.approx(_lr(54, cfg) * 5 / REWARM)
+    assert torch.load(keep, weights_only=False)["step"] == 55
+    # With its folder, the run resumes from last.pt (optimiser and all), whatever the snapshot says.
+    torch.save({**kept, "step": 7}, keep)
+    train(tmp_path / "new", TrainConfig(**{**cfg.__dict__, "stop_at": 56}), mcfg, takes, progress=False, keep=keep)
+    assert torch.load(tmp_path / "new" / "last.pt", weights_only=False)["step"] == 56
+
+
 def test_min_snr_weights_are_one_at_low_noise_and_fall_with_the_snr():
     from dno.prior.diffusion import ALPHA_BAR
     from dno.prior.train import snr_weights

@@ -37,6 +37,7 @@ from dno.optim.offsets import OffsetFit, fit_offsets
 from dno.optim.optimize import DNO, DNOConfig, DNOResult, StepInfo
 from dno.optim.rows import point_rows
 from dno.prior.diffusion import ddim_invert, ddim_timesteps
+from dno.prior.prior import encode
 
 _SPARSE = ("pelvis", "left_foot", "right_foot", "head", "left_wrist", "right_wrist")
 JOINT_SETS: dict[int, tuple[int, ...]] = {  # completion's observed joints, as indices in ascending order
@@ -317,6 +318,15 @@ def invert(prior, joints: np.ndarray, ddim_steps: int = 10, student: bool = Fals
     timesteps = prior.sampling_timesteps() if student else ddim_timesteps(ddim_steps)
     with torch.no_grad():
         return ddim_invert(prior.model, x0, timesteps)
+
+
+def encode_student(prior, joints: np.ndarray) -> torch.Tensor | None:
+    """The latent z (B, F, 263) the prior's student encoder (`dno.prior.encoder`) gives joints (B, F, 22, 3)
+    (canonical placement): a start the student's chain brings near them. None when the prior has none."""
+    if prior.student_encoder is None:
+        return None
+    with torch.no_grad():
+        return encode(prior.student_encoder, features_of(prior, joints))
 
 
 @dataclass(frozen=True)

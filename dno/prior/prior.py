@@ -6,7 +6,9 @@ map DNO optimises through; `Prior.to_joints` turns normalised features into join
 
 from __future__ import annotations
 
+import hashlib
 import os
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -21,6 +23,8 @@ ASSET = Path(__file__).resolve().parents[2] / "assets" / "prior.pt"
 # The shipped student of ASSET's sampler (an fp16 snapshot of `dno.prior.distill`, with its student_refine_t):
 # `load_prior()` attaches it, so the editor's student setting is there to turn on.
 STUDENT_ASSET = ASSET.parent / "student.pt"
+# An encoder of motion into that student's latents (`dno.prior.encoder`): an import's fit starts there.
+STUDENT_ENCODER_ASSET = ASSET.parent / "student_encoder.pt"
 
 
 # HumanML3D's `feat_bias` groups: their std is divided by the bias, so in normalised space the root
@@ -87,6 +91,9 @@ class Prior:
     # A progressive distillation's student (`dno.prior.progressive`) is called at every step of its own
     # short chain: these steps (empty: the one call at student_t).
     student_steps: tuple[int, ...] = ()
+    # An encoder of normalised features into the student chain's latents (`dno.prior.encoder.encode`), trained
+    # for this student: the start of an import's fit through the student. None: the fit starts from noise.
+    student_encoder: Denoiser | None = None
 
     def normalize(self, feats: torch.Tensor) -> torch.Tensor:
         return (feats - self.mean) / self.std
@@ -235,6 +242,34 @@ def denoiser_of(config: dict, weights: dict[str, torch.Tensor]) -> Denoiser:
     return model.eval().requires_grad_(False)
 
 
+def fingerprint(model: torch.nn.Module) -> str:
+    """A short hash of the model's fp16 weights: which student an encoder was trained for."""
+    h = hashlib.sha256()
+    for name, value in sorted(weights_of(model).items()):
+        h.update(name.encode())
+        h.update(value.numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+ENCODER_T = 0  # the diffusion step an encoder's denoiser is called at (its init, the teacher there, ≈ identity)
+
+
+def encode(encoder: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """A student encoder's latent z (B, F, 263) of normalised features x (B, F, 263) (`dno.prior.encoder`)."""
+    return encoder(x, torch.full((x.shape[0],), ENCODER_T, dtype=torch.long))
+
+
+def encoder_of(state: dict, student: Denoiser | None, source: str) -> Denoiser:
+    """The encoder (frozen, float32) of a `dno.prior.encoder.ship_encoder` file's entries `state` (or of a run's
+    last.pt: its EMA); a ValueError when it was trained for another student than `student`."""
+    if "encoder" not in state:
+        raise ValueError(f"{source} holds no encoder; ship one with `python -m dno.prior.encoder --ship`")
+    if student is None or fingerprint(student) != state["student_fingerprint"]:
+        raise ValueError(f"{source} encodes for another student ({state['student_fingerprint']}) than this "
+                         f"prior's; train one for it with `python -m dno.prior.encoder`")
+    return denoiser_of(state["model_config"], state["ema"] if "ema" in state else state["encoder"])
+
+
 def student_of(state: dict) -> tuple[Denoiser, int, int, tuple[int, ...]]:
     """The student (frozen, float32), its step, its chain's second call (0: none; files from before it
     have none) and its own chain's steps (empty: one call) from `student_state`'s entries."""
@@ -277,4 +312,10 @@ def load_prior(path: Path | str | None = None) -> Prior:
         ck = torch.load(STUDENT_ASSET, map_location="cpu", weights_only=False)
     if "student" in ck:
         prior.student, prior.student_t, prior.student_refine_t, prior.student_steps = student_of(ck)
+    if shipped and prior.student is not None and STUDENT_ENCODER_ASSET.exists():
+        state = torch.load(STUDENT_ENCODER_ASSET, map_location="cpu", weights_only=False)
+        try:
+            prior.student_encoder = encoder_of(state, prior.student, str(STUDENT_ENCODER_ASSET))
+        except ValueError as e:  # the student was shipped again without its encoder: imports start from noise
+            warnings.warn(str(e), stacklevel=2)
     return prior

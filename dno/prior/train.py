@@ -209,17 +209,34 @@ def _lr(step: int, cfg: TrainConfig) -> float:
     return cfg.lr * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * min(frac, 1.0))))
 
 
+REWARM = 50  # steps of linear lr warm-up after resuming from a kept snapshot (its Adam moments start again)
+KEPT_LOG_EVERY = 50  # a kept snapshot's log holds every this-many-th step
+
+
 def _save(path: Path, model, ema, opt, step: int, cfg: TrainConfig, prior: Prior, log: list, elapsed: float,
-          fine_tune: bool) -> None:
-    save_atomic({"model": model.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(), "step": step,
-                "elapsed": elapsed, "fine_tune": fine_tune,
-                "train_config": asdict(cfg), "model_config": ema.cfg.to_dict(), "mean": prior.mean,
-                "std": prior.std, "offsets": prior.offsets, "content_names": prior.content_names,
-                "style_names": prior.style_names, "log": log}, path)
+          fine_tune: bool, keep: Path | None = None) -> None:
+    state = {"model": model.state_dict(), "ema": ema.state_dict(), "step": step, "elapsed": elapsed,
+             "fine_tune": fine_tune, "train_config": asdict(cfg), "model_config": ema.cfg.to_dict(),
+             "mean": prior.mean, "std": prior.std, "offsets": prior.offsets, "content_names": prior.content_names,
+             "style_names": prior.style_names}
+    save_atomic({**state, "opt": opt.state_dict(), "log": log}, path)
+    if keep is not None:
+        half = {k: {n: v.half() if v.is_floating_point() else v for n, v in state[k].items()} for k in ("model", "ema")}
+        keep.parent.mkdir(parents=True, exist_ok=True)
+        save_atomic({**state, **half, "kept": True, "log": log[KEPT_LOG_EVERY - 1::KEPT_LOG_EVERY]}, keep)
+
+
+def _resume_state(ckpt: Path, keep: Path | None) -> dict | None:
+    """The run's last.pt, else (a new machine: runs/ is gone) the kept snapshot, else None (a new run)."""
+    for path in (ckpt, keep):
+        if path is not None and path.exists():
+            return torch.load(path, map_location="cpu", weights_only=False)
+    return None
 
 
 def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress: bool = True,
-          init: Prior | None = None, feat_bias: float = 1.0, cond_drop: float | None = None) -> Prior:
+          init: Prior | None = None, feat_bias: float = 1.0, cond_drop: float | None = None,
+          keep: Path | None = None) -> Prior:
     """Train (or resume) in `run`; returns the EMA prior. Distributed when WORLD_SIZE > 1.
 
     `init`: a fresh run starts from these weights (model and EMA) and statistics, with a new
@@ -227,6 +244,9 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
     `feat_bias`: a new run's normalisation (`dno.prior.prior.feature_stats`); with `init`, the init's
     statistics and weights are rescaled to it (`dno.prior.prior.rescaled`) from the bias they had.
     `cond_drop`: with `init`, the fine-tune's label dropout instead of the init's (a new run takes mcfg's).
+    `keep`: beside every checkpoint, a compact snapshot here (fp16 weights and EMA, no optimiser state, a thinned
+    log) meant to be committed, so a training of many sittings outlasts the machine: without last.pt the run
+    resumes from it, with new Adam moments and `REWARM` steps of warm-up.
     """
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
@@ -235,7 +255,7 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
     torch.manual_seed(cfg.seed)
     run.mkdir(parents=True, exist_ok=True)
     ckpt, step, log, elapsed = run / "last.pt", 0, [], 0.0
-    state = torch.load(ckpt, map_location="cpu", weights_only=False) if ckpt.exists() else None
+    state = _resume_state(ckpt, keep)
     # A fine-tune's EMA starts from averaged weights, so it does not warm up; the checkpoint keeps
     # that (checkpoints from before the flag: whether --init is given again).
     fine_tune = state.get("fine_tune", init is not None) if state else init is not None
@@ -257,10 +277,12 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
     model = copy.deepcopy(ema)
     opt = torch.optim.AdamW(param_groups(model, cfg.embed_lr_scale), lr=cfg.lr, weight_decay=cfg.weight_decay)
     if state:
-        model.load_state_dict(state["model"])
-        ema.load_state_dict(state["ema"])
-        opt.load_state_dict(state["opt"])
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state["model"].items()})
+        ema.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state["ema"].items()})
+        if "opt" in state:
+            opt.load_state_dict(state["opt"])
         step, log, elapsed = state["step"], state["log"], state.get("elapsed", 0.0)
+    rewarm_from = step if state and "opt" not in state else None
     ema.requires_grad_(False)
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     sampler = WindowSampler(takes, seed=cfg.seed * 1000 + rank * 7919 + step)
@@ -274,8 +296,9 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
         x0 = prior.normalize(torch.from_numpy(feats))
         terms = losses(net, prior, x0, torch.from_numpy(takes.content[idx]), torch.from_numpy(takes.style[idx]), cfg,
                        gen, torch.from_numpy(studios[idx]))
+        rewarm = 1.0 if rewarm_from is None else min(1.0, (step - rewarm_from + 1) / REWARM)
         for g in opt.param_groups:
-            g["lr"] = _lr(step, cfg) * g["lr_scale"]
+            g["lr"] = _lr(step, cfg) * g["lr_scale"] * rewarm
         opt.zero_grad(set_to_none=True)
         terms["total"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -289,7 +312,7 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
         bar.update(1)
         bar.set_postfix({k: f"{float(v.detach()):.3f}" for k, v in terms.items()})
         if rank == 0 and (step % cfg.save_every == 0 or step == end):
-            _save(ckpt, model, ema, opt, step, cfg, prior, log, elapsed + time.time() - t0, fine_tune)
+            _save(ckpt, model, ema, opt, step, cfg, prior, log, elapsed + time.time() - t0, fine_tune, keep)
     bar.close()
     if rank == 0:
         prior.info = {"train_steps": step, "train_seconds": round(elapsed + time.time() - t0, 1),
@@ -323,6 +346,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--foot-lock", action="store_true",
                     help="the exported prior's samples end with foot locking (dno.motion.footlock)")
     ap.add_argument("--cache", type=Path, default=CACHE, help="preprocessed takes (python -m dno.prior.data --build)")
+    ap.add_argument("--keep", type=Path, default=None,
+                    help="also write a compact resumable snapshot here at every checkpoint (commit it: a new machine "
+                         "resumes from it when the run folder is gone; e.g. assets/training/NAME.pt)")
     ap.add_argument("--init", type=Path, default=None,
                     help="start a new run from this prior's weights (a fine-tuning phase; ignored when resuming)")
     ap.add_argument("--feat-bias", type=float, default=1.0,
@@ -375,7 +401,8 @@ def main(argv: list[str] | None = None) -> None:
         if init is not None:
             init = replace(init, model=with_studios(init.model, spread=args.studio_spread))
         mcfg = replace(mcfg, num_studio=2, default_studio=1)
-    prior = train(args.run_dir, cfg, mcfg, takes, init=init, feat_bias=args.feat_bias, cond_drop=args.cond_drop)
+    prior = train(args.run_dir, cfg, mcfg, takes, init=init, feat_bias=args.feat_bias, cond_drop=args.cond_drop,
+                  keep=args.keep)
     if args.export and int(os.environ.get("RANK", "0")) == 0:
         prior.timestep_shift = args.timestep_shift
         prior.sample_steps = args.sample_steps
