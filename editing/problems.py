@@ -412,11 +412,13 @@ def random_latent(frames: int, seed: int) -> np.ndarray:
 
 
 def fit_start(prior, joints: np.ndarray, settings: Settings) -> np.ndarray:
-    """The start latent (F, 263) of an import's fit: DDIM inversion of joints (F, 22, 3), or a seeded
-    standard normal latent, whichever decodes closer (with 1-2 DDIM steps the inversion is nearly
-    zero, far from the prior's inputs)."""
+    """The start latent (F, 263) of an import's fit: DDIM inversion of joints (F, 22, 3), a seeded standard
+    normal latent or (through the student, if the prior has one) its encoder's latent, whichever decodes
+    closest (with 1-2 DDIM steps the inversion is nearly zero, far from the prior's inputs)."""
     inverted = tasks.invert(prior, joints[None], settings.ddim_steps)[0].numpy()
     noise = random_latent(len(joints), 0)
+    encoded = tasks.encode_student(prior, joints[None]) if settings.student else None
+    starts = (inverted, noise) if encoded is None else (inverted, noise, encoded[0].numpy())
 
     def error(z: np.ndarray) -> float:
         try:
@@ -424,4 +426,4 @@ def fit_start(prior, joints: np.ndarray, settings: Settings) -> np.ndarray:
         except EditError:  # decodes to a non-finite motion
             return np.inf
 
-    return min((inverted, noise), key=error)
+    return min(starts, key=error)
