@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(args.threads)
     prior = load_prior(args.ckpt)
     try:
-        student = use_student(prior, args.student, args.student_refine_t, args.ckpt)
+        student = use_student(prior, args.student, args.student_refine_t, args.ckpt, args.student_encoder)
     except ValueError as e:
         ap.error(str(e))
     k = args.ddim_steps or prior.ddim_steps

@@ -8,7 +8,9 @@ student chain (`Prior.student_timesteps`) against the DDIM chains it replaces, m
   poses, 1000 steps) on the same clips as bench.dno's own section, through the student and through the
   4-step chain: steps to bench.dno's rules, the final error (MPJPE in cm over the clips: refinement
   against the clean clips, in-betweening at the key poses), wall seconds, and the student's error over
-  the chain's (issue 19 asks ≤ 1.1).
+  the chain's (issue 19 asks ≤ 1.1). With the prior's student encoder (`dno.prior.encoder`), refinement also
+  through the student from the encoder's latent of the input smoothed as the lead smooths it ("student_encoded",
+  "encoded_error_ratio"); the other rows start from the seed's noise, as the paper does.
 - refinement_default: `tasks.refinement` as the editor and the API run it (foot terms, Jerk, the lead, then the
   smooth offsets; 300 steps) through the student and through the 4-step chain: MPJPE (cm) against the clean
   clips, foot skating, wall seconds, and the student's error over the chain's.
@@ -21,6 +23,7 @@ import time
 
 import numpy as np
 import torch
+from scipy.ndimage import gaussian_filter1d
 
 from bench.dno import FRAMES, first_within, ms_per_step, noisy_clips, recorded
 from dno.evaluation import metrics
@@ -78,7 +81,20 @@ def student_converge(prior: Prior, clips: np.ndarray, steps: int | None = None) 
         out.setdefault("refinement_default", {"rule": "tasks.refinement's own; error: MPJPE vs the clean clips"})[
             name] = {"error_cm": metrics.mpjpe_cm(joints, clips, np.ones(clips.shape[:3], bool)),
                      "foot_skating": metrics.foot_skating_ratio(joints), "seconds": time.perf_counter() - start}
+    if prior.student_encoder is not None:  # the student from its encoder's latent of the smoothed input
+        z0 = tasks.encode_student(prior, gaussian_filter1d(noisy, tasks.REFINE_LEAD_SIGMA, axis=1, mode="nearest"))
+        kw = {"student": True, **length}
+        out["refinement"]["student_encoded"] = _converged(prior, tasks.paper_refinement(noisy, z_init=z0, **kw),
+                                                          clips, "final")
+        start = time.perf_counter()
+        joints = tasks.solve(prior, tasks.refinement(noisy, z_init=z0, **kw)).joints
+        out["refinement_default"]["student_encoded"] = {
+            "error_cm": metrics.mpjpe_cm(joints, clips, np.ones(clips.shape[:3], bool)),
+            "foot_skating": metrics.foot_skating_ratio(joints), "seconds": time.perf_counter() - start}
     for row in out.values():
-        row["error_ratio"] = row["student"]["error_cm"] / row[f"ddim_{CONVERGE_CHAIN}"]["error_cm"]
+        chain = row[f"ddim_{CONVERGE_CHAIN}"]["error_cm"]
+        row["error_ratio"] = row["student"]["error_cm"] / chain
+        if "student_encoded" in row:
+            row["encoded_error_ratio"] = row["student_encoded"]["error_cm"] / chain
         print(row, flush=True)
     return out

@@ -53,7 +53,7 @@ from dno.optim.criteria import CONTENT_MARGIN, JointTarget
 from dno.optim.optimize import DNO, DNOConfig
 from dno.optim.tasks import align_after, blend_transition
 from dno.prior.data import cached_windows, list_takes, split_files
-from dno.prior.prior import load_prior
+from dno.prior.prior import fingerprint, load_prior
 from dno.prior.student_option import add_student_options, use_student
 from editing import EditConfig, Session, Settings
 from editing.files import prepare_joints
@@ -84,6 +84,8 @@ def fitted_latents(s: Session, clips: np.ndarray) -> tuple[np.ndarray, list[floa
         fit += ("student", repr((s.prior.info or {}).get("student")))
         if s.prior.student_refine_t:  # a two-call chain fits its own latents
             fit += ("refine_t", s.prior.student_refine_t)
+        if s.prior.student_encoder is not None:  # the fits start from the encoder's latent
+            fit += ("encoder", fingerprint(s.prior.student_encoder))
     key = hashlib.sha256(clips.tobytes() + s.prior_id.encode() + repr(fit).encode()).hexdigest()[:16]
     path = CACHE / f"bench_edit_fit_{key}.npz"
     if path.exists():
@@ -297,7 +299,7 @@ def main(argv: list[str] | None = None) -> None:
     load = {"loadavg_before": os.getloadavg()}
     prior = load_prior(args.ckpt)
     try:
-        use_student(prior, args.student, args.student_refine_t, args.ckpt)
+        use_student(prior, args.student, args.student_refine_t, args.ckpt, args.student_encoder)
     except ValueError as e:
         raise SystemExit(f"bench.edit: {e}") from e
     s = Session(prior, settings=settings, autosave=False, threads=args.threads)

@@ -9,7 +9,8 @@ as the editor's import fits it: `editing.problems.fit_start` (the 2-step chain's
 normal latent, whichever the row's decoding brings closer), then the streamed run of
 `editing.problems.import_problem` (`EditConfig.fit_steps` DNO steps at lr 0.05, the first `fit_lead_steps`
 on the clip's features, a stop at `fit_tol_cm`), stepped by `dno.optim.run.Run` as the session's worker does.
-Rows: chain (the 2-step chain, `Settings.ddim_steps`), student (the prior's student chain, `Settings.student`).
+Rows: chain (the 2-step chain, `Settings.ddim_steps`), student (the prior's student chain, `Settings.student`,
+its fit starting from the student's encoder when the prior has one), student_noise (the same without the encoder).
 Figures: MPJPE (cm, all joints and frames) of each clip at the start and after the fit (the latent a commit
 stores), their medians, steps and seconds per clip, with the machine's load average beside them.
 """
@@ -20,6 +21,7 @@ import argparse
 import json
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +35,8 @@ from dno.prior.student_option import add_student_options, use_student
 from editing import EditConfig, Settings
 from editing.files import prepare_joints
 from editing.problems import decode, fit_start, import_problem
+
+ROWS = ("chain", "student", "student_noise")
 
 
 def held_out_clips(dirs: list[Path], n: int, seed: int, frames: int = FRAMES,
@@ -88,7 +92,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps", type=int, default=EditConfig().fit_steps, help="fit steps (EditConfig.fit_steps)")
     ap.add_argument("--lead-steps", type=int, default=EditConfig().fit_lead_steps,
                     help="of them on the clip's features first (EditConfig.fit_lead_steps; 0: joints only)")
-    ap.add_argument("--rows", default="chain,student", help="which fits to run (comma list: chain, student)")
+    ap.add_argument("--rows", default="chain,student",
+                    help="which fits to run (comma list: chain, student, student_noise)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (the session's worker uses 1)")
     ap.add_argument("--json", type=Path, required=True)
     args = ap.parse_args(argv)
@@ -98,11 +103,12 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(args.threads)
     prior = load_prior(args.ckpt)
     rows = args.rows.split(",")
-    if unknown := set(rows) - {"chain", "student"}:
-        ap.error(f"unknown rows {sorted(unknown)}: choose from chain, student")
-    if "student" in rows:
+    if unknown := set(rows) - set(ROWS):
+        ap.error(f"unknown rows {sorted(unknown)}: choose from {', '.join(ROWS)}")
+    if {"student", "student_noise"} & set(rows):
         try:
-            use_student(prior, args.student if args.student is not None else "", args.student_refine_t, args.ckpt)
+            use_student(prior, args.student if args.student is not None else "", args.student_refine_t, args.ckpt,
+                        args.student_encoder)
         except ValueError as e:
             ap.error(str(e))
     clips = held_out_clips(args.eval, args.clips, args.seed, args.frames, tuple(args.eval_takes)) if args.eval \
@@ -110,7 +116,8 @@ def main(argv: list[str] | None = None) -> None:
     edit = EditConfig(fit_steps=args.steps, fit_lead_steps=args.lead_steps)
     out, load = {}, [os.getloadavg()[0]]
     for name in rows:
-        out[name] = fit_row(prior, clips, Settings(edit=edit, student=name == "student"))
+        row_prior = replace(prior, student_encoder=None) if name == "student_noise" else prior
+        out[name] = fit_row(row_prior, clips, Settings(edit=edit, student=name != "chain"))
         load.append(os.getloadavg()[0])
         print(f"{name}: fit median {out[name]['fit_median_cm']:.3g} cm (per clip "
               f"{', '.join(f'{e:.2f}' for e in out[name]['fit_cm'])}), {out[name]['seconds_per_clip']:.1f} s per clip",

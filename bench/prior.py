@@ -267,7 +267,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.no_foot_lock:
         prior.foot_lock = False
     try:
-        student = use_student(prior, args.student, args.student_refine_t, args.ckpt)
+        student = use_student(prior, args.student, args.student_refine_t, args.ckpt, args.student_encoder)
     except ValueError as e:
         ap.error(str(e))
     # Timed first, before the benchmark's own sampling has kept both cores busy for minutes.

@@ -97,7 +97,8 @@ def test_an_import_through_the_student_starts_where_its_encoder_decodes_closest(
     def error(z):
         return float(np.linalg.norm(decode(with_encoder, z, settings).joints - joints, axis=-1).mean())
 
-    others = (tasks.invert(prior, joints[None], settings.ddim_steps)[0].numpy(), tasks.random_latent(1, 48, 0)[0].numpy())
+    others = (tasks.invert(prior, joints[None], settings.ddim_steps)[0].numpy(),
+              tasks.random_latent(1, 48, 0)[0].numpy())
     start = fit_start(with_encoder, joints, settings)
     assert error(start) == pytest.approx(min(error(z) for z in (*others, encoded)))
     assert np.array_equal(fit_start(with_encoder, joints, Settings()), fit_start(prior, joints, Settings()))
@@ -107,3 +108,23 @@ def test_an_import_through_the_student_starts_where_its_encoder_decodes_closest(
 def test_the_shipped_encoder_belongs_to_the_shipped_student():
     prior = load_prior()
     assert prior.student_encoder is not None  # a student shipped again without its encoder would warn here
+
+
+def test_another_student_drops_the_encoder_and_the_option_attaches_or_drops_one(prior, cache, tmp_path):
+    from dno.prior.distill import attach_student
+    from dno.prior.prior import student_state
+    from dno.prior.student_option import use_student
+
+    train_encoder(tmp_path / "run", prior, replace(CFG, steps=2), lambda line: None, cache)
+    ship_encoder(tmp_path / "run" / "last.pt", tmp_path / "enc.pt")
+    torch.save(student_state(prior.student, 999), tmp_path / "same.pt")
+    other = copy.deepcopy(prior.student)
+    with torch.no_grad():
+        next(other.parameters()).add_(0.01)
+    torch.save(student_state(other, 999), tmp_path / "other.pt")
+    with_encoder = attach_encoder(copy.copy(prior), tmp_path / "enc.pt")
+    assert attach_student(copy.copy(with_encoder), tmp_path / "same.pt").student_encoder is not None
+    assert attach_student(copy.copy(with_encoder), tmp_path / "other.pt").student_encoder is None
+    p = copy.copy(prior)
+    assert use_student(p, "", None, encoder=str(tmp_path / "enc.pt")) and p.student_encoder is not None
+    assert use_student(p, "", None, encoder="none") and p.student_encoder is None

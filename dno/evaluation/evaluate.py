@@ -337,7 +337,7 @@ def prepare(prior, args: argparse.Namespace) -> None:
     """Settle what parse leaves to the prior: the DDIM steps (default the prior's) and, with --student,
     the student on the prior (in place) and `student` in the DNO settings (args.dno)."""
     args.ddim_steps = args.ddim_steps or prior.ddim_steps
-    if use_student(prior, args.student, args.student_refine_t, args.ckpt):
+    if use_student(prior, args.student, args.student_refine_t, args.ckpt, args.student_encoder):
         args.dno["student"] = True
         args.student_timesteps = prior.student_timesteps()
 

@@ -34,7 +34,15 @@ from dno.motion.representation import FEATURE_DIM, joints_to_features
 from dno.motion.skeleton import FPS
 from dno.prior.diffusion import ddim_sample, ddim_timesteps
 from dno.prior.model import Denoiser
-from dno.prior.prior import Prior, load_prior, save_atomic, student_chain, student_of, student_state
+from dno.prior.prior import (
+    Prior,
+    fingerprint,
+    load_prior,
+    save_atomic,
+    student_chain,
+    student_of,
+    student_state,
+)
 from dno.prior.train import TrainConfig, contact_still, joint_terms
 
 PAIR_SEED = 10**6  # chunk k's latents are drawn with seed PAIR_SEED + k: never bench.prior's seeds (1000 s + b)
@@ -388,7 +396,10 @@ def attach_student(prior: Prior, path: Path | str, refine_t: int | None = None) 
     if "student" not in state:
         raise ValueError(f"{path} holds no student; pass a distillation snapshot (student_*.pt), a run's last.pt "
                          f"or a prior file written by `python -m dno.prior.distill --export`")
+    previous = prior.student
     prior.student, prior.student_t, prior.student_refine_t, prior.student_steps = student_of(state)
+    if prior.student_encoder is not None and (previous is None or fingerprint(previous) != fingerprint(prior.student)):
+        prior.student_encoder = None  # it encodes for the student it was trained for
     if refine_t is not None:
         prior.student_refine_t = refine_t
     made_by = {*FINE_TUNE_CONFIGS, "progressive_config"}

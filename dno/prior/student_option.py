@@ -19,12 +19,17 @@ def add_student_options(ap: argparse.ArgumentParser, what: str) -> None:
     ap.add_argument("--student-refine-t", type=int, default=None, metavar="T",
                     help="with --student: the teacher's second call at step T after the student's "
                          "(Prior.student_refine_t; 0: one call; default: the file's own)")
+    ap.add_argument("--student-encoder", default=None, metavar="PATH",
+                    help="with --student: the student's encoder (dno.prior.encoder: a shipped file or a run's "
+                         "last.pt; 'none': no encoder; default: the shipped one when it is the shipped student's)")
 
 
-def use_student(prior: Prior, path: str | None, refine_t: int | None, ckpt: object = None) -> bool:
+def use_student(prior: Prior, path: str | None, refine_t: int | None, ckpt: object = None,
+                encoder: str | None = None) -> bool:
     """Put the student of `path` on the prior (in place; "" keeps the prior file's own) with the refine
-    step refine_t (None: the file's own); whether the student is on (path not None). ckpt names the
-    prior file in the error raised when it is asked for and there is none."""
+    step refine_t (None: the file's own) and the encoder of `encoder` ("none": none; None: the prior's own,
+    if it encodes for that student); whether the student is on (path not None). ckpt names the prior file in
+    the error raised when it is asked for and there is none."""
     if path is None:
         return False
     if path:
@@ -36,4 +41,10 @@ def use_student(prior: Prior, path: str | None, refine_t: int | None, ckpt: obje
                          "(e.g. assets/student.pt)")
     if refine_t is not None:
         prior.student_refine_t = refine_t
+    if encoder == "none":
+        prior.student_encoder = None
+    elif encoder is not None:
+        from dno.prior.encoder import attach_encoder
+
+        attach_encoder(prior, encoder)
     return True
