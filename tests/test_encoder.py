@@ -53,7 +53,7 @@ def test_steps_bring_the_chain_nearer_held_out_windows_and_resume_to_the_same_we
     for (name, a), b in zip(whole.state_dict().items(), resumed.state_dict().values(), strict=True):
         assert torch.allclose(a, b, atol=1e-6), name
     log = torch.load(tmp_path / "a" / "last.pt", weights_only=False)["log"]
-    assert len(log) == 16 and {"cycle", "pos", "val_joint_cm"} <= set(log[7]) and "val_joint_cm" not in log[6]
+    assert len(log) == 16 and {"cycle", "decorr", "pos", "val_joint_cm", "val_decorr"} <= set(log[7]) and "val_joint_cm" not in log[6]
 
 
 def test_the_shipped_encoder_is_tied_to_its_student(prior, cache, tmp_path):
@@ -64,10 +64,11 @@ def test_the_shipped_encoder_is_tied_to_its_student(prior, cache, tmp_path):
     assert all(v.dtype == torch.float16 for v in shipped["encoder"].values() if v.is_floating_point())
     attached = attach_encoder(copy.copy(prior), tmp_path / "enc.pt")
     x = prior.normalize(windows_of(cache, 2, 48))
+    eps = torch.randn(x.shape, generator=torch.Generator().manual_seed(0))
     ema = torch.load(tmp_path / "run" / "last.pt", weights_only=False)["ema"]
     reference = copy.deepcopy(prior.model)
     reference.load_state_dict({k: v.half().float() for k, v in ema.items()})
-    assert torch.allclose(encode(attached.student_encoder, x), encode(reference, x), atol=1e-5)
+    assert torch.allclose(encode(attached.student_encoder, x, eps), encode(reference, x, eps), atol=1e-5)
     other = replace(prior, student=copy.deepcopy(prior.model))
     with torch.no_grad():
         next(other.student.parameters()).add_(0.01)
@@ -76,7 +77,10 @@ def test_the_shipped_encoder_is_tied_to_its_student(prior, cache, tmp_path):
     with pytest.raises(ValueError, match="train one for it"):
         attach_encoder(replace(prior, student=None), tmp_path / "enc.pt")
     from_run = attach_encoder(copy.copy(prior), tmp_path / "run" / "last.pt").student_encoder  # its EMA
-    assert torch.allclose(encode(from_run, x), encode(reference, x), atol=1e-2)
+    assert torch.allclose(encode(from_run, x, eps), encode(reference, x, eps), atol=1e-2)
+    torch.save({**shipped, "encoder_t": 0}, tmp_path / "old.pt")  # an encoder of another design
+    with pytest.raises(ValueError, match="encodes at step 0"):
+        attach_encoder(copy.copy(prior), tmp_path / "old.pt")
     prior.save(tmp_path / "prior.pt")
     with pytest.raises(ValueError, match="holds no encoder"):
         attach_encoder(copy.copy(prior), tmp_path / "prior.pt")

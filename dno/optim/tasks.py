@@ -320,13 +320,15 @@ def invert(prior, joints: np.ndarray, ddim_steps: int = 10, student: bool = Fals
         return ddim_invert(prior.model, x0, timesteps)
 
 
-def encode_student(prior, joints: np.ndarray) -> torch.Tensor | None:
+def encode_student(prior, joints: np.ndarray, seed: int = 0) -> torch.Tensor | None:
     """The latent z (B, F, 263) the prior's student encoder (`dno.prior.encoder`) gives joints (B, F, 22, 3)
-    (canonical placement): a start the student's chain brings near them. None when the prior has none."""
+    (canonical placement) with the seed's noise: a start the student's chain brings near them. None when the
+    prior has none."""
     if prior.student_encoder is None:
         return None
+    x = features_of(prior, joints)
     with torch.no_grad():
-        return encode(prior.student_encoder, features_of(prior, joints))
+        return encode(prior.student_encoder, x, random_latent(len(x), x.shape[1], seed))
 
 
 @dataclass(frozen=True)

@@ -1,14 +1,17 @@
 """An encoder for the student's chain: `python -m dno.prior.encoder --run-dir runs/encoder [--ship OUT]`.
 
 The student's chain (`Prior.decode(z, student=True)`) is not the DDIM chain, so DDIM inversion gives it no
-start: an import's fit through it begins at a seeded normal latent, tens of centimetres off the take. The
-encoder E has the denoiser's architecture (initialised from the teacher's call at step `ENCODER_T`, nearly the
-identity on clean features) and maps a motion's normalised features x (B, F, 263) to a latent z (B, F, 263).
-It learns, with the prior and its student frozen:
-1. on windows of the training takes, the prior's loss terms between the chain's motion of E(x) and x (the
-   chain differentiable, as DNO runs through it);
-2. on the chain's own motions of fresh normal latents z, E(decode(z)) ≈ z (`w_cycle`): its latents stay the
-   kind the chain and DNO meet, not any input that happens to decode right.
+start: an import's fit through it begins at a seeded normal latent, tens of centimetres off the take (metres for a
+take that travels). The encoder E is a denoiser (the teacher's architecture and, at the start, its weights): a
+motion's normalised features x (B, F, 263) noised to step `ENCODER_T` with a seed's noise ε, and z the noise E
+says is in it (`dno.prior.prior.encode`). At its init z is the teacher's estimate of ε: white, one standard
+deviation, what the chain and DNO expect. With the prior and its student frozen it learns
+1. on windows of the training takes (a fresh ε each), the prior's loss terms between the chain's motion of
+   z = E(x, ε) and x (the chain differentiable, as DNO runs through it), while z stays white (DNO's own
+   decorrelation R, `w_decorr`) at one standard deviation (`w_std`): a latent whose frames correlate is what DNO's
+   regulariser (λ_decorr 1e3) first tears apart, so a fit from it ends metres off;
+2. on the chain's own motions x = decode(z) of fresh normal latents, E(x, z) ≈ z (`w_cycle`): a noise that is
+   already the right one is kept.
 Resumable in the run folder (`last.pt` every `save_every` steps, the held-out error in `log.txt`). `--ship OUT`
 writes the EMA encoder, fp16, tagged with the student it was trained for (`fingerprint`): `load_prior()`
 attaches `assets/student_encoder.pt` to the shipped prior only when it matches the shipped student.
@@ -26,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from dno.optim.optimize import decorrelation
 from dno.prior.data import CACHE, WindowSampler, draw_windows, load_takes
 from dno.prior.distill import LossWeights, distill_losses, latents, lr_at, parse_run
 from dno.prior.model import Denoiser
@@ -49,7 +53,9 @@ class EncoderConfig(LossWeights):
     """Settings of one encoder run (defaults: the recipe in assets/MODEL_CARD.md)."""
 
     w_contact_still: float = 0.0  # (LossWeights') the target is real motion, whose contacts are its own
-    w_cycle: float = 1.0  # E(decode(z)) against z, a feature MSE (z's units: one standard deviation)
+    w_cycle: float = 1.0  # E(decode(z), z) against z, a feature MSE (z's units: one standard deviation)
+    w_decorr: float = 1e4  # DNO's decorrelation R of E(x, ε) (noise: R ~ 1e-5; a fitted latent's < 1e-6)
+    w_std: float = 1.0  # (std of E(x, ε) per window - 1)²
     steps: int = 1500
     stop_at: int = 0  # > 0: end at this step (the lr schedule still spans `steps`)
     batch: int = 8  # windows of the training takes a step (one length, 40 to max_frames frames)
@@ -71,14 +77,17 @@ def chain(prior: Prior, z: torch.Tensor) -> torch.Tensor:
     return prior.decode(z, student=True)
 
 
-def encoder_losses(prior: Prior, encoder: torch.nn.Module, x: torch.Tensor, z: torch.Tensor,
+def encoder_losses(prior: Prior, encoder: torch.nn.Module, x: torch.Tensor, noise: torch.Tensor, z: torch.Tensor,
                    cfg: EncoderConfig) -> dict[str, torch.Tensor]:
-    """The loss terms of real windows x and fresh latents z (both normalised, one length)."""
-    terms = distill_losses(prior, chain(prior, encode(encoder, x)), x, cfg)
+    """The loss terms of real windows x with their noise, and of fresh latents z (all normalised, one length)."""
+    z_real = encode(encoder, x, noise)
+    terms = distill_losses(prior, chain(prior, z_real), x, cfg)
+    terms["decorr"] = cfg.w_decorr * decorrelation(z_real).mean()
+    terms["std"] = cfg.w_std * (z_real.flatten(1).std(dim=1) - 1).square().mean()
     with torch.no_grad():
         made = chain(prior, z)
-    terms["cycle"] = cfg.w_cycle * (encode(encoder, made) - z).square().mean()
-    terms["total"] = terms["total"] + terms["cycle"]
+    terms["cycle"] = cfg.w_cycle * (encode(encoder, made, z) - z).square().mean()
+    terms["total"] = terms["total"] + terms["decorr"] + terms["std"] + terms["cycle"]
     return terms
 
 
@@ -90,12 +99,14 @@ def validation_windows(cache: Path, n: int, frames: int = 120) -> torch.Tensor:
 
 
 def validation_error(prior: Prior, encoder: torch.nn.Module, windows: torch.Tensor) -> dict:
-    """The mean joint distance (cm) of the chain's motion of E(x) to held-out windows x, and the latents' std."""
+    """The mean joint distance (cm) of the chain's motion of E(x, ε) (seed 0) to held-out windows x, the latents'
+    std and their decorrelation R (DNO's)."""
     with torch.no_grad():
         x = prior.normalize(windows)
-        z = encode(encoder, x)
+        z = encode(encoder, x, latents(0, *x.shape[:2]))
         dist = (prior.to_joints(chain(prior, z)) - prior.to_joints(x)).norm(dim=-1).mean()
-    return {"val_joint_cm": round(float(dist) * 100, 3), "val_z_std": round(float(z.std()), 3)}
+    return {"val_joint_cm": round(float(dist) * 100, 3), "val_z_std": round(float(z.std()), 3),
+            "val_decorr": float(f"{float(decorrelation(z).mean()):.3g}")}
 
 
 def train_encoder(run_dir: Path, prior: Prior, cfg: EncoderConfig, log, cache: Path = CACHE) -> Denoiser:
@@ -130,8 +141,8 @@ def train_encoder(run_dir: Path, prior: Prior, cfg: EncoderConfig, log, cache: P
         sampler = WindowSampler(takes, seed=cfg.seed * 1000 + step, max_frames=cfg.max_frames)
         feats, _ = sampler.draw(cfg.batch)
         x = prior.normalize(torch.from_numpy(feats))
-        z = latents(ENCODER_SEED + cfg.seed * 10**5 + step, cfg.cycle_batch, x.shape[1])
-        terms = encoder_losses(prior, encoder, x, z, cfg)
+        drawn = latents(ENCODER_SEED + cfg.seed * 10**5 + step, cfg.batch + cfg.cycle_batch, x.shape[1])
+        terms = encoder_losses(prior, encoder, x, drawn[: len(x)], drawn[len(x):], cfg)
         for group in opt.param_groups:
             group["lr"] = lr_at(step, cfg)
         opt.zero_grad(set_to_none=True)
@@ -152,7 +163,7 @@ def train_encoder(run_dir: Path, prior: Prior, cfg: EncoderConfig, log, cache: P
             save_atomic({"encoder": encoder.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(),
                          "step": step, "elapsed": elapsed0 + time.time() - t0, "log": history,
                          "encoder_config": asdict(cfg), "model_config": ema.cfg.to_dict(),
-                         "student_fingerprint": student_id}, ckpt)
+                         "student_fingerprint": student_id, "encoder_t": ENCODER_T}, ckpt)
     return ema
 
 

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from dno.motion.representation import FEATURE_DIM, SLICES, features_to_joints
-from dno.prior.diffusion import NUM_TRAIN_STEPS, Denoise, ddim_sample, ddim_timesteps
+from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, Denoise, ddim_sample, ddim_timesteps, q_sample
 from dno.prior.model import Denoiser, ModelConfig
 
 ASSET = Path(__file__).resolve().parents[2] / "assets" / "prior.pt"
@@ -251,12 +251,17 @@ def fingerprint(model: torch.nn.Module) -> str:
     return h.hexdigest()[:16]
 
 
-ENCODER_T = 0  # the diffusion step an encoder's denoiser is called at (its init, the teacher there, ≈ identity)
+ENCODER_T = 500  # the diffusion step an encoder's denoiser sees the motion noised to (dno.prior.encoder)
 
 
-def encode(encoder: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
-    """A student encoder's latent z (B, F, 263) of normalised features x (B, F, 263) (`dno.prior.encoder`)."""
-    return encoder(x, torch.full((x.shape[0],), ENCODER_T, dtype=torch.long))
+def encode(encoder: torch.nn.Module, x: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+    """A student encoder's latent z (B, F, 263) of normalised features x (B, F, 263) and a seed's noise (B, F, 263):
+    x noised to step ENCODER_T with that noise, and the noise the encoder's denoiser says is in it
+    (`dno.prior.encoder`: at its init, the teacher's estimate, ≈ the noise itself)."""
+    t = torch.full((x.shape[0],), ENCODER_T, dtype=torch.long)
+    ab = ALPHA_BAR[ENCODER_T].to(x.dtype)
+    xt = q_sample(x, t, noise)
+    return (xt - ab.sqrt() * encoder(xt, t)) / (1 - ab).sqrt()
 
 
 def encoder_of(state: dict, student: Denoiser | None, source: str) -> Denoiser:
@@ -267,6 +272,9 @@ def encoder_of(state: dict, student: Denoiser | None, source: str) -> Denoiser:
     if student is None or fingerprint(student) != state["student_fingerprint"]:
         raise ValueError(f"{source} encodes for another student ({state['student_fingerprint']}) than this "
                          f"prior's; train one for it with `python -m dno.prior.encoder`")
+    if state.get("encoder_t") != ENCODER_T:
+        raise ValueError(f"{source} encodes at step {state.get('encoder_t')}, this code at {ENCODER_T}; train one "
+                         f"with `python -m dno.prior.encoder`")
     return denoiser_of(state["model_config"], state["ema"] if "ema" in state else state["encoder"])
 
 
