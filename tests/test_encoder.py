@@ -53,7 +53,8 @@ def test_steps_bring_the_chain_nearer_held_out_windows_and_resume_to_the_same_we
     for (name, a), b in zip(whole.state_dict().items(), resumed.state_dict().values(), strict=True):
         assert torch.allclose(a, b, atol=1e-6), name
     log = torch.load(tmp_path / "a" / "last.pt", weights_only=False)["log"]
-    assert len(log) == 16 and {"cycle", "decorr", "pos", "val_joint_cm", "val_decorr"} <= set(log[7]) and "val_joint_cm" not in log[6]
+    assert len(log) == 16 and {"cycle", "decorr", "std", "pos", "val_joint_cm", "val_decorr"} <= set(log[7])
+    assert "val_joint_cm" not in log[6]
 
 
 def test_the_shipped_encoder_is_tied_to_its_student(prior, cache, tmp_path):

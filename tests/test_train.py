@@ -113,7 +113,8 @@ def test_a_kept_snapshot_is_compact_and_a_run_without_its_folder_resumes_from_it
     state = torch.load(tmp_path / "new" / "last.pt", weights_only=False)
     assert state["step"] == 55 and resumed.info["train_steps"] == 55
     assert state["opt"]["param_groups"][0]["lr"] == pytest.approx(_lr(54, cfg) * 5 / REWARM)
-    assert torch.load(keep, weights_only=False)["step"] == 55
+    again = torch.load(keep, weights_only=False)
+    assert again["step"] == 55 and [r["step"] for r in again["log"]] == [50]  # thinned by step, resumed or not
     # With its folder, the run resumes from last.pt (optimiser and all), whatever the snapshot says.
     torch.save({**kept, "step": 7}, keep)
     train(tmp_path / "new", TrainConfig(**{**cfg.__dict__, "stop_at": 56}), mcfg, takes, progress=False, keep=keep)

@@ -223,7 +223,8 @@ def _save(path: Path, model, ema, opt, step: int, cfg: TrainConfig, prior: Prior
     if keep is not None:
         half = {k: {n: v.half() if v.is_floating_point() else v for n, v in state[k].items()} for k in ("model", "ema")}
         keep.parent.mkdir(parents=True, exist_ok=True)
-        save_atomic({**state, **half, "kept": True, "log": log[KEPT_LOG_EVERY - 1::KEPT_LOG_EVERY]}, keep)
+        save_atomic({**state, **half, "kept": True, "log": [r for r in log if r["step"] % KEPT_LOG_EVERY == 0]},
+                    keep)
 
 
 def _resume_state(ckpt: Path, keep: Path | None) -> dict | None:
