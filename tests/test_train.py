@@ -106,6 +106,9 @@ def test_a_kept_snapshot_is_compact_and_a_run_without_its_folder_resumes_from_it
         for k, v in full[part].items():
             if v.is_floating_point():
                 assert kept[part][k].dtype == torch.float16 and torch.allclose(kept[part][k].float(), v, atol=1e-3), k
+    scored = load_prior(keep)  # as bench.locomotion and bench.prior read it: its EMA
+    for k, v in full["ema"].items():
+        assert torch.equal(scored.model.state_dict()[k], v.half().float()), k
     # A new machine: the run folder is gone. The run resumes from the snapshot at its step, not from zero,
     # with new Adam moments whose lr warms up again over REWARM steps.
     resumed = train(tmp_path / "new", TrainConfig(**{**cfg.__dict__, "stop_at": 55}), mcfg, takes, progress=False,
