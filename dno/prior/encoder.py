@@ -25,13 +25,14 @@ import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import torch
 
 from dno.optim.optimize import decorrelation
 from dno.prior.data import CACHE, WindowSampler, draw_windows, load_takes
-from dno.prior.distill import LossWeights, distill_losses, latents, lr_at, parse_run
+from dno.prior.distill import LossWeights, distill_losses, latents, lr_at, parse_run, student_step
 from dno.prior.model import Denoiser
 from dno.prior.prior import (
     ENCODER_T,
@@ -143,16 +144,8 @@ def train_encoder(run_dir: Path, prior: Prior, cfg: EncoderConfig, log, cache: P
         x = prior.normalize(torch.from_numpy(feats))
         drawn = latents(ENCODER_SEED + cfg.seed * 10**5 + step, cfg.batch + cfg.cycle_batch, x.shape[1])
         terms = encoder_losses(prior, encoder, x, drawn[: len(x)], drawn[len(x):], cfg)
-        for group in opt.param_groups:
-            group["lr"] = lr_at(step, cfg)
-        opt.zero_grad(set_to_none=True)
-        terms["total"].backward()
-        torch.nn.utils.clip_grad_norm_(encoder.parameters(), 1.0)
-        opt.step()
-        with torch.no_grad():
-            decay = min(cfg.ema, (step + 1) / (step + 10))
-            for pe, pm in zip(ema.parameters(), encoder.parameters(), strict=True):
-                pe.lerp_(pm, 1 - decay)
+        student_step(SimpleNamespace(student=encoder, ema=ema, opt=opt), terms["total"], lr_at(step, cfg),
+                     min(cfg.ema, (step + 1) / (step + 10)))
         step += 1
         history.append({"step": step, "frames": x.shape[1], **{k: round(float(v.detach()), 4)
                                                                   for k, v in terms.items()}})
