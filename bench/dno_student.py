@@ -61,6 +61,14 @@ def _converged(prior: Prior, task: tasks.Task, truth: np.ndarray, rule: str) -> 
             "seconds": time.perf_counter() - start}
 
 
+def _refined(prior: Prior, task: tasks.Task, clips: np.ndarray) -> dict:
+    """Solve a `tasks.refinement`: its MPJPE (cm) against the clean clips (B, F, 22, 3), foot skating, seconds."""
+    start = time.perf_counter()
+    joints = tasks.solve(prior, task).joints
+    return {"error_cm": metrics.mpjpe_cm(joints, clips, np.ones(clips.shape[:3], bool)),
+            "foot_skating": metrics.foot_skating_ratio(joints), "seconds": time.perf_counter() - start}
+
+
 def student_converge(prior: Prior, clips: np.ndarray, steps: int | None = None) -> dict:
     """Refinement and in-betweening of clips (B, F, 22, 3) through the student ("student") and through
     the CONVERGE_CHAIN-step chain ("ddim_4"), each with "error_ratio" (student / chain) and its rule.
@@ -76,21 +84,14 @@ def student_converge(prior: Prior, clips: np.ndarray, steps: int | None = None) 
         out["refinement"][name] = _converged(prior, tasks.paper_refinement(noisy, **kw), clips, "final")
         inbetween = tasks.inbetween(clips[:, 0], clips[:, -1], frames, **kw)
         out["inbetween"][name] = _converged(prior, inbetween, clips, "keys")
-        start = time.perf_counter()
-        joints = tasks.solve(prior, tasks.refinement(noisy, **kw)).joints
         out.setdefault("refinement_default", {"rule": "tasks.refinement's own; error: MPJPE vs the clean clips"})[
-            name] = {"error_cm": metrics.mpjpe_cm(joints, clips, np.ones(clips.shape[:3], bool)),
-                     "foot_skating": metrics.foot_skating_ratio(joints), "seconds": time.perf_counter() - start}
+            name] = _refined(prior, tasks.refinement(noisy, **kw), clips)
     if prior.student_encoder is not None:  # the student from its encoder's latent of the smoothed input
         z0 = tasks.encode_student(prior, gaussian_filter1d(noisy, tasks.REFINE_LEAD_SIGMA, axis=1, mode="nearest"))
         kw = {"student": True, **length}
         out["refinement"]["student_encoded"] = _converged(prior, tasks.paper_refinement(noisy, z_init=z0, **kw),
                                                           clips, "final")
-        start = time.perf_counter()
-        joints = tasks.solve(prior, tasks.refinement(noisy, z_init=z0, **kw)).joints
-        out["refinement_default"]["student_encoded"] = {
-            "error_cm": metrics.mpjpe_cm(joints, clips, np.ones(clips.shape[:3], bool)),
-            "foot_skating": metrics.foot_skating_ratio(joints), "seconds": time.perf_counter() - start}
+        out["refinement_default"]["student_encoded"] = _refined(prior, tasks.refinement(noisy, z_init=z0, **kw), clips)
     for row in out.values():
         chain = row[f"ddim_{CONVERGE_CHAIN}"]["error_cm"]
         row["error_ratio"] = row["student"]["error_cm"] / chain

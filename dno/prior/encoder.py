@@ -32,7 +32,15 @@ import torch
 
 from dno.optim.optimize import decorrelation
 from dno.prior.data import CACHE, WindowSampler, draw_windows, load_takes
-from dno.prior.distill import LossWeights, distill_losses, latents, lr_at, parse_run, student_step
+from dno.prior.distill import (
+    LossWeights,
+    attach_student,
+    distill_losses,
+    latents,
+    lr_at,
+    parse_run,
+    student_step,
+)
 from dno.prior.model import Denoiser
 from dno.prior.prior import (
     ENCODER_T,
@@ -137,9 +145,9 @@ def train_encoder(run_dir: Path, prior: Prior, cfg: EncoderConfig, log, cache: P
         log(f"start: {json.dumps(validation_error(prior, ema, val))} (the teacher's call at step {ENCODER_T})")
     end = min(cfg.steps, cfg.stop_at) if cfg.stop_at > 0 else cfg.steps
     t0, elapsed0 = time.time(), elapsed
+    sampler = WindowSampler(takes, max_frames=cfg.max_frames)
     while step < end:
-        # a resumed run draws the same batches
-        sampler = WindowSampler(takes, seed=cfg.seed * 1000 + step, max_frames=cfg.max_frames)
+        sampler.rng = np.random.default_rng(cfg.seed * 1000 + step)  # a resumed run draws the same batches
         feats, _ = sampler.draw(cfg.batch)
         x = prior.normalize(torch.from_numpy(feats))
         drawn = latents(ENCODER_SEED + cfg.seed * 10**5 + step, cfg.batch + cfg.cycle_batch, x.shape[1])
@@ -191,8 +199,6 @@ def main(argv: list[str] | None = None) -> None:
     args, cfg, log = parse_run(ap, EncoderConfig, argv)
     prior = load_prior(args.prior)
     if args.student is not None:
-        from dno.prior.distill import attach_student
-
         attach_student(prior, args.student)
     log(f"config {json.dumps(asdict(cfg))}")
     train_encoder(args.run_dir, prior, cfg, log, args.cache)

@@ -25,7 +25,7 @@ from dno.motion.skeleton import FOOT_JOINTS
 from dno.prior.data import CACHE, Takes, WindowSampler, load_takes
 from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample, shifted_steps
 from dno.prior.model import CONDITIONINGS, Denoiser, ModelConfig, with_labels, with_studios
-from dno.prior.prior import Prior, bias_scale, feature_stats, load_prior, rescaled, save_atomic
+from dno.prior.prior import Prior, bias_scale, feature_stats, load_prior, rescaled, save_atomic, weights_of
 
 
 @dataclass(frozen=True)
@@ -221,10 +221,9 @@ def _save(path: Path, model, ema, opt, step: int, cfg: TrainConfig, prior: Prior
              "style_names": prior.style_names}
     save_atomic({**state, "opt": opt.state_dict(), "log": log}, path)
     if keep is not None:
-        half = {k: {n: v.half() if v.is_floating_point() else v for n, v in state[k].items()} for k in ("model", "ema")}
         keep.parent.mkdir(parents=True, exist_ok=True)
-        save_atomic({**state, **half, "kept": True, "log": [r for r in log if r["step"] % KEPT_LOG_EVERY == 0]},
-                    keep)
+        thinned = [r for r in log if r["step"] % KEPT_LOG_EVERY == 0]
+        save_atomic({**state, "model": weights_of(model), "ema": weights_of(ema), "kept": True, "log": thinned}, keep)
 
 
 def _resume_state(ckpt: Path, keep: Path | None) -> dict | None:
@@ -278,8 +277,8 @@ def train(run: Path, cfg: TrainConfig, mcfg: ModelConfig, takes: Takes, progress
     model = copy.deepcopy(ema)
     opt = torch.optim.AdamW(param_groups(model, cfg.embed_lr_scale), lr=cfg.lr, weight_decay=cfg.weight_decay)
     if state:
-        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state["model"].items()})
-        ema.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state["ema"].items()})
+        model.load_state_dict(state["model"])  # a kept snapshot's fp16 weights are copied into the float32 ones
+        ema.load_state_dict(state["ema"])
         if "opt" in state:
             opt.load_state_dict(state["opt"])
         step, log, elapsed = state["step"], state["log"], state.get("elapsed", 0.0)
