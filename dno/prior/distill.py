@@ -43,7 +43,7 @@ from dno.prior.prior import (
     student_of,
     student_state,
 )
-from dno.prior.train import TrainConfig, contact_still, joint_terms
+from dno.prior.train import TrainConfig, contact_still, joint_terms, stance
 
 PAIR_SEED = 10**6  # chunk k's latents are drawn with seed PAIR_SEED + k: never bench.prior's seeds (1000 s + b)
 TARGETS = ("locked", "chain")
@@ -64,6 +64,7 @@ class LossWeights:
     # regression's mean of what the chain makes of nearby latents moves less than any of them
     w_kinetic: float = 0.0
     w_kinetic_jerk: float = 0.0  # the same for each joint's mean jerk (m/s³: `metrics.jitter`'s, per joint)
+    w_stance: float = 0.0  # while the body travels one toe stands (`dno.prior.train.stance`, 0.1 m/s units)
 
 
 @dataclass(frozen=True)
@@ -216,6 +217,8 @@ def distill_losses(prior: Prior, pred: torch.Tensor, target: torch.Tensor,
         kp, kt = kinetic_profile(prior.to_joints(pred)), kinetic_profile(prior.to_joints(target))
         err = ((kp - kt) / KINETIC_UNITS).square().mean((0, 1))  # (4,): per quantity
         out["kinetic"] = cfg.w_kinetic * err[:3].sum() / 3 + cfg.w_kinetic_jerk * err[3]
+    if cfg.w_stance > 0:
+        out["stance"] = cfg.w_stance * stance(vp)
     out["total"] = sum(out.values())
     return out
 

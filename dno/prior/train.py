@@ -21,7 +21,8 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from dno.motion.representation import SLICES
-from dno.motion.skeleton import FOOT_JOINTS
+from dno.evaluation.metrics import LOCOMOTION_SPEED, TOE_JOINTS
+from dno.motion.skeleton import FOOT_JOINTS, FPS
 from dno.prior.data import CACHE, Takes, WindowSampler, load_takes
 from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample, shifted_steps
 from dno.prior.model import CONDITIONINGS, Denoiser, ModelConfig, with_labels, with_studios
@@ -75,6 +76,9 @@ class TrainConfig:
     # > 0: a foot the model's own prediction marks in contact does not move (`contact_still`, 1 cm/frame units,
     # weighed as the geometric terms and by alpha_bar_t): the distilled student's contact-consistency term.
     w_contact_still: float = 0.0
+    # > 0: while the body travels one toe stands (`stance`, 0.1 m/s units, weighed by alpha_bar_t and as the
+    # geometric terms): the predicted motion of a nearly clean window does not glide.
+    w_stance: float = 0.0
     # The label embeddings' (content, style, studio) lr as a multiple of lr. A fine-tune's new label starts as
     # another's row and, at a fine-tune's lr, Adam moves it ~lr a step: 1,000 steps at 3e-5 left a new label 0.01
     # from the dropped token, whose rows are ~20 apart, so its takes trained the unconditional model.
@@ -111,6 +115,8 @@ def losses(model: torch.nn.Module, prior: Prior, x0: torch.Tensor, content: torc
         scale = (cfg.window_cap / sum(out.values()).detach().clamp(min=1e-12)).clamp(max=1.0)
         out = {k: v * scale for k, v in out.items()}
     out = {k: v.mean() for k, v in out.items()}
+    if cfg.w_stance > 0:
+        out["stance"] = cfg.w_stance * stance(vp, w_geo * ALPHA_BAR[t].float())
     out["total"] = sum(out.values())
     return out
 
@@ -159,6 +165,24 @@ def contact_still(prior: Prior, x: torch.Tensor, vel: torch.Tensor | None = None
     own_contact = prior.denormalize(x)[:, :-1, SLICES["contact"]].detach().clamp(0, 1)
     foot_speed2 = vel[:, :, list(FOOT_JOINTS)].square().sum(-1)  # (B, F-1, 4)
     return weighted(foot_speed2 * own_contact, None, per_sample) / TrainConfig.vel_unit**2
+
+
+STANCE_SOFTMIN = 0.05  # m/s: the temperature of the stance term's soft minimum over the two toes
+TOES = [j for side in TOE_JOINTS for j in side]
+
+
+def stance(vel: torch.Tensor, weight: torch.Tensor | None = None, fps: float = FPS) -> torch.Tensor:
+    """While the body travels, one foot stands: the slower toe's horizontal speed (a soft minimum over the
+    two), in 0.1 m/s units, over the transitions of joint velocities vel (B, F-1, 22, 3; metres per frame)
+    whose root (pelvis) travels over the floor, each weighed by a ramp of the root's speed from
+    LOCOMOTION_SPEED / 2 (0) to LOCOMOTION_SPEED (1) and by its sample's weight (B,) (None: 1); 0 when none
+    travels. A walk or a run that glides moves both toes at about the root's speed; real ones keep one
+    nearly still (a few cm/s). The ramp is detached: a model cannot dodge the term by slowing the root."""
+    speed = (vel[..., [0, 2]] * fps).square().sum(-1).add(1e-8).sqrt()  # (B, F-1, 22) horizontal speeds
+    gate = (speed[..., 0].detach() / LOCOMOTION_SPEED * 2 - 1).clamp(0, 1)
+    slower = -STANCE_SOFTMIN * torch.logsumexp(-speed[..., TOES] / STANCE_SOFTMIN, dim=-1)
+    per_sample = (gate * slower).sum(1) * (1.0 if weight is None else weight)
+    return per_sample.sum() / gate.sum().clamp(min=1.0) / 0.1
 
 
 def snr_weights(t: torch.Tensor, gamma: float, floor: float = 0.0) -> torch.Tensor:
