@@ -20,8 +20,8 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from dno.motion.representation import SLICES
 from dno.evaluation.metrics import LOCOMOTION_SPEED, TOE_JOINTS
+from dno.motion.representation import SLICES
 from dno.motion.skeleton import FOOT_JOINTS, FPS
 from dno.prior.data import CACHE, Takes, WindowSampler, load_takes
 from dno.prior.diffusion import ALPHA_BAR, NUM_TRAIN_STEPS, q_sample, shifted_steps
