@@ -54,6 +54,15 @@ def test_inbetween_constrains_first_and_last_frames(clips):
     assert task.cfg.lambda_decorr == tasks.SPARSE_DECORR
 
 
+def test_inbetween_through_the_student_takes_its_own_settings_unless_given(clips):
+    chain = tasks.inbetween(clips[:, 0], clips[:, -1], F).cfg
+    student = tasks.inbetween(clips[:, 0], clips[:, -1], F, student=True).cfg
+    assert (chain.lr, chain.lambda_decorr) == (0.05, tasks.SPARSE_DECORR)
+    assert (student.lr, student.lambda_decorr) == (0.4, 0.0) and student.student
+    given = tasks.inbetween(clips[:, 0], clips[:, -1], F, student=True, lr=0.05, lambda_decorr=100.0).cfg
+    assert (given.lr, given.lambda_decorr) == (0.05, 100.0)
+
+
 def test_blend_aligns_the_second_motion_and_leaves_a_window(clips):
     task, target = tasks.blend(clips[:, :20], clips[::-1, :20], window=10, steps=5)
     assert target.shape == (2, 40, 22, 3) and task.cfg.lambda_cont == 0.0 and task.cfg.perturb == 0.0
