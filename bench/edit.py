@@ -58,7 +58,7 @@ from dno.prior.student_option import add_student_options, use_student
 from editing import EditConfig, Session, Settings
 from editing.files import prepare_joints
 from editing.history import latent_array
-from editing.problems import STUDENT_FIT_DECORR, decode, with_detail
+from editing.problems import FIT_DECORR, decode, with_detail
 
 FRAMES = 120
 BLEND_FRAMES = 60  # frames of the motion a blend appends (120 + 60 within the prior's 196)
@@ -79,9 +79,10 @@ def load_clips(data: Path, n: int, seed: int) -> np.ndarray:
 def fitted_latents(s: Session, clips: np.ndarray) -> tuple[np.ndarray, list[float]]:
     """Latents (n, 120, 263) of the clips by the session's import, and their fit MPJPE (cm) before
     detail offsets, cached per prior and settings."""
-    fit = (s.settings.ddim_steps, s.settings.edit.fit_steps, s.settings.edit.fit_tol_cm, s.settings.edit.fit_lead_steps)
-    if s.settings.student:  # through the student: its own fits (the key of the chain's fits is unchanged)
-        fit += ("student", repr((s.prior.info or {}).get("student")), "decorr", STUDENT_FIT_DECORR)
+    fit = (s.settings.ddim_steps, s.settings.edit.fit_steps, s.settings.edit.fit_tol_cm, s.settings.edit.fit_lead_steps,
+           "decorr", FIT_DECORR)
+    if s.settings.student:  # through the student: its own fits
+        fit += ("student", repr((s.prior.info or {}).get("student")))
         if s.prior.student_refine_t:  # a two-call chain fits its own latents
             fit += ("refine_t", s.prior.student_refine_t)
         if s.prior.student_encoder is not None:  # the fits start from the encoder's latent

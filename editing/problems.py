@@ -393,23 +393,23 @@ def refine_problem(prior, settings: Settings, joints: np.ndarray, seed: int) -> 
     return replace(problem, lead=lead, lead_steps=lead_steps, tol=0.0)
 
 
-FIT_DECORR = 1e3  # λ_decorr of an import's fit through the DDIM chain (the paper's)
-# ... and through the student: with the chain's term its fit ends 1.1x the chain's (median 5.48 against 4.92 cm on 8
-# clips), without it 0.82x (4.03 cm; assets/MODEL_CARD.md, thirteenth sitting)
-STUDENT_FIT_DECORR = 0.0
+# λ_decorr of an import's fit. The paper's 1e3 keeps the fitted latent white, and costs the fit: median 4.92 cm
+# through the 2-step chain and 5.48 through the student on 8 clips, against 4.07 and 4.03 without it; edits from the
+# closer fits meet a path closer and keep more of the clip (assets/MODEL_CARD.md, thirteenth sitting).
+FIT_DECORR = 0.0
 
 
 def import_problem(prior, settings: Settings, joints: np.ndarray) -> Problem:
     """A dense DNO fit to every joint of joints (F, 22, 3), `EditConfig.fit_steps` steps, the first
     `fit_lead_steps` of them (at most a third) on the motion's features instead: a take that travels
     metres starts metres off, and joint targets alone pull its root there slowly (assets/MODEL_CARD.md).
-    λ_decorr is FIT_DECORR, or STUDENT_FIT_DECORR through the student (`Settings.student`)."""
+    λ_decorr is FIT_DECORR."""
     cfg = settings.edit
     target = tasks.dense_target(joints[None], np.ones((1, len(joints), NUM_JOINTS), bool))
     lead_steps = min(cfg.fit_lead_steps, cfg.fit_steps // 3)
     lead = tasks.feature_lead(prior, joints[None]) if lead_steps else None
     dno_cfg = DNOConfig(steps=cfg.fit_steps, lr=0.05, warmup=min(10, cfg.fit_steps), ddim_steps=settings.ddim_steps,
-                        lambda_decorr=STUDENT_FIT_DECORR if settings.student else FIT_DECORR)
+                        lambda_decorr=FIT_DECORR)
     return Problem(target, target, (cfg.fit_tol_cm / 100.0) ** 2, cfg.fit_steps, dno_cfg, lead=lead,
                    lead_steps=lead_steps)
 

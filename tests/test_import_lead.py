@@ -11,7 +11,7 @@ from dno.optim.criteria import Criterion, FeatureTarget
 from dno.optim.run import Decoding, Run
 from dno.optim.tasks import features_of
 from editing import EditConfig, Settings
-from editing.problems import FIT_DECORR, STUDENT_FIT_DECORR, fit_start, import_problem
+from editing.problems import FIT_DECORR, fit_start, import_problem
 from tests import synth
 
 
@@ -59,9 +59,9 @@ def test_the_lead_is_at_most_a_third_of_the_fit_and_off_at_zero(tiny_prior):
 
 
 
-def test_the_fit_through_the_student_has_no_decorrelation_term(tiny_prior):
+def test_an_import_fits_without_the_decorrelation_term_through_either_chain(tiny_prior):
     clip = synth.on_skeleton(24, tiny_prior.offsets).astype(np.float32)
     chain = import_problem(tiny_prior, Settings(), clip).cfg
     student = import_problem(tiny_prior, Settings(student=True), clip).cfg
-    assert chain.lambda_decorr == FIT_DECORR == 1e3 and student.lambda_decorr == STUDENT_FIT_DECORR == 0.0
+    assert chain.lambda_decorr == student.lambda_decorr == FIT_DECORR == 0.0
     assert (chain.lr, chain.steps) == (student.lr, student.steps)
