@@ -8,8 +8,8 @@ windows (--frames, 120) of every take of other folders (motion the prior never s
 as the editor's import fits it: `editing.problems.fit_start` (the 2-step chain's DDIM inversion or a seeded
 normal latent, whichever the row's decoding brings closer), then the streamed run of
 `editing.problems.import_problem` (`EditConfig.fit_steps` DNO steps at lr 0.05, λ_decorr `FIT_DECORR`, the first
-`fit_lead_steps` on the clip's features, a stop at `fit_tol_cm`),
-stepped by `dno.optim.run.Run` as the session's worker does.
+`fit_lead_steps` on the clip's features, a stop at `fit_tol_cm`), stepped by `dno.optim.run.Run` as the session's
+worker does.
 Rows: chain (the 2-step chain, `Settings.ddim_steps`), student (the prior's student chain, `Settings.student`,
 its fit starting from the student's encoder when the prior has one), student_noise (the same without the encoder).
 Figures: MPJPE (cm, all joints and frames) of each clip at the start and after the fit (the latent a commit
