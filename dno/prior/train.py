@@ -77,7 +77,8 @@ class TrainConfig:
     # weighed as the geometric terms and by alpha_bar_t): the distilled student's contact-consistency term.
     w_contact_still: float = 0.0
     # > 0: while the body travels one toe stands (`stance`, 0.1 m/s units, weighed by alpha_bar_t and as the
-    # geometric terms; a batch-wide ratio, so window_cap does not scale it): a nearly clean window's motion does not glide.
+    # geometric terms; a batch-wide ratio, so window_cap does not scale it): a nearly clean window's motion does not
+    # glide.
     w_stance: float = 0.0
     # The label embeddings' (content, style, studio) lr as a multiple of lr. A fine-tune's new label starts as
     # another's row and, at a fine-tune's lr, Adam moves it ~lr a step: 1,000 steps at 3e-5 left a new label 0.01
