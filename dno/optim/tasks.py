@@ -56,8 +56,8 @@ BLEND_JERK = INBETWEEN_JERK
 BLEND_STEPS = 2000  # the fit still improves at the paper's 1000
 INBETWEEN_STEPS = 1000
 # In-betweening through the student (`student=True`): at the chain's settings its key poses end 1.8x as far as the
-# 4-step chain's (3.56 against 1.93 cm); larger steps with no decorrelation term bring them to 1.1x (2.09 cm), at
-# no more jitter (assets/MODEL_CARD.md, thirteenth sitting).
+# 4-step chain's (3.56 against 1.93 cm); larger steps with no decorrelation term bring them to 1.08x (2.09 cm; 1.16x
+# on 8 other clips), at no more jitter (assets/MODEL_CARD.md, thirteenth sitting).
 STUDENT_INBETWEEN = {"lr": 0.4, "lambda_decorr": 0.0}
 # Refinement (`refinement`; not the paper's bare criterion, which skates): foot terms and a Jerk term on the
 # DNO criterion, through the prior's student when it has one, then smooth offsets back onto the input.
