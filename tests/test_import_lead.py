@@ -58,7 +58,6 @@ def test_the_lead_is_at_most_a_third_of_the_fit_and_off_at_zero(tiny_prior):
     assert not run.leading and run.dno.criterion is off.criterion
 
 
-
 def test_an_import_fits_without_the_decorrelation_term_through_either_chain(tiny_prior):
     clip = synth.on_skeleton(24, tiny_prior.offsets).astype(np.float32)
     chain = import_problem(tiny_prior, Settings(), clip).cfg

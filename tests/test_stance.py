@@ -2,8 +2,9 @@ import math
 
 import torch
 
+from dno.evaluation.metrics import TOES
 from dno.motion.skeleton import FPS
-from dno.prior.train import STANCE_SOFTMIN, TOES, stance
+from dno.prior.train import STANCE_SOFTMIN, stance
 
 FRAMES = 40
 

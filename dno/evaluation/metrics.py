@@ -29,6 +29,7 @@ SKATE_HEIGHT = 0.05  # m: a foot below this in two consecutive frames is in cont
 SKATE_SPEED = 0.5  # m/s: contact with horizontal speed (and its 5-frame average) above this skates
 SKATE_WINDOW = 5  # frames of the moving average
 TOE_JOINTS = ((10,), (11,))  # the DNO paper's foot points: left and right foot (toe) joints
+TOES = [j for side in TOE_JOINTS for j in side]  # the toe joints, left then right
 LOCOMOTION_SPEED = 1.0  # m/s: a transition whose root moves faster than this over the floor is locomotion
 KINETIC_WINDOW = 2  # ± frames of the velocity / acceleration smoothing (AIST++ uses 2)
 
@@ -92,8 +93,7 @@ def locomotion_figures(joints: np.ndarray, fps: float = FPS) -> dict[str, float]
     moving = root > LOCOMOTION_SPEED
     if not moving.any():
         return {"locomotion": 0.0, "locomotion_skating": float("nan"), "planted_toe_speed": float("nan")}
-    toes = [j for side in TOE_JOINTS for j in side]
-    speed = _horizontal_speed(x[:, :, toes], fps)  # (N, F-1, 2)
+    speed = _horizontal_speed(x[:, :, TOES], fps)  # (N, F-1, 2)
     skating = foot_skating_frames(x, fps=fps)
     return {"locomotion": float(moving.mean()), "locomotion_skating": float(skating[moving].mean()),
             "planted_toe_speed": float(speed.min(-1)[moving].mean())}

@@ -20,7 +20,7 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from dno.evaluation.metrics import LOCOMOTION_SPEED, TOE_JOINTS
+from dno.evaluation.metrics import LOCOMOTION_SPEED, TOES
 from dno.motion.representation import SLICES
 from dno.motion.skeleton import FOOT_JOINTS, FPS
 from dno.prior.data import CACHE, Takes, WindowSampler, load_takes
@@ -169,7 +169,6 @@ def contact_still(prior: Prior, x: torch.Tensor, vel: torch.Tensor | None = None
 
 
 STANCE_SOFTMIN = 0.05  # m/s: the temperature of the stance term's soft minimum over the two toes
-TOES = [j for side in TOE_JOINTS for j in side]
 
 
 def stance(vel: torch.Tensor, weight: torch.Tensor | None = None, fps: float = FPS) -> torch.Tensor:
