@@ -28,8 +28,8 @@ within their contact runs (p95; reference: the same of the reference). Drags als
 (dno.evaluation.locality: objective_cm, content_p95_cm, pose_cm {median, p95} outside the wrist's
 chain, planted_foot_cm); --drag-cm sets their length, --generated N repeats them on N motions sampled
 by the prior (no detail offsets).
-ms_per_step is one DNO step of the edit settings, reference_ms_per_step
-one of the paper's (10 DDIM steps, Adam), both on a 120-frame latent in this process.
+ms_per_step is one DNO step of the edit settings (through the student's chain with --student),
+reference_ms_per_step one of the paper's (10 DDIM steps, Adam), both on a 120-frame latent in this process.
 """
 
 from __future__ import annotations
@@ -257,6 +257,13 @@ def generated_latents(s: Session, n: int, seed: int) -> tuple[list[np.ndarray], 
     return zs, joints
 
 
+def step_config(settings: Settings) -> DNOConfig:
+    """One DNO step of a document's edits, as ms_per_step times it: its chain (the student's, if on) and optimiser."""
+    edit = settings.edit
+    return DNOConfig(lr=edit.lr, warmup=0, cosine=False, ddim_steps=settings.ddim_steps, optimizer=edit.optimizer,
+                     student=settings.student)
+
+
 def ms_per_step(prior, cfg: DNOConfig, steps: int) -> float:
     """Median wall time (ms) of one DNO step of `cfg` on a 120-frame latent (after one warm-up step)."""
     z = torch.randn(1, FRAMES, FEATURE_DIM, generator=torch.Generator().manual_seed(0))
@@ -334,7 +341,7 @@ def main(argv: list[str] | None = None) -> None:
     originals = np.stack(originals)
     s.close()
     torch.set_num_threads(args.threads)
-    ours = DNOConfig(lr=edit.lr, warmup=0, cosine=False, ddim_steps=args.ddim_steps, optimizer=edit.optimizer)
+    ours = step_config(settings)
     out |= {"original": {"foot_skating": metrics.foot_skating_ratio(originals), "jitter": metrics.jitter(originals)},
             "ms_per_step": ms_per_step(s.prior, ours, 20),
             "reference_ms_per_step": ms_per_step(s.prior, DNOConfig(), args.reference_steps)}
