@@ -58,9 +58,10 @@ def test_inbetween_through_the_student_takes_its_own_settings_unless_given(clips
     chain = tasks.inbetween(clips[:, 0], clips[:, -1], F).cfg
     student = tasks.inbetween(clips[:, 0], clips[:, -1], F, student=True).cfg
     assert (chain.lr, chain.lambda_decorr) == (0.05, tasks.SPARSE_DECORR)
-    assert (student.lr, student.lambda_decorr) == (0.4, 0.0) and student.student
-    given = tasks.inbetween(clips[:, 0], clips[:, -1], F, student=True, lr=0.05, lambda_decorr=100.0).cfg
-    assert (given.lr, given.lambda_decorr) == (0.05, 100.0)
+    assert (student.lr, student.lambda_decorr, student.steps) == (0.4, 0.0, 2000) and student.student
+    assert chain.steps == tasks.INBETWEEN_STEPS == 1000
+    given = tasks.inbetween(clips[:, 0], clips[:, -1], F, student=True, lr=0.05, lambda_decorr=100.0, steps=7).cfg
+    assert (given.lr, given.lambda_decorr, given.steps) == (0.05, 100.0, 7)
 
 
 def test_blend_aligns_the_second_motion_and_leaves_a_window(clips):

@@ -57,8 +57,9 @@ BLEND_STEPS = 2000  # the fit still improves at the paper's 1000
 INBETWEEN_STEPS = 1000
 # In-betweening through the student (`student=True`): at the chain's settings its key poses end 1.8x as far as the
 # 4-step chain's (3.56 against 1.93 cm); larger steps with no decorrelation term bring them to 1.08x (2.09 cm; 1.16x
-# on 8 other clips), at no more jitter (assets/MODEL_CARD.md, thirteenth sitting).
-STUDENT_INBETWEEN = {"lr": 0.4, "lambda_decorr": 0.0}
+# on 8 other clips), at no more jitter (thirteenth sitting); twice the steps, each 3.7x cheaper than the chain's, to
+# 0.91x and 1.02x (fourteenth sitting; assets/MODEL_CARD.md).
+STUDENT_INBETWEEN = {"lr": 0.4, "lambda_decorr": 0.0, "steps": 2 * INBETWEEN_STEPS}
 # Refinement (`refinement`; not the paper's bare criterion, which skates): foot terms and a Jerk term on the
 # DNO criterion, through the prior's student when it has one, then smooth offsets back onto the input.
 REFINE_STEPS = 300
@@ -244,13 +245,12 @@ def completion(joints: np.ndarray, joint_set: int = 6, seed: int = 0, steps: int
 
 
 def inbetween(start: np.ndarray, end: np.ndarray, frames: int, hold: int = 1, seed: int = 0,
-              steps: int = INBETWEEN_STEPS,
               ddim_steps: int = 10, jerk: float = INBETWEEN_JERK, **cfg) -> Task:
     """In-betweening: global poses at the first and last `hold` frames (start, end: (B, hold, 22, 3)
     or (B, 22, 3)); the start must be in the canonical placement (pelvis xz at the origin, facing +Z).
 
-    λ_decorr defaults to SPARSE_DECORR, not the paper's 1e3 (see there); through the student (student=True),
-    lr and λ_decorr default to STUDENT_INBETWEEN's."""
+    INBETWEEN_STEPS steps, λ_decorr SPARSE_DECORR (not the paper's 1e3, see there); through the student
+    (student=True) steps, lr and λ_decorr default to STUDENT_INBETWEEN's. Any DNOConfig field in cfg wins."""
     start, end = (np.asarray(p, np.float32) for p in (start, end))
     start, end = (p[:, None] if p.ndim == 3 else p for p in (start, end))
     if start.shape[1] != hold or end.shape[1] != hold:
@@ -260,10 +260,11 @@ def inbetween(start: np.ndarray, end: np.ndarray, frames: int, hold: int = 1, se
     crit = keys + Jerk(weight=jerk) if jerk > 0 else keys
     observed = np.zeros((len(start), frames, NUM_JOINTS), bool)
     observed[:, frame_ids] = True
-    for key, value in (STUDENT_INBETWEEN if cfg.get("student") else {"lambda_decorr": SPARSE_DECORR}).items():
+    defaults = STUDENT_INBETWEEN if cfg.get("student") else {"lambda_decorr": SPARSE_DECORR, "steps": INBETWEEN_STEPS}
+    for key, value in defaults.items():
         cfg.setdefault(key, value)
     return Task("inbetween", crit, random_latent(len(start), frames, seed),
-                DNOConfig(steps=steps, ddim_steps=ddim_steps, seed=seed, **cfg), stop=keys, observed=observed)
+                DNOConfig(ddim_steps=ddim_steps, seed=seed, **cfg), stop=keys, observed=observed)
 
 
 def align_after(a: np.ndarray, b: np.ndarray) -> np.ndarray:
