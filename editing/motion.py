@@ -125,9 +125,9 @@ class Settings:
     student: decode and optimise through the prior's distilled student of its sampler (dno.prior.distill;
     `Prior.student_timesteps`: the shipped one calls the student, then the teacher once at step 100)
     instead of the ddim_steps chain (the prior must carry one). Off by default: its motion is far more
-    natural than the 2-step chain's, but its edits of captured clips jitter more, in-betweens keep less
-    of the clip and imports fit it less closely (assets/MODEL_CARD.md). Like ddim_steps, it is part of
-    what a latent means.
+    natural than the 2-step chain's, but a root path drawn on a captured clip jitters more and keeps less
+    of its pose, and an in-between's planted toes slide farther (assets/MODEL_CARD.md). Like ddim_steps,
+    it is part of what a latent means.
     """
 
     ddim_steps: int = 2
