@@ -58,7 +58,8 @@ INBETWEEN_STEPS = 1000
 # In-betweening through the student (`student=True`): at the chain's settings its key poses end 1.8x as far as the
 # 4-step chain's (3.56 against 1.93 cm); larger steps with no decorrelation term bring them to 1.08x (2.09 cm; 1.16x
 # on 8 other clips), at no more jitter (thirteenth sitting); twice the steps, each 3.7x cheaper than the chain's, to
-# 0.91x and 1.02x (fourteenth sitting; assets/MODEL_CARD.md).
+# 0.91x on bench.dno's clips, 1.02x and 1.47x on two sets of 8 others: 1.18x over 20 (fourteenth sitting;
+# assets/MODEL_CARD.md).
 STUDENT_INBETWEEN = {"lr": 0.4, "lambda_decorr": 0.0, "steps": 2 * INBETWEEN_STEPS}
 # Refinement (`refinement`; not the paper's bare criterion, which skates): foot terms and a Jerk term on the
 # DNO criterion, through the prior's student when it has one, then smooth offsets back onto the input.
